@@ -1,0 +1,13 @@
+"""Exception types a user sees. Every message is one line that says what is wrong and with what."""
+
+
+class RelightError(Exception):
+    """Base class of relight's user-facing errors."""
+
+
+class ImageError(RelightError):
+    """An image could not be read or written (missing, not an image, corrupt, too large, ...)."""
+
+
+class ModelError(RelightError):
+    """A face model could not be built or loaded."""
