@@ -1,0 +1,31 @@
+# relight: `make run` (the app on the bundled sample) and `make test` set everything up on a fresh machine.
+PYTHON ?= python3
+VENV   ?= .venv
+PY      = $(VENV)/bin/python
+STAMP   = $(VENV)/.relight-installed
+
+.PHONY: run test bench model wheel-check clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+# Until the desktop app exists, `make run` runs the headless job on the sample portrait.
+run: $(STAMP)
+	$(VENV)/bin/relight demo -o out/demo --overwrite
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+bench: $(STAMP)
+	$(PY) benchmarks/model_build.py
+	$(PY) benchmarks/landmarks.py
+
+# Rebuild the shipped model from ../shared/data/CroppedYale (deterministic).
+model: $(STAMP)
+	$(VENV)/bin/relight model build -o resources/face_model.npz --overwrite
+
+clean:
+	rm -rf build dist *.egg-info out

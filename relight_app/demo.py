@@ -1,0 +1,84 @@
+"""The headless job on the bundled sample portrait (``relight demo``, run by ``make run``).
+
+Until the desktop app exists this is what ``make run`` shows: it takes scikit-image's astronaut
+portrait (Eileen Collins, NASA, public domain), detects the face and its 68 landmarks, and writes the
+photo, the landmarks and an overlay into the output folder, plus the shipped face model's mean albedo,
+normals and depth maps.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def sample_portrait() -> np.ndarray:
+    """The bundled sample: ``skimage.data.astronaut()`` as float32 RGB in [0, 1]."""
+    from skimage import data
+
+    return data.astronaut().astype(np.float32) / 255.0
+
+
+def draw_landmarks(image: np.ndarray, landmarks: np.ndarray, radius: int = 2) -> np.ndarray:
+    """A copy of an RGB image with the landmarks drawn as small green discs."""
+    out = np.array(image[..., :3], dtype=np.float32, copy=True)
+    H, W = out.shape[:2]
+    yy, xx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
+    disc = xx ** 2 + yy ** 2 <= radius ** 2
+    for x, y in np.rint(landmarks).astype(int):
+        ys, xs = y + yy[disc], x + xx[disc]
+        ok = (ys >= 0) & (ys < H) & (xs >= 0) & (xs < W)
+        out[ys[ok], xs[ok]] = (0.1, 1.0, 0.2)
+    return out
+
+
+def run_demo(out_dir: Path, *, overwrite: bool = False) -> list[str]:
+    from solver.io import write_image
+    from solver.landmarks import detect_faces
+    from solver.model.face_model import load_model, shipped_model_path
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lines = []
+    photo = sample_portrait()
+    faces = detect_faces(photo)
+    write_image(out_dir / "astronaut.png", photo, overwrite=overwrite)
+    if faces:
+        f = faces[0]
+        write_image(out_dir / "landmarks_overlay.png", draw_landmarks(photo, f.landmarks), overwrite=overwrite)
+        _write_json(out_dir / "landmarks.json", {
+            "image": "astronaut.png", "convention": "pixel (x, y), 0-based, iBUG 68-point order",
+            "box": list(f.box), "landmarks": np.round(f.landmarks, 2).tolist()}, overwrite)
+        lines.append(f"found {len(faces)} face(s); landmarks of the largest in landmarks.json")
+    else:
+        lines.append("no face found in the sample portrait")
+    model = load_model()
+    alb = model.to_image(model.albedo.mean)
+    nrm = model.to_image(model.normals.mean.reshape(-1, 3))
+    verts, _ = model.mean_shape()
+    z = model.to_image(verts[:, 2])
+    zn = (z - z[model.mask].min()) / max(np.ptp(z[model.mask]), 1e-9) * model.mask
+    write_image(out_dir / "model_mean_albedo.png", np.clip(alb / max(alb.max(), 1e-9), 0, 1),
+                overwrite=overwrite)
+    write_image(out_dir / "model_mean_normals.png", np.clip((nrm + 1) / 2, 0, 1) * model.mask[..., None],
+                overwrite=overwrite)
+    write_image(out_dir / "model_mean_depth.png", np.clip(zn, 0, 1), overwrite=overwrite)
+    lines.append(f"face model: {shipped_model_path()} ({len(model.subjects)} subjects)")
+    lines.append(f"wrote results to {out_dir.resolve()}/")
+    lines.append("(the desktop app and the relighting solver are not built yet; this is the headless job)")
+    return lines
+
+
+def _write_json(path: Path, obj, overwrite: bool) -> None:
+    import os
+    import tempfile
+
+    if path.exists() and not overwrite:
+        from solver.errors import RelightError
+        raise RelightError(f"{path} exists; pass --overwrite to replace it")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(obj, fh, indent=2)
+    os.replace(tmp, path)

@@ -1,0 +1,1 @@
+"""Data files installed with relight: the shipped face model (face_model.npz)."""

@@ -1,0 +1,1 @@
+"""GLSL shaders of the renderer, loaded by name."""

@@ -1,0 +1,70 @@
+"""Depth from a normal field by a masked least-squares Poisson solve (scipy.sparse).
+
+For camera-space normals (x right, y up, z toward the viewer) the surface ``z(col, row)`` has
+``dz/dcol = -n_x / n_z`` and ``dz/drow = +n_y / n_z`` (rows grow downward). Each pair of neighbouring
+pixels inside the mask contributes one equation ``z_b - z_a = mean gradient``; the least-squares
+solution is unique up to a constant, fixed here by zero mean over the mask (Horn & Brooks 1986;
+cf. Frankot & Chellappa 1988, which needs no mask but wraps around the borders).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+
+def depth_from_normals(normals, mask, *, max_slope: float = 8.0) -> np.ndarray:
+    """Integrate ``normals`` (H, W, 3) over ``mask`` (H, W bool) to depth in pixel units.
+
+    Gradients are clipped to ``max_slope`` (where the normal turns away from the camera). Returns an
+    (H, W) float64 array, zero-mean over the mask and 0 outside it. Only the largest 4-connected
+    component of the mask matters in practice; every component is solved with its own zero mean.
+    """
+    n = np.asarray(normals, dtype=np.float64)
+    mask = np.asarray(mask, dtype=bool)
+    H, W = mask.shape
+    nz = np.maximum(n[..., 2], 1e-3)
+    p = np.clip(-n[..., 0] / nz, -max_slope, max_slope)   # dz/dcol
+    q = np.clip(n[..., 1] / nz, -max_slope, max_slope)    # dz/drow
+    idx = -np.ones((H, W), dtype=np.int64)
+    idx[mask] = np.arange(mask.sum())
+    N = int(mask.sum())
+    if N == 0:
+        return np.zeros((H, W))
+    rows, cols, vals, rhs = [], [], [], []
+    e = 0
+    # horizontal pairs
+    a = mask[:, :-1] & mask[:, 1:]
+    ia, ib = idx[:, :-1][a], idx[:, 1:][a]
+    g = 0.5 * (p[:, :-1][a] + p[:, 1:][a])
+    m = ia.size
+    rows += [np.arange(e, e + m)] * 2
+    cols += [ib, ia]
+    vals += [np.ones(m), -np.ones(m)]
+    rhs.append(g)
+    e += m
+    # vertical pairs
+    a = mask[:-1, :] & mask[1:, :]
+    ia, ib = idx[:-1, :][a], idx[1:, :][a]
+    g = 0.5 * (q[:-1, :][a] + q[1:, :][a])
+    m = ia.size
+    rows += [np.arange(e, e + m)] * 2
+    cols += [ib, ia]
+    vals += [np.ones(m), -np.ones(m)]
+    rhs.append(g)
+    e += m
+    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(e, N))
+    b = np.concatenate(rhs)
+    # A tiny Tikhonov term makes the normal equations definite (each component's constant); the
+    # zero-mean shift afterwards removes its only effect.
+    AtA = (A.T @ A + 1e-8 * sp.identity(N)).tocsc()
+    z = spla.spsolve(AtA, A.T @ b)
+    from scipy.ndimage import label
+    lab, k = label(mask)
+    out = np.zeros((H, W))
+    out[mask] = z
+    for c in range(1, k + 1):
+        sel = lab == c
+        out[sel] -= out[sel].mean()
+    return out

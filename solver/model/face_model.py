@@ -1,0 +1,199 @@
+"""The statistical face model: shape, normal, albedo and SH-basis PCA in one canonical frame.
+
+A model is built by :func:`solver.model.build.build_model` from Extended Yale B photometric stereo and
+stored as a versioned ``.npz`` (:func:`save_model`, :func:`load_model`). Everything lives on the
+pixels of a canonical image (``canonical_size = (H, W)``) selected by ``mask``; vectors list those
+pixels in row-major order. The model's 3D frame is camera-like: ``X = col - (W - 1)/2`` (right),
+``Y = (H - 1)/2 - row`` (up), ``Z`` toward the viewer, all in canonical pixels.
+
+PCA blocks (each ``mean``, ``components (K, D)``, ``std (K,)``, ``explained (K,)``):
+
+* ``shape`` (Eq. 1-3, alpha): per pixel ``(X, Y, Z)`` followed by the 68 landmarks ``(X, Y, Z)``;
+  ``D = 3 N + 204``.
+* ``normals`` (Eq. 19, lambda): per pixel unit normal ``(n_x, n_y, n_z)``; ``D = 3 N``.
+* ``albedo`` (Eq. 1, 17, beta): per pixel albedo; ``D = N``.
+* ``shb`` (Eq. 7-9, gamma): per pixel the nine basis values ``b = rho H(n)``; ``D = 9 N``.
+
+Region statistics for the MRF (Eq. 17-18): ``region_labels`` (N,) assigns each pixel to a cell of a
+regular grid of ``region_size`` canonical pixels; ``region_components`` (K, N) holds every region's own
+albedo eigenvectors on its pixels; ``region_pairs`` (P, 2) lists 4-neighbouring regions and
+``region_sigma`` (P, K) the standard deviation of their coefficient differences over the exemplars.
+``exemplar_albedo`` (M, N) keeps the data to compute the same for any other grid
+(:func:`solver.model.regions.region_statistics`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ModelError
+from .pca import PCA
+
+FORMAT = "relight-face-model"
+FORMAT_VERSION = 1
+DEFAULT_MODEL_NAME = "face_model.npz"
+PCA_BLOCKS = ("shape", "normals", "albedo", "shb")
+
+
+@dataclass
+class FaceModel:
+    mask: np.ndarray                    # (H, W) bool
+    template: np.ndarray                # (68, 2) canonical pixel coords of the mean landmarks
+    control_points: np.ndarray          # (P, 2) landmarks + forehead points used for the warp
+    triangles: np.ndarray               # (T, 3) triangulation of control_points
+    shape: PCA
+    normals: PCA
+    albedo: PCA
+    shb: PCA
+    exemplar_albedo: np.ndarray         # (M, N)
+    region_size: int
+    region_labels: np.ndarray           # (N,)
+    region_components: np.ndarray       # (K, N)
+    region_pairs: np.ndarray            # (P, 2)
+    region_sigma: np.ndarray            # (P, K)
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def canonical_size(self) -> tuple[int, int]:
+        return tuple(int(v) for v in self.mask.shape)
+
+    @property
+    def n_pixels(self) -> int:
+        return int(self.mask.sum())
+
+    @property
+    def subjects(self) -> list[str]:
+        return list(self.meta.get("subjects", []))
+
+    def pixel_coords(self) -> np.ndarray:
+        """(N, 2) canonical ``(x, y)`` pixel coordinates of the model's pixels, row-major."""
+        r, c = np.nonzero(self.mask)
+        return np.stack([c, r], axis=1).astype(np.float64)
+
+    def to_image(self, values, fill=0.0) -> np.ndarray:
+        """Scatter per-pixel values (N, ...) into a canonical image (H, W, ...)."""
+        v = np.asarray(values)
+        out = np.full(self.mask.shape + v.shape[1:], fill, dtype=v.dtype if v.dtype.kind == "f" else float)
+        out[self.mask] = v
+        return out
+
+    def mean_shape(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mean dense vertices (N, 3) and mean 3D landmarks (68, 3) in the model frame."""
+        N = self.n_pixels
+        s = self.shape.mean
+        return s[:3 * N].reshape(N, 3), s[3 * N:].reshape(68, 3)
+
+    def summary(self) -> str:
+        m = self.meta
+        H, W = self.canonical_size
+        lines = [
+            f"relight face model v{m.get('format_version')} ({m.get('source', '?')})",
+            f"  built from {len(self.subjects)} subjects: {', '.join(self.subjects)}",
+            f"  canonical frame {W}x{H} px, {self.n_pixels} face pixels, "
+            f"{self.control_points.shape[0]} warp control points, {self.triangles.shape[0]} triangles",
+            f"  region grid {self.region_size}x{self.region_size} px: {int(self.region_labels.max()) + 1} "
+            f"regions, {self.region_pairs.shape[0]} neighbour pairs",
+        ]
+        for name in PCA_BLOCKS:
+            p: PCA = getattr(self, name)
+            ev = p.explained
+            cum = np.cumsum(ev)
+            k90 = int(np.searchsorted(cum, 0.9) + 1) if cum.size else 0
+            lines.append(f"  {name:8s} PCA: D={p.mean.size}, {p.components.shape[0]} components, "
+                         f"first 5 explain {', '.join(f'{100 * e:.1f}%' for e in ev[:5])}; "
+                         f"{k90} reach 90%")
+        fig = m.get("figures", {})
+        if fig:
+            lines.append("  figures measured at build time:")
+            for k, v in fig.items():
+                lines.append(f"    {k}: {v}")
+        if "build_seconds" in m:
+            lines.append(f"  build time {m['build_seconds']:.1f} s with relight {m.get('relight_version')}")
+        return "\n".join(lines)
+
+
+def shipped_model_path() -> Path:
+    """Path of the model shipped in the package's ``resources/``."""
+    return Path(str(resources.files("solver.resources").joinpath(DEFAULT_MODEL_NAME)))
+
+
+def save_model(model: FaceModel, path, *, overwrite: bool = False) -> Path:
+    """Write ``model`` to ``path`` (``.npz``) atomically: a temporary file in the folder, then rename."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise ModelError(f"model file must end in .npz: {path}")
+    if path.exists() and not overwrite:
+        raise ModelError(f"{path} exists; pass overwrite (CLI: --overwrite) to replace it")
+    if not path.parent.exists():
+        raise ModelError(f"output folder does not exist: {path.parent}")
+    arrays = {
+        "mask": model.mask, "template": model.template, "control_points": model.control_points,
+        "triangles": model.triangles, "exemplar_albedo": model.exemplar_albedo.astype(np.float32),
+        "region_labels": model.region_labels.astype(np.int32),
+        "region_components": model.region_components.astype(np.float32),
+        "region_pairs": model.region_pairs.astype(np.int32),
+        "region_sigma": model.region_sigma.astype(np.float32),
+    }
+    for name in PCA_BLOCKS:
+        p: PCA = getattr(model, name)
+        arrays[f"{name}_mean"] = p.mean.astype(np.float32)
+        arrays[f"{name}_components"] = p.components.astype(np.float32)
+        arrays[f"{name}_std"] = p.std.astype(np.float32)
+        arrays[f"{name}_explained"] = p.explained.astype(np.float32)
+    meta = dict(model.meta, format=FORMAT, format_version=FORMAT_VERSION, region_size=model.region_size)
+    arrays["meta_json"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_model(path=None) -> FaceModel:
+    """Load a model file; ``path=None`` loads the model shipped with relight."""
+    path = shipped_model_path() if path is None else Path(path)
+    if not path.is_file():
+        raise ModelError(f"face model not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except Exception as exc:  # zip/npz decoding errors of many kinds
+        raise ModelError(f"not a readable face model file: {path} ({exc.__class__.__name__})") from None
+    if "meta_json" not in data:
+        raise ModelError(f"not a relight face model (no metadata): {path}")
+    meta = json.loads(bytes(data["meta_json"]).decode("utf-8"))
+    if meta.get("format") != FORMAT:
+        raise ModelError(f"not a relight face model: {path}")
+    if int(meta.get("format_version", -1)) != FORMAT_VERSION:
+        raise ModelError(f"{path}: model format version {meta.get('format_version')} is not supported "
+                         f"(this relight reads version {FORMAT_VERSION}); rebuild it with `relight model build`")
+    try:
+        blocks = {name: PCA(data[f"{name}_mean"].astype(np.float64),
+                            data[f"{name}_components"].astype(np.float64),
+                            data[f"{name}_std"].astype(np.float64),
+                            data[f"{name}_explained"].astype(np.float64)) for name in PCA_BLOCKS}
+        return FaceModel(
+            mask=data["mask"].astype(bool), template=data["template"].astype(np.float64),
+            control_points=data["control_points"].astype(np.float64),
+            triangles=data["triangles"].astype(np.int64),
+            exemplar_albedo=data["exemplar_albedo"].astype(np.float64),
+            region_size=int(meta["region_size"]), region_labels=data["region_labels"].astype(np.int64),
+            region_components=data["region_components"].astype(np.float64),
+            region_pairs=data["region_pairs"].astype(np.int64),
+            region_sigma=data["region_sigma"].astype(np.float64), meta=meta, **blocks)
+    except KeyError as exc:
+        raise ModelError(f"{path}: face model file is missing {exc.args[0]}") from None

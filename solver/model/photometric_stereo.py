@@ -1,0 +1,91 @@
+"""Robust Lambertian photometric stereo (Woodham 1980) for building the face model.
+
+Per pixel, ``I_k = rho * max(n . w_k, 0)`` for the single-light photos ``k``. Samples darker than
+``low`` (cast or attached shadow) or brighter than ``high`` (saturation) are left out, the paper's 15
+and 240 on the 0-255 scale (Sec. 4.2, 6.2). The remaining cast shadows and specular spots are
+down-weighted by iteratively reweighted least squares with Tukey's biweight on the residuals, and
+samples the current normal predicts to be in attached shadow (``n . w <= 0``) are dropped.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+LOW = 15.0 / 255.0
+HIGH = 240.0 / 255.0
+
+
+def _solve3(M: np.ndarray, r: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    g = np.zeros(r.shape, dtype=np.float64)
+    if ok.any():
+        g[ok] = np.linalg.solve(M[ok], r[ok][..., None])[..., 0]
+    return g
+
+
+def photometric_stereo(images, lights, *, low: float = LOW, high: float = HIGH, iterations: int = 6,
+                       min_samples: int = 6):
+    """Albedo and unit normals from K photos under known distant lights.
+
+    Parameters
+    ----------
+    images : (K, H, W) float array in [0, 1]
+    lights : (K, 3) unit vectors toward the lights (camera space)
+    low, high : samples outside ``[low, high]`` are left out
+    iterations : IRLS iterations after the initial least-squares solve
+    min_samples : pixels with fewer usable samples are reported invalid
+
+    Returns
+    -------
+    albedo : (H, W) float32, normals : (H, W, 3) float32 (unit, camera space; zero where invalid),
+    valid : (H, W) bool, used : (H, W) int (samples with non-zero final weight)
+    """
+    I = np.asarray(images, dtype=np.float64)
+    Lw = np.asarray(lights, dtype=np.float64)
+    K, H, W = I.shape
+    X = I.reshape(K, -1)                               # (K, P)
+    w = ((X >= low) & (X <= high)).astype(np.float64)  # (K, P) sample weights
+    LL = np.einsum("ki,kj->kij", Lw, Lw)               # (K, 3, 3)
+
+    def solve(weights):
+        M = np.einsum("kp,kij->pij", weights, LL)
+        r = np.einsum("kp,kp,ki->pi", weights, X, Lw)
+        cnt = (weights > 0).sum(axis=0)
+        ok = (cnt >= 3) & (np.linalg.det(M) > 1e-6)
+        return _solve3(M, r, ok), ok
+
+    base = w.copy()
+    g, ok = solve(base)
+    for _ in range(iterations):
+        pred = Lw @ g.T                                    # (K, P)
+        res = X - pred
+        # keep only samples the current normal says are lit
+        lit = base * (pred > 1e-3)
+        # robust scale per pixel from the median absolute residual of the lit samples
+        absr = np.where(lit > 0, np.abs(res), np.nan)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)   # pixels with no lit sample left
+            mad = np.nanmedian(absr, axis=0)
+        sigma = np.maximum(1.4826 * np.nan_to_num(mad, nan=1.0), 2.0 / 255.0)
+        u = res / (4.685 * sigma)
+        tukey = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+        weights = lit * tukey
+        g_new, ok_new = solve(weights)
+        g = np.where(ok_new[:, None], g_new, g)
+        ok = ok | ok_new
+        final_weights = weights
+    if iterations == 0:
+        final_weights = base
+    rho = np.linalg.norm(g, axis=1)
+    used = (final_weights > 0).sum(axis=0)
+    valid = ok & (rho > 1e-4) & (used >= min_samples)
+    n = np.where(valid[:, None], g / np.maximum(rho, 1e-12)[:, None], 0.0)
+    rho = np.where(valid, rho, 0.0)
+    return (rho.reshape(H, W).astype(np.float32), n.reshape(H, W, 3).astype(np.float32),
+            valid.reshape(H, W), used.reshape(H, W))
+
+
+def render_lambertian(albedo, normals, light) -> np.ndarray:
+    """``rho * max(n . w, 0)``: the photometric-stereo model rendered under one light."""
+    return albedo * np.maximum(np.asarray(normals) @ np.asarray(light, dtype=np.float64), 0.0)

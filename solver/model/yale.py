@@ -1,0 +1,132 @@
+"""Reading the cropped Extended Yale Face Database B (Georghiades et al. 2001; Lee et al. 2005).
+
+File names are ``yaleBNN_P00AsaaaEsee.pgm``: pose 00 (frontal), light azimuth ``saaa`` and elevation
+``see`` in degrees. Light direction convention (checked on the images: at ``A = +70`` the LEFT half of
+the picture is lit, i.e. the light is at camera ``-x``; at ``E = +45`` the forehead is lit)::
+
+    w = (-cos E sin A,  sin E,  cos E cos A)      camera space: x right, y up, z toward the camera
+
+Files ending in ``.bad`` are the dataset's own marking of corrupted captures and are skipped, as is the
+ambient-only ``_Ambient`` image (it is stored uncropped, 640 x 480, so it does not register with the crops).
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ImageError, ModelError
+
+_NAME = re.compile(r"^(yaleB\d\d)_P00A([+-]\d{3})E([+-]\d{2})\.pgm$")
+#: Subset boundaries (degrees) on ``arccos(cos A cos E)``, giving 7/12/12/14/19 images per subject.
+SUBSET_EDGES = (15.0, 30.0, 55.0, 80.0)
+
+
+@dataclass(frozen=True)
+class YalePhoto:
+    path: Path
+    subject: str
+    azimuth: float
+    elevation: float
+
+    @property
+    def light(self) -> np.ndarray:
+        return light_direction(self.azimuth, self.elevation)
+
+    @property
+    def angle(self) -> float:
+        """Angle in degrees between the light and the camera axis."""
+        return light_angle(self.azimuth, self.elevation)
+
+    @property
+    def subset(self) -> int:
+        return light_subset(self.azimuth, self.elevation)
+
+    @property
+    def tag(self) -> str:
+        return f"A{int(self.azimuth):+04d}E{int(self.elevation):+03d}"
+
+
+def light_direction(azimuth: float, elevation: float) -> np.ndarray:
+    """Unit vector toward the light, camera space, for a Yale B azimuth/elevation in degrees."""
+    a, e = np.radians(azimuth), np.radians(elevation)
+    return np.array([-np.cos(e) * np.sin(a), np.sin(e), np.cos(e) * np.cos(a)])
+
+
+def light_angle(azimuth: float, elevation: float) -> float:
+    a, e = np.radians(azimuth), np.radians(elevation)
+    return float(np.degrees(np.arccos(np.clip(np.cos(a) * np.cos(e), -1.0, 1.0))))
+
+
+def light_subset(azimuth: float, elevation: float) -> int:
+    """Standard Yale B subset 1-5 of a light position (cut points 15, 30, 55, 80 degrees)."""
+    return int(np.searchsorted(SUBSET_EDGES, light_angle(azimuth, elevation))) + 1
+
+
+def parse_name(path: Path) -> YalePhoto | None:
+    m = _NAME.match(path.name)
+    if not m:
+        return None
+    return YalePhoto(path, m.group(1), float(m.group(2)), float(m.group(3)))
+
+
+def list_subjects(root) -> list[Path]:
+    """Subject folders (``yaleBNN``) under ``root``, sorted; a clear error when there are none."""
+    root = Path(root)
+    if not root.exists():
+        raise ModelError(f"Yale B folder not found: {root}")
+    if not root.is_dir():
+        raise ModelError(f"not a folder: {root}")
+    subjects = sorted(p for p in root.iterdir() if p.is_dir() and re.fullmatch(r"yaleB\d\d", p.name))
+    if not subjects:
+        raise ModelError(f"no subject folders (yaleBNN) in {root}")
+    return subjects
+
+
+def subject_photos(folder) -> list[YalePhoto]:
+    """The single-light photos of one subject, sorted by file name (``.bad`` and ambient skipped)."""
+    folder = Path(folder)
+    photos = [p for p in (parse_name(f) for f in sorted(folder.iterdir())) if p is not None]
+    return photos
+
+
+def load_subject(folder, *, min_photos: int = 12):
+    """Load one subject's photos as a (K, H, W) float32 stack in [0, 1] and their (K, 3) light directions.
+
+    Photos that cannot be read, or whose size differs from the subject's most common size, are skipped
+    with a warning. Raises :class:`ModelError` when fewer than ``min_photos`` usable photos remain.
+    """
+    from ..io import read_image
+
+    folder = Path(folder)
+    photos = subject_photos(folder)
+    images, kept = [], []
+    for ph in photos:
+        try:
+            img, _ = read_image(ph.path)
+        except ImageError as exc:
+            warnings.warn(f"skipping {ph.path.name}: {exc}", stacklevel=2)
+            continue
+        if img.ndim == 3:
+            img = img[..., :3].mean(axis=2)
+        images.append(img.astype(np.float32))
+        kept.append(ph)
+    if images:
+        shapes = [im.shape for im in images]
+        common = max(set(shapes), key=lambda s: (shapes.count(s), s))
+        ok = [i for i, s in enumerate(shapes) if s == common]
+        for i, s in enumerate(shapes):
+            if s != common:
+                warnings.warn(f"skipping {kept[i].path.name}: size {s[1]}x{s[0]} differs from the "
+                              f"subject's {common[1]}x{common[0]}", stacklevel=2)
+        images = [images[i] for i in ok]
+        kept = [kept[i] for i in ok]
+    if len(images) < min_photos:
+        raise ModelError(f"{folder.name}: only {len(images)} usable single-light photos "
+                         f"(need at least {min_photos})")
+    lights = np.stack([p.light for p in kept])
+    return np.stack(images), lights, kept
