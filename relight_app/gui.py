@@ -1,0 +1,665 @@
+"""The relight desktop app, first slice: a photo with its detected 68 facial landmarks drawn over it.
+
+``relight-app [IMAGE] [--screenshot OUT.png]``. Without IMAGE the bundled sample portrait
+(scikit-image's astronaut) is shown. ``--screenshot`` renders the window once detection has finished,
+writes it as a PNG and exits (no dialogs; works with ``QT_QPA_PLATFORM=offscreen``).
+
+Layout (state separate from views, as in napari):
+
+* :class:`ViewerState` — a plain Python object holding the image, its path, the detected faces and which
+  detection run is current. No Qt in it.
+* :class:`ImageView` — a ``QGraphicsView`` that shows a photo and landmark dots; wheel zoom, drag pan.
+* :class:`MainWindow` — menus, status bar, file dialogs, drag and drop, and the background detection.
+
+Landmark detection (:func:`solver.landmarks.detect_faces`) runs on a ``QThreadPool`` worker; its result
+comes back through the queued signals of :class:`DetectionSignals` and is dropped if another image was
+opened meanwhile.
+
+Exit codes of :func:`main` follow ``relight``: 0 success, 1 anything else, 2 usage error,
+4 unreadable image.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from PySide6.QtCore import QEventLoop, QObject, QRectF, QRunnable, Qt, QThreadPool, QTimer, Signal, Slot
+from PySide6.QtGui import QAction, QBrush, QColor, QImage, QKeySequence, QPainter, QPen, QPixmap
+from PySide6.QtWidgets import (
+    QApplication, QFileDialog, QGraphicsEllipseItem, QGraphicsItem, QGraphicsPixmapItem, QGraphicsRectItem,
+    QGraphicsScene, QGraphicsView, QLabel, QMainWindow, QMessageBox,
+)
+
+from solver import __version__
+from solver.errors import ImageError
+
+__all__ = [
+    "ViewerState", "ImageView", "MainWindow", "DetectionSignals", "DetectionJob", "to_qimage", "main",
+    "save_screenshot", "IMAGE_SUFFIXES", "FILE_FILTER", "ATTRIBUTIONS", "DEFAULT_SIZE",
+    "LANDMARK_ROLE", "FACE_ROLE", "INDEX_ROLE",
+]
+
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_IMAGE = 0, 1, 2, 4
+
+#: File suffixes the Open dialog offers (everything :func:`solver.io.read_image` reads).
+IMAGE_SUFFIXES = ("png", "jpg", "jpeg", "tif", "tiff", "bmp", "gif", "webp", "pgm", "ppm")
+FILE_FILTER = "Images (" + " ".join(f"*.{s}" for s in IMAGE_SUFFIXES) + ");;All files (*)"
+
+ATTRIBUTIONS = (
+    "Sample portrait: NASA (public domain) via scikit-image. "
+    "Face model built from the Extended Yale Face Database B (Georghiades, Belhumeur, Kriegman 2001; "
+    "Lee, Ho, Kriegman 2005). "
+    "Landmarks: dlib (Kazemi & Sullivan 2014), iBUG 300-W 68-point model."
+)
+
+#: Window size (width, height) on start and in ``--screenshot`` mode.
+DEFAULT_SIZE = (1024, 768)
+
+SAMPLE_NAME = "sample portrait (astronaut)"
+NO_FACE_TEXT = "no face found \u2014 the solver needs a face"
+DETECTING_TEXT = "detecting\u2026"
+
+#: ``QGraphicsItem.data`` keys on landmark dots: LANDMARK_ROLE -> True, FACE_ROLE -> face index
+#: (0 = the largest face), INDEX_ROLE -> landmark index 0..67.
+LANDMARK_ROLE, FACE_ROLE, INDEX_ROLE = 0, 1, 2
+
+#: Dot radius in screen pixels (dots keep their size when zooming).
+DOT_RADIUS = 3.0
+PRIMARY_COLOUR = QColor(40, 255, 80)      # landmarks of the largest face
+OTHER_COLOUR = QColor(255, 170, 0)        # landmarks of the other faces
+
+ZOOM_STEP = 1.25
+MIN_SCALE, MAX_SCALE = 1e-3, 64.0
+
+
+# --------------------------------------------------------------------------------------------------------------
+# state (plain Python, no Qt)
+
+class ViewerState:
+    """What the window shows: one image, where it came from, and its faces.
+
+    ``faces`` is ``None`` while detection is running (or before any), otherwise the list from
+    :func:`solver.landmarks.detect_faces` (largest first; possibly empty). ``generation`` grows with each
+    image so that a detection result for an image that was replaced since is recognised and dropped.
+    """
+
+    def __init__(self) -> None:
+        self.image: np.ndarray | None = None
+        self.info = None
+        self.path: Path | None = None
+        self.name: str = ""
+        self.faces: list | None = None
+        self.detection_error: str | None = None
+        self.generation = 0
+
+    @property
+    def has_image(self) -> bool:
+        return self.image is not None
+
+    @property
+    def detecting(self) -> bool:
+        return self.image is not None and self.faces is None and self.detection_error is None
+
+    @property
+    def size(self) -> tuple[int, int] | None:
+        """``(width, height)`` of the image, or None."""
+        if self.image is None:
+            return None
+        return int(self.image.shape[1]), int(self.image.shape[0])
+
+    def set_image(self, image: np.ndarray, path: Path | None, info=None, name: str | None = None) -> int:
+        """Replace the image; faces are unknown until :meth:`set_faces`. Returns the new generation."""
+        self.image = image
+        self.info = info
+        self.path = None if path is None else Path(path)
+        self.name = name if name is not None else (self.path.name if self.path is not None else "")
+        self.faces = None
+        self.detection_error = None
+        self.generation += 1
+        return self.generation
+
+    def set_faces(self, generation: int, faces: list) -> bool:
+        """Record a detection result; False (and nothing changes) when it is for a replaced image."""
+        if generation != self.generation:
+            return False
+        self.faces = list(faces)
+        self.detection_error = None
+        return True
+
+    def set_detection_error(self, generation: int, message: str) -> bool:
+        if generation != self.generation:
+            return False
+        self.faces = None
+        self.detection_error = message
+        return True
+
+    def size_text(self) -> str:
+        if self.image is None:
+            return ""
+        w, h = self.size
+        kind = {2: "gray"}.get(self.image.ndim) or {3: "RGB", 4: "RGBA"}.get(self.image.shape[2], "")
+        return f"{w} \u00d7 {h} px {kind}".rstrip()
+
+    def faces_text(self) -> str:
+        if self.image is None:
+            return "no image \u2014 File \u25b8 Open\u2026 or drop an image here"
+        if self.detection_error is not None:
+            return "landmark detection failed"
+        if self.faces is None:
+            return DETECTING_TEXT
+        n = len(self.faces)
+        if n == 0:
+            return NO_FACE_TEXT
+        return "1 face found" if n == 1 else f"{n} faces found"
+
+
+# --------------------------------------------------------------------------------------------------------------
+# float image -> QImage
+
+def to_qimage(image: np.ndarray) -> tuple[QImage, np.ndarray]:
+    """A QImage of a float [0, 1] image (H x W gray, H x W x 3 RGB, H x W x 4 RGBA) and the uint8 buffer
+    it points into. The QImage does not copy: keep the buffer alive as long as the QImage is used."""
+    from solver.io import from_float_image
+
+    buf = np.ascontiguousarray(from_float_image(image, 8))
+    h, w = buf.shape[:2]
+    if buf.ndim == 2:
+        fmt = QImage.Format.Format_Grayscale8
+    elif buf.shape[2] == 3:
+        fmt = QImage.Format.Format_RGB888
+    else:
+        fmt = QImage.Format.Format_RGBA8888
+    qimg = QImage(buf.data, w, h, int(buf.strides[0]), fmt)
+    return qimg, buf
+
+
+# --------------------------------------------------------------------------------------------------------------
+# background detection
+
+class DetectionSignals(QObject):
+    """Signals of the detection worker; lives in the GUI thread, emitted from the pool's thread."""
+
+    finished = Signal(int, object)     # generation, list[Face]
+    failed = Signal(int, str)          # generation, one-line message
+
+
+class DetectionJob(QRunnable):
+    """Runs :func:`solver.landmarks.detect_faces` on one image and reports through ``signals``."""
+
+    def __init__(self, generation: int, image: np.ndarray, signals: DetectionSignals):
+        super().__init__()
+        self.generation = generation
+        self.image = image
+        self.signals = signals
+
+    def run(self) -> None:  # runs in a pool thread
+        try:
+            from solver.landmarks import detect_faces
+
+            faces = detect_faces(self.image)
+        except Exception as exc:  # noqa: BLE001 - any failure goes to the user as a message
+            msg = " ".join(str(exc).split()) or type(exc).__name__
+            self.signals.failed.emit(self.generation, msg)
+        else:
+            self.signals.finished.emit(self.generation, faces)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# views
+
+def _dropped_path(mime) -> str | None:
+    """The first local file of a drag's mime data, or None."""
+    if mime is None or not mime.hasUrls():
+        return None
+    for url in mime.urls():
+        if url.isLocalFile() and url.toLocalFile():
+            return url.toLocalFile()
+    return None
+
+
+class ImageView(QGraphicsView):
+    """A photo with landmark dots. Wheel zooms (about the cursor), dragging pans.
+
+    Scene coordinates are the package's pixel coordinates: the pixmap is offset by half a pixel so that
+    pixel (col, row)'s centre is at scene point (col, row), and a landmark (x, y) is drawn at (x, y).
+    Until the user zooms, the view keeps the photo fitted to the window.
+    """
+
+    fileDropped = Signal(str)
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.setScene(QGraphicsScene(self))
+        self.setDragMode(QGraphicsView.DragMode.ScrollHandDrag)
+        self.setTransformationAnchor(QGraphicsView.ViewportAnchor.AnchorUnderMouse)
+        self.setResizeAnchor(QGraphicsView.ViewportAnchor.AnchorViewCenter)
+        self.setRenderHints(QPainter.RenderHint.Antialiasing | QPainter.RenderHint.SmoothPixmapTransform)
+        self.setBackgroundBrush(QBrush(QColor(48, 48, 48)))
+        self.setAcceptDrops(True)
+        self.pixmap_item: QGraphicsPixmapItem | None = None
+        self.landmark_items: list[QGraphicsEllipseItem] = []
+        self.box_items: list[QGraphicsRectItem] = []
+        self._qimage: QImage | None = None
+        self._buffer: np.ndarray | None = None
+        self._auto_fit = True
+
+    # content -------------------------------------------------------------------------------------------------
+
+    def set_image(self, image: np.ndarray | None) -> None:
+        """Show ``image`` (float [0, 1]) without landmarks and fit it to the window."""
+        self.clear_faces()
+        if self.pixmap_item is not None:
+            self.scene().removeItem(self.pixmap_item)
+            self.pixmap_item = None
+        self._qimage = self._buffer = None
+        if image is None:
+            self.scene().setSceneRect(QRectF())
+            return
+        self._qimage, self._buffer = to_qimage(image)
+        item = QGraphicsPixmapItem(QPixmap.fromImage(self._qimage))
+        item.setOffset(-0.5, -0.5)
+        item.setTransformationMode(Qt.TransformationMode.SmoothTransformation)
+        item.setZValue(0)
+        self.scene().addItem(item)
+        self.pixmap_item = item
+        h, w = image.shape[:2]
+        self.scene().setSceneRect(QRectF(-0.5, -0.5, w, h))
+        self.fit()
+
+    def clear_faces(self) -> None:
+        for it in self.landmark_items + self.box_items:
+            self.scene().removeItem(it)
+        self.landmark_items = []
+        self.box_items = []
+
+    def set_faces(self, faces) -> None:
+        """Draw each face's box and 68 landmarks; face 0 (the largest) in the primary colour."""
+        self.clear_faces()
+        scene = self.scene()
+        r = DOT_RADIUS
+        for fi, face in enumerate(faces):
+            colour = PRIMARY_COLOUR if fi == 0 else OTHER_COLOUR
+            z = 3 if fi == 0 else 2
+            box_pen = QPen(colour, 1.5, Qt.PenStyle.DashLine)
+            box_pen.setCosmetic(True)
+            left, top, right, bottom = (float(v) for v in face.box)
+            box = QGraphicsRectItem(QRectF(left, top, right - left, bottom - top))
+            box.setPen(box_pen)
+            box.setZValue(z - 0.5)
+            scene.addItem(box)
+            self.box_items.append(box)
+            dot_pen = QPen(QColor(0, 0, 0, 200), 1.0)
+            dot_pen.setCosmetic(True)
+            brush = QBrush(colour)
+            for li, (x, y) in enumerate(np.asarray(face.landmarks, dtype=np.float64)):
+                dot = QGraphicsEllipseItem(QRectF(-r, -r, 2 * r, 2 * r))
+                dot.setFlag(QGraphicsItem.GraphicsItemFlag.ItemIgnoresTransformations, True)
+                dot.setPos(float(x), float(y))
+                dot.setPen(dot_pen)
+                dot.setBrush(brush)
+                dot.setZValue(z)
+                dot.setData(LANDMARK_ROLE, True)
+                dot.setData(FACE_ROLE, fi)
+                dot.setData(INDEX_ROLE, li)
+                dot.setToolTip(f"face {fi + 1}, landmark {li}: ({x:.1f}, {y:.1f})")
+                scene.addItem(dot)
+                self.landmark_items.append(dot)
+
+    # zoom ----------------------------------------------------------------------------------------------------
+
+    def current_scale(self) -> float:
+        return float(self.transform().m11())
+
+    def zoom(self, factor: float) -> None:
+        if self.pixmap_item is None or factor <= 0:
+            return
+        s = self.current_scale()
+        factor = min(max(factor, MIN_SCALE / s), MAX_SCALE / s)
+        self._auto_fit = False
+        self.scale(factor, factor)
+
+    def zoom_in(self) -> None:
+        self.zoom(ZOOM_STEP)
+
+    def zoom_out(self) -> None:
+        self.zoom(1.0 / ZOOM_STEP)
+
+    def fit(self) -> None:
+        """Fit the whole photo into the window (and keep it fitted on resize until the next zoom)."""
+        self._auto_fit = True
+        if self.pixmap_item is not None:
+            self.fitInView(self.scene().sceneRect(), Qt.AspectRatioMode.KeepAspectRatio)
+
+    def wheelEvent(self, event) -> None:
+        dy = event.angleDelta().y()
+        if dy == 0 or self.pixmap_item is None:
+            super().wheelEvent(event)
+            return
+        self.zoom(ZOOM_STEP ** (dy / 120.0))
+        event.accept()
+
+    def resizeEvent(self, event) -> None:
+        super().resizeEvent(event)
+        if self._auto_fit:
+            self.fit()
+
+    # drag and drop (handled here: the scene would otherwise swallow the drop) ---------------------------------
+
+    def dragEnterEvent(self, event) -> None:
+        if _dropped_path(event.mimeData()):
+            event.acceptProposedAction()
+        else:
+            event.ignore()
+
+    def dragMoveEvent(self, event) -> None:
+        self.dragEnterEvent(event)
+
+    def dropEvent(self, event) -> None:
+        path = _dropped_path(event.mimeData())
+        if path:
+            event.acceptProposedAction()
+            self.fileDropped.emit(path)
+        else:
+            event.ignore()
+
+
+class MainWindow(QMainWindow):
+    """The app window. ``detection_done`` is emitted (with the generation) when a detection run for the
+    current image has finished, successfully or not."""
+
+    detection_done = Signal(int)
+
+    def __init__(self, state: ViewerState | None = None, *, interactive: bool = True):
+        super().__init__()
+        self.state = state if state is not None else ViewerState()
+        self.interactive = interactive
+        self.view = ImageView(self)
+        self.setCentralWidget(self.view)
+        self.view.fileDropped.connect(self.open_path)
+        self.setAcceptDrops(True)
+
+        self.size_label = QLabel()
+        self.faces_label = QLabel()
+        self.statusBar().addWidget(self.faces_label, 1)
+        self.statusBar().addPermanentWidget(self.size_label)
+
+        self._signals = DetectionSignals(self)
+        self._signals.finished.connect(self._on_faces)
+        self._signals.failed.connect(self._on_detection_failed)
+        self._pool = QThreadPool(self)
+        self._pool.setMaxThreadCount(1)    # one dlib run at a time; stale results are dropped anyway
+        self._last_dir = str(Path.cwd())
+        self.warnings: list[str] = []      # every message shown (or, non-interactive, not shown)
+
+        self._build_menus()
+        self.resize(*DEFAULT_SIZE)
+        self._refresh()
+
+    # menus ---------------------------------------------------------------------------------------------------
+
+    def _action(self, menu, text, slot, shortcut=None) -> QAction:
+        act = QAction(text, self)
+        if shortcut is not None:
+            act.setShortcut(QKeySequence(shortcut))
+        act.triggered.connect(slot)
+        menu.addAction(act)
+        return act
+
+    def _build_menus(self) -> None:
+        bar = self.menuBar()
+        file_menu = bar.addMenu("&File")
+        self.open_action = self._action(file_menu, "&Open\u2026", self.open_dialog, QKeySequence.StandardKey.Open)
+        self.open_action.setShortcut(QKeySequence("Ctrl+O"))
+        file_menu.addSeparator()
+        self.quit_action = self._action(file_menu, "&Quit", self.close, "Ctrl+Q")
+        view_menu = bar.addMenu("&View")
+        self.zoom_in_action = self._action(view_menu, "Zoom &in", self.view.zoom_in, QKeySequence.StandardKey.ZoomIn)
+        self.zoom_out_action = self._action(view_menu, "Zoom &out", self.view.zoom_out,
+                                            QKeySequence.StandardKey.ZoomOut)
+        self.fit_action = self._action(view_menu, "&Fit to window", self.view.fit, "Ctrl+0")
+        help_menu = bar.addMenu("&Help")
+        self.about_action = self._action(help_menu, "&About relight", self.show_about)
+
+    def about_text(self) -> str:
+        return f"relight {__version__}\n\nRelight a human face from a single photograph.\n\n{ATTRIBUTIONS}"
+
+    def show_about(self) -> None:
+        QMessageBox.about(self, "About relight", self.about_text())
+
+    # loading -------------------------------------------------------------------------------------------------
+
+    def load(self, path) -> None:
+        """Read ``path`` and show it, starting detection. Raises :class:`ImageError`; on error the
+        previous image stays."""
+        from solver.io import read_image
+
+        path = Path(path)
+        image, info = read_image(path)
+        self._last_dir = str(path.parent)
+        self.set_image(image, path, info)
+
+    def set_image(self, image: np.ndarray, path=None, info=None, name: str | None = None) -> int:
+        """Show an in-memory image (float [0, 1]) and start detecting its faces; returns the generation."""
+        gen = self.state.set_image(image, path, info, name)
+        self.view.set_image(image)
+        self._refresh()
+        self._pool.start(DetectionJob(gen, image, self._signals))
+        return gen
+
+    def load_sample(self) -> int:
+        from relight_app.demo import sample_portrait
+
+        return self.set_image(sample_portrait(), None, None, SAMPLE_NAME)
+
+    @Slot(str)
+    def open_path(self, path) -> bool:
+        """Interactive open: errors become a warning dialog and the previous image stays."""
+        try:
+            self.load(path)
+        except ImageError as exc:
+            self.warn(str(exc))
+            return False
+        except OSError as exc:   # read_image reports its own failures as ImageError; this is a guard
+            self.warn(f"cannot open {path}: {exc}")
+            return False
+        return True
+
+    def open_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Open image", self._last_dir, FILE_FILTER)
+        if path:
+            self.open_path(path)
+
+    def warn(self, message: str) -> None:
+        self.warnings.append(message)
+        if self.interactive:
+            QMessageBox.warning(self, "relight", message)
+
+    # detection results ---------------------------------------------------------------------------------------
+
+    @Slot(int, object)
+    def _on_faces(self, generation: int, faces) -> None:
+        if not self.state.set_faces(generation, faces):
+            return
+        self.view.set_faces(self.state.faces)
+        self._refresh()
+        self.detection_done.emit(generation)
+
+    @Slot(int, str)
+    def _on_detection_failed(self, generation: int, message: str) -> None:
+        if not self.state.set_detection_error(generation, message):
+            return
+        self.view.clear_faces()
+        self._refresh()
+        self.warn(f"landmark detection failed: {message}")
+        self.detection_done.emit(generation)
+
+    def _refresh(self) -> None:
+        st = self.state
+        self.faces_label.setText(st.faces_text())
+        self.size_label.setText(st.size_text())
+        self.setWindowTitle(f"{st.name} \u2014 relight" if st.has_image and st.name else "relight")
+
+    def status_text(self) -> str:
+        return self.faces_label.text()
+
+    def wait_for_detection(self, timeout_ms: int = 120_000) -> bool:
+        """Run the event loop until the current image's detection is done; False on timeout."""
+        if not self.state.detecting:
+            return True
+        loop = QEventLoop()
+        self.detection_done.connect(loop.quit)
+        timer = QTimer()
+        timer.setSingleShot(True)
+        timer.timeout.connect(loop.quit)
+        timer.start(timeout_ms)
+        try:
+            if self.state.detecting:
+                loop.exec()
+        finally:
+            self.detection_done.disconnect(loop.quit)
+            timer.stop()
+        return not self.state.detecting
+
+    # window drag and drop (drops outside the view, e.g. on the status bar) -----------------------------------
+
+    def dragEnterEvent(self, event) -> None:
+        if _dropped_path(event.mimeData()):
+            event.acceptProposedAction()
+        else:
+            event.ignore()
+
+    def dropEvent(self, event) -> None:
+        path = _dropped_path(event.mimeData())
+        if path:
+            event.acceptProposedAction()
+            self.open_path(path)
+        else:
+            event.ignore()
+
+    def closeEvent(self, event) -> None:
+        self._pool.clear()   # drop queued runs; a running one finishes and its result is ignored
+        super().closeEvent(event)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# screenshot and entry point
+
+def save_screenshot(window: MainWindow, out) -> Path:
+    """Render ``window`` and write it as PNG to ``out`` atomically (temporary file + ``os.replace``)."""
+    out = Path(out)
+    pixmap = window.grab()
+    if pixmap.isNull():
+        raise ImageError(f"cannot render the window for {out}")
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=".tmp-", suffix=".png")
+    os.close(fd)
+    try:
+        if not pixmap.save(tmp, "PNG"):
+            raise ImageError(f"cannot write {out}")
+        os.replace(tmp, out)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return out
+
+
+def _same_path(a: Path, b: Path) -> bool:
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return a.resolve() == b.resolve()
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="relight-app",
+        description="relight desktop app: show a photo with its detected 68 facial landmarks.")
+    p.add_argument("image", nargs="?", help="image to open (default: the bundled sample portrait)")
+    p.add_argument("--screenshot", metavar="OUT.png",
+                   help="render the window after landmark detection, write it as PNG and exit")
+    p.add_argument("--version", action="version", version=f"relight-app {__version__}")
+    return p
+
+
+def _err(message: str) -> None:
+    print(f"relight-app: error: {message}", file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:       # --help, --version, usage errors
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_USAGE)
+
+    out = None
+    if args.screenshot is not None:
+        out = Path(args.screenshot)
+        if out.suffix.lower() != ".png":
+            _err(f"screenshot must be a .png file: {out}")
+            return EXIT_USAGE
+        if not out.parent.is_dir():
+            _err(f"output folder does not exist: {out.parent}")
+            return EXIT_USAGE
+        if args.image is not None and _same_path(out, Path(args.image)):
+            _err(f"refusing to overwrite the input image {args.image}")
+            return EXIT_USAGE
+
+    app = QApplication.instance()
+    if app is None:
+        app = QApplication([sys.argv[0] if sys.argv else "relight-app"])
+        app.setApplicationName("relight")
+        app.setApplicationVersion(__version__)
+
+    if out is not None:
+        window = MainWindow(interactive=False)
+        try:
+            if args.image is not None:
+                try:
+                    window.load(args.image)
+                except ImageError as exc:
+                    _err(str(exc))
+                    return EXIT_IMAGE
+            else:
+                window.load_sample()
+            window.show()
+            if not window.wait_for_detection():
+                _err("landmark detection timed out")
+                return EXIT_FAIL
+            if window.state.detection_error is not None:
+                _err(f"landmark detection failed: {window.state.detection_error}")
+                return EXIT_FAIL
+            app.processEvents()
+            window.view.fit()
+            app.processEvents()
+            try:
+                save_screenshot(window, out)
+            except (ImageError, OSError) as exc:
+                _err(str(exc))
+                return EXIT_FAIL
+            print(f"wrote {out} ({window.state.faces_text()})")
+            return EXIT_OK
+        finally:
+            window.close()
+            window.deleteLater()
+
+    window = MainWindow(interactive=True)
+    window.show()
+    if args.image is not None:
+        image_arg = args.image
+        QTimer.singleShot(0, lambda: window.open_path(image_arg))
+    else:
+        window.load_sample()
+    return int(app.exec())
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,225 @@
+"""The desktop app's first slice (relight_app.gui): photo + detected landmarks, errors, --screenshot."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
+import numpy as np
+import pytest
+from PIL import Image
+from PySide6.QtCore import QMimeData, QPointF, Qt, QUrl
+from PySide6.QtGui import QDropEvent
+from PySide6.QtWidgets import QMessageBox
+
+from relight_app import gui
+from solver import __version__
+from solver.io import read_image, write_image
+from solver.landmarks import detect_faces
+
+DETECT_TIMEOUT_MS = 60_000
+
+
+@pytest.fixture
+def obama(data_dir):
+    return data_dir / "portraits" / "obama.jpg"
+
+
+@pytest.fixture
+def window(qtbot):
+    w = gui.MainWindow(interactive=True)
+    qtbot.addWidget(w)
+    w.show()
+    return w
+
+
+@pytest.fixture
+def warnings_shown(monkeypatch):
+    calls = []
+    monkeypatch.setattr(QMessageBox, "warning", lambda *a, **k: calls.append(a) or QMessageBox.StandardButton.Ok)
+    return calls
+
+
+def _gray_png(path, value=0.5, shape=(120, 160)):
+    write_image(path, np.full(shape, value, dtype=np.float32))
+    return path
+
+
+def _open_and_wait(qtbot, window, path):
+    with qtbot.waitSignal(window.detection_done, timeout=DETECT_TIMEOUT_MS):
+        assert window.open_path(str(path))
+        assert window.status_text() == gui.DETECTING_TEXT
+
+
+def _landmark_items(window):
+    return [it for it in window.view.scene().items() if it.data(gui.LANDMARK_ROLE)]
+
+
+def test_portrait_landmarks_drawn_where_detected(qtbot, window, obama, warnings_shown):
+    _open_and_wait(qtbot, window, obama)
+    expected = detect_faces(read_image(obama)[0])
+    assert len(expected) == 1
+    items = _landmark_items(window)
+    assert len(items) == 68
+    assert window.status_text() == "1 face found"
+    assert window.size_label.text().startswith("910 \u00d7 1137")
+    assert window.state.path == obama and len(window.state.faces) == 1
+    by_index = sorted(items, key=lambda it: it.data(gui.INDEX_ROLE))
+    pos = np.array([[it.pos().x(), it.pos().y()] for it in by_index])
+    np.testing.assert_allclose(pos, expected[0].landmarks, atol=1e-9)
+    assert all(it.data(gui.FACE_ROLE) == 0 for it in items)
+    # the photo's pixel centres sit on integer scene coordinates, like the landmark coordinates
+    assert window.view.pixmap_item.offset() == QPointF(-0.5, -0.5)
+    assert window.view.pixmap_item.pixmap().width() == 910
+    assert not warnings_shown
+
+
+def test_no_face_image(qtbot, window, tmp_path, warnings_shown):
+    path = _gray_png(tmp_path / "flat.png")
+    _open_and_wait(qtbot, window, path)
+    assert window.status_text() == "no face found \u2014 the solver needs a face"
+    assert _landmark_items(window) == []
+    assert window.state.faces == []
+    assert window.view.pixmap_item is not None
+    assert not warnings_shown
+
+
+def test_unreadable_file_warns_and_keeps_previous_image(qtbot, window, tmp_path, warnings_shown):
+    good = _gray_png(tmp_path / "good.png")
+    _open_and_wait(qtbot, window, good)
+    pixmap_before = window.view.pixmap_item
+    gen = window.state.generation
+    bad = tmp_path / "notes.png"
+    bad.write_text("this is not an image\n")
+    assert window.open_path(str(bad)) is False
+    assert len(warnings_shown) == 1
+    assert "notes.png" in warnings_shown[0][2]
+    assert window.state.path == good and window.state.generation == gen
+    assert window.view.pixmap_item is pixmap_before
+    assert window.status_text() == gui.NO_FACE_TEXT
+
+
+def test_drop_opens_file(qtbot, window, tmp_path, warnings_shown):
+    path = _gray_png(tmp_path / "dropped.png")
+    mime = QMimeData()
+    mime.setUrls([QUrl.fromLocalFile(str(path))])
+    event = QDropEvent(QPointF(10, 10), Qt.DropAction.CopyAction, mime, Qt.MouseButton.LeftButton,
+                       Qt.KeyboardModifier.NoModifier)
+    with qtbot.waitSignal(window.detection_done, timeout=DETECT_TIMEOUT_MS):
+        window.view.dropEvent(event)
+    assert window.state.path == path
+
+
+def test_zoom_and_fit(qtbot, window, tmp_path, warnings_shown):
+    _open_and_wait(qtbot, window, _gray_png(tmp_path / "z.png"))
+    view = window.view
+    fitted = view.current_scale()
+    view.zoom_in()
+    assert view.current_scale() == pytest.approx(fitted * gui.ZOOM_STEP)
+    view.zoom_out()
+    view.zoom_out()
+    assert view.current_scale() == pytest.approx(fitted / gui.ZOOM_STEP)
+    view.fit()
+    assert view.current_scale() == pytest.approx(fitted)
+    assert view.dragMode() == view.DragMode.ScrollHandDrag
+
+
+def test_about_and_menus(window):
+    text = window.about_text()
+    assert __version__ in text and "Extended Yale Face Database B" in text and "iBUG 300-W" in text
+    assert window.open_action.shortcut().toString() == "Ctrl+O"
+    assert window.quit_action.shortcut().toString() == "Ctrl+Q"
+    for suffix in gui.IMAGE_SUFFIXES:
+        assert f"*.{suffix}" in gui.FILE_FILTER
+
+
+@pytest.mark.parametrize("shape", [(5, 3), (5, 3, 3), (5, 3, 4), (4, 7, 3)])
+def test_to_qimage_pixels(shape):
+    rng = np.random.default_rng(0)
+    img = rng.random(shape, dtype=np.float32)
+    qimg, buf = gui.to_qimage(img)
+    assert (qimg.width(), qimg.height()) == (shape[1], shape[0])
+    u8 = np.rint(img * 255).astype(np.uint8)
+    for y in range(shape[0]):
+        for x in range(shape[1]):
+            c = qimg.pixelColor(x, y)
+            if len(shape) == 2:
+                assert c.red() == u8[y, x]
+            else:
+                assert (c.red(), c.green(), c.blue()) == tuple(u8[y, x, :3])
+                if shape[2] == 4:
+                    assert c.alpha() == u8[y, x, 3]
+
+
+def test_screenshot(qapp, obama, tmp_path, capsys):
+    out = tmp_path / "shot.png"
+    assert gui.main([str(obama), "--screenshot", str(out)]) == 0
+    assert out.stat().st_size > 0
+    with Image.open(out) as im:
+        assert im.format == "PNG"
+        assert im.size == gui.DEFAULT_SIZE
+    assert "1 face found" in capsys.readouterr().out
+    assert [p.name for p in tmp_path.iterdir()] == ["shot.png"]    # no temporary file left behind
+
+
+def test_screenshot_size_matches_window(qtbot, window, tmp_path, warnings_shown):
+    _open_and_wait(qtbot, window, _gray_png(tmp_path / "s.png"))
+    window.resize(640, 480)
+    out = gui.save_screenshot(window, tmp_path / "w.png")
+    with Image.open(out) as im:
+        assert im.size == (window.width(), window.height()) == (640, 480)
+
+
+def test_screenshot_bad_image_exits_4(qapp, tmp_path, capsys):
+    out = tmp_path / "shot.png"
+    assert gui.main([str(tmp_path / "missing.jpg"), "--screenshot", str(out)]) == 4
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "missing.jpg" in err
+    assert not out.exists()
+
+
+def test_screenshot_refuses_to_overwrite_input(qapp, tmp_path, capsys):
+    src = _gray_png(tmp_path / "in.png")
+    before = src.read_bytes()
+    assert gui.main([str(src), "--screenshot", str(src)]) == 2
+    assert src.read_bytes() == before
+    assert "overwrite" in capsys.readouterr().err
+
+
+def test_version(capsys):
+    assert gui.main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"relight-app {__version__}"
+
+
+def test_detection_failure_warns(qtbot, window, tmp_path, warnings_shown, monkeypatch):
+    import solver.landmarks
+    from solver.errors import RelightError
+
+    def broken(image, **kw):
+        raise RelightError("landmark model file not found: /nowhere.dat")
+
+    monkeypatch.setattr(solver.landmarks, "detect_faces", broken)
+    _open_and_wait(qtbot, window, _gray_png(tmp_path / "f.png"))
+    assert window.status_text() == "landmark detection failed"
+    assert len(warnings_shown) == 1 and "/nowhere.dat" in warnings_shown[0][2]
+    assert _landmark_items(window) == []
+    assert window.view.pixmap_item is not None
+
+
+def test_interactive_bad_image_shows_dialog_and_keeps_running(qapp, tmp_path, monkeypatch):
+    from PySide6.QtWidgets import QApplication
+
+    calls = []
+
+    def record(*args, **kw):
+        calls.append(args)
+        QApplication.instance().quit()    # end main()'s event loop once the dialog would be up
+        return QMessageBox.StandardButton.Ok
+
+    monkeypatch.setattr(QMessageBox, "warning", record)
+    assert gui.main([str(tmp_path / "missing.jpg")]) == 0
+    assert len(calls) == 1 and "missing.jpg" in calls[0][2]
+    window = calls[0][0]
+    assert isinstance(window, gui.MainWindow) and not window.state.has_image
+    window.close()
