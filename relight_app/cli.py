@@ -71,8 +71,11 @@ def _cmd_model_build(args) -> int:
 
 def _cmd_demo(args) -> int:
     """The headless job behind ``make run`` until the desktop app exists."""
-    from relight_app.demo import run_demo
+    from relight_app.demo import existing_outputs, run_demo
 
+    found = existing_outputs(Path(args.output))
+    if found and not args.overwrite:
+        raise CLIError(f"{found[0]} exists; pass --overwrite to replace the demo's results", EXIT_USAGE)
     for line in run_demo(Path(args.output), overwrite=args.overwrite):
         print(line)
     return EXIT_OK

@@ -34,6 +34,15 @@ def draw_landmarks(image: np.ndarray, landmarks: np.ndarray, radius: int = 2) ->
     return out
 
 
+#: Files the demo writes into its output folder.
+OUTPUT_NAMES = ("astronaut.png", "landmarks_overlay.png", "landmarks.json", "model_mean_albedo.png",
+                "model_mean_normals.png", "model_mean_depth.png")
+
+
+def existing_outputs(out_dir: Path) -> list[Path]:
+    return [Path(out_dir) / n for n in OUTPUT_NAMES if (Path(out_dir) / n).exists()]
+
+
 def run_demo(out_dir: Path, *, overwrite: bool = False) -> list[str]:
     from solver.io import write_image
     from solver.landmarks import detect_faces

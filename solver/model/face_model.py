@@ -113,7 +113,8 @@ class FaceModel:
         if fig:
             lines.append("  figures measured at build time:")
             for k, v in fig.items():
-                lines.append(f"    {k}: {v}")
+                if not k.startswith("explained_variance_"):    # shown per PCA block above
+                    lines.append(f"    {k}: {v}")
         if "build_seconds" in m:
             lines.append(f"  build time {m['build_seconds']:.1f} s with relight {m.get('relight_version')}")
         return "\n".join(lines)
