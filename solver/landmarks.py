@@ -1,0 +1,380 @@
+"""Face detection and 68-point facial landmarks (dlib).
+
+Faces are found with dlib's HOG + linear-SVM frontal face detector
+(``dlib.get_frontal_face_detector()``) and their landmarks placed with dlib's ensemble-of-regression-trees
+shape predictor, the method of V. Kazemi and J. Sullivan, "One Millisecond Face Alignment with an Ensemble of
+Regression Trees", CVPR 2014, using the 68-point model trained on the iBUG 300-W data set (C. Sagonas,
+G. Tzimiropoulos, S. Zafeiriou, M. Pantic, "300 Faces in-the-Wild Challenge: The first facial landmark
+localization Challenge", ICCV Workshops 2013) and shipped by the ``face_recognition_models`` package.
+Landmarks follow the iBUG 300-W 68-point scheme (0-based indices here): jaw 0-16, eyebrows 17-26,
+nose 27-35, eyes 36-47 (outer corners 36 and 45), mouth 48-67.
+
+Coordinates are the package's pixel coordinates (see :mod:`solver`): ``(x, y)`` = (column, row), origin at the
+centre of the top-left pixel, as dlib uses them. iBUG ``.pts`` files count from 1, so :func:`read_pts`
+subtracts 1 and :func:`write_pts` adds it back.
+
+Detection runs on a copy downscaled so its long side is at most ``max_detect_side`` (area averaging); the
+boxes are scaled back and the shape predictor runs at full resolution on the original image. Tight crops
+in which the face fills the frame (the 192 x 168 Extended Yale B crops) usually give no detection, because
+the detector's window needs some margin around the face; :func:`detect_faces` then retries on a copy padded
+on every side (black, then edge-replicated) and maps the results back.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse
+
+from .errors import RelightError
+
+__all__ = [
+    "Face", "detect_faces", "landmarks_in_box", "read_pts", "write_pts", "normalized_mean_error",
+    "N_LANDMARKS", "PREDICTOR_ENV",
+]
+
+N_LANDMARKS = 68
+#: Environment variable that may name another 68-point dlib shape-predictor ``.dat`` file.
+PREDICTOR_ENV = "RELIGHT_SHAPE_PREDICTOR"
+_PREDICTOR_FILE = "shape_predictor_68_face_landmarks.dat"
+
+#: Retries on tight crops, in order, until one finds a face: (``numpy.pad`` mode, padding on each side as a
+#: fraction of the image's height/width). Black padding gives the tightest, most plausible boxes on the
+#: Extended Yale B crops; edge replication finds tight crops of other photos that black padding misses.
+PAD_RETRIES = (("constant", 0.3), ("edge", 0.2))
+#: Phases of the detector's 5/6 pyramid that are scanned (see ``_detect_once``).
+DETECT_PHASES = 3
+
+
+@dataclass(frozen=True, eq=False)
+class Face:
+    """One detected face.
+
+    ``box`` is ``(left, top, right, bottom)`` in pixel coordinates of the input image (dlib's inclusive
+    rectangle corners), ``landmarks`` a (68, 2) float64 array of ``(x, y)`` in iBUG order, ``score`` the
+    detector's score (``nan`` for a box that did not come from the detector, e.g. a fallback box covering a
+    crop with landmarks from :func:`landmarks_in_box`). Compared by identity (it holds an array).
+    """
+
+    box: tuple[float, float, float, float]
+    landmarks: np.ndarray
+    score: float = float("nan")
+
+    def __post_init__(self):
+        box = tuple(float(v) for v in self.box)
+        if len(box) != 4:
+            raise RelightError(f"face box must be (left, top, right, bottom), got {self.box!r}")
+        pts = np.asarray(self.landmarks, dtype=np.float64)
+        if pts.shape != (N_LANDMARKS, 2):
+            raise RelightError(f"face landmarks must be {N_LANDMARKS} x 2, got shape {pts.shape}")
+        object.__setattr__(self, "box", box)
+        object.__setattr__(self, "landmarks", pts)
+        object.__setattr__(self, "score", float(self.score))
+
+    @property
+    def area(self) -> float:
+        left, top, right, bottom = self.box
+        return max(0.0, right - left) * max(0.0, bottom - top)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# model loading (once, lazily)
+
+_lock = threading.Lock()
+_detector = None
+_predictor = None
+
+
+def _dlib():
+    try:
+        import dlib  # noqa: PLC0415
+    except ImportError as exc:  # pragma: no cover - dlib is a dependency
+        raise RelightError(f"dlib is not installed ({exc}); install dlib-bin or dlib") from exc
+    return dlib
+
+
+def _predictor_path() -> Path:
+    """The 68-point model: $RELIGHT_SHAPE_PREDICTOR, else the file shipped in ``face_recognition_models``.
+
+    The package is located without importing it (its ``__init__`` needs ``pkg_resources``, which recent
+    setuptools no longer provides).
+    """
+    env = os.environ.get(PREDICTOR_ENV)
+    if env:
+        return Path(env)
+    try:
+        spec = importlib.util.find_spec("face_recognition_models")
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None or not spec.submodule_search_locations:
+        raise RelightError(
+            "the 68-point landmark model is missing: install the face-recognition-models package "
+            f"or set {PREDICTOR_ENV} to a shape_predictor_68_face_landmarks.dat file")
+    return Path(list(spec.submodule_search_locations)[0]) / "models" / _PREDICTOR_FILE
+
+
+def _get_detector():
+    global _detector
+    if _detector is None:
+        with _lock:
+            if _detector is None:
+                _detector = _dlib().get_frontal_face_detector()
+    return _detector
+
+
+def _get_predictor():
+    global _predictor
+    if _predictor is None:
+        with _lock:
+            if _predictor is None:
+                path = _predictor_path()
+                if not path.is_file():
+                    raise RelightError(f"landmark model file not found: {path} (set {PREDICTOR_ENV} "
+                                       "to a shape_predictor_68_face_landmarks.dat file)")
+                try:
+                    predictor = _dlib().shape_predictor(str(path))
+                except Exception as exc:  # dlib raises its own RuntimeError subclasses
+                    raise RelightError(f"cannot load landmark model {path}: {exc}") from exc
+                _predictor = predictor
+    return _predictor
+
+
+# --------------------------------------------------------------------------------------------------------------
+# image handling
+
+def _to_uint8(image) -> np.ndarray:
+    """uint8 H x W (gray) or H x W x 3 (RGB), C-contiguous, as dlib wants it."""
+    a = np.asarray(image)
+    if a.ndim == 3:
+        c = a.shape[2]
+        if c == 1 or c == 2:        # gray (+ alpha)
+            a = a[:, :, 0]
+        elif c == 3 or c == 4:      # RGB (+ alpha)
+            a = a[:, :, :3]
+        else:
+            raise RelightError(f"image has {c} channels; expected 1, 3 or 4")
+    elif a.ndim != 2:
+        raise RelightError(f"image has shape {a.shape}; expected H x W or H x W x C")
+    if a.shape[0] < 1 or a.shape[1] < 1:
+        raise RelightError(f"image is empty (shape {a.shape})")
+    if a.dtype == np.uint8:
+        out = a
+    elif a.dtype == np.uint16:
+        out = ((a.astype(np.uint32) + 128) // 257).astype(np.uint8)
+    elif a.dtype == np.bool_:
+        out = a.astype(np.uint8) * 255
+    elif np.issubdtype(a.dtype, np.floating):
+        f = np.nan_to_num(a.astype(np.float32), nan=0.0, posinf=1.0, neginf=0.0)
+        out = np.rint(np.clip(f, 0.0, 1.0) * 255.0).astype(np.uint8)
+    else:
+        raise RelightError(f"unsupported image dtype {a.dtype}; expected float in [0, 1], uint8 or uint16")
+    return np.ascontiguousarray(out)
+
+
+def _area_matrix(n_in: int, n_out: int):
+    """Sparse (n_out, n_in) area-average weights: output pixel j covers input [j, j + 1) * n_in / n_out."""
+    ratio = n_in / n_out
+    lo = np.arange(n_out) * ratio
+    hi = lo + ratio
+    span = int(np.ceil(ratio)) + 1
+    cols = np.floor(lo).astype(np.int64)[:, None] + np.arange(span)[None, :]
+    w = np.clip(np.minimum(hi[:, None], cols + 1) - np.maximum(lo[:, None], cols), 0.0, None)
+    w[cols >= n_in] = 0.0
+    cols = np.minimum(cols, n_in - 1)
+    w /= w.sum(axis=1, keepdims=True)
+    rows = np.repeat(np.arange(n_out), span)
+    return scipy.sparse.csr_matrix((w.ravel().astype(np.float32), (rows, cols.ravel())), shape=(n_out, n_in))
+
+
+def _downscale(img: np.ndarray, h_out: int, w_out: int) -> np.ndarray:
+    """Area-average resize of a uint8 image to h_out x w_out (both no larger than the input)."""
+    h, w = img.shape[:2]
+    if (h_out, w_out) == (h, w):
+        return img
+    rest = img.shape[2:]
+    f = img.astype(np.float32).reshape(h, -1)
+    r = np.asarray(_area_matrix(h, h_out) @ f).reshape((h_out, w) + rest)          # rows
+    r = np.swapaxes(r, 0, 1).reshape(w, -1)                                         # (w, h_out * c)
+    r = np.asarray(_area_matrix(w, w_out) @ r).reshape((w_out, h_out) + rest)      # columns
+    r = np.swapaxes(r, 0, 1)
+    return np.ascontiguousarray(np.clip(np.rint(r), 0, 255).astype(np.uint8))
+
+
+def _shape_to_array(shape) -> np.ndarray:
+    if shape.num_parts != N_LANDMARKS:
+        raise RelightError(f"the landmark model gives {shape.num_parts} points, expected {N_LANDMARKS}")
+    return np.array([(p.x, p.y) for p in shape.parts()], dtype=np.float64)
+
+
+def _predict(img_u8: np.ndarray, box) -> np.ndarray:
+    dlib = _dlib()
+    left, top, right, bottom = (int(round(float(v))) for v in box)
+    if right <= left or bottom <= top:
+        raise RelightError(f"face box {tuple(box)} is empty")
+    return _shape_to_array(_get_predictor()(img_u8, dlib.rectangle(left, top, right, bottom)))
+
+
+def _run_detector(img: np.ndarray, scale: float, upsample: int, cache: dict):
+    """[(box, score)] from the detector on ``img`` resized by ``scale`` (<= 1), boxes in ``img``'s pixels."""
+    h, w = img.shape[:2]
+    size = (min(h, max(1, int(round(h * scale)))), min(w, max(1, int(round(w * scale)))))
+    if size not in cache:
+        cache[size] = _downscale(img, *size)
+    small = cache[size]
+    h_s, w_s = small.shape[:2]
+    sx, sy = w / w_s, h / h_s        # original pixels per detection pixel, per axis
+    rects, scores, _ = _get_detector().run(small, int(upsample), 0.0)
+    out = []
+    for r, sc in zip(rects, scores):
+        # pixel centres: x_orig + 0.5 = (x_small + 0.5) * sx
+        box = ((r.left() + 0.5) * sx - 0.5, (r.top() + 0.5) * sy - 0.5,
+               (r.right() + 0.5) * sx - 0.5, (r.bottom() + 0.5) * sy - 0.5)
+        out.append((box, float(sc)))
+    return out
+
+
+def _same_face(a, b) -> bool:
+    ix = min(a[2], b[2]) - max(a[0], b[0])
+    iy = min(a[3], b[3]) - max(a[1], b[1])
+    if ix <= 0 or iy <= 0:
+        return False
+    inter = ix * iy
+    area_a = (a[2] - a[0]) * (a[3] - a[1])
+    area_b = (b[2] - b[0]) * (b[3] - b[1])
+    return inter / (area_a + area_b - inter) > 0.4 or inter / min(area_a, area_b) > 0.8
+
+
+def _detect_once(img: np.ndarray, max_detect_side: int, upsample: int):
+    """[(box, score)] in the coordinates of ``img`` (uint8), duplicates merged (best score kept).
+
+    dlib scans an image pyramid with steps of 5/6, and a face whose score is near the threshold can be found
+    at one phase of that pyramid and missed at another (the annotated face of breakingbad.jpg is). So the
+    detector is run at ``DETECT_PHASES`` phases, scales (5/6)**(i/DETECT_PHASES), without upsampling, plus
+    once with ``upsample`` at the first phase for faces too small for the 80 x 80 window; hits are merged.
+    """
+    h, w = img.shape[:2]
+    base = min(1.0, float(max_detect_side) / max(h, w))
+    runs = [(base * (5.0 / 6.0) ** (i / DETECT_PHASES), 0) for i in range(DETECT_PHASES)]
+    if upsample > 0:
+        runs.insert(0, (base, int(upsample)))
+    hits, cache = [], {}
+    for scale, up in runs:
+        hits.extend(_run_detector(img, scale, up, cache))
+    hits.sort(key=lambda t: t[1], reverse=True)
+    kept = []
+    for box, sc in hits:
+        if not any(_same_face(box, k[0]) for k in kept):
+            kept.append((box, sc))
+    return kept
+
+
+# --------------------------------------------------------------------------------------------------------------
+# public API
+
+def detect_faces(image, *, max_detect_side: int = 800, upsample: int = 1, pad_retry: bool = True) -> list[Face]:
+    """Detect faces and their 68 landmarks; largest box first; ``[]`` when there is no face.
+
+    ``image`` is float (in [0, 1]), uint8 or uint16, H x W or H x W x 3/4 (alpha ignored). The detector runs
+    on a copy whose long side is at most ``max_detect_side`` (never enlarged, except by dlib's ``upsample``
+    doublings of that copy); the shape predictor runs on the full-resolution image. With ``pad_retry``, an
+    image with no detection is tried again padded on every side (``PAD_RETRIES``: black, then
+    edge-replicated), which finds the faces of tight crops; boxes and landmarks are then given in the
+    original image's coordinates (they may lie slightly outside it).
+    """
+    if max_detect_side < 1:
+        raise RelightError(f"max_detect_side must be positive, got {max_detect_side}")
+    if upsample < 0:
+        raise RelightError(f"upsample must be >= 0, got {upsample}")
+    img = _to_uint8(image)
+    offset = (0.0, 0.0)
+    work = img
+    dets = _detect_once(img, max_detect_side, upsample)
+    if not dets and pad_retry:
+        h, w = img.shape[:2]
+        for mode, fraction in PAD_RETRIES:
+            py, px = int(round(fraction * h)), int(round(fraction * w))
+            pad = ((py, py), (px, px)) + (((0, 0),) if img.ndim == 3 else ())
+            work = np.ascontiguousarray(np.pad(img, pad, mode=mode))
+            offset = (float(px), float(py))
+            # detect the padded copy at the resolution the original was detected at
+            side = max(1, int(round(max_detect_side * max(work.shape[:2]) / max(h, w))))
+            dets = _detect_once(work, side, upsample)
+            if dets:
+                break
+    ox, oy = offset
+    faces = []
+    for box, score in dets:
+        pts = _predict(work, box)
+        pts[:, 0] -= ox
+        pts[:, 1] -= oy
+        b = (box[0] - ox, box[1] - oy, box[2] - ox, box[3] - oy)
+        faces.append(Face(box=tuple(float(v) for v in b), landmarks=pts, score=score))
+    faces.sort(key=lambda f: f.area, reverse=True)
+    return faces
+
+
+def landmarks_in_box(image, box) -> np.ndarray:
+    """The 68 landmarks (68 x 2 float64, ``(x, y)``) predicted in ``box`` = (left, top, right, bottom).
+
+    For a box that did not come from :func:`detect_faces` (a user's, or one covering a whole crop). The
+    predictor was trained on dlib detector boxes, which cover brows to chin and roughly ear to ear, so
+    a box of that extent gives the best result.
+    """
+    b = tuple(float(v) for v in box)
+    if len(b) != 4 or not np.all(np.isfinite(b)):
+        raise RelightError(f"face box must be 4 finite numbers (left, top, right, bottom), got {box!r}")
+    return _predict(_to_uint8(image), b)
+
+
+def read_pts(path) -> np.ndarray:
+    """Read an iBUG ``.pts`` file: (n, 2) float64 0-based pixel coordinates (the file's 1-based minus 1)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise RelightError(f"cannot read landmark file {path}: {exc}") from exc
+    lines = [ln.strip() for ln in text.splitlines()]
+    try:
+        start, end = lines.index("{"), lines.index("}")
+    except ValueError:
+        raise RelightError(f"{path} is not an iBUG .pts file (no {{ ... }} block)") from None
+    n = None
+    for ln in lines[:start]:
+        if ln.lower().startswith("n_points"):
+            n = int(ln.split(":", 1)[1])
+    try:
+        pts = np.array([[float(v) for v in ln.split()[:2]] for ln in lines[start + 1:end] if ln],
+                       dtype=np.float64).reshape(-1, 2)
+    except ValueError as exc:
+        raise RelightError(f"{path}: bad point line ({exc})") from exc
+    if n is not None and len(pts) != n:
+        raise RelightError(f"{path}: header says {n} points, found {len(pts)}")
+    return pts - 1.0
+
+
+def write_pts(path, pts) -> None:
+    """Write (n, 2) 0-based pixel coordinates as an iBUG ``.pts`` file (1-based)."""
+    p = np.asarray(pts, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise RelightError(f"points must be n x 2, got shape {p.shape}")
+    body = "\n".join(f"{x + 1.0:.6f} {y + 1.0:.6f}" for x, y in p)
+    Path(path).write_text(f"version: 1\nn_points:  {len(p)}\n{{\n{body}\n}}\n")
+
+
+def normalized_mean_error(pred, gt) -> float:
+    """Mean point-to-point error over the 68 points divided by the outer-eye-corner distance of ``gt``.
+
+    The inter-ocular normalisation of 300-W: iBUG points 37 and 46 (0-based 36 and 45).
+    """
+    p, g = np.asarray(pred, dtype=np.float64), np.asarray(gt, dtype=np.float64)
+    if p.shape != (N_LANDMARKS, 2) or g.shape != (N_LANDMARKS, 2):
+        raise RelightError(f"landmarks must be {N_LANDMARKS} x 2, got {p.shape} and {g.shape}")
+    d = float(np.linalg.norm(g[36] - g[45]))
+    if not d > 0:
+        raise RelightError("ground-truth eye corners coincide; cannot normalise")
+    return float(np.mean(np.linalg.norm(p - g, axis=1)) / d)
