@@ -81,13 +81,8 @@ def run_demo(out_dir: Path, *, overwrite: bool = False) -> list[str]:
 
 
 def _write_json(path: Path, obj, overwrite: bool) -> None:
-    import os
-    import tempfile
+    from solver.errors import RelightError
+    from solver.io import atomic_write_bytes
 
-    if path.exists() and not overwrite:
-        from solver.errors import RelightError
-        raise RelightError(f"{path} exists; pass --overwrite to replace it")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(obj, fh, indent=2)
-    os.replace(tmp, path)
+    atomic_write_bytes(path, json.dumps(obj, indent=2).encode("utf-8"), overwrite=overwrite,
+                       error=RelightError)

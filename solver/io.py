@@ -57,6 +57,7 @@ __all__ = [
     "from_float_image",
     "write_image",
     "write_like",
+    "atomic_write_bytes",
 ]
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -621,12 +622,19 @@ def _write(path: PathLike, image, layout: str | None, *, bit_depth: int, quality
                          f"(pass overwrite=True to replace it)")
 
     payload = _encode(target, fmt, samples, layout, int(quality))
-    _atomic_write(target, payload, overwrite)
+    atomic_write_bytes(target, payload, overwrite=overwrite)
     return target
 
 
-def _atomic_write(target: Path, payload: bytes, overwrite: bool) -> None:
-    """Write ``payload`` to a temporary file beside ``target``, fsync it, then rename it over ``target``."""
+def atomic_write_bytes(target: PathLike, payload: bytes, *, overwrite: bool = False,
+                       error: type[Exception] = ImageError) -> None:
+    """Write ``payload`` to a temporary file beside ``target``, fsync it, then rename it over ``target``.
+
+    The one way relight writes any output file (images, models, JSON): a reader never sees a partial
+    file, and a failure leaves the old file (if any) untouched. Without ``overwrite`` an existing
+    ``target`` is never replaced. Failures raise ``error`` (default :class:`ImageError`).
+    """
+    target = Path(target)
     mode = _new_file_mode(target)
     tmp: str | None = None
     try:
@@ -643,12 +651,12 @@ def _atomic_write(target: Path, payload: bytes, overwrite: bool) -> None:
             try:
                 os.link(tmp, target)                   # atomic "create, never clobber"
             except FileExistsError:
-                raise ImageError(f"cannot write {target}: the file already exists "
-                                 f"(pass overwrite=True to replace it)") from None
+                raise error(f"cannot write {target}: the file already exists "
+                            f"(pass overwrite=True to replace it)") from None
             except OSError:                            # hard links unsupported here
                 if target.exists():
-                    raise ImageError(f"cannot write {target}: the file already exists "
-                                     f"(pass overwrite=True to replace it)") from None
+                    raise error(f"cannot write {target}: the file already exists "
+                                f"(pass overwrite=True to replace it)") from None
                 os.replace(tmp, target)
             else:
                 os.unlink(tmp)
@@ -661,7 +669,7 @@ def _atomic_write(target: Path, payload: bytes, overwrite: bool) -> None:
                 finally:
                     os.close(fd)
     except OSError as exc:
-        raise ImageError(f"cannot write {target}: {exc.strerror or exc}") from None
+        raise error(f"cannot write {target}: {exc.strerror or exc}") from None
     finally:
         if tmp is not None:
             with suppress(OSError):

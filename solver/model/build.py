@@ -2,8 +2,8 @@
 
 Pipeline (``relight model build``):
 
-1. per subject, robust photometric stereo on its single-light photos -> albedo and normals
-   (:mod:`solver.model.photometric_stereo`);
+1. per subject, robust photometric stereo on its single-light photos, registered to each other by
+   translation -> albedo and normals (:mod:`solver.model.photometric_stereo`);
 2. 68 landmarks on the frontally lit photo (:func:`solver.landmarks.detect_faces`);
 3. a canonical frame: the generalized-Procrustes mean of the inner landmarks (17-67; the jaw line lies
    outside these tight crops and is only extrapolated by the predictor), scaled by ``scale``; dense
@@ -35,7 +35,7 @@ from . import yale
 from .depth import depth_from_normals
 from .face_model import FORMAT_VERSION, FaceModel
 from .pca import pca
-from .photometric_stereo import HIGH, LOW, photometric_stereo, render_lambertian
+from .photometric_stereo import HIGH, LOW, aligned_photometric_stereo, render_lambertian
 from .regions import grid_labels, grid_pairs, region_statistics
 from .warp import PiecewiseAffine, generalized_procrustes, sample, similarity_fit, apply_similarity
 
@@ -59,7 +59,8 @@ def control_points(landmarks) -> np.ndarray:
 @dataclass
 class SubjectScan:
     name: str
-    images: np.ndarray       # (K, H, W)
+    images: np.ndarray       # (K, H, W), registered to each other
+    shifts: np.ndarray       # (K, 2) translation (dx, dy) applied to each photo
     photos: list
     albedo: np.ndarray       # (H, W)
     normals: np.ndarray      # (H, W, 3)
@@ -84,11 +85,11 @@ def scan_subject(folder, *, min_photos: int = 12) -> SubjectScan:
     """Photometric stereo and landmarks of one Yale B subject folder."""
     folder = Path(folder)
     images, lights, photos = yale.load_subject(folder, min_photos=min_photos)
-    albedo, normals, valid, _ = photometric_stereo(images, lights)
+    albedo, normals, valid, _, aligned, shifts = aligned_photometric_stereo(images, lights)
     if valid.mean() < 0.5:
         raise ModelError(f"{folder.name}: photometric stereo failed on most pixels")
-    lm = _frontal_landmarks(images, photos, albedo, normals, folder.name)
-    return SubjectScan(folder.name, images, photos, albedo, normals, valid, lm)
+    lm = _frontal_landmarks(aligned, photos, albedo, normals, folder.name)
+    return SubjectScan(folder.name, aligned, shifts, photos, albedo, normals, valid, lm)
 
 
 def _fill_invalid(values, valid):
@@ -295,6 +296,7 @@ def build_model(data_dir, *, subjects=None, scale: float = 2.0 / 3.0, region_siz
         "source": "Extended Yale Face Database B, cropped (CroppedYale), photometric stereo",
         "subjects": [s.name for s in scans],
         "photos_per_subject": [len(s.photos) for s in scans],
+        "registration_max_shift_px": [round(float(np.abs(s.shifts).max()), 2) for s in scans],
         "skipped_bad_files": skipped_bad,
         "canonical_scale": scale,
         "crop_size": list(scans[0].albedo.shape),

@@ -24,9 +24,8 @@ albedo eigenvectors on its pixels; ``region_pairs`` (P, 2) lists 4-neighbouring 
 
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -34,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ModelError
+from ..io import atomic_write_bytes
 from .pca import PCA
 
 FORMAT = "relight-face-model"
@@ -150,17 +150,9 @@ def save_model(model: FaceModel, path, *, overwrite: bool = False) -> Path:
         arrays[f"{name}_explained"] = p.explained.astype(np.float32)
     meta = dict(model.meta, format=FORMAT, format_version=FORMAT_VERSION, region_size=model.region_size)
     arrays["meta_json"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue(), overwrite=overwrite, error=ModelError)
     return path
 
 

@@ -5,6 +5,7 @@ Per pixel, ``I_k = rho * max(n . w_k, 0)`` for the single-light photos ``k``. Sa
 and 240 on the 0-255 scale (Sec. 4.2, 6.2). The remaining cast shadows and specular spots are
 down-weighted by iteratively reweighted least squares with Tukey's biweight on the residuals, and
 samples the current normal predicts to be in attached shadow (``n . w <= 0``) are dropped.
+:func:`aligned_photometric_stereo` first registers the photo stack (the subject moves between captures).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from scipy.ndimage import shift as nd_shift
 
 LOW = 15.0 / 255.0
 HIGH = 240.0 / 255.0
@@ -89,3 +91,63 @@ def photometric_stereo(images, lights, *, low: float = LOW, high: float = HIGH, 
 def render_lambertian(albedo, normals, light) -> np.ndarray:
     """``rho * max(n . w, 0)``: the photometric-stereo model rendered under one light."""
     return albedo * np.maximum(np.asarray(normals) @ np.asarray(light, dtype=np.float64), 0.0)
+
+
+def _shifted(image, d):
+    """``out(x, y) = image(x + dx, y + dy)`` (bilinear, edges replicated)."""
+    return nd_shift(image, (-d[1], -d[0]), order=1, mode="nearest")
+
+
+def _translation_lk(photo, render, d0, weight, *, iterations: int = 6):
+    """Translation ``d`` that best aligns ``photo(x + d)`` with ``render`` over ``weight`` (Lucas-Kanade)."""
+    d = np.array(d0, dtype=np.float64)
+    for _ in range(iterations):
+        w = _shifted(photo, d)
+        gy, gx = np.gradient(w)
+        m = weight & (w > LOW) & (w < HIGH)
+        if m.sum() < 500:
+            return np.asarray(d0, dtype=np.float64), False
+        A = np.stack([gx[m], gy[m]], axis=1)
+        H = A.T @ A
+        if np.linalg.cond(H) > 1e4:
+            return np.asarray(d0, dtype=np.float64), False
+        step = np.linalg.solve(H, A.T @ (render - w)[m])
+        d = d + step
+        if np.abs(step).max() < 0.01:
+            break
+    return d, True
+
+
+def aligned_photometric_stereo(images, lights, *, rounds: int = 2, max_shift: float = 8.0,
+                               border: float = 0.12, **kwargs):
+    """Photometric stereo on a photo stack registered to itself.
+
+    The subject moves a few pixels between the captures of a Yale B session (up to ~5 px measured),
+    which blurs the normals and albedo. Each round renders every photo from the current albedo and
+    normals, finds the photo's translation to its rendering by Lucas-Kanade on the lit, unsaturated
+    pixels away from the border (same lighting on both sides, so the shading does not bias it),
+    re-centres the shifts on their median and solves photometric stereo again on the shifted stack.
+    Shifts beyond ``max_shift`` pixels or with too few lit pixels are not trusted (kept at the last
+    good value).
+
+    Returns ``(albedo, normals, valid, used, aligned_images, shifts (K, 2) as (dx, dy))``.
+    """
+    I = np.asarray(images, dtype=np.float32)
+    K, H, W = I.shape
+    weight = np.zeros((H, W), dtype=bool)
+    bh, bw = int(border * H), int(border * W)
+    weight[bh:H - bh, bw:W - bw] = True
+    shifts = np.zeros((K, 2))
+    cur = I
+    fast = dict(kwargs, iterations=min(3, kwargs.get("iterations", 6)))
+    for _ in range(rounds):
+        rho, n, valid, _ = photometric_stereo(cur, lights, **fast)
+        for k in range(K):
+            r = render_lambertian(rho, n, lights[k])
+            d, ok = _translation_lk(I[k], r, shifts[k], weight & (r > LOW))
+            if ok and np.abs(d).max() <= max_shift:
+                shifts[k] = d
+        shifts -= np.median(shifts, axis=0)
+        cur = np.stack([_shifted(I[k], shifts[k]) for k in range(K)]).astype(np.float32)
+    rho, n, valid, used = photometric_stereo(cur, lights, **kwargs)
+    return rho, n, valid, used, cur, shifts
