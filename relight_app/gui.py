@@ -22,9 +22,7 @@ Exit codes of :func:`main` follow ``relight``: 0 success, 1 anything else, 2 usa
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +35,7 @@ from PySide6.QtWidgets import (
 
 from solver import __version__
 from solver.errors import ImageError
+from solver.io import same_file
 
 __all__ = [
     "ViewerState", "ImageView", "MainWindow", "DetectionSignals", "DetectionJob", "to_qimage", "main",
@@ -550,33 +549,23 @@ class MainWindow(QMainWindow):
 # screenshot and entry point
 
 def save_screenshot(window: MainWindow, out) -> Path:
-    """Render ``window`` and write it as PNG to ``out`` atomically (temporary file + ``os.replace``)."""
+    """Render ``window`` and write it as PNG to ``out`` atomically (:func:`solver.io.atomic_write_bytes`)."""
+    from PySide6.QtCore import QBuffer, QByteArray, QIODevice
+
+    from solver.io import atomic_write_bytes
+
     out = Path(out)
     pixmap = window.grab()
     if pixmap.isNull():
         raise ImageError(f"cannot render the window for {out}")
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=".tmp-", suffix=".png")
-    os.close(fd)
-    try:
-        if not pixmap.save(tmp, "PNG"):
-            raise ImageError(f"cannot write {out}")
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    data = QByteArray()
+    buf = QBuffer(data)
+    buf.open(QIODevice.OpenModeFlag.WriteOnly)
+    if not pixmap.save(buf, "PNG"):
+        raise ImageError(f"cannot encode the screenshot for {out}")
+    buf.close()
+    atomic_write_bytes(out, bytes(data.data()), overwrite=True)
     return out
-
-
-def _same_path(a: Path, b: Path) -> bool:
-    try:
-        if a.exists() and b.exists():
-            return os.path.samefile(a, b)
-    except OSError:
-        pass
-    return a.resolve() == b.resolve()
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -609,7 +598,7 @@ def main(argv=None) -> int:
         if not out.parent.is_dir():
             _err(f"output folder does not exist: {out.parent}")
             return EXIT_USAGE
-        if args.image is not None and _same_path(out, Path(args.image)):
+        if args.image is not None and same_file(out, Path(args.image)):
             _err(f"refusing to overwrite the input image {args.image}")
             return EXIT_USAGE
 

@@ -58,6 +58,7 @@ __all__ = [
     "write_image",
     "write_like",
     "atomic_write_bytes",
+    "same_file",
 ]
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -467,7 +468,9 @@ def _as_path_list(protect) -> list[Path]:
     return [Path(os.fsdecode(p)) for p in protect]
 
 
-def _same_file(a: Path, b: Path) -> bool:
+def same_file(a: PathLike, b: PathLike) -> bool:
+    """Whether two paths name the same file (by inode when both exist, else by resolved path)."""
+    a, b = Path(a), Path(b)
     try:
         if a.exists() and b.exists():
             return os.path.samefile(a, b)
@@ -614,7 +617,7 @@ def _write(path: PathLike, image, layout: str | None, *, bit_depth: int, quality
     if target.is_dir():
         raise ImageError(f"cannot write {target}: it is a directory")
     for source in _as_path_list(protect):
-        if _same_file(target, source):
+        if same_file(target, source):
             raise ImageError(f"cannot write {target}: it is the input {source}; "
                              f"refusing to overwrite an input")
     if target.exists() and not overwrite:

@@ -34,26 +34,16 @@ def depth_from_normals(normals, mask, *, max_slope: float = 8.0) -> np.ndarray:
         return np.zeros((H, W))
     rows, cols, vals, rhs = [], [], [], []
     e = 0
-    # horizontal pairs
-    a = mask[:, :-1] & mask[:, 1:]
-    ia, ib = idx[:, :-1][a], idx[:, 1:][a]
-    g = 0.5 * (p[:, :-1][a] + p[:, 1:][a])
-    m = ia.size
-    rows += [np.arange(e, e + m)] * 2
-    cols += [ib, ia]
-    vals += [np.ones(m), -np.ones(m)]
-    rhs.append(g)
-    e += m
-    # vertical pairs
-    a = mask[:-1, :] & mask[1:, :]
-    ia, ib = idx[:-1, :][a], idx[1:, :][a]
-    g = 0.5 * (q[:-1, :][a] + q[1:, :][a])
-    m = ia.size
-    rows += [np.arange(e, e + m)] * 2
-    cols += [ib, ia]
-    vals += [np.ones(m), -np.ones(m)]
-    rhs.append(g)
-    e += m
+    # one equation per horizontal (dz/dcol = p) and vertical (dz/drow = q) pair inside the mask
+    for g_map, a_sl, b_sl in ((p, np.s_[:, :-1], np.s_[:, 1:]), (q, np.s_[:-1, :], np.s_[1:, :])):
+        pair = mask[a_sl] & mask[b_sl]
+        ia, ib = idx[a_sl][pair], idx[b_sl][pair]
+        m = ia.size
+        rows += [np.arange(e, e + m)] * 2
+        cols += [ib, ia]
+        vals += [np.ones(m), -np.ones(m)]
+        rhs.append(0.5 * (g_map[a_sl][pair] + g_map[b_sl][pair]))
+        e += m
     A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(e, N))
     b = np.concatenate(rhs)
     # A tiny Tikhonov term makes the normal equations definite (each component's constant); the
