@@ -219,7 +219,7 @@ def _predict(img_u8: np.ndarray, box) -> np.ndarray:
     return _shape_to_array(_get_predictor()(img_u8, dlib.rectangle(left, top, right, bottom)))
 
 
-def _run_detector(img: np.ndarray, scale: float, upsample: int, cache: dict):
+def _run_detector(img: np.ndarray, scale: float, upsample: int, cache: dict, threshold: float = 0.0):
     """[(box, score)] from the detector on ``img`` resized by ``scale`` (<= 1), boxes in ``img``'s pixels."""
     h, w = img.shape[:2]
     size = (min(h, max(1, int(round(h * scale)))), min(w, max(1, int(round(w * scale)))))
@@ -228,7 +228,7 @@ def _run_detector(img: np.ndarray, scale: float, upsample: int, cache: dict):
     small = cache[size]
     h_s, w_s = small.shape[:2]
     sx, sy = w / w_s, h / h_s        # original pixels per detection pixel, per axis
-    rects, scores, _ = _get_detector().run(small, int(upsample), 0.0)
+    rects, scores, _ = _get_detector().run(small, int(upsample), float(threshold))
     out = []
     for r, sc in zip(rects, scores):
         # pixel centres: x_orig + 0.5 = (x_small + 0.5) * sx
@@ -249,7 +249,7 @@ def _same_face(a, b) -> bool:
     return inter / (area_a + area_b - inter) > 0.4 or inter / min(area_a, area_b) > 0.8
 
 
-def _detect_once(img: np.ndarray, max_detect_side: int, upsample: int):
+def _detect_once(img: np.ndarray, max_detect_side: int, upsample: int, threshold: float = 0.0):
     """[(box, score)] in the coordinates of ``img`` (uint8), duplicates merged (best score kept).
 
     dlib scans an image pyramid with steps of 5/6, and a face whose score is near the threshold can be found
@@ -264,7 +264,7 @@ def _detect_once(img: np.ndarray, max_detect_side: int, upsample: int):
         runs.insert(0, (base, int(upsample)))
     hits, cache = [], {}
     for scale, up in runs:
-        hits.extend(_run_detector(img, scale, up, cache))
+        hits.extend(_run_detector(img, scale, up, cache, threshold))
     hits.sort(key=lambda t: t[1], reverse=True)
     kept = []
     for box, sc in hits:
@@ -276,7 +276,8 @@ def _detect_once(img: np.ndarray, max_detect_side: int, upsample: int):
 # --------------------------------------------------------------------------------------------------------------
 # public API
 
-def detect_faces(image, *, max_detect_side: int = 800, upsample: int = 1, pad_retry: bool = True) -> list[Face]:
+def detect_faces(image, *, max_detect_side: int = 800, upsample: int = 1, pad_retry: bool = True,
+                 threshold: float = 0.0) -> list[Face]:
     """Detect faces and their 68 landmarks; largest box first; ``[]`` when there is no face.
 
     ``image`` is float (in [0, 1]), uint8 or uint16, H x W or H x W x 3/4 (alpha ignored). The detector runs
@@ -284,7 +285,9 @@ def detect_faces(image, *, max_detect_side: int = 800, upsample: int = 1, pad_re
     doublings of that copy); the shape predictor runs on the full-resolution image. With ``pad_retry``, an
     image with no detection is tried again padded on every side (``PAD_RETRIES``: black, then
     edge-replicated), which finds the faces of tight crops; boxes and landmarks are then given in the
-    original image's coordinates (they may lie slightly outside it).
+    original image's coordinates (they may lie slightly outside it). ``threshold`` is dlib's detection
+    threshold offset (``adjust_threshold``): negative values also return weaker detections, e.g. faces
+    under extreme side light.
     """
     if max_detect_side < 1:
         raise RelightError(f"max_detect_side must be positive, got {max_detect_side}")
@@ -293,7 +296,7 @@ def detect_faces(image, *, max_detect_side: int = 800, upsample: int = 1, pad_re
     img = _to_uint8(image)
     offset = (0.0, 0.0)
     work = img
-    dets = _detect_once(img, max_detect_side, upsample)
+    dets = _detect_once(img, max_detect_side, upsample, threshold)
     if not dets and pad_retry:
         h, w = img.shape[:2]
         for mode, fraction in PAD_RETRIES:
@@ -303,7 +306,7 @@ def detect_faces(image, *, max_detect_side: int = 800, upsample: int = 1, pad_re
             offset = (float(px), float(py))
             # detect the padded copy at the resolution the original was detected at
             side = max(1, int(round(max_detect_side * max(work.shape[:2]) / max(h, w))))
-            dets = _detect_once(work, side, upsample)
+            dets = _detect_once(work, side, upsample, threshold)
             if dets:
                 break
     ox, oy = offset

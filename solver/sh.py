@@ -32,6 +32,7 @@ __all__ = [
     "lighting_from_direction",
     "ambient_lighting",
     "rotate_lighting",
+    "sh_rotation",
 ]
 
 _PI = np.pi
@@ -187,23 +188,35 @@ _FIT_DIRS = np.array([[np.cos(p) * np.sin(t), np.sin(p) * np.sin(t), np.cos(t)]
                       for t in np.linspace(0.3, 2.8, 5) for p in np.linspace(0.0, 5.5, 5)])
 
 
+def sh_rotation(R) -> np.ndarray:
+    """The 9 x 9 block-diagonal matrix ``D`` with ``H(R n) = D H(n)`` for every normal ``n``.
+
+    ``D`` acts on the basis values of a rotated surface (e.g. the SH basis images ``b = rho H(n)`` of a
+    posed model: ``b(R n) = D b(n)``) and, on lighting, turns the environment: ``D @ l`` lights ``n``
+    as ``l`` lights ``R^T n`` (:func:`rotate_lighting`). Each band (0, 1, 2) is rotated on its own --
+    band 0 is invariant and a band's span is closed under rotation, so the per-band matrices (fitted
+    exactly on fixed sample directions) are exact, and orthogonal.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise ValueError("R must be a 3 x 3 rotation matrix")
+    H = sh_basis(_FIT_DIRS)             # H(n_k)
+    Hr = sh_basis(_FIT_DIRS @ R.T)      # H(R n_k)
+    D = np.zeros((9, 9))
+    D[0, 0] = 1.0
+    for band in (slice(1, 4), slice(4, 9)):
+        # Hr_b = H_b @ X  =>  H_b(R n) = X^T H_b(n)
+        X, *_ = np.linalg.lstsq(H[:, band], Hr[:, band], rcond=None)
+        D[band, band] = X.T
+    return D
+
+
 def rotate_lighting(coeffs, R) -> np.ndarray:
     """Rotate lighting coefficients by the 3 x 3 rotation ``R``: the environment turned by ``R``.
 
     The result ``l'`` satisfies ``E(n; l') = E(R^T n; l)`` for every normal ``n``: light arriving from
-    ``w`` now arrives from ``R w``. Each band (0, 1, 2) is rotated on its own -- band 0 is invariant and
-    a band's span is closed under rotation, so the per-band matrices (fitted exactly on fixed sample
-    directions) make the rotation exact, not an approximation. Shape ``(9,)`` or ``(9, C)`` is kept.
+    ``w`` now arrives from ``R w``. Exact (see :func:`sh_rotation`); shape ``(9,)`` or ``(9, C)`` is kept.
     """
     c, flat = _as_coeffs(coeffs)
-    R = np.asarray(R, dtype=np.float64)
-    if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        raise ValueError("R must be a 3 x 3 rotation matrix")
-    Y = real_sh(_FIT_DIRS)              # Y(n_k)
-    Yr = real_sh(_FIT_DIRS @ R)         # Y(R^T n_k)
-    out = c.copy()
-    for band in (slice(1, 4), slice(4, 9)):
-        # Y_b(R^T n) = Y_b(n) @ D  =>  E(R^T n) = Y_b(n) @ (D @ l_b)
-        D, *_ = np.linalg.lstsq(Y[:, band], Yr[:, band], rcond=None)
-        out[band] = D @ c[band]
+    out = sh_rotation(R) @ c
     return out[:, 0] if flat else out

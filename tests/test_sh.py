@@ -123,3 +123,12 @@ def test_bad_arguments():
         lighting_from_direction([0, 0, 1], color=(1, 1), ambient=(0, 0, 0))
     with pytest.raises(ValueError):
         rotate_lighting(np.zeros(9), np.diag([1.0, 1.0, -1.0]))
+
+
+def test_sh_rotation_rotates_basis_values():
+    from solver.sh import sh_rotation
+    R = random_rotation(21)
+    n = random_normals(300, seed=22)
+    D = sh_rotation(R)
+    np.testing.assert_allclose(sh_basis(n @ R.T), sh_basis(n) @ D.T, atol=1e-10)   # H(R n) = D H(n)
+    np.testing.assert_allclose(D @ D.T, np.eye(9), atol=1e-10)

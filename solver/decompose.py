@@ -1,0 +1,356 @@
+"""From a photo to albedo, normals and lighting, and back: the public API of Sec. 3.1, 4.2 and 5.1.
+
+``decompose`` runs the paper's pipeline on one face:
+
+1. landmarks (:func:`solver.landmarks.detect_faces`, or given);
+2. pose and shape by Eq. 3 (:func:`solver.fit.fit_pose`);
+3. the posed model mesh rasterized into the photo (:func:`solver.raster.rasterize`, or a GL rasterizer
+   with the same interface), giving each photo pixel its canonical coordinates and a feathered mask;
+4. the SH basis images ``b_mean`` and components ``B`` sampled through those coordinates and rotated
+   into camera space with the head (``H(R n) = D(R) H(n)``, :func:`solver.sh.sh_rotation`);
+5. Algorithm 1 (:func:`solver.shbmm.shbmm_fit`) on the face pixels.
+
+``relight`` then applies the ratio of Eq. 16, ``delight`` Eq. 13, both composited into the whole photo
+through the feathered mask (outside the face the photo is untouched).
+
+Colour: the model is gray, so the lighting estimated per channel also carries the face's colour. The
+estimate is split into ``chroma`` (C,), the per-channel ratio of the band-0 coefficients, and
+``lighting = raw / chroma``, treated as the light itself (white-balanced: the photo's light is taken
+to be white). A target lighting is multiplied by the face's ``chroma`` before it is applied, so
+``relight(d, d.lighting)`` gives back the photo and a white light keeps the skin colour.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+from .errors import RelightError
+from .fit import Pose, fit_pose, model_vertices
+from .raster import Raster, grid_triangles, rasterize
+from .sh import sh_rotation
+from .shbmm import shbmm_fit, fit_weights
+
+METHODS = ("shbmm",)
+#: Luminance weights (Rec. 709) for colour lighting applied to a gray photo.
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+#: At most this many photo pixels enter the SHBMM fit (a regular subsample of the face).
+MAX_FIT_PIXELS = 20000
+SQRT_4PI = float(np.sqrt(4.0 * np.pi))
+
+
+class NoFaceError(RelightError):
+    """No face was found in the image."""
+
+
+@dataclass
+class Decomposition:
+    """What :func:`decompose` recovers from one photo. Arrays are full-size unless noted.
+
+    ``image`` H x W or H x W x C float32 (colour channels only; ``alpha`` kept aside), ``albedo`` (same
+    shape as ``image``: the delit face of Eq. 13, 0 outside the face), ``normals`` H x W x 3 camera-space
+    unit normals implied by the fitted SH basis (0 outside), ``mask`` H x W float32 feathered face mask,
+    ``coverage`` H x W bool (pixels the model covers), ``lighting`` (9, C) white-balanced lighting,
+    ``chroma`` (C,), ``landmarks`` (68, 2), ``pose``, ``params`` (``alpha``, ``gamma``), ``shb`` the
+    fitted SH basis values ``b = b_mean + B gamma`` (n, 9) at the covered pixels ``face_index`` (n,)
+    (flat indices into H x W), ``timings`` seconds per stage.
+    """
+
+    image: np.ndarray
+    albedo: np.ndarray
+    normals: np.ndarray
+    mask: np.ndarray
+    coverage: np.ndarray
+    lighting: np.ndarray
+    chroma: np.ndarray
+    landmarks: np.ndarray
+    pose: Pose
+    params: dict
+    method: str
+    shb: np.ndarray
+    face_index: np.ndarray
+    timings: dict = field(default_factory=dict)
+    fit: dict = field(default_factory=dict)
+    alpha: np.ndarray | None = None
+    source: object = None          # the ImageInfo of a file input, else None
+
+    @property
+    def channels(self) -> int:
+        return 1 if self.image.ndim == 2 else self.image.shape[2]
+
+    @property
+    def raw_lighting(self) -> np.ndarray:
+        """The lighting as fitted per channel (``lighting * chroma``), which reproduces the photo."""
+        return self.lighting * self.chroma[None, :]
+
+    def shading(self, lighting=None) -> np.ndarray:
+        """Per covered pixel (n, C): ``b . l`` for the face's raw lighting or a target lighting."""
+        L = self.raw_lighting if lighting is None else _target_lighting(lighting, self)
+        return self.shb @ L
+
+
+def _load(image):
+    """(colour float32 array H x W or H x W x 3, alpha or None, ImageInfo or None)."""
+    from .io import as_float_image, read_image
+
+    info = None
+    if isinstance(image, (str, Path)):
+        arr, info = read_image(image)
+    else:
+        arr = as_float_image(image)
+    alpha = None
+    if arr.ndim == 3 and arr.shape[2] == 4:
+        arr, alpha = arr[..., :3], arr[..., 3]
+        if info is not None and info.mode == "LA":
+            arr = arr[..., 0]
+    return np.ascontiguousarray(arr, dtype=np.float32), alpha, info
+
+
+def _find_landmarks(img) -> np.ndarray:
+    from .landmarks import detect_faces
+
+    faces = detect_faces(img)
+    if not faces:
+        # Tight face crops (the face fills the frame, e.g. Extended Yale B) under strong side light fall
+        # below dlib's default threshold: accept a weaker detection there, but only a face filling the crop.
+        H, W = img.shape[:2]
+        weak = [f for f in detect_faces(img, threshold=-1.0)
+                if (f.box[2] - f.box[0]) * (f.box[3] - f.box[1]) >= 0.4 * H * W]
+        faces = weak
+    if not faces:
+        raise NoFaceError("no face found in the image")
+    return faces[0].landmarks
+
+
+def _feather(coverage, width: float) -> np.ndarray:
+    """Mask rising smoothly from 0 at the coverage border to 1 at ``width`` pixels inside."""
+    if width <= 0.5:
+        return coverage.astype(np.float32)
+    d = distance_transform_edt(coverage)
+    t = np.clip(d / width, 0.0, 1.0)
+    return (t * t * (3.0 - 2.0 * t)).astype(np.float32)
+
+
+class _Sampler:
+    """Bilinear sampling of per-model-pixel values at canonical coordinates (mask-aware)."""
+
+    def __init__(self, model, uv):
+        Hc, Wc = model.mask.shape
+        idx = -np.ones((Hc + 1, Wc + 1), dtype=np.int64)
+        idx[:Hc, :Wc][model.mask] = np.arange(model.n_pixels)
+        x, y = uv[:, 0], uv[:, 1]
+        x0 = np.clip(np.floor(x).astype(np.int64), 0, Wc - 1)
+        y0 = np.clip(np.floor(y).astype(np.int64), 0, Hc - 1)
+        fx, fy = np.clip(x - x0, 0, 1), np.clip(y - y0, 0, 1)
+        corners = [(y0, x0, (1 - fx) * (1 - fy)), (y0, x0 + 1, fx * (1 - fy)),
+                   (y0 + 1, x0, (1 - fx) * fy), (y0 + 1, x0 + 1, fx * fy)]
+        self.rows = np.stack([idx[r, c] for r, c, _ in corners], axis=1)          # (n, 4)
+        w = np.stack([wt for _, _, wt in corners], axis=1) * (self.rows >= 0)
+        self.w = w / np.maximum(w.sum(1, keepdims=True), 1e-12)
+        self.rows = np.maximum(self.rows, 0)
+
+    def __call__(self, values):
+        """values (N, ...) -> (n, ...)"""
+        v = np.asarray(values)
+        out = np.zeros((self.rows.shape[0],) + v.shape[1:], dtype=np.float64)
+        for k in range(4):
+            wk = self.w[:, k].reshape((-1,) + (1,) * (v.ndim - 1))
+            out += wk * v[self.rows[:, k]]
+        return out
+
+
+def _triangles(model):
+    cache = model.__dict__.setdefault("_cache", {})
+    if "triangles" not in cache:
+        cache["triangles"] = grid_triangles(model.mask)
+    return cache["triangles"]
+
+
+def _rotated_shb(model, R):
+    """Mean (N, 9) and components (K, N, 9) of the SH basis, rotated into camera space."""
+    N = model.n_pixels
+    D = sh_rotation(R)
+    mean = model.shb.mean.reshape(N, 9) @ D.T
+    comps = model.shb.components.reshape(-1, N, 9) @ D.T
+    return mean, comps
+
+
+def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, rasterizer=None,
+              prior: float = 1e-3) -> Decomposition:
+    """Recover lighting, SH basis parameters, albedo and normals of the face in ``image``.
+
+    Parameters
+    ----------
+    image : path, or array (uint8, uint16, or float in [0, 1]; H x W or H x W x C with C in 1, 3, 4)
+    model : a :class:`solver.model.FaceModel` (default: the shipped model)
+    method : ``"shbmm"`` (Algorithm 1)
+    landmarks : (68, 2) landmarks to use instead of detecting them
+    rasterizer : callable with the signature of :func:`solver.raster.rasterize` (e.g. the GL one)
+    prior : weight of the Gaussian prior on gamma in Algorithm 1 (0: the paper's plain least squares)
+
+    Raises :class:`NoFaceError` when no face is found, :class:`solver.errors.ImageError` for an
+    unreadable image, :class:`RelightError` for an unknown method or bad landmarks.
+    """
+    if method not in METHODS:
+        raise RelightError(f"unknown method {method!r}; available: {', '.join(METHODS)}")
+    timings = {}
+    t = time.perf_counter()
+    img, alpha, info = _load(image)
+    timings["load"] = time.perf_counter() - t
+    if model is None:
+        model = _shipped_model()
+    H, W = img.shape[:2]
+    work = img if img.ndim == 3 else img[..., None]
+    C = work.shape[2]
+
+    t = time.perf_counter()
+    if landmarks is None:
+        lm = _find_landmarks(img)
+    else:
+        lm = np.asarray(landmarks, dtype=np.float64)
+        if lm.shape != (68, 2) or not np.all(np.isfinite(lm)):
+            raise RelightError(f"landmarks must be 68 finite (x, y) points, got shape {lm.shape}")
+    timings["landmarks"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    pf = fit_pose(lm, model)
+    pose = pf.pose
+    timings["pose"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    verts = model_vertices(model, pf.alpha)
+    xy, depth = pose.project(verts)
+    raster: Raster = (rasterizer or rasterize)(xy, depth, _triangles(model), (H, W), model.pixel_coords())
+    coverage = raster.coverage
+    if coverage.sum() < 50:
+        raise NoFaceError("the face is too small or outside the image (fewer than 50 face pixels)")
+    iod = float(np.linalg.norm(lm[36] - lm[45]))
+    mask = _feather(coverage, 0.08 * iod)
+    face_index = np.flatnonzero(coverage)
+    uv = raster.attributes.reshape(-1, raster.attributes.shape[-1])[face_index, :2].astype(np.float64)
+    timings["rasterize"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    R = pose.rotation
+    b_mean, comps = _rotated_shb(model, R)
+    # fit on a regular subsample of the face pixels inside the feather (the rim may be background)
+    inner = np.flatnonzero((mask.ravel()[face_index] > 0.5))
+    stride = max(1, int(np.ceil(np.sqrt(inner.size / MAX_FIT_PIXELS))))
+    rows, cols = np.divmod(face_index[inner], W)
+    sel = inner[(rows % stride == 0) & (cols % stride == 0)]
+    samp = _Sampler(model, uv[sel])
+    Ifit = work.reshape(-1, C)[face_index[sel]].astype(np.float64)
+    B_fit = samp(np.moveaxis(comps, 0, -1))                         # (n, 9, K)
+    res = shbmm_fit(Ifit, samp(b_mean), B_fit, weights=fit_weights(Ifit), std=model.shb.std, prior=prior)
+    timings["shbmm"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    gamma = res.gamma
+    b_fit = b_mean + np.tensordot(gamma, comps, axes=1)            # (N, 9) in camera space
+    shb = _Sampler(model, uv)(b_fit)                                # (n, 9) at every covered pixel
+    raw = res.lighting                                              # (9, C)
+    band0 = raw[0]
+    chroma = band0 / band0.mean() if np.all(band0 > 0) else np.ones(C)
+    lighting = raw / chroma[None, :]
+    rho = SQRT_4PI * shb[:, 0]
+    shading = shb @ raw                                             # (n, C)
+    floor = _shading_floor(shading)
+    I = work.reshape(-1, C)[face_index]
+    delit = rho[:, None] * chroma[None, :] * I / np.maximum(shading, floor)     # Eq. 13, white-balanced
+    albedo = np.zeros((H * W, C), dtype=np.float32)
+    albedo[face_index] = delit
+    nrm = shb[:, [3, 2, 1]]
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+    normals = np.zeros((H * W, 3), dtype=np.float32)
+    normals[face_index] = nrm
+    timings["composite"] = time.perf_counter() - t
+    albedo = albedo.reshape(H, W, C)
+    return Decomposition(
+        image=img, albedo=albedo if img.ndim == 3 else albedo[..., 0], normals=normals.reshape(H, W, 3),
+        mask=mask, coverage=coverage, lighting=lighting, chroma=chroma, landmarks=lm, pose=pose,
+        params={"alpha": pf.alpha, "gamma": gamma}, method=method, shb=shb.astype(np.float32),
+        face_index=face_index, timings=timings, alpha=alpha, source=info,
+        fit={"iterations": res.iterations, "converged": res.converged, "rms_history": res.history,
+             "fit_pixels": int(sel.size), "landmark_rms_px": pf.info["rms_px"]})
+
+
+@functools.lru_cache(maxsize=1)
+def _shipped_model():
+    from .model import load_model
+
+    return load_model()
+
+
+def _shading_floor(shading) -> np.ndarray:
+    """Lower bound for a shading denominator: 5% of its 95th percentile per channel (no division by ~0)."""
+    s = np.asarray(shading)
+    return np.maximum(0.05 * np.percentile(s, 95, axis=0), 1e-4)[None, :]
+
+
+def _target_lighting(lighting, d: Decomposition) -> np.ndarray:
+    """A target lighting as raw per-channel coefficients (9, C) for the face of ``d``.
+
+    (9,) and (9, 1) light every channel alike; (9, 3) on a gray photo uses its luminance. The face's
+    ``chroma`` is applied (see the module docstring).
+    """
+    L = np.asarray(lighting, dtype=np.float64)
+    if L.ndim == 1:
+        L = L[:, None]
+    if L.ndim != 2 or L.shape[0] != 9 or not np.all(np.isfinite(L)):
+        raise RelightError(f"lighting must have shape (9,), (9, 1) or (9, 3), got {np.shape(lighting)}")
+    C = d.channels
+    if L.shape[1] == 1:
+        L = np.repeat(L, C, axis=1)
+    elif L.shape[1] == 3 and C == 1:
+        L = L @ LUMINANCE[:, None]
+    elif L.shape[1] != C:
+        raise RelightError(f"lighting has {L.shape[1]} channels but the photo has {C}")
+    return L * d.chroma[None, :]
+
+
+def _composite(d: Decomposition, face_values) -> np.ndarray:
+    """The photo with ``face_values`` (n, C) blended in through the feathered mask; input's shape."""
+    C = d.channels
+    out = d.image.reshape(-1, C).astype(np.float32).copy()
+    m = d.mask.ravel()[d.face_index][:, None]
+    out[d.face_index] = np.clip(out[d.face_index] + m * (face_values - out[d.face_index]), 0.0, 1.0)
+    out = out.reshape(d.image.shape)
+    if d.alpha is not None:                  # RGBA, or gray + alpha (read as RGBA with equal R, G, B)
+        rgb = out if out.ndim == 3 else np.repeat(out[..., None], 3, axis=2)
+        out = np.dstack([rgb, d.alpha])
+    return out
+
+
+def relight(decomposition: Decomposition, lighting, *, detail: bool = True) -> np.ndarray:
+    """The photo relit to ``lighting`` (shape (9,), (9, 1) or (9, 3)), same shape as the input.
+
+    With ``detail`` the face is the ratio image of Eq. 16, ``I_r = I_s (b . l_t) / (b . l_s)``, which
+    keeps every detail of the photo; without it, the SHBMM rendering ``b . l_t`` (Eq. 10) itself.
+    The denominator is floored at 5% of its 95th percentile, so deep shadows are not amplified into noise.
+    """
+    d = decomposition
+    target = d.shading(lighting)
+    if detail:
+        source = d.shading()
+        I = d.image.reshape(-1, d.channels)[d.face_index]
+        face = I * target / np.maximum(source, _shading_floor(source))
+    else:
+        face = target
+    return _composite(d, face.astype(np.float32))
+
+
+def delight(decomposition: Decomposition) -> np.ndarray:
+    """The delit photo (Eq. 13): the face's albedo with the photo's detail, composited into the photo."""
+    d = decomposition
+    face = d.albedo.reshape(-1, d.channels)[d.face_index]
+    return _composite(d, face)
+
+
+def estimate_lighting(image, **kwargs) -> np.ndarray:
+    """The white-balanced lighting (9, C) of the face in ``image`` (see :func:`decompose`)."""
+    return decompose(image, **kwargs).lighting
