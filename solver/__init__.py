@@ -16,11 +16,18 @@ Array conventions, used by every module of the package:
 from ._version import __version__
 from .errors import RelightError, ImageError, ModelError
 from .sh import (sh_basis, sh_basis_jacobian, irradiance, lighting_from_direction, ambient_lighting,
-                 rotate_lighting)
+                 rotate_lighting, sh_rotation)
+from .model import load_model
+from .landmarks import detect_faces
+from .fit import fit_pose
+from .shbmm import shbmm_fit
+from .decompose import Decomposition, NoFaceError, decompose, relight, delight, estimate_lighting
 
 __all__ = [
     "__version__",
-    "RelightError", "ImageError", "ModelError",
+    "RelightError", "ImageError", "ModelError", "NoFaceError",
     "sh_basis", "sh_basis_jacobian", "irradiance", "lighting_from_direction", "ambient_lighting",
-    "rotate_lighting",
+    "rotate_lighting", "sh_rotation",
+    "load_model", "detect_faces", "fit_pose", "shbmm_fit",
+    "Decomposition", "decompose", "relight", "delight", "estimate_lighting",
 ]

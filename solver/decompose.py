@@ -286,10 +286,10 @@ def _shipped_model():
     return load_model()
 
 
-def _shading_floor(shading) -> np.ndarray:
-    """Lower bound for a shading denominator: 5% of its 95th percentile per channel (no division by ~0)."""
+def _shading_floor(shading, fraction: float = 0.05) -> np.ndarray:
+    """``fraction`` of a shading's 95th percentile per channel (1, C): keeps denominators away from 0."""
     s = np.asarray(shading)
-    return np.maximum(0.05 * np.percentile(s, 95, axis=0), 1e-4)[None, :]
+    return np.maximum(fraction * np.percentile(s, 95, axis=0), 1e-4)[None, :]
 
 
 def _target_lighting(lighting, d: Decomposition) -> np.ndarray:
@@ -331,14 +331,17 @@ def relight(decomposition: Decomposition, lighting, *, detail: bool = True) -> n
 
     With ``detail`` the face is the ratio image of Eq. 16, ``I_r = I_s (b . l_t) / (b . l_s)``, which
     keeps every detail of the photo; without it, the SHBMM rendering ``b . l_t`` (Eq. 10) itself.
-    The denominator is floored at 5% of its 95th percentile, so deep shadows are not amplified into noise.
+    Both shadings get ``eps`` = 2% of the source shading's 95th percentile added,
+    ``(b . l_t + eps) / (b . l_s + eps)``, so deep shadows are not amplified into noise and the
+    photo's own lighting gives the photo back exactly.
     """
     d = decomposition
     target = d.shading(lighting)
     if detail:
         source = d.shading()
         I = d.image.reshape(-1, d.channels)[d.face_index]
-        face = I * target / np.maximum(source, _shading_floor(source))
+        eps = _shading_floor(source, 0.02)
+        face = I * (np.maximum(target, 0.0) + eps) / (np.maximum(source, 0.0) + eps)
     else:
         face = target
     return _composite(d, face.astype(np.float32))
