@@ -14,7 +14,7 @@
 through the feathered mask (outside the face the photo is untouched).
 
 Colour: the model is gray, so the lighting estimated per channel also carries the face's colour. The
-estimate is split into ``chroma`` (C,), the per-channel ratio of the band-0 coefficients, and
+estimate is split into ``chroma`` (C,), the face's mean shading per channel relative to their mean, and
 ``lighting = raw / chroma``, treated as the light itself (white-balanced: the photo's light is taken
 to be white). A target lighting is multiplied by the face's ``chroma`` before it is applied, so
 ``relight(d, d.lighting)`` gives back the photo and a white light keeps the skin colour.
@@ -40,7 +40,7 @@ METHODS = ("shbmm",)
 #: Luminance weights (Rec. 709) for colour lighting applied to a gray photo.
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 #: At most this many photo pixels enter the SHBMM fit (a regular subsample of the face).
-MAX_FIT_PIXELS = 20000
+MAX_FIT_PIXELS = 8000
 SQRT_4PI = float(np.sqrt(4.0 * np.pi))
 
 
@@ -254,11 +254,11 @@ def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, raste
     b_fit = b_mean + np.tensordot(gamma, comps, axes=1)            # (N, 9) in camera space
     shb = _Sampler(model, uv)(b_fit)                                # (n, 9) at every covered pixel
     raw = res.lighting                                              # (9, C)
-    band0 = raw[0]
-    chroma = band0 / band0.mean() if np.all(band0 > 0) else np.ones(C)
+    shading = shb @ raw                                             # (n, C)
+    level = np.maximum(shading, 0.0).mean(axis=0)                   # mean face shading per channel
+    chroma = level / level.mean() if np.all(level > 1e-6) else np.ones(C)
     lighting = raw / chroma[None, :]
     rho = SQRT_4PI * shb[:, 0]
-    shading = shb @ raw                                             # (n, C)
     floor = _shading_floor(shading)
     I = work.reshape(-1, C)[face_index]
     delit = rho[:, None] * chroma[None, :] * I / np.maximum(shading, floor)     # Eq. 13, white-balanced
