@@ -1,7 +1,40 @@
 """The ``relight`` command line.
 
-Exit codes: 0 success, 2 usage error, 3 no face found, 4 unreadable image, 5 model error, 1 anything
-else. Errors are one line on stderr; ``--debug`` shows the traceback.
+Commands::
+
+    relight run IN -o OUT [--light PRESET | --light FILE.json | --light-from REF] [--method M]
+                [--landmarks FILE] [--save-maps DIR] [--overwrite] [--no-detail] [--quality Q]
+                [--match-exposure | --no-match-exposure] [--model FILE.npz]
+    relight delight IN -o OUT [--method M] [--landmarks FILE] [--save-maps DIR] [--overwrite]
+                [--quality Q] [--model FILE.npz]
+    relight estimate IN [--json] [--method M] [--landmarks FILE] [--model FILE.npz]
+    relight presets [--json]
+    relight model info|build ...,  relight demo ...
+
+``run`` and ``delight`` write OUT with the input's size, channels (gray/colour, alpha) and bit depth; the
+format follows OUT's suffix (alpha is dropped, with a warning, for formats that cannot store it). OUT
+may be an existing folder (the output then takes IN's name). IN may be a folder: every file in it with
+an image suffix (png jpg jpeg tif tiff bmp gif webp pgm ppm; not recursive, hidden files skipped) is
+processed into the folder OUT (created if missing) under its own name (``.gif`` becomes ``.png``, which
+relight can write), with ``--save-maps DIR`` writing each image's maps into ``DIR/<image stem>/``. A
+failing file is reported as ``name: message`` and the others go on. Progress (``[i/n] name``) is shown
+on stderr when it is a terminal.
+
+Lighting for ``run`` (default ``--light front``): a preset name (``relight presets``) is scaled by
+:func:`solver.presets.match_exposure` so the face keeps the photo's exposure; coefficients from a JSON
+file (``{"coefficients": [[...], ...]}`` with 9 rows of 1 or 3 values, or a plain 9-vector; what
+``relight estimate --json`` and ``--save-maps``' ``lighting.json`` write) and the lighting estimated from
+another photo (``--light-from REF``, the paper's lighting transfer) are applied as they are, so the
+result takes the reference's exposure too. ``--match-exposure`` / ``--no-match-exposure`` override either
+default. ``--landmarks`` reads ``{"landmarks": [[x, y], ...68]}`` (the demo's, ``--save-maps``' and
+``estimate --json``'s format) or an iBUG ``.pts`` file (1-based).
+
+Exit codes: 0 success, 2 usage error (bad arguments, unknown preset, unreadable lighting or landmark
+file, an output that exists without ``--overwrite``, an output that is an input -- refused even with
+``--overwrite``), 3 no face found, 4 unreadable image (IN or REF missing, not an image, corrupt),
+5 model error, 1 anything else (e.g. an output that cannot be written). For a folder IN: 0 when every
+image succeeded, else the code of the first image that failed (in name order). Errors are one line on
+stderr; ``--debug`` shows the traceback.
 """
 
 from __future__ import annotations
@@ -15,6 +48,11 @@ import warnings
 from pathlib import Path
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_FACE, EXIT_IMAGE, EXIT_MODEL = 0, 1, 2, 3, 4, 5
+
+#: Files a folder IN contributes, by suffix (case-insensitive).
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".gif", ".webp", ".pgm", ".ppm")
+#: Output suffixes that can store an alpha channel.
+ALPHA_SUFFIXES = (".png", ".tif", ".tiff", ".webp")
 
 
 class CLIError(Exception):
@@ -81,6 +119,503 @@ def _cmd_demo(args) -> int:
     return EXIT_OK
 
 
+# ------------------------------------------------------------------------------ run / delight / estimate
+
+def _one_line(exc) -> str:
+    return " ".join(str(exc).split()) or exc.__class__.__name__
+
+
+def exit_code(exc: BaseException) -> int:
+    """The exit code for an exception (see the module docstring)."""
+    if isinstance(exc, CLIError):
+        return exc.code
+    from solver.errors import ImageError, ModelError
+
+    if isinstance(exc, ImageError):
+        return EXIT_IMAGE
+    if isinstance(exc, ModelError):
+        return EXIT_MODEL
+    decompose_mod = sys.modules.get("solver.decompose")
+    if decompose_mod is not None and isinstance(exc, decompose_mod.NoFaceError):
+        return EXIT_NO_FACE
+    presets_mod = sys.modules.get("solver.presets")
+    if presets_mod is not None and isinstance(exc, presets_mod.UnknownPresetError):
+        return EXIT_USAGE
+    return EXIT_FAIL
+
+
+def _quality(text: str) -> int:
+    try:
+        q = int(text)
+    except ValueError:
+        q = 0
+    if not 1 <= q <= 100:
+        raise argparse.ArgumentTypeError(f"quality must be an integer from 1 to 100, not {text!r}")
+    return q
+
+
+def _read_json(path: Path, what: str):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CLIError(f"{what} file not found: {path}", EXIT_USAGE) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CLIError(f"cannot read the {what} file {path}: {getattr(exc, 'strerror', None) or exc}",
+                       EXIT_USAGE) from None
+    except json.JSONDecodeError as exc:
+        raise CLIError(f"{path} is not valid JSON ({exc.msg}, line {exc.lineno})", EXIT_USAGE) from None
+
+
+def read_lighting_file(path):
+    """Lighting coefficients (9,), (9, 1) or (9, 3) from ``{"coefficients": ...}`` or a bare JSON array."""
+    import numpy as np
+
+    path = Path(path)
+    obj = _read_json(path, "lighting")
+    if isinstance(obj, dict):
+        if "coefficients" not in obj:
+            raise CLIError(f"{path}: no \"coefficients\" in the lighting file", EXIT_USAGE)
+        obj = obj["coefficients"]
+    try:
+        L = np.asarray(obj, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise CLIError(f"{path}: the coefficients are not a 9 x C array of numbers", EXIT_USAGE) from None
+    if L.shape not in ((9,), (9, 1), (9, 3)) or not np.all(np.isfinite(L)):
+        raise CLIError(f"{path}: lighting coefficients must have shape (9,), (9, 1) or (9, 3) and be "
+                       f"finite, got shape {L.shape}", EXIT_USAGE)
+    return L
+
+
+def read_landmarks_file(path):
+    """68 x 2 landmarks from ``{"landmarks": [[x, y], ...]}``, a bare JSON array, or an iBUG .pts file."""
+    import numpy as np
+
+    path = Path(path)
+    if path.suffix.lower() == ".pts":
+        try:
+            text = path.read_text(encoding="utf-8", errors="replace")
+        except FileNotFoundError:
+            raise CLIError(f"landmarks file not found: {path}", EXIT_USAGE) from None
+        except OSError as exc:
+            raise CLIError(f"cannot read the landmarks file {path}: {exc.strerror or exc}", EXIT_USAGE) from None
+        body = text.split("{", 1)[-1].split("}", 1)[0]
+        try:
+            lm = np.array([[float(v) for v in line.split()] for line in body.splitlines() if line.strip()])
+        except ValueError:
+            raise CLIError(f"{path}: not an iBUG .pts file", EXIT_USAGE) from None
+        lm = lm - 1.0 if lm.shape == (68, 2) else lm            # .pts points are 1-based
+    else:
+        obj = _read_json(path, "landmarks")
+        if isinstance(obj, dict):
+            if "landmarks" not in obj:
+                raise CLIError(f"{path}: no \"landmarks\" in the landmarks file", EXIT_USAGE)
+            obj = obj["landmarks"]
+        try:
+            lm = np.asarray(obj, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise CLIError(f"{path}: the landmarks are not 68 [x, y] pairs of numbers", EXIT_USAGE) from None
+    if lm.shape != (68, 2) or not np.all(np.isfinite(lm)):
+        raise CLIError(f"{path}: expected 68 finite [x, y] landmarks, got shape {lm.shape}", EXIT_USAGE)
+    return lm
+
+
+class _Progress:
+    """``\\r[i/n] name`` on stderr when it is a terminal; cleared before any other message."""
+
+    def __init__(self, total: int):
+        self.total = total
+        self.enabled = total > 1 and sys.stderr.isatty()
+        self.width = 0
+
+    def show(self, i: int, name: str) -> None:
+        if self.enabled:
+            text = f"[{i}/{self.total}] {name}"
+            sys.stderr.write("\r" + text.ljust(self.width))
+            sys.stderr.flush()
+            self.width = len(text)
+
+    def clear(self) -> None:
+        if self.enabled and self.width:
+            sys.stderr.write("\r" + " " * self.width + "\r")
+            sys.stderr.flush()
+            self.width = 0
+
+
+class _Job:
+    def __init__(self, src: Path, out: Path, maps: Path | None):
+        self.src, self.out, self.maps = src, out, maps
+
+
+def _output_name(src: Path, taken: set) -> str:
+    from solver.io import WRITE_SUFFIXES
+
+    name = src.name if src.suffix.lower() in WRITE_SUFFIXES else src.stem + ".png"
+    if name.lower() in taken:                     # e.g. a.gif beside a.png
+        name = src.name + ".png"
+    taken.add(name.lower())
+    return name
+
+
+def _plan(args) -> tuple[list[_Job], bool]:
+    """The (input, output, maps folder) of every image to process, and whether IN is a folder."""
+    from solver.io import WRITE_SUFFIXES, same_file
+
+    src, out = Path(args.input), Path(args.output)
+    maps = Path(args.save_maps) if args.save_maps else None
+    if not src.exists():
+        raise CLIError(f"cannot read {src}: no such file or folder", EXIT_IMAGE)
+    if same_file(src, out):
+        raise CLIError(f"the output {out} is the input; refusing to overwrite an input", EXIT_USAGE)
+    if src.is_dir():
+        if args.landmarks:
+            raise CLIError("--landmarks gives one face's landmarks; it cannot be used with a folder input",
+                           EXIT_USAGE)
+        if out.exists() and not out.is_dir():
+            raise CLIError(f"the input {src} is a folder, so the output must be a folder, but {out} is a file",
+                           EXIT_USAGE)
+        files = sorted((p for p in src.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES
+                        and not p.name.startswith(".") and p.is_file()), key=lambda p: p.name)
+        if not files:
+            raise CLIError(f"no image files in {src} (looked for {' '.join(IMAGE_SUFFIXES)})", EXIT_USAGE)
+        taken: set = set()
+        stems = [p.stem.lower() for p in files]
+        jobs = [_Job(p, out / _output_name(p, taken),
+                     None if maps is None else maps / (p.stem if stems.count(p.stem.lower()) == 1 else p.name))
+                for p in files]
+        return jobs, True
+    if out.is_dir():
+        out = out / _output_name(src, set())
+    elif out.suffix.lower() not in WRITE_SUFFIXES:
+        raise CLIError(f"cannot write {out}: unknown image type {out.suffix or '(no suffix)'!r}; use one of "
+                       f"{', '.join(sorted(WRITE_SUFFIXES))}", EXIT_USAGE)
+    elif not out.parent.is_dir():
+        raise CLIError(f"output folder does not exist: {out.parent}", EXIT_USAGE)
+    return [_Job(src, out, maps)], False
+
+
+def _check_targets(jobs: list[_Job], args, inputs: list[Path]) -> None:
+    """Usage errors, before any work: outputs that are inputs, or exist without --overwrite."""
+    from relight_app.maps import MAP_NAMES
+    from solver.io import same_file
+
+    existing = []
+    for job in jobs:
+        targets = [job.out] + ([job.maps / n for n in MAP_NAMES] if job.maps is not None else [])
+        for t in targets:
+            for p in inputs:
+                if same_file(t, p):
+                    raise CLIError(f"the output {t} is the input {p}; refusing to overwrite an input", EXIT_USAGE)
+            if t.exists() and not args.overwrite:
+                existing.append(t)
+        if job.maps is not None and any(same_file(job.out, job.maps / n) for n in MAP_NAMES):
+            raise CLIError(f"the output {job.out} is one of the maps --save-maps writes", EXIT_USAGE)
+    if existing:
+        more = f" (and {len(existing) - 1} more)" if len(existing) > 1 else ""
+        raise CLIError(f"{existing[0]} exists{more}; pass --overwrite to replace it", EXIT_USAGE)
+
+
+def _load_model_arg(args):
+    from solver.model import load_model
+
+    return load_model(Path(args.model) if args.model else None)
+
+
+def _check_method(args) -> None:
+    from solver.decompose import METHODS
+
+    if args.method not in METHODS:
+        raise CLIError(f"unknown method {args.method!r}; available: {', '.join(METHODS)}", EXIT_USAGE)
+
+
+class _Light:
+    """The target lighting of ``relight run``: coefficients, a label, and whether to match the exposure."""
+
+    def __init__(self, lighting, label: str, match: bool):
+        self.lighting, self.label, self.match = lighting, label, match
+
+
+def _light_spec(args) -> _Light:
+    """Parse --light (before any work, so a bad preset or file is a quick usage error)."""
+    from solver.presets import PRESETS, UnknownPresetError, preset_lighting
+
+    if args.light_from:
+        return _Light(None, f"the lighting of {args.light_from}", bool(args.match_exposure))
+    value = args.light or "front"
+    path = Path(value)
+    if value not in PRESETS and (path.suffix.lower() == ".json" or path.is_file()):
+        match = bool(args.match_exposure)
+        return _Light(read_lighting_file(path), f"the lighting in {path}", match)
+    try:
+        L = preset_lighting(value)
+    except UnknownPresetError as exc:
+        raise CLIError(str(exc), EXIT_USAGE) from None
+    return _Light(L, f"preset {value!r}", args.match_exposure is not False)
+
+
+def _reference_lighting(args, model):
+    from solver.decompose import NoFaceError, decompose
+
+    ref = Path(args.light_from)
+    try:
+        d = decompose(ref, model=model, method=args.method)
+    except NoFaceError as exc:
+        raise CLIError(f"{ref}: {exc} (the --light-from reference)", EXIT_NO_FACE) from None
+    return d.lighting
+
+
+def _write_output(path: Path, image, info, args, protect) -> list[str]:
+    from solver.errors import ImageError
+    from solver.io import write_like
+
+    notes = []
+    if image.ndim == 3 and image.shape[2] == 4 and path.suffix.lower() not in ALPHA_SUFFIXES:
+        image = image[..., :3]
+        notes.append(f"warning: {path.suffix} cannot store the alpha channel of {info.path.name}; "
+                     f"dropped it in {path}")
+    try:
+        write_like(path, image, info, quality=args.quality, overwrite=args.overwrite, protect=protect)
+    except ImageError as exc:
+        raise CLIError(_one_line(exc), EXIT_FAIL) from None
+    return notes
+
+
+def _process_one(job: _Job, args, model, light, landmarks, protect):
+    from relight_app.maps import save_maps
+    from solver.decompose import decompose, delight, relight
+    from solver.errors import ImageError, RelightError
+
+    d = decompose(job.src, model=model, method=args.method, landmarks=landmarks)
+    if light is None:
+        image = delight(d)
+    else:
+        L = light.lighting
+        if light.match:
+            from solver.presets import match_exposure
+            L = match_exposure(d, L)
+        image = relight(d, L, detail=not args.no_detail)
+    notes = _write_output(job.out, image, d.source, args, protect)
+    if job.maps is not None:
+        try:
+            save_maps(d, model, job.maps, overwrite=args.overwrite, image_name=job.src.name, protect=protect)
+        except (ImageError, RelightError, OSError) as exc:
+            raise CLIError(_one_line(exc), EXIT_FAIL) from None
+    return d, notes
+
+
+def _cmd_process(args, light_mode: bool) -> int:
+    import traceback
+
+    light = _light_spec(args) if light_mode else None
+    _check_method(args)
+    landmarks = read_landmarks_file(args.landmarks) if args.landmarks else None
+    jobs, is_folder = _plan(args)
+    inputs = [j.src for j in jobs] + ([Path(args.light_from)] if light_mode and args.light_from else [])
+    _check_targets(jobs, args, inputs)
+    model = _load_model_arg(args)
+    if light is not None and light.lighting is None:
+        light.lighting = _reference_lighting(args, model)
+    if is_folder:
+        try:
+            Path(args.output).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CLIError(f"cannot create the output folder {args.output}: {exc.strerror or exc}") from None
+    what = "relit" if light_mode else "delit"
+    if not is_folder:
+        job = jobs[0]
+        try:
+            d, notes = _process_one(job, args, model, light, landmarks, inputs)
+        except Exception as exc:
+            if not args.debug and exit_code(exc) == EXIT_NO_FACE:
+                raise CLIError(f"{job.src}: {_one_line(exc)}", EXIT_NO_FACE) from None
+            raise
+        for n in notes:
+            print(n, file=sys.stderr)
+        how = f" with {light.label}" + (" (exposure matched)" if light.match else "") if light else ""
+        print(f"{what} {job.src}{how} in {sum(d.timings.values()):.2f} s -> {job.out}")
+        if job.maps is not None:
+            print(f"wrote the maps to {job.maps}/")
+        return EXIT_OK
+
+    progress = _Progress(len(jobs))
+    failures: list[tuple[str, int]] = []
+    for i, job in enumerate(jobs, 1):
+        progress.show(i, job.src.name)
+        try:
+            _, notes = _process_one(job, args, model, light, None, inputs)
+        except KeyboardInterrupt:
+            progress.clear()
+            raise
+        except Exception as exc:            # one bad file does not stop the batch (code 1 if unexpected)
+            progress.clear()
+            if args.debug:
+                traceback.print_exc()
+            print(f"{job.src.name}: {_one_line(exc)}", file=sys.stderr)
+            failures.append((job.src.name, exit_code(exc)))
+            continue
+        progress.clear()
+        for n in notes:
+            print(n, file=sys.stderr)
+        print(f"{what} {job.src.name} -> {job.out}", flush=True)
+    progress.clear()
+    ok = len(jobs) - len(failures)
+    maps_note = f" (maps in {args.save_maps}/<name>/)" if args.save_maps else ""
+    print(f"{what} {ok} of {len(jobs)} images into {args.output}/{maps_note}")
+    if failures:
+        print(f"relight: error: {len(failures)} of {len(jobs)} images failed (first: {failures[0][0]})",
+              file=sys.stderr)
+        return failures[0][1]
+    return EXIT_OK
+
+
+def _cmd_run(args) -> int:
+    return _cmd_process(args, light_mode=True)
+
+
+def _cmd_delight(args) -> int:
+    return _cmd_process(args, light_mode=False)
+
+
+def _cmd_estimate(args) -> int:
+    import numpy as np
+
+    from relight_app.maps import LANDMARK_CONVENTION, SH_BASIS_FORMULAS, lighting_record
+    from solver.decompose import decompose
+
+    _check_method(args)
+    landmarks = read_landmarks_file(args.landmarks) if args.landmarks else None
+    src = Path(args.input)
+    if src.is_dir():
+        raise CLIError(f"{src} is a folder; relight estimate takes one image", EXIT_USAGE)
+    model = _load_model_arg(args)
+    try:
+        d = decompose(src, model=model, method=args.method, landmarks=landmarks)
+    except Exception as exc:
+        if not args.debug and exit_code(exc) == EXIT_NO_FACE:
+            raise CLIError(f"{src}: {_one_line(exc)}", EXIT_NO_FACE) from None
+        raise
+    timings = {k: round(float(v), 4) for k, v in d.timings.items()}
+    timings["total"] = round(sum(timings.values()), 4)
+    fit = {"iterations": int(d.fit.get("iterations", 0)), "converged": bool(d.fit.get("converged", False)),
+           "fit_pixels": int(d.fit.get("fit_pixels", 0)),
+           "landmark_rms_px": round(float(d.fit.get("landmark_rms_px", float("nan"))), 4)}
+    pose = {k: (round(float(v), 6) if not isinstance(v, list) else [round(float(x), 4) for x in v])
+            for k, v in d.pose.as_dict().items()}
+    if args.json:
+        rec = lighting_record(d, str(src))
+        rec.update({"landmark_convention": LANDMARK_CONVENTION,
+                    "landmarks": np.round(d.landmarks, 3).tolist(), "pose": pose,
+                    "timings_s": timings, "fit": fit})
+        print(json.dumps(rec, indent=2))
+        return EXIT_OK
+    H, W = d.mask.shape
+    C = d.channels
+    names = ["gray"] if C == 1 else ["R", "G", "B"]
+    print(f"image: {src} ({W} x {H}, {'gray' if C == 1 else 'colour'}{', alpha' if d.alpha is not None else ''})")
+    print(f"lighting ({9} x {C}): coefficients l1..l9 of the SH irradiance basis h1..h9 of Wang et al. 2009, "
+          f"Eq. 5, with the constants of solver.sh; E(n) = sum_i h_i(n) l_i; camera space x right, y up, "
+          f"z toward the viewer; white-balanced (raw per-channel lighting = lighting * chroma)")
+    print("      " + "".join(f"{n:>11s}" for n in names) + "   basis")
+    for i in range(9):
+        print(f"  h{i + 1}  " + "".join(f"{v:11.5f}" for v in d.lighting[i]) +
+              f"   {SH_BASIS_FORMULAS[f'h{i + 1}']}")
+    print("chroma: " + ", ".join(f"{n} {v:.4f}" for n, v in zip(names, d.chroma)))
+    print(f"pose: scale {pose['scale']:.4f}, pitch {pose['pitch_deg']:.2f} deg, "
+          f"yaw {pose['yaw_deg']:.2f} deg, roll {pose['roll_deg']:.2f} deg, translation "
+          f"({pose['translation'][0]:.1f}, {pose['translation'][1]:.1f}) px")
+    print(f"landmarks (68, {LANDMARK_CONVENTION}):")
+    for r in range(0, 68, 4):
+        print("  " + "  ".join(f"{k:2d}: {d.landmarks[k, 0]:8.2f} {d.landmarks[k, 1]:8.2f}"
+                               for k in range(r, min(r + 4, 68))))
+    print(f"fit: {fit['iterations']} iterations, converged {fit['converged']}, {fit['fit_pixels']} pixels, "
+          f"landmark rms {fit['landmark_rms_px']:.2f} px")
+    print("timings: " + ", ".join(f"{k} {v:.3f} s" for k, v in timings.items()))
+    return EXIT_OK
+
+
+def _cmd_presets(args) -> int:
+    from solver.presets import PRESETS
+
+    if args.json:
+        print(json.dumps({
+            "convention": "camera space: x to the right of the picture, y up, z toward the viewer; the "
+                          "direction points toward the light; left = the picture's left (camera -x)",
+            "exposure": "relight run scales a preset so the face keeps the photo's mean shading "
+                        "(solver.presets.match_exposure)",
+            "presets": [{"name": p.name, "direction": list(p.direction), "azimuth_deg": p.azimuth,
+                         "elevation_deg": p.elevation, "intensity": p.intensity, "ambient": p.ambient,
+                         "description": p.description} for p in PRESETS.values()]}, indent=2))
+        return EXIT_OK
+    print("Lighting presets: a white directional light plus ambient. Directions in camera space (x to the "
+          "right of the picture, y up, z toward the viewer), pointing toward the light; 'left' is the "
+          "picture's left (the subject's right). Azimuth + = picture right, elevation + = up.")
+    print("`relight run --light NAME` scales the preset so the face keeps the photo's exposure "
+          "(solver.presets.match_exposure; --no-match-exposure turns that off).")
+    print()
+    print(f"{'name':16s} {'direction (x, y, z)':24s} {'az':>4s} {'el':>4s} {'amb':>5s}  description")
+    for p in PRESETS.values():
+        x, y, z = p.direction
+        print(f"{p.name:16s} ({x:+.3f}, {y:+.3f}, {z:+.3f})  {p.azimuth:4.0f} {p.elevation:4.0f} "
+              f"{p.ambient:5.2f}  {p.description}")
+    return EXIT_OK
+
+
+def _add_decompose_options(p) -> None:
+    p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                   help="show tracebacks on errors (also accepted before the command)")
+    p.add_argument("--method", default="shbmm", help="decomposition method (default shbmm: Algorithm 1)")
+    p.add_argument("--landmarks", metavar="FILE", help="68 landmarks to use instead of detecting them: "
+                   "JSON {\"landmarks\": [[x, y], ...]} (as --save-maps writes) or an iBUG .pts file")
+    p.add_argument("--model", metavar="FILE.npz", help="face model (default: the shipped model)")
+
+
+def _add_output_options(p) -> None:
+    p.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="output image (suffix picks the format), or folder when IN is a folder")
+    p.add_argument("--save-maps", metavar="DIR", help="also write albedo, normals, shading, mask, lighting, "
+                   "landmarks and the textured face mesh (OBJ) into DIR (DIR/<name>/ for a folder IN)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs (never the input)")
+    p.add_argument("--quality", type=_quality, default=95, metavar="Q",
+                   help="JPEG/WebP quality 1-100 (default 95)")
+
+
+def _add_commands(sub) -> None:
+    pr = sub.add_parser("run", help="relight a photo (or a folder of photos)",
+                        description="Relight the face in IN (Eq. 16 ratio image) and write OUT with the "
+                        "input's size, channels and bit depth. Presets keep the photo's exposure; a "
+                        "lighting file or --light-from is applied as is (see --match-exposure).")
+    pr.add_argument("input", metavar="IN", help="photo, or folder of photos")
+    _add_output_options(pr)
+    g = pr.add_mutually_exclusive_group()
+    g.add_argument("--light", metavar="PRESET|FILE.json",
+                   help="a preset name (relight presets; default front) or a JSON lighting file "
+                   "({\"coefficients\": 9 rows}, as relight estimate --json writes)")
+    g.add_argument("--light-from", metavar="REF", help="use the lighting estimated from another photo")
+    pr.add_argument("--match-exposure", action=argparse.BooleanOptionalAction, default=None,
+                    help="scale the target lighting so the face keeps the photo's exposure (default: on "
+                    "for presets, off for a lighting file and --light-from)")
+    pr.add_argument("--no-detail", action="store_true",
+                    help="render the face from the model (Eq. 10) instead of the detail-keeping ratio image")
+    _add_decompose_options(pr)
+    pr.set_defaults(func=_cmd_run)
+
+    pl = sub.add_parser("delight", help="remove the lighting from a photo (or a folder): the albedo (Eq. 13)")
+    pl.add_argument("input", metavar="IN", help="photo, or folder of photos")
+    _add_output_options(pl)
+    _add_decompose_options(pl)
+    pl.set_defaults(func=_cmd_delight)
+
+    pe = sub.add_parser("estimate", help="print the lighting, landmarks and pose of the face in a photo")
+    pe.add_argument("input", metavar="IN", help="photo")
+    pe.add_argument("--json", action="store_true", help="print one JSON object (readable by run --light)")
+    _add_decompose_options(pe)
+    pe.set_defaults(func=_cmd_estimate)
+
+    pp = sub.add_parser("presets", help="list the lighting presets")
+    pp.add_argument("--json", action="store_true", help="print them as JSON")
+    pp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    pp.set_defaults(func=_cmd_presets)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from solver import __version__
 
@@ -114,6 +649,7 @@ def build_parser() -> argparse.ArgumentParser:
     pd.add_argument("-o", "--output", default="out/demo", help="output folder (default out/demo)")
     pd.add_argument("--overwrite", action="store_true", help="replace files of an earlier run")
     pd.set_defaults(func=_cmd_demo)
+    _add_commands(sub)
     return p
 
 
@@ -138,10 +674,8 @@ def main(argv=None) -> int:
     except (ImageError, ModelError, RelightError, OSError) as exc:
         if args.debug:
             raise
-        code = EXIT_IMAGE if isinstance(exc, ImageError) else EXIT_MODEL if isinstance(exc, ModelError) \
-            else EXIT_FAIL
-        print(f"relight: error: {exc}", file=sys.stderr)
-        return code
+        print(f"relight: error: {_one_line(exc)}", file=sys.stderr)
+        return exit_code(exc)
     except KeyboardInterrupt:
         print("relight: interrupted", file=sys.stderr)
         return 130

@@ -1,0 +1,257 @@
+"""`relight run / delight / estimate / presets`: outputs, maps, lighting files, folders, exit codes."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from solver.errors import RelightError
+from solver.io import read_image, write_image
+
+YALE = "CroppedYale/yaleB11/yaleB11_P00A+000E+00.pgm"
+YALE_SIDE = "CroppedYale/yaleB12/yaleB12_P00A+035E+15.pgm"     # lit from the picture's left
+
+
+def relight(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "relight_app.cli", *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True)
+
+
+def one_line_error(r):
+    lines = r.stderr.strip().splitlines()
+    return len(lines) == 1 and lines[0].startswith("relight: error:") and "Traceback" not in r.stderr
+
+
+def halves(image, mask, landmarks):
+    """Mean of the face's left and right halves (picture left/right of the nose tip)."""
+    g = image if image.ndim == 2 else image[..., :3].mean(axis=2)
+    xs = np.arange(g.shape[1])[None, :]
+    inner = mask > 0.9
+    cx = landmarks[30, 0]
+    return g[inner & (xs < cx)].mean(), g[inner & (xs > cx)].mean()
+
+
+@pytest.fixture(scope="module")
+def obama(data_dir, tmp_path_factory):
+    """One preset run with every map (shared by the tests below)."""
+    tmp = tmp_path_factory.mktemp("obama")
+    src = data_dir / "portraits" / "obama.jpg"
+    out, maps = tmp / "relit.png", tmp / "maps"
+    r = relight("run", src, "-o", out, "--light", "rembrandt-left", "--save-maps", maps)
+    assert r.returncode == 0, r.stderr
+    return src, out, maps, r
+
+
+@pytest.fixture(scope="module")
+def gray16(data_dir, tmp_path_factory):
+    """A 16-bit gray PNG made from a Yale crop."""
+    img, _ = read_image(data_dir / YALE)
+    path = tmp_path_factory.mktemp("gray16") / "yale16.png"
+    write_image(path, img, bit_depth=16)
+    return path
+
+
+def test_run_writes_output_like_the_input_and_every_map(obama):
+    from solver.model import load_model
+    from solver.raster import grid_triangles
+    from solver.sh import sh_basis
+
+    src, out, maps, r = obama
+    assert "rembrandt-left" in r.stdout and "exposure matched" in r.stdout
+    photo, pinfo = read_image(src)
+    relit, oinfo = read_image(out)
+    assert relit.shape == photo.shape and (oinfo.mode, oinfo.bit_depth) == ("RGB", 8)
+
+    expect = {"albedo.png": (16, 3), "normals.png": (8, 3), "shading.png": (16, 3), "mask.png": (8, 1),
+              "face_albedo.png": (8, 3)}
+    loaded = {}
+    for name, (bits, channels) in expect.items():
+        img, info = read_image(maps / name)
+        assert (info.bit_depth, info.channels, info.size) == (bits, channels, pinfo.size), name
+        loaded[name] = img
+    assert loaded["normals.png"][0, 0].max() == 0            # black outside the face
+    assert loaded["shading.png"].max() == pytest.approx(1.0)
+    assert loaded["mask.png"].max() == 1.0 and loaded["mask.png"][0, 0] == 0
+
+    lighting = json.loads((maps / "lighting.json").read_text())
+    assert {"coefficients", "channels", "sh_order", "convention", "chroma", "raw_coefficients"} <= set(lighting)
+    L = np.array(lighting["coefficients"])
+    assert L.shape == (9, 3) and lighting["channels"] == 3 and lighting["sh_order"] == 2
+    assert np.allclose(np.array(lighting["raw_coefficients"]), L * np.array(lighting["chroma"]), atol=1e-6)
+    conv = lighting["convention"]
+    assert conv["order"] == [f"h{i}" for i in range(1, 10)] and "z toward the viewer" in conv["axes"]
+    n = np.random.default_rng(0).normal(size=(50, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    env = {"pi": np.pi, "sqrt": np.sqrt, "x": n[:, 0], "y": n[:, 1], "z": n[:, 2]}
+    written = np.stack([np.broadcast_to(eval(conv["basis"][h], env), (50,)) for h in conv["order"]], axis=1)
+    assert np.allclose(written, sh_basis(n))                 # the formulas are solver.sh's basis
+
+    lm = json.loads((maps / "landmarks.json").read_text())
+    assert lm["image"] == "obama.jpg" and "iBUG" in lm["convention"]
+    assert np.array(lm["landmarks"]).shape == (68, 2)
+
+    trimesh = pytest.importorskip("trimesh")
+    model = load_model()
+    mesh = trimesh.load(maps / "face.obj", process=False)
+    assert mesh.vertices.shape == (model.n_pixels, 3)
+    assert len(mesh.faces) == len(grid_triangles(model.mask))
+    uv = np.asarray(mesh.visual.uv)
+    assert uv.shape == (model.n_pixels, 2) and uv.min() >= 0 and uv.max() <= 1
+    assert "map_Kd face_albedo.png" in (maps / "face.mtl").read_text()
+    assert mesh.face_normals[:, 2].mean() > 0.3              # the face looks at the viewer (+z)
+    # image-aligned: the vertices lie over the landmarks' box in the photo (x = column, y = -row)
+    box = np.array(lm["landmarks"])
+    assert box[:, 0].min() - 50 < mesh.vertices[:, 0].mean() < box[:, 0].max() + 50
+    assert -box[:, 1].max() - 50 < mesh.vertices[:, 1].mean() < -box[:, 1].min() + 50
+
+
+def test_run_changes_the_face_only(obama):
+    src, out, maps, _ = obama
+    photo, _ = read_image(src)
+    relit, _ = read_image(out)
+    mask, _ = read_image(maps / "mask.png")
+    assert np.array_equal(relit[mask == 0], photo[mask == 0])
+    inside = mask > 0.99
+    assert np.abs(relit[inside] - photo[inside]).mean() > 0.02
+    lm = np.array(json.loads((maps / "landmarks.json").read_text())["landmarks"])
+    left, right = halves(relit, mask, lm)
+    p_left, p_right = halves(photo, mask, lm)
+    assert left / right > 1.3 * p_left / p_right             # rembrandt-left lights the picture's left
+
+
+def test_estimate_json_round_trip_on_16bit_gray(gray16, tmp_path):
+    from solver.fit import Pose
+
+    r = relight("estimate", gray16, "--json")
+    assert r.returncode == 0, r.stderr
+    est = json.loads(r.stdout)
+    assert np.array(est["coefficients"]).shape == (9, 1) and est["channels"] == 1
+    assert np.array(est["landmarks"]).shape == (68, 2)
+    assert set(est["pose"]) == set(Pose(1.0, 0.0, 0.0, 0.0, (0.0, 0.0)).as_dict())
+    assert est["timings_s"]["total"] > 0
+    light = tmp_path / "light.json"
+    light.write_text(r.stdout)
+    out = tmp_path / "out.png"
+    r = relight("run", gray16, "-o", out, "--light", light)
+    assert r.returncode == 0, r.stderr
+    img, info = read_image(out)
+    src, sinfo = read_image(gray16)
+    assert (info.bit_depth, info.channels, info.is_gray, info.size) == (16, 1, True, sinfo.size)
+    assert np.abs(img - src).max() < 1e-3                   # the photo's own lighting gives it back
+
+    r = relight("estimate", gray16)
+    assert r.returncode == 0, r.stderr
+    assert "h1" in r.stdout and "h9" in r.stdout and "pose:" in r.stdout and "z toward the viewer" in r.stdout
+
+
+def test_light_from_another_photo(gray16, data_dir, tmp_path):
+    out, maps = tmp_path / "out.png", tmp_path / "maps"
+    r = relight("run", gray16, "-o", out, "--light-from", data_dir / YALE_SIDE, "--save-maps", maps)
+    assert r.returncode == 0, r.stderr
+    img, info = read_image(out)
+    src, _ = read_image(gray16)
+    mask, _ = read_image(maps / "mask.png")
+    lm = np.array(json.loads((maps / "landmarks.json").read_text())["landmarks"])
+    left, right = halves(img, mask, lm)
+    s_left, s_right = halves(src, mask, lm)
+    assert left / right > 1.2 * s_left / s_right             # the reference is lit from the picture's left
+
+
+def test_rgba_input_keeps_its_alpha(data_dir, tmp_path):
+    photo, _ = read_image(data_dir / "portraits" / "obama.jpg")
+    small = photo[::2, ::2]
+    H, W = small.shape[:2]
+    alpha = np.tile(np.linspace(0.2, 1.0, W, dtype=np.float32), (H, 1))
+    src = tmp_path / "rgba.png"
+    write_image(src, np.dstack([small, alpha]))
+    out = tmp_path / "out.png"
+    r = relight("run", src, "-o", out, "--light", "split-right", "--no-detail")
+    assert r.returncode == 0, r.stderr
+    img, info = read_image(out)
+    sin, _ = read_image(src)
+    assert info.has_alpha and img.shape == (H, W, 4)
+    assert np.array_equal(img[..., 3], sin[..., 3])
+    assert not np.array_equal(img[..., :3], sin[..., :3])
+
+
+def test_folder_input_reports_failures_and_goes_on(data_dir, tmp_path):
+    fin, fout = tmp_path / "in", tmp_path / "out"
+    fin.mkdir()
+    (fin / "a_yale.pgm").write_bytes((data_dir / YALE).read_bytes())
+    (fin / "b_bad.png").write_text("this is not an image\n")
+    write_image(fin / "c_flat.png", np.full((160, 160), 0.5, np.float32))
+    (fin / "notes.txt").write_text("skipped: not an image suffix\n")
+    r = relight("run", fin, "-o", fout, "--light", "top", "--save-maps", tmp_path / "maps")
+    assert r.returncode == 4, r.stderr                       # the first failure (b_bad.png) is unreadable
+    assert sorted(p.name for p in fout.iterdir()) == ["a_yale.pgm"]
+    assert read_image(fout / "a_yale.pgm")[1].size == (168, 192)
+    assert (tmp_path / "maps" / "a_yale" / "face.obj").is_file()
+    err = r.stderr.splitlines()
+    assert any(line.startswith("b_bad.png: ") and "cannot read" in line for line in err)
+    assert any(line.startswith("c_flat.png: ") and "no face" in line for line in err)
+    assert "Traceback" not in r.stderr and "1 of 3" in r.stdout
+    r = relight("delight", fin, "-o", fout)                  # existing outputs: refused up front
+    assert r.returncode == 2 and one_line_error(r)
+
+
+def test_exit_codes_and_one_line_errors(data_dir, gray16, tmp_path):
+    src = gray16
+    before = src.read_bytes()
+    r = relight("run", src, "-o", tmp_path / "x.png", "--light", "moonlight")
+    assert r.returncode == 2 and one_line_error(r) and "rembrandt-left" in r.stderr
+    existing = tmp_path / "exists.png"
+    existing.write_bytes(b"keep")
+    r = relight("run", src, "-o", existing)
+    assert r.returncode == 2 and one_line_error(r) and "--overwrite" in r.stderr
+    assert existing.read_bytes() == b"keep"
+    r = relight("run", src, "-o", src, "--overwrite")
+    assert r.returncode == 2 and one_line_error(r) and "input" in r.stderr
+    assert src.read_bytes() == before
+    r = relight("delight", tmp_path / "missing.png", "-o", tmp_path / "y.png")
+    assert r.returncode == 4 and one_line_error(r)
+    corrupt = tmp_path / "corrupt.png"
+    corrupt.write_bytes(before[:200])
+    r = relight("run", corrupt, "-o", tmp_path / "y.png")
+    assert r.returncode == 4 and one_line_error(r) and "corrupt.png" in r.stderr
+    flat = tmp_path / "flat.png"
+    write_image(flat, np.full((160, 160, 3), 0.5, np.float32))
+    r = relight("run", flat, "-o", tmp_path / "y.png")
+    assert r.returncode == 3 and one_line_error(r) and "no face" in r.stderr
+    assert not (tmp_path / "y.png").exists()
+
+
+def test_presets_listed_and_lighting_api(data_dir):
+    from solver.decompose import decompose
+    from solver.presets import PRESETS, match_exposure, preset_lighting
+
+    names = ["front", "left", "right", "top", "bottom", "rembrandt-left", "rembrandt-right", "split-left",
+             "split-right", "butterfly", "loop-left", "loop-right"]
+    r = relight("presets")
+    assert r.returncode == 0, r.stderr
+    listed = {line.split()[0] for line in r.stdout.splitlines() if line.strip()}
+    assert set(names) <= listed and set(names) <= set(PRESETS) and "exposure" in r.stdout
+    assert PRESETS["left"].direction[0] < 0 < PRESETS["right"].direction[0]     # left = picture left = -x
+    assert PRESETS["top"].direction[1] > 0 > PRESETS["bottom"].direction[1]
+    for name in names:
+        assert preset_lighting(name).shape == (9, 1)
+    with pytest.raises(RelightError, match="butterfly"):
+        preset_lighting("nope")
+    d = decompose(data_dir / YALE)
+    w = d.mask.ravel()[d.face_index]
+    L = match_exposure(d, preset_lighting("split-left"))
+    assert np.average(d.shading(L).mean(1), weights=w) == pytest.approx(
+        np.average(d.shading().mean(1), weights=w), rel=1e-9)
+    P = preset_lighting("split-left")
+    assert np.allclose(L, P * (L[0, 0] / P[0, 0]))          # one scale factor: the light keeps its shape
+
+
+def test_delight(gray16, tmp_path):
+    out = tmp_path / "delit.tif"
+    r = relight("delight", gray16, "-o", out)
+    assert r.returncode == 0, r.stderr
+    img, info = read_image(out)
+    src, sinfo = read_image(gray16)
+    assert (info.format, info.bit_depth, info.channels, info.size) == ("TIFF", 16, 1, sinfo.size)
+    assert np.abs(img - src).max() > 0.02 and "delit" in r.stdout
