@@ -39,6 +39,11 @@ from .shbmm import shbmm_fit, fit_weights
 METHODS = ("shbmm",)
 #: Luminance weights (Rec. 709) for colour lighting applied to a gray photo.
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+#: Width of the feathered mask's ramp inside the face, as a fraction of the outer-eye-corner distance.
+FEATHER = 0.2
+#: Detection scores accepted when the default threshold (0) finds no face: any face, or a crop-filling one.
+WEAK_SCORE = -0.5
+CROP_SCORE = -1.0
 #: At most this many photo pixels enter the SHBMM fit (a regular subsample of the face).
 MAX_FIT_PIXELS = 8000
 SQRT_4PI = float(np.sqrt(4.0 * np.pi))
@@ -116,12 +121,12 @@ def _find_landmarks(img) -> np.ndarray:
 
     faces = detect_faces(img)
     if not faces:
-        # Tight face crops (the face fills the frame, e.g. Extended Yale B) under strong side light fall
-        # below dlib's default threshold: accept a weaker detection there, but only a face filling the crop.
+        # Faces under strong side light score below dlib's default threshold. Accept a weaker detection:
+        # down to WEAK_SCORE anywhere, and down to CROP_SCORE when it fills a tight crop (Yale B). False
+        # detections on these photos score about -0.9 to -1.0 and are small.
         H, W = img.shape[:2]
-        weak = [f for f in detect_faces(img, threshold=-1.0)
-                if (f.box[2] - f.box[0]) * (f.box[3] - f.box[1]) >= 0.4 * H * W]
-        faces = weak
+        faces = [f for f in detect_faces(img, threshold=CROP_SCORE)
+                 if f.score >= WEAK_SCORE or (f.box[2] - f.box[0]) * (f.box[3] - f.box[1]) >= 0.4 * H * W]
     if not faces:
         raise NoFaceError("no face found in the image")
     return faces[0].landmarks
@@ -230,7 +235,7 @@ def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, raste
     if coverage.sum() < 50:
         raise NoFaceError("the face is too small or outside the image (fewer than 50 face pixels)")
     iod = float(np.linalg.norm(lm[36] - lm[45]))
-    mask = _feather(coverage, 0.08 * iod)
+    mask = _feather(coverage, FEATHER * iod)
     face_index = np.flatnonzero(coverage)
     uv = raster.attributes.reshape(-1, raster.attributes.shape[-1])[face_index, :2].astype(np.float64)
     timings["rasterize"] = time.perf_counter() - t

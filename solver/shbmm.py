@@ -51,7 +51,7 @@ def _lighting_lstsq(b, I, w):
 
 
 def shbmm_fit(I, b_mean, B, *, weights=None, std=None, prior: float = 1e-3, max_iter: int = 30,
-              tol_gamma: float = 1e-3, tol_residual: float = 1e-5) -> ShbmmResult:
+              tol_gamma: float = 1e-3, tol_residual: float = 1e-3) -> ShbmmResult:
     """Algorithm 1: SH basis parameters ``gamma`` and lighting ``l`` (9, C) of one face.
 
     Parameters
@@ -63,7 +63,8 @@ def shbmm_fit(I, b_mean, B, *, weights=None, std=None, prior: float = 1e-3, max_
     std : (K,) standard deviations of gamma (the model's PCA ``shb.std``), for the prior
     prior : weight of the prior in step 5 (0: none)
     tol_gamma : stop when ``||d gamma / std|| / sqrt(K)`` falls below this (``xi_gamma``)
-    tol_residual : or when the RMS residual changes by less than this (``xi_I``)
+    tol_residual : or when the RMS residual falls by less than this fraction in one step (``xi_I``,
+        relative: the residual of a real photo never reaches zero)
     """
     I = np.asarray(I, dtype=np.float64)
     if I.ndim == 1:
@@ -87,7 +88,7 @@ def shbmm_fit(I, b_mean, B, *, weights=None, std=None, prior: float = 1e-3, max_
         dI = I - b @ L                                           # step 4
         rms = float(np.sqrt((w * dI ** 2).sum() / w.sum()))
         history.append(rms)
-        if abs(prev - rms) < tol_residual:
+        if prev - rms < tol_residual * prev:
             converged = True
             break
         prev = rms

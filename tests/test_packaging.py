@@ -26,7 +26,8 @@ def test_wheel_contains_packages_model_and_shaders(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     assert "solver/sh.py" in names and "relight_app/cli.py" in names
     assert "solver/resources/face_model.npz" in names
-    assert "relight_app/shaders/__init__.py" in names
+    assert "relight_app/shaders/__init__.py" in names and "relight_app/shaders/raster.vert" in names
+    assert "relight_app/render/raster_gl.py" in names
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     text = zipfile.ZipFile(wheel).read(entry).decode()
     assert "relight = relight_app.cli:main" in text and "relight-app = relight_app.gui:main" in text
