@@ -357,7 +357,7 @@ def _reference_lighting(args, model):
 
     ref = Path(args.light_from)
     try:
-        d = decompose(ref, model=model, method=args.method)
+        d = decompose(ref, model=model, method=args.method, rasterizer=_rasterizer(args))
     except NoFaceError as exc:
         raise CLIError(f"{ref}: {exc} (the --light-from reference)", EXIT_NO_FACE) from None
     return d.lighting
@@ -384,7 +384,8 @@ def _process_one(job: _Job, args, model, light, landmarks, protect):
     from solver.decompose import decompose, delight, relight
     from solver.errors import ImageError, RelightError
 
-    d = decompose(job.src, model=model, method=args.method, landmarks=landmarks)
+    d = decompose(job.src, model=model, method=args.method, landmarks=landmarks,
+                  rasterizer=_rasterizer(args))
     if light is None:
         image = delight(d)
     else:
@@ -488,7 +489,8 @@ def _cmd_estimate(args) -> int:
         raise CLIError(f"{src} is a folder; relight estimate takes one image", EXIT_USAGE)
     model = _load_model_arg(args)
     try:
-        d = decompose(src, model=model, method=args.method, landmarks=landmarks)
+        d = decompose(src, model=model, method=args.method, landmarks=landmarks,
+                      rasterizer=_rasterizer(args))
     except Exception as exc:
         if not args.debug and exit_code(exc) == EXIT_NO_FACE:
             raise CLIError(f"{src}: {_one_line(exc)}", EXIT_NO_FACE) from None
@@ -566,6 +568,28 @@ def _add_decompose_options(p) -> None:
     p.add_argument("--landmarks", metavar="FILE", help="68 landmarks to use instead of detecting them: "
                    "JSON {\"landmarks\": [[x, y], ...]} (as --save-maps writes) or an iBUG .pts file")
     p.add_argument("--model", metavar="FILE.npz", help="face model (default: the shipped model)")
+    p.add_argument("--renderer", choices=("auto", "gl", "numpy"), default="auto",
+                   help="rasterize the posed face model with OpenGL (EGL, offscreen) or numpy; "
+                        "auto: GL when a context can be made (default)")
+
+
+def _rasterizer(args):
+    """The rasterizer ``decompose`` should use for ``--renderer`` (None: the numpy reference)."""
+    choice = getattr(args, "renderer", "auto")
+    if choice == "numpy":
+        return None
+    from relight_app.render.gl import gl_available
+
+    if choice == "auto" and not gl_available():
+        return None
+    from relight_app.render.raster_gl import GLRasterizer
+
+    try:
+        return GLRasterizer()
+    except Exception as exc:        # no EGL/Mesa here
+        if choice == "gl":
+            raise CLIError(f"--renderer gl: no OpenGL context ({exc})", EXIT_FAIL) from None
+        return None
 
 
 def _add_output_options(p) -> None:
