@@ -360,3 +360,17 @@ def test_bad_input_is_rejected(gl):
         gl(xy, np.zeros(2), np.array([[0, 1, 2]]), (4, 4))
     with pytest.raises(ValueError, match="attributes"):
         gl(xy, np.zeros(3), np.array([[0, 1, 2]]), (4, 4), np.zeros((2, 1)))
+
+
+def test_decompose_with_gl_rasterizer_matches_numpy(data_dir):
+    """The whole fit through the GL rasterizer gives the numpy reference's result."""
+    import solver
+    from relight_app.render.raster_gl import GLRasterizer
+
+    path = data_dir / "portraits" / "ffhq_00040.png"
+    ref = solver.decompose(path)
+    gl = solver.decompose(path, rasterizer=GLRasterizer(), landmarks=ref.landmarks)
+    assert (gl.coverage != ref.coverage).mean() < 1e-4
+    np.testing.assert_allclose(gl.raw_lighting, ref.raw_lighting, rtol=1e-3, atol=1e-4)
+    L = solver.lighting_from_direction([0.5, 0.2, 0.8])
+    assert np.abs(solver.relight(gl, L) - solver.relight(ref, L)).max() < 2 / 255
