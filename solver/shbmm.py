@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import RelightError
+
 LOW = 15.0 / 255.0
 HIGH = 240.0 / 255.0
 
@@ -75,7 +77,8 @@ def shbmm_fit(I, b_mean, B, *, weights=None, std=None, prior: float = 1e-3, max_
     K = B.shape[2]
     w = fit_weights(I) if weights is None else np.asarray(weights, dtype=np.float64).reshape(n, C)
     if w.sum() < 20:
-        raise ValueError("too few usable (unshadowed, unsaturated) face pixels for the SHBMM fit")
+        raise RelightError("too few usable face pixels for the SHBMM fit: the face is almost entirely "
+                           "in shadow or saturated")
     std = np.ones(K) if std is None else np.maximum(np.asarray(std, dtype=np.float64), 1e-12)
     gamma = np.zeros(K)
     history = []
