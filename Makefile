@@ -19,9 +19,14 @@ run: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+# Each benchmark prints its figures and writes benchmarks/results/NAME.json; the leave-subjects-out
+# fold models are cached in benchmarks/cache/ (recognition + transfer take ~15 min the first time).
 bench: $(STAMP)
 	$(PY) benchmarks/model_build.py
 	$(PY) benchmarks/landmarks.py
+	$(PY) benchmarks/timing.py
+	$(PY) benchmarks/recognition.py
+	$(PY) benchmarks/transfer.py
 
 # Rebuild the shipped model from ../shared/data/CroppedYale (deterministic).
 model: $(STAMP)

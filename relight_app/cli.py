@@ -14,8 +14,9 @@ Commands::
 ``run`` and ``delight`` write OUT with the input's size, channels (gray/colour, alpha) and bit depth; the
 format follows OUT's suffix (alpha is dropped, with a warning, for formats that cannot store it). OUT
 may be an existing folder (the output then takes IN's name). IN may be a folder: every file in it with
-an image suffix (png jpg jpeg tif tiff bmp gif webp pgm ppm; not recursive, hidden files skipped) is
-processed into the folder OUT (created if missing) under its own name (``.gif`` becomes ``.png``, which
+an image suffix (png jpg jpeg tif tiff bmp gif webp pgm ppm), or whose first bytes are an image's
+signature whatever its name (e.g. the Yale Face Database's ``subject01.happy``; not recursive, hidden
+files skipped), is processed into the folder OUT (created if missing) under its own name (``.gif`` becomes ``.png``, which
 relight can write), with ``--save-maps DIR`` writing each image's maps into ``DIR/<image stem>/``. A
 failing file is reported as ``name: message`` and the others go on. Progress (``[i/n] name``) is shown
 on stderr when it is a terminal.
@@ -249,7 +250,13 @@ class _Job:
 def _output_name(src: Path, taken: set) -> str:
     from solver.io import WRITE_SUFFIXES
 
-    name = src.name if src.suffix.lower() in WRITE_SUFFIXES else src.stem + ".png"
+    suffix = src.suffix.lower()
+    if suffix in WRITE_SUFFIXES:
+        name = src.name
+    elif suffix in IMAGE_SUFFIXES:                # readable but not writable (.gif)
+        name = src.stem + ".png"
+    else:                                         # no image suffix (subject01.happy): keep the whole name
+        name = src.name + ".png"
     if name.lower() in taken:                     # e.g. a.gif beside a.png
         name = src.name + ".png"
     taken.add(name.lower())
@@ -273,8 +280,10 @@ def _plan(args) -> tuple[list[_Job], bool]:
         if out.exists() and not out.is_dir():
             raise CLIError(f"the input {src} is a folder, so the output must be a folder, but {out} is a file",
                            EXIT_USAGE)
-        files = sorted((p for p in src.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES
-                        and not p.name.startswith(".") and p.is_file()), key=lambda p: p.name)
+        from solver.io import looks_like_image
+
+        files = sorted((p for p in src.iterdir() if not p.name.startswith(".") and p.is_file()
+                        and (p.suffix.lower() in IMAGE_SUFFIXES or looks_like_image(p))), key=lambda p: p.name)
         if not files:
             raise CLIError(f"no image files in {src} (looked for {' '.join(IMAGE_SUFFIXES)})", EXIT_USAGE)
         taken: set = set()

@@ -59,6 +59,7 @@ __all__ = [
     "write_like",
     "atomic_write_bytes",
     "same_file",
+    "looks_like_image",
 ]
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -258,6 +259,26 @@ def _opencv_16bit(path: Path, scale: int) -> np.ndarray:
     elif raw.dtype != np.uint16:
         raise ImageError(f"cannot read {path}: unsupported sample type {raw.dtype}")
     return raw.astype(np.float32) / np.float32(scale)
+
+
+_SIGNATURES = (b"\x89PNG\r\n\x1a\n", b"\xff\xd8\xff", b"GIF87a", b"GIF89a", b"II*\x00", b"MM\x00*", b"BM",
+               b"P2", b"P3", b"P5", b"P6")
+
+
+def looks_like_image(path: PathLike) -> bool:
+    """Whether a file starts with the signature of a format :func:`read_image` reads (cheap sniff).
+
+    For folders of images without the usual suffix (the Yale Face Database's ``subject01.happy`` are
+    GIFs). It reads 12 bytes; it does not validate the file.
+    """
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(12)
+    except OSError:
+        return False
+    if head[:4] == b"RIFF" and head[8:12] == b"WEBP":
+        return True
+    return any(head.startswith(sig) for sig in _SIGNATURES) and not (head[:2] == b"BM" and len(head) < 12)
 
 
 def read_image(path: PathLike) -> tuple[np.ndarray, ImageInfo]:

@@ -615,3 +615,17 @@ def test_write_like_follows_source_alpha(tmp_path):
     img, info = read_image(write_like(tmp_path / "b.png", rgba, rgb_info))
     assert not info.has_alpha and img.shape == (H, W, 3)
     np.testing.assert_allclose(img, rgba[..., :3], atol=0.5 / 255 + 1e-6)
+
+
+def test_looks_like_image_sniffs_signatures(tmp_path):
+    from solver.io import looks_like_image
+    img = np.zeros((4, 5, 3), np.float32)
+    for suffix in (".png", ".jpg", ".tif", ".bmp", ".webp", ".ppm"):
+        p = write_image(tmp_path / f"a{suffix}", img)
+        renamed = p.rename(tmp_path / f"noext_{suffix[1:]}.happy")
+        assert looks_like_image(renamed), suffix
+    Image.new("P", (3, 3)).save(tmp_path / "g.gif")
+    assert looks_like_image((tmp_path / "g.gif").rename(tmp_path / "subject01.wink"))
+    (tmp_path / "Readme.txt").write_text("The Yale Face Database")
+    assert not looks_like_image(tmp_path / "Readme.txt")
+    assert not looks_like_image(tmp_path / "missing")
