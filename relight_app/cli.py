@@ -193,18 +193,15 @@ def read_landmarks_file(path):
 
     path = Path(path)
     if path.suffix.lower() == ".pts":
+        from solver.errors import RelightError
+        from solver.landmarks import read_pts
+
+        if not path.is_file():
+            raise CLIError(f"landmarks file not found: {path}", EXIT_USAGE)
         try:
-            text = path.read_text(encoding="utf-8", errors="replace")
-        except FileNotFoundError:
-            raise CLIError(f"landmarks file not found: {path}", EXIT_USAGE) from None
-        except OSError as exc:
-            raise CLIError(f"cannot read the landmarks file {path}: {exc.strerror or exc}", EXIT_USAGE) from None
-        body = text.split("{", 1)[-1].split("}", 1)[0]
-        try:
-            lm = np.array([[float(v) for v in line.split()] for line in body.splitlines() if line.strip()])
-        except ValueError:
-            raise CLIError(f"{path}: not an iBUG .pts file", EXIT_USAGE) from None
-        lm = lm - 1.0 if lm.shape == (68, 2) else lm            # .pts points are 1-based
+            lm = read_pts(path)                                  # 1-based on disk, 0-based here
+        except RelightError as exc:
+            raise CLIError(str(exc), EXIT_USAGE) from None
     else:
         obj = _read_json(path, "landmarks")
         if isinstance(obj, dict):

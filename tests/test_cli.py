@@ -1,21 +1,14 @@
 """The `relight` command line: model build/info, the demo job, exit codes and one-line errors."""
 
-import subprocess
-import sys
 
 import numpy as np
+
+from helpers import one_line_error, run_cli
 
 from solver.model.face_model import load_model, shipped_model_path
 
 
-def relight(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "relight_app.cli", *map(str, args)], cwd=cwd,
-                          capture_output=True, text=True)
-
-
-def one_line_error(r):
-    lines = r.stderr.strip().splitlines()
-    return len(lines) == 1 and lines[0].startswith("relight: error:") and "Traceback" not in r.stderr
+relight = run_cli
 
 
 def test_version_and_usage():

@@ -1,10 +1,10 @@
 """`relight run / delight / estimate / presets`: outputs, maps, lighting files, folders, exit codes."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
+
+from helpers import one_line_error, run_cli
 import pytest
 
 from solver.errors import RelightError
@@ -14,14 +14,7 @@ YALE = "CroppedYale/yaleB11/yaleB11_P00A+000E+00.pgm"
 YALE_SIDE = "CroppedYale/yaleB12/yaleB12_P00A+035E+15.pgm"     # lit from the picture's left
 
 
-def relight(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "relight_app.cli", *map(str, args)], cwd=cwd,
-                          capture_output=True, text=True)
-
-
-def one_line_error(r):
-    lines = r.stderr.strip().splitlines()
-    return len(lines) == 1 and lines[0].startswith("relight: error:") and "Traceback" not in r.stderr
+relight = run_cli
 
 
 def halves(image, mask, landmarks):

@@ -171,7 +171,7 @@ class GLRasterizer:
         a_mid = np.where(np.isfinite(a_used), a_used, 0.0).mean(0).astype(np.float32)
         n_groups = (A + 3) // 4
 
-        ctx, mgl = self.ctx, self._mgl
+        ctx = self.ctx
         tile_w, tile_h = min(W, self.max_tile), min(H, self.max_tile)
         # which tiles any kept triangle's bounding box touches
         P = xy[tri_k]
