@@ -25,6 +25,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/model_build.py
 	$(PY) benchmarks/landmarks.py
 	$(PY) benchmarks/timing.py
+	$(PY) benchmarks/photos.py
 	$(PY) benchmarks/recognition.py
 	$(PY) benchmarks/transfer.py
 
