@@ -1,0 +1,128 @@
+#version 330 core
+// One displayed frame of the relit photo; reference: solver.render_ref.render (same math, same order).
+//
+// Textures (RGBA32F, row 0 = the photo's top row, addressed with texelFetch, no filtering):
+//   u_image   rgb = photo (gray replicated), a = effective mask (0 where the normal is unusable)
+//   u_albedo  rgb = albedo, a = b9 (the ninth SH basis value)
+//   u_b0      b1..b4, u_b1 b5..b8 (per-pixel fitted SH basis values b of Eq. 16, 0 outside the face)
+//   u_normals rgb = camera-space normal
+//   u_blur    rgb = G(I), the Gaussian-blurred photo (computed once at upload by blur.frag)
+// Modes: 0 = ratio (Eq. 16: I (max(b.l_t,0) + eps) / (max(b.l_s,0) + eps); b.l_t without detail),
+//        1 = eq22  (rho sum_i h_i(n) l_i, times clip((I + e) / (G + e), 0, max) with detail).
+// Views: 0 relit, 1 original, 2 split, 3 albedo, 4 normals, 5 shading, 6 mask.
+
+uniform sampler2D u_image;
+uniform sampler2D u_albedo;
+uniform sampler2D u_b0;
+uniform sampler2D u_b1;
+uniform sampler2D u_normals;
+uniform sampler2D u_blur;
+
+uniform vec3 u_light[9];     // target lighting, per channel (the only per-frame data)
+uniform vec3 u_source[9];    // the photo's lighting (ratio mode)
+uniform vec3 u_eps;          // the ratio's guard (ratio mode)
+uniform float u_detail_eps;
+uniform float u_detail_max;
+
+uniform int u_mode;
+uniform int u_detail;
+uniform int u_view;
+uniform int u_split_col;     // split view: output columns < this show the photo
+uniform ivec2 u_src_size;    // maps (W, H)
+uniform ivec2 u_out_size;    // output (w, h)
+uniform ivec2 u_origin;      // this tile's first output pixel
+uniform int u_flip;          // 1: output row 0 at the top of the framebuffer (on screen)
+uniform int u_use_exposure;
+uniform float u_exposure_scale;
+uniform int u_use_gamma;
+uniform float u_inv_gamma;
+
+out vec4 f_color;
+
+// h_i = K_i Y_i of Eq. 5 (solver.sh)
+const float PI = 3.14159265358979323846;
+const float C0 = 0.28209479177387814;                 // 1 / sqrt(4 pi)
+const float C1 = 2.0 * PI / 3.0 * 0.4886025119029199;  // (2 pi / 3) sqrt(3 / (4 pi))
+const float C20 = PI / 4.0 * 0.31539156525252005;      // (pi / 4) (1/2) sqrt(5 / (4 pi))
+const float C21 = PI / 4.0 * 1.0925484305920792;       // (pi / 4) sqrt(15 / (4 pi))
+const float C22 = PI / 4.0 * 0.5462742152960396;       // (pi / 4) (1/2) sqrt(15 / (4 pi))
+
+vec3 irradiance(vec3 n) {
+    float x = n.x, y = n.y, z = n.z;
+    return C0 * u_light[0] + C1 * z * u_light[1] + C1 * y * u_light[2] + C1 * x * u_light[3]
+         + C20 * (3.0 * z * z - 1.0) * u_light[4] + C21 * y * z * u_light[5]
+         + C21 * x * z * u_light[6] + C21 * x * y * u_light[7] + C22 * (x * x - y * y) * u_light[8];
+}
+
+vec3 shade(vec4 b0, vec4 b1, float b8, int src) {
+    if (src == 1)
+        return b0.x * u_source[0] + b0.y * u_source[1] + b0.z * u_source[2] + b0.w * u_source[3]
+             + b1.x * u_source[4] + b1.y * u_source[5] + b1.z * u_source[6] + b1.w * u_source[7]
+             + b8 * u_source[8];
+    return b0.x * u_light[0] + b0.y * u_light[1] + b0.z * u_light[2] + b0.w * u_light[3]
+         + b1.x * u_light[4] + b1.y * u_light[5] + b1.z * u_light[6] + b1.w * u_light[7]
+         + b8 * u_light[8];
+}
+
+vec3 composite(vec3 o, vec3 face, float m) {
+    bool use = m > 0.0 && !any(isnan(face)) && !any(isinf(face));
+    return use ? clamp(o + m * (face - o), 0.0, 1.0) : o;
+}
+
+void main() {
+    ivec2 q = ivec2(gl_FragCoord.xy) + u_origin;
+    if (u_flip == 1) q.y = u_out_size.y - 1 - q.y;
+    ivec2 p = ((2 * q + 1) * u_src_size) / (2 * u_out_size);   // nearest source texel (exact)
+
+    vec4 im = texelFetch(u_image, p, 0);
+    vec3 I = im.rgb;
+    float m = im.a;
+    vec3 outc;
+    int view = u_view;
+    if (view == 2) view = (q.x < u_split_col) ? 1 : 0;
+
+    if (view == 1) {
+        outc = I;
+    } else if (view == 6) {
+        outc = vec3(m);
+    } else if (view == 3) {
+        outc = composite(I, texelFetch(u_albedo, p, 0).rgb, m);
+    } else if (view == 4) {
+        outc = composite(I, texelFetch(u_normals, p, 0).rgb * 0.5 + 0.5, m);
+    } else if (m <= 0.0) {
+        outc = I;                       // outside the face: the photo, nothing else is read
+    } else {
+        vec3 face;
+        if (u_mode == 0) {
+            vec4 b0 = texelFetch(u_b0, p, 0);
+            vec4 b1 = texelFetch(u_b1, p, 0);
+            float b8 = texelFetch(u_albedo, p, 0).a;
+            vec3 target = shade(b0, b1, b8, 0);
+            if (view == 5 || u_detail == 0) {
+                face = target;
+            } else {
+                vec3 source = shade(b0, b1, b8, 1);
+                face = I * (max(target, 0.0) + u_eps) / (max(source, 0.0) + u_eps);
+            }
+        } else {
+            vec3 E = irradiance(texelFetch(u_normals, p, 0).rgb);
+            if (view == 5) {
+                face = E;
+            } else {
+                face = texelFetch(u_albedo, p, 0).rgb * E;
+                if (u_detail == 1) {
+                    vec3 G = texelFetch(u_blur, p, 0).rgb;
+                    face *= clamp((I + u_detail_eps) / (G + u_detail_eps), 0.0, u_detail_max);
+                }
+            }
+        }
+        outc = composite(I, face, m);
+    }
+    if (u_use_exposure == 1) outc = clamp(outc * u_exposure_scale, 0.0, 1.0);
+    if (u_use_gamma == 1) {
+        outc = vec3(outc.r > 0.0 ? pow(outc.r, u_inv_gamma) : 0.0,
+                    outc.g > 0.0 ? pow(outc.g, u_inv_gamma) : 0.0,
+                    outc.b > 0.0 ? pow(outc.b, u_inv_gamma) : 0.0);
+    }
+    f_color = vec4(outc, 1.0);
+}

@@ -1,0 +1,208 @@
+"""The GL renderer (relight_app.render.renderer) against its numpy reference (solver.render_ref).
+
+Nothing here is skipped: CI installs Mesa's EGL driver, so a missing GL context is a failure.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.ndimage import correlate1d
+
+import solver
+from solver import render_ref as rr
+from solver.sh import sh_basis
+from relight_app.render.gl import gl_available, load_shader
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+OBAMA = DATA / "portraits" / "obama.jpg"
+YALE = DATA / "CroppedYale" / "yaleB11" / "yaleB11_P00A+000E+00.pgm"
+TOL = 1.0 / 255.0
+
+
+def test_egl_context_available():
+    assert gl_available(), "no EGL OpenGL context (CI installs Mesa: libegl1 libegl-mesa0 libgl1-mesa-dri)"
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    from relight_app.render.renderer import Renderer
+
+    assert gl_available(), "no EGL OpenGL context"
+    return Renderer()
+
+
+def random_maps(H, W, *, gray=False, seed=0):
+    rng = np.random.default_rng(seed)
+    n = rng.normal(size=(H, W, 3))
+    n[..., 2] = np.abs(n[..., 2])
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    rho = rng.uniform(0.2, 0.9, (H, W, 1))
+    b = (rho * sh_basis(n)).astype(np.float32)
+    img = rng.uniform(0, 1, (H, W, 1 if gray else 3)).astype(np.float32)
+    mask = np.clip(rng.uniform(-0.5, 1.5, (H, W)), 0, 1).astype(np.float32)
+    src = rng.normal(size=(9, 1 if gray else 3)) * 0.3
+    src[0] += 2.0
+    if gray:
+        src = np.repeat(src, 3, axis=1)
+    return rr.RenderMaps(image=np.repeat(img, 3, 2) if gray else img,
+                         albedo=np.repeat(rho, 3, 2).astype(np.float32), normals=n.astype(np.float32), b=b,
+                         mask=mask, source_lighting=src, eps=np.full(3, 0.01),
+                         chroma=np.ones(3) if gray else np.array([1.1, 1.0, 0.9]), gray=gray,
+                         face_width=0.6 * W)
+
+
+def random_lighting(seed=1, C=3):
+    rng = np.random.default_rng(seed)
+    L = rng.normal(size=(9, C)) * 0.3
+    L[0] += 2.0
+    return L
+
+
+@pytest.fixture(scope="module")
+def obama():
+    return solver.decompose(OBAMA)
+
+
+@pytest.fixture(scope="module")
+def yale():
+    return solver.decompose(YALE)
+
+
+# ------------------------------------------------------------------ reference
+def test_detail_kernel_matches_paper_at_640x480():
+    assert rr.detail_kernel(300) == (2.0, 5)          # 11 x 11, sigma 2
+    s, r = rr.detail_kernel(1200)
+    assert s == pytest.approx(8.0) and r == 20
+    assert rr.detail_kernel(1e6)[1] == rr.MAX_RADIUS
+    assert rr.detail_kernel(None) == (2.0, 5)
+
+
+def test_gaussian_blur_is_separable_clamp_to_edge():
+    img = np.random.default_rng(3).uniform(size=(23, 31, 3)).astype(np.float32)
+    w = rr.gaussian_kernel(2.0, 5)
+    full = np.concatenate([w[:0:-1], w])
+    want = correlate1d(correlate1d(img, full, axis=1, mode="nearest"), full, axis=0, mode="nearest")
+    assert np.abs(rr.gaussian_blur(img, 2.0, 5) - want).max() < 1e-6
+    ratio = rr.gaussian_detail(np.zeros((5, 5)), 2.0, 5)
+    assert np.all(ratio == 1.0)
+
+
+@pytest.mark.parametrize("which", ["obama", "yale"])
+@pytest.mark.parametrize("detail", [True, False])
+def test_reference_reproduces_relight(which, detail, request):
+    d = request.getfixturevalue(which)
+    maps = rr.maps_from_decomposition(d)
+    for L in (solver.lighting_from_direction([0.5, 0.3, 1.0], ambient=0.3), d.lighting,
+              random_lighting(5, 3) * 0.5):
+        want = solver.relight(d, L, detail=detail)
+        got = rr.render(maps, L, mode="ratio", detail=detail)
+        if want.ndim == 2:
+            assert np.all(got[..., 0] == got[..., 1]) and np.all(got[..., 1] == got[..., 2])
+            got = got[..., 0]
+        assert got.shape == want.shape
+        assert np.abs(got - want).max() <= 1e-5
+
+
+# ------------------------------------------------------------------ GL against the reference
+def test_shaders_load_by_name():
+    for name in ("relight.vert", "relight_frame.frag", "blur.frag"):
+        assert load_shader(name).startswith("#version 330 core")
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (37, 53), (333, 517)])
+@pytest.mark.parametrize("gray", [False, True])
+def test_gl_matches_reference_random(renderer, shape, gray):
+    maps = random_maps(*shape, gray=gray, seed=shape[0])
+    renderer.upload(maps)
+    L = random_lighting(shape[1])
+    for mode in rr.MODES:
+        for detail in (True, False):
+            for view in rr.VIEWS:
+                kw = dict(mode=mode, detail=detail, view=view, split=0.4)
+                got = renderer.render(L, **kw)
+                want = rr.render(maps, L, **kw)
+                assert got.shape == want.shape == shape + (3,)
+                assert np.isfinite(got).all()
+                assert np.abs(got - want).max() <= TOL, kw
+
+
+def test_gl_display_size_and_tiles(renderer):
+    from relight_app.render.renderer import Renderer
+
+    maps = random_maps(37, 53, seed=7)
+    renderer.upload(maps)
+    L = random_lighting(8)
+    for kw in ({"exposure": 0.7, "gamma": 2.2}, {"exposure": -1.0}, {"size": (20, 31)}, {"size": (101, 7)},
+               {"size": (1, 1)}, {"view": "split", "size": (64, 64), "split": 0.3}):
+        for mode in rr.MODES:
+            got = renderer.render(L, mode=mode, **kw)
+            want = rr.render(maps, L, mode=mode, **kw)
+            assert got.shape == want.shape
+            assert np.abs(got - want).max() <= TOL, kw
+    tiled = Renderer(renderer.ctx, max_tile=16)
+    tiled.upload(maps)
+    for mode in rr.MODES:
+        for view in ("relit", "split"):
+            a = tiled.render(L, mode=mode, view=view)
+            b = renderer.render(L, mode=mode, view=view)
+            assert np.array_equal(a, b)
+    tiled.release()
+
+
+@pytest.mark.parametrize("which", ["obama", "yale"])
+def test_gl_matches_reference_on_real_decomposition(renderer, which, request):
+    d = request.getfixturevalue(which)
+    maps = rr.maps_from_decomposition(d)
+    renderer.upload(maps)
+    L = solver.lighting_from_direction([-0.6, 0.2, 0.8], color=(1.0, 0.9, 0.8), ambient=0.2)
+    for mode in rr.MODES:
+        for detail in (True, False):
+            for view in ("relit", "split", "shading", "albedo"):
+                kw = dict(mode=mode, detail=detail, view=view)
+                got = renderer.render(L, **kw)
+                want = rr.render(maps, L, **kw)
+                assert np.abs(got - want).max() <= TOL, kw
+    # the GL ratio mode is solver.decompose.relight
+    want = solver.relight(d, L)
+    got = renderer.render(L, mode="ratio")
+    got = got[..., 0] if want.ndim == 2 else got
+    assert np.abs(got - want).max() <= TOL
+
+
+def test_changing_only_lighting_does_not_reupload(renderer):
+    maps = random_maps(64, 48, seed=11)
+    renderer.upload(maps)
+    count = renderer.upload_count
+    frames = [renderer.render(random_lighting(s)) for s in range(5)]
+    renderer.render(random_lighting(9), mode="eq22", view="split", exposure=0.3, gamma=1.8)
+    assert renderer.upload_count == count
+    assert not np.array_equal(frames[0], frames[1])
+    renderer.upload(maps)
+    assert renderer.upload_count > count
+
+
+def test_degenerate_inputs_give_the_photo(renderer):
+    maps = random_maps(40, 30, seed=12)
+    H, W = maps.shape
+    maps.normals[:10] = 0.0
+    maps.normals[10:20] = np.nan
+    maps.b[10:15] = np.nan
+    maps.mask[20:30] = 0.0
+    maps.albedo[:, :5] = np.nan
+    renderer.upload(maps)
+    L = random_lighting(13)
+    for mode in rr.MODES:
+        for detail in (True, False):
+            for view in ("relit", "shading", "albedo", "normals"):
+                kw = dict(mode=mode, detail=detail, view=view)
+                for out in (renderer.render(L, **kw), rr.render(maps, L, **kw)):
+                    assert np.isfinite(out).all()
+                    assert np.array_equal(out[:30], maps.image[:30]), kw
+                assert np.abs(renderer.render(L, **kw) - rr.render(maps, L, **kw)).max() <= TOL
+    # no face at all: the photo, exactly
+    maps.mask[:] = 0.0
+    renderer.upload(maps)
+    for mode in rr.MODES:
+        assert np.array_equal(renderer.render(L, mode=mode), maps.image)
+    assert np.array_equal(rr.render(maps, L), maps.image)
