@@ -24,9 +24,17 @@ uniform vec3 u_eps;          // the ratio's guard (ratio mode)
 uniform float u_detail_eps;
 uniform float u_detail_max;
 
-uniform int u_mode;
-uniform int u_detail;
-uniform int u_view;
+// MODE, DETAIL and VIEW are compile-time constants: the renderer inserts `#define`s after the
+// #version line and keeps one program per combination (llvmpipe then drops the unused branches).
+#ifndef MODE
+#define MODE 0
+#endif
+#ifndef DETAIL
+#define DETAIL 1
+#endif
+#ifndef VIEW
+#define VIEW 0
+#endif
 uniform int u_split_col;     // split view: output columns < this show the photo
 uniform ivec2 u_src_size;    // maps (W, H)
 uniform ivec2 u_out_size;    // output (w, h)
@@ -78,8 +86,8 @@ void main() {
     vec3 I = im.rgb;
     float m = im.a;
     vec3 outc;
-    int view = u_view;
-    if (view == 2) view = (q.x < u_split_col) ? 1 : 0;
+    int view = VIEW;
+    if (VIEW == 2) view = (q.x < u_split_col) ? 1 : 0;
 
     if (view == 1) {
         outc = I;
@@ -93,12 +101,12 @@ void main() {
         outc = I;                       // outside the face: the photo, nothing else is read
     } else {
         vec3 face;
-        if (u_mode == 0) {
+        if (MODE == 0) {
             vec4 b0 = texelFetch(u_b0, p, 0);
             vec4 b1 = texelFetch(u_b1, p, 0);
             float b8 = texelFetch(u_albedo, p, 0).a;
             vec3 target = shade(b0, b1, b8, 0);
-            if (view == 5 || u_detail == 0) {
+            if (view == 5 || DETAIL == 0) {
                 face = target;
             } else {
                 vec3 source = shade(b0, b1, b8, 1);
@@ -110,7 +118,7 @@ void main() {
                 face = E;
             } else {
                 face = texelFetch(u_albedo, p, 0).rgb * E;
-                if (u_detail == 1) {
+                if (DETAIL == 1) {
                     vec3 G = texelFetch(u_blur, p, 0).rgb;
                     face *= clamp((I + u_detail_eps) / (G + u_detail_eps), 0.0, u_detail_max);
                 }

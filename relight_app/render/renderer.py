@@ -66,21 +66,34 @@ class Renderer:
         self.max_tile = min(want, self._fb_limit)
         vert = load_shader("relight.vert")
         with self.ctx:
-            self._prog = self.ctx.program(vertex_shader=vert, fragment_shader=load_shader("relight_frame.frag"))
             self._blur = self.ctx.program(vertex_shader=vert, fragment_shader=load_shader("blur.frag"))
-            self._vao = self.ctx.vertex_array(self._prog, [])
             self._blur_vao = self.ctx.vertex_array(self._blur, [])
         self.upload_count = 0
         self.maps: ref.RenderMaps | None = None
         self._tex: dict = {}
         self._target = None            # (size, texture, framebuffer) of the offscreen tile
-        units = {"u_image": 0, "u_albedo": 1, "u_b0": 2, "u_b1": 3, "u_normals": 4, "u_blur": 5}
-        self._units = units
+        self._units = {"u_image": 0, "u_albedo": 1, "u_b0": 2, "u_b1": 3, "u_normals": 4, "u_blur": 5}
+        self._vert = vert
+        self._frag = load_shader("relight_frame.frag")
+        self._variants = {}            # (mode, detail, view) -> (program, vertex array)
+        self._constants = {}           # (mode, detail, view) -> the maps whose constants it holds
+        self._prog = None
+        self._vao = None
         with self.ctx:
-            for name, unit in units.items():
-                self._set(name, unit)
+            self._variant(0, 1, 0)
 
     # ------------------------------------------------------------------ helpers
+    def _variant(self, mode: int, detail: int, view: int):
+        """Select (compiling on first use) the frame program for one mode/detail/view combination."""
+        key = (mode, detail, view)
+        if key not in self._variants:
+            head, sep, rest = self._frag.partition("\n")
+            src = head + sep + f"#define MODE {mode}\n#define DETAIL {detail}\n#define VIEW {view}\n" + rest
+            prog = self.ctx.program(vertex_shader=self._vert, fragment_shader=src)   # caller holds ctx
+            self._variants[key] = (prog, self.ctx.vertex_array(prog, []))
+        self._prog, self._vao = self._variants[key]
+        return self._prog
+
     def _set(self, name, value, prog=None):
         prog = self._prog if prog is None else prog
         if name in prog:
@@ -116,7 +129,11 @@ class Renderer:
         with self.ctx:
             self._release_textures()
             self._release_target()
-            for o in (self._vao, self._blur_vao, self._prog, self._blur):
+            for prog, vao in self._variants.values():
+                vao.release()
+                prog.release()
+            self._variants = {}
+            for o in (self._blur_vao, self._blur):
                 o.release()
 
     # ------------------------------------------------------------------ upload
@@ -166,11 +183,6 @@ class Renderer:
                 tmp.release()
             tex["u_blur"] = blur
             self._tex = tex
-            self._set("u_src_size", (W, H))
-            self._write("u_source", mp.source_lighting)
-            self._write("u_eps", mp.eps)
-            self._set("u_detail_eps", float(ref.DETAIL_EPS))
-            self._set("u_detail_max", float(ref.DETAIL_MAX))
         self.maps = mp
         self.detail_kernel = (sigma, radius)
 
@@ -184,10 +196,17 @@ class Renderer:
             raise ValueError(f"view must be one of {ref.VIEWS}, got {view!r}")
         w, h = out_size
         L = ref.target_lighting(self.maps, lighting, mode)
+        prog = self._variant(_MODES[mode], int(bool(detail)), _VIEWS[view])
+        key = (_MODES[mode], int(bool(detail)), _VIEWS[view])
+        if self._constants.get(key) is not self.maps:     # per-upload constants, once a program
+            mp = self.maps
+            self._set("u_src_size", (mp.shape[1], mp.shape[0]))
+            self._write("u_source", mp.source_lighting)
+            self._write("u_eps", mp.eps)
+            self._set("u_detail_eps", float(ref.DETAIL_EPS))
+            self._set("u_detail_max", float(ref.DETAIL_MAX))
+            self._constants[key] = mp
         self._write("u_light", L)                       # the per-frame data: 27 floats
-        self._set("u_mode", _MODES[mode])
-        self._set("u_detail", int(bool(detail)))
-        self._set("u_view", _VIEWS[view])
         self._set("u_split_col", ref.split_column(split, w))
         self._set("u_out_size", (int(w), int(h)))
         self._set("u_flip", int(flip))

@@ -1,0 +1,133 @@
+"""Frame time of the GL renderer (relight_app.render.renderer) and of its numpy reference.
+
+``python benchmarks/render.py [--json OUT] [--frames N]`` (default ``benchmarks/results/render.json``).
+
+For each size (512^2, 1024^2, 2048^2) synthetic maps (a face ellipse covering ~45 % of the picture,
+feathered mask, random albedo, normals of a sphere-like face, b = rho H(n)) are uploaded once; then the
+relit view (ratio mode, Eq. 16, detail on; and eq22 with the Gaussian detail) is timed per frame with a
+new lighting each frame:
+
+* ``gl_ms``: render + ``ctx.finish()``, no read-back (what an on-screen frame costs);
+* ``gl_read_ms``: render + read-back of the H x W x 3 float32 frame;
+* ``numpy_ms``: :func:`solver.render_ref.render` of the same frame (the Gaussian ratio precomputed,
+  as the GL renderer does at upload).
+
+Median over the frames after one warm-up frame; all ratios come from the same run. Goals: GL relit
+view <= 8 / 30 / 115 ms at 512^2 / 1024^2 / 2048^2 and >= 3x faster than numpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from solver import render_ref as rr          # noqa: E402
+from solver.sh import sh_basis                # noqa: E402
+
+SIZES = (512, 1024, 2048)
+GOALS_MS = {512: 8.0, 1024: 30.0, 2048: 115.0}
+SPEEDUP_GOAL = 3.0
+
+
+def synthetic_maps(n: int, seed: int = 0) -> rr.RenderMaps:
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:n, 0:n].astype(np.float64)
+    u, v = (x - n / 2) / (0.35 * n), (n / 2 - y) / (0.45 * n)
+    r2 = u * u + v * v
+    inside = r2 < 1.0
+    z = np.sqrt(np.clip(1.0 - r2, 0.0, 1.0))
+    nrm = np.where(inside[..., None], np.dstack([u, v, z]), 0.0)
+    rho = np.where(inside, rng.uniform(0.4, 0.8, (n, n)), 0.0)[..., None]
+    b = (rho * sh_basis(nrm) * inside[..., None]).astype(np.float32)
+    mask = np.clip((1.0 - np.sqrt(r2)) / 0.2, 0.0, 1.0) * inside
+    img = rng.uniform(0.0, 1.0, (n, n, 3)).astype(np.float32)
+    src = np.zeros((9, 3))
+    src[0] = 2.0
+    src[1] = 0.8
+    return rr.RenderMaps(image=img, albedo=np.repeat(rho, 3, 2).astype(np.float32),
+                         normals=nrm.astype(np.float32), b=b, mask=mask.astype(np.float32),
+                         source_lighting=src, eps=np.full(3, 0.02), chroma=np.array([1.1, 1.0, 0.9]),
+                         face_width=0.7 * n)
+
+
+def lighting(k: int) -> np.ndarray:
+    L = np.zeros((9, 3))
+    L[0] = 2.0
+    L[1:4] = 0.8 * np.array([np.cos(0.3 * k), np.sin(0.3 * k), 1.0])[[2, 1, 0], None]
+    return L
+
+
+def _median_ms(fn, frames: int) -> float:
+    fn(0)                                  # warm-up
+    t = []
+    for k in range(1, frames + 1):
+        t0 = time.perf_counter()
+        fn(k)
+        t.append(time.perf_counter() - t0)
+    return 1000.0 * float(np.median(t))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "render.json"))
+    ap.add_argument("--frames", type=int, default=10)
+    ap.add_argument("--numpy-frames", type=int, default=3)
+    args = ap.parse_args(argv)
+
+    from relight_app.render.renderer import Renderer
+
+    r = Renderer()
+    info = r.ctx.info
+    results = []
+    all_met = True
+    for n in SIZES:
+        maps = synthetic_maps(n)
+        t0 = time.perf_counter()
+        r.upload(maps)
+        r.ctx.finish()
+        upload_ms = 1000.0 * (time.perf_counter() - t0)
+        row = {"size": n, "upload_ms": upload_ms}
+        sigma, radius = rr.detail_kernel(maps.face_width)
+        detail = rr.gaussian_detail(rr.sanitize(maps).image, sigma, radius)
+        for mode in ("ratio", "eq22"):
+            gl = _median_ms(lambda k: r.render(lighting(k), mode=mode, read=False), args.frames)
+            gl_read = _median_ms(lambda k: r.render(lighting(k), mode=mode), args.frames)
+            npy = _median_ms(lambda k: rr.render(maps, lighting(k), mode=mode, _detail_ratio=detail),
+                             args.numpy_frames)
+            met_time = gl <= GOALS_MS[n]
+            met_speed = npy / gl >= SPEEDUP_GOAL
+            row[mode] = {"gl_ms": gl, "gl_read_ms": gl_read, "numpy_ms": npy, "speedup": npy / gl,
+                         "speedup_with_read": npy / gl_read, "goal_ms": GOALS_MS[n],
+                         "time_goal_met": met_time, "speedup_goal_met": met_speed}
+            all_met &= met_time and met_speed
+            print(f"{n:5d}^2 {mode:5s}  GL {gl:8.2f} ms  GL+read {gl_read:8.2f} ms  numpy {npy:9.1f} ms  "
+                  f"x{npy / gl:6.1f}  goal <= {GOALS_MS[n]:.0f} ms: {'met' if met_time else 'NOT met'}; "
+                  f">= {SPEEDUP_GOAL:.0f}x: {'met' if met_speed else 'NOT met'}", flush=True)
+        results.append(row)
+    r.release()
+    print("all goals met" if all_met else "some goals NOT met")
+    out = {
+        "benchmark": "render", "command": " ".join([Path(sys.argv[0]).name] + (argv or sys.argv[1:])),
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                    "gl_renderer": info.get("GL_RENDERER"), "gl_version": info.get("GL_VERSION")},
+        "frames": args.frames, "numpy_frames": args.numpy_frames, "view": "relit, detail on",
+        "goals": {"gl_ms": GOALS_MS, "speedup": SPEEDUP_GOAL}, "all_goals_met": bool(all_met),
+        "results": results,
+    }
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
