@@ -49,6 +49,8 @@ _PREDICTOR_FILE = "shape_predictor_68_face_landmarks.dat"
 PAD_RETRIES = (("constant", 0.3), ("edge", 0.2))
 #: Phases of the detector's 5/6 pyramid that are scanned (see ``_detect_once``).
 DETECT_PHASES = 3
+#: The upsampled detection pass is skipped once a face this wide (detection-copy pixels) is found.
+UPSAMPLE_SKIP_SIDE = 160.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,16 +257,20 @@ def _detect_once(img: np.ndarray, max_detect_side: int, upsample: int, threshold
     dlib scans an image pyramid with steps of 5/6, and a face whose score is near the threshold can be found
     at one phase of that pyramid and missed at another (the annotated face of breakingbad.jpg is). So the
     detector is run at ``DETECT_PHASES`` phases, scales (5/6)**(i/DETECT_PHASES), without upsampling, plus
-    once with ``upsample`` at the first phase for faces too small for the 80 x 80 window; hits are merged.
+    once with ``upsample`` at the first phase for faces too small for the 80 x 80 window -- unless the
+    phases found a face at least ``UPSAMPLE_SKIP_SIDE`` px wide in the detection copy (then the faces it
+    could add are under half that size: background faces of a portrait); hits are merged.
     """
     h, w = img.shape[:2]
     base = min(1.0, float(max_detect_side) / max(h, w))
-    runs = [(base * (5.0 / 6.0) ** (i / DETECT_PHASES), 0) for i in range(DETECT_PHASES)]
-    if upsample > 0:
-        runs.insert(0, (base, int(upsample)))
     hits, cache = [], {}
-    for scale, up in runs:
-        hits.extend(_run_detector(img, scale, up, cache, threshold))
+    for i in range(DETECT_PHASES):
+        hits.extend(_run_detector(img, base * (5.0 / 6.0) ** (i / DETECT_PHASES), 0, cache, threshold))
+    # The upsampled pass (most of the time) only finds faces under the 80 px window of the detection
+    # copy; skip it when the pyramid already found a face at least UPSAMPLE_SKIP_SIDE px wide there.
+    largest = max(((b[2] - b[0]) * base for b, _ in hits), default=0.0)
+    if upsample > 0 and largest < UPSAMPLE_SKIP_SIDE:
+        hits.extend(_run_detector(img, base, int(upsample), cache, threshold))
     hits.sort(key=lambda t: t[1], reverse=True)
     kept = []
     for box, sc in hits:
