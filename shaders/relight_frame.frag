@@ -7,7 +7,10 @@
 //   u_b0      b1..b4, u_b1 b5..b8 (per-pixel fitted SH basis values b of Eq. 16, 0 outside the face)
 //   u_normals rgb = camera-space normal
 //   u_blur    rgb = G(I), the Gaussian-blurred photo (computed once at upload by blur.frag)
-// Modes: 0 = ratio (Eq. 16: I (max(b.l_t,0) + eps) / (max(b.l_s,0) + eps); b.l_t without detail),
+//   u_ratio   rgb = K = I / (max(b.l_s, 0) + eps) (the source-lighting part of Eq. 16, constant per
+//             upload, computed at upload), a = b9
+// Modes: 0 = ratio (Eq. 16: I (max(b.l_t,0) + eps) / (max(b.l_s,0) + eps) = K (max(b.l_t,0) + eps);
+//                   b.l_t without detail),
 //        1 = eq22  (rho sum_i h_i(n) l_i, times clip((I + e) / (G + e), 0, max) with detail).
 // Views: 0 relit, 1 original, 2 split, 3 albedo, 4 normals, 5 shading, 6 mask.
 
@@ -17,9 +20,9 @@ uniform sampler2D u_b0;
 uniform sampler2D u_b1;
 uniform sampler2D u_normals;
 uniform sampler2D u_blur;
+uniform sampler2D u_ratio;
 
 uniform vec3 u_light[9];     // target lighting, per channel (the only per-frame data)
-uniform vec3 u_source[9];    // the photo's lighting (ratio mode)
 uniform vec3 u_eps;          // the ratio's guard (ratio mode)
 uniform float u_detail_eps;
 uniform float u_detail_max;
@@ -62,11 +65,7 @@ vec3 irradiance(vec3 n) {
          + C21 * x * z * u_light[6] + C21 * x * y * u_light[7] + C22 * (x * x - y * y) * u_light[8];
 }
 
-vec3 shade(vec4 b0, vec4 b1, float b8, int src) {
-    if (src == 1)
-        return b0.x * u_source[0] + b0.y * u_source[1] + b0.z * u_source[2] + b0.w * u_source[3]
-             + b1.x * u_source[4] + b1.y * u_source[5] + b1.z * u_source[6] + b1.w * u_source[7]
-             + b8 * u_source[8];
+vec3 shade(vec4 b0, vec4 b1, float b8) {
     return b0.x * u_light[0] + b0.y * u_light[1] + b0.z * u_light[2] + b0.w * u_light[3]
          + b1.x * u_light[4] + b1.y * u_light[5] + b1.z * u_light[6] + b1.w * u_light[7]
          + b8 * u_light[8];
@@ -80,7 +79,10 @@ vec3 composite(vec3 o, vec3 face, float m) {
 void main() {
     ivec2 q = ivec2(gl_FragCoord.xy) + u_origin;
     if (u_flip == 1) q.y = u_out_size.y - 1 - q.y;
-    ivec2 p = ((2 * q + 1) * u_src_size) / (2 * u_out_size);   // nearest source texel (exact)
+    // nearest source texel (exact); the identity at the maps' own size (a uniform branch: the vector
+    // integer division is slow on llvmpipe, ~1/3 of a photo-copy pixel)
+    ivec2 p = q;
+    if (u_out_size != u_src_size) p = ((2 * q + 1) * u_src_size) / (2 * u_out_size);
 
     vec4 im = texelFetch(u_image, p, 0);
     vec3 I = im.rgb;
@@ -104,13 +106,12 @@ void main() {
         if (MODE == 0) {
             vec4 b0 = texelFetch(u_b0, p, 0);
             vec4 b1 = texelFetch(u_b1, p, 0);
-            float b8 = texelFetch(u_albedo, p, 0).a;
-            vec3 target = shade(b0, b1, b8, 0);
+            vec4 k = texelFetch(u_ratio, p, 0);
+            vec3 target = shade(b0, b1, k.a);
             if (view == 5 || DETAIL == 0) {
                 face = target;
             } else {
-                vec3 source = shade(b0, b1, b8, 1);
-                face = I * (max(target, 0.0) + u_eps) / (max(source, 0.0) + u_eps);
+                face = k.rgb * (max(target, 0.0) + u_eps);
             }
         } else {
             vec3 E = irradiance(texelFetch(u_normals, p, 0).rgb);

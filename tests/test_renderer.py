@@ -206,3 +206,61 @@ def test_degenerate_inputs_give_the_photo(renderer):
     for mode in rr.MODES:
         assert np.array_equal(renderer.render(L, mode=mode), maps.image)
     assert np.array_equal(rr.render(maps, L), maps.image)
+
+
+def _boxed_maps(seed=21):
+    maps = random_maps(41, 57, seed=seed)
+    keep = np.zeros(maps.mask.shape, bool)
+    keep[6:23, 9:40] = True                      # the face's box: the relight program's only pixels
+    maps.mask[~keep] = 0.0
+    return maps
+
+
+def test_gl_face_box_matches_reference(renderer):
+    """Only the face's bounding box runs the relight program; the rest is the photo (every view, every
+    output size and tiling, exposure/gamma included)."""
+    from relight_app.render.renderer import Renderer
+
+    maps = _boxed_maps()
+    renderer.upload(maps)
+    assert renderer._face_box == (6, 23, 9, 40)
+    L = random_lighting(22)
+    tiled = Renderer(renderer.ctx, max_tile=13)
+    tiled.upload(maps)
+    for kw in ({}, {"size": (23, 17)}, {"size": (130, 97)}, {"exposure": 0.5, "gamma": 2.0}):
+        for mode in rr.MODES:
+            for view in rr.VIEWS:
+                want = rr.render(maps, L, mode=mode, view=view, split=0.3, **kw)
+                for r in (renderer, tiled):
+                    got = r.render(L, mode=mode, view=view, split=0.3, **kw)
+                    assert got.shape == want.shape
+                    assert np.abs(got - want).max() <= TOL, (kw, mode, view, r.max_tile)
+    tiled.release()
+
+
+def test_gl_render_to_with_face_box(renderer):
+    maps = _boxed_maps(seed=23)
+    renderer.upload(maps)
+    L = random_lighting(24)
+    ctx = renderer.ctx
+    with ctx:
+        tex = ctx.texture((90, 70), 4, dtype="f4")
+        fbo = ctx.framebuffer([tex])
+    try:
+        for mode in rr.MODES:
+            for view in ("relit", "split", "mask"):
+                with ctx:
+                    fbo.clear(0.25, 0.5, 0.75, 1.0)
+                renderer.render_to(fbo, L, mode=mode, view=view, viewport=(7, 5, 61, 47))
+                with ctx:
+                    raw = np.frombuffer(fbo.read(components=3, dtype="f4"), np.float32).reshape(70, 90, 3)
+                got = raw[5:52, 7:68][::-1]                  # framebuffer rows bottom first
+                want = rr.render(maps, L, mode=mode, view=view, size=(61, 47))
+                assert np.abs(got - want).max() <= TOL, (mode, view)
+                outside = raw.copy()
+                outside[5:52, 7:68] = 0.25
+                assert np.allclose(outside[..., 0], 0.25)       # nothing drawn outside the viewport
+    finally:
+        with ctx:
+            fbo.release()
+            tex.release()

@@ -6,9 +6,13 @@ RGBA32F textures, sanitised as the reference does (:func:`solver.render_ref.sani
 * ``image``   rgb photo, a = effective mask;   ``albedo`` rgb albedo, a = b9;
 * ``b0``, ``b1`` SH basis values b1..b4, b5..b8;  ``normals`` rgb;
 * ``blur``    the Gaussian-blurred photo G(I) of the detail ratio (Sec. 7.1), computed at upload by two
-  1-D passes of ``shaders/blur.frag`` (rows, then columns) into float textures.
+  1-D passes of ``shaders/blur.frag`` (rows, then columns) into float textures;
+* ``ratio``   rgb K = I / (max(b.l_s, 0) + eps), the per-upload source part of Eq. 16, a = b9.
 
-A frame (:meth:`Renderer.render`) is one full-viewport triangle with ``shaders/relight_frame.frag``;
+A frame (:meth:`Renderer.render`) runs ``shaders/relight_frame.frag`` only over the face's bounding box
+(the mask's bbox, found at upload, mapped to output pixels; ``shaders/relight_rect.vert`` draws
+rectangles) and the same shader's cheap photo variant (the ``original`` view) over the rest of the frame
+(up to four rectangles), which is what every view but ``mask`` shows outside the face;
 the target lighting is its only per-frame data (27 floats of uniforms), so relighting never touches a
 texture (``upload_count`` counts texture uploads). Frames render offscreen into an RGBA32F framebuffer
 and are read back as H x W x 3 float32 (rows top first), or are drawn into a caller's framebuffer
@@ -72,8 +76,11 @@ class Renderer:
         self.maps: ref.RenderMaps | None = None
         self._tex: dict = {}
         self._target = None            # (size, texture, framebuffer) of the offscreen tile
-        self._units = {"u_image": 0, "u_albedo": 1, "u_b0": 2, "u_b1": 3, "u_normals": 4, "u_blur": 5}
-        self._vert = vert
+        self._units = {"u_image": 0, "u_albedo": 1, "u_b0": 2, "u_b1": 3, "u_normals": 4, "u_blur": 5,
+                       "u_ratio": 6}
+        self._vert = load_shader("relight_rect.vert")
+        self._face_box = None          # (r0, r1, c0, c1) source rows/cols with mask > 0, half-open
+        self._spans = {}               # (axis, n_out) -> output span covering the face box
         self._frag = load_shader("relight_frame.frag")
         self._variants = {}            # (mode, detail, view) -> (program, vertex array)
         self._constants = {}           # (mode, detail, view) -> the maps whose constants it holds
@@ -93,6 +100,12 @@ class Renderer:
             self._variants[key] = (prog, self.ctx.vertex_array(prog, []))
         self._prog, self._vao = self._variants[key]
         return self._prog
+
+    def fits(self, maps_or_shape) -> bool:
+        """Whether maps (or an ``(H, W)`` shape) fit this context's size limits (else :meth:`upload` raises)."""
+        shape = getattr(maps_or_shape, "shape", maps_or_shape)
+        H, W = (int(v) for v in tuple(shape)[:2])
+        return max(H, W) <= self._fb_limit
 
     def _set(self, name, value, prog=None):
         prog = self._prog if prog is None else prog
@@ -143,11 +156,18 @@ class Renderer:
         H, W = mp.shape
         if H < 1 or W < 1:
             raise ValueError(f"maps must be at least 1 x 1, got {H} x {W}")
-        if max(H, W) > self._fb_limit:
+        if not self.fits((H, W)):
             raise RelightError(f"the image ({W} x {H}) exceeds this GL context's size limit "
-                               f"({self._fb_limit} px a side)")
+                               f"({self._fb_limit} px a side); render it with the numpy reference "
+                               "(render_image(..., renderer='auto' or 'numpy'))")
         mgl = self._mgl
         z = np.zeros((H, W, 1), np.float32)
+        # the source-lighting part of Eq. 16, constant per upload: K = I / (max(b.l_s, 0) + eps)
+        source = mp.b.reshape(-1, 9) @ mp.source_lighting
+        K = (mp.image.reshape(-1, 3) / (np.maximum(source, 0.0) + mp.eps[None, :])).astype(np.float32)
+        K = np.where(np.isfinite(K), K, 0.0).reshape(H, W, 3)
+        rows, cols = np.flatnonzero((mp.mask > 0).any(axis=1)), np.flatnonzero((mp.mask > 0).any(axis=0))
+        face_box = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1) if rows.size else None
         with self.ctx:
             self._release_textures()
             tex = {
@@ -156,6 +176,7 @@ class Renderer:
                 "u_b0": self._texture(mp.b[..., 0:4]),
                 "u_b1": self._texture(mp.b[..., 4:8]),
                 "u_normals": self._texture(np.concatenate([mp.normals, z], axis=2)),
+                "u_ratio": self._texture(np.concatenate([K, mp.b[..., 8:9]], axis=2)),
             }
             # Gaussian of the detail ratio: rows into tmp, columns into blur (float textures)
             sigma, radius = ref.detail_kernel(mp.face_width)
@@ -185,6 +206,8 @@ class Renderer:
             self._tex = tex
         self.maps = mp
         self.detail_kernel = (sigma, radius)
+        self._face_box = face_box
+        self._spans = {}
 
     # ------------------------------------------------------------------ frames
     def _prepare(self, lighting, mode, detail, view, split, exposure, gamma, out_size, flip):
@@ -194,14 +217,24 @@ class Renderer:
             raise ValueError(f"mode must be one of {ref.MODES}, got {mode!r}")
         if view not in _VIEWS:
             raise ValueError(f"view must be one of {ref.VIEWS}, got {view!r}")
-        w, h = out_size
         L = ref.target_lighting(self.maps, lighting, mode)
-        prog = self._variant(_MODES[mode], int(bool(detail)), _VIEWS[view])
         key = (_MODES[mode], int(bool(detail)), _VIEWS[view])
+        # the cheap program of the pixels outside the face's bounding box: the photo (the "original"
+        # view, with the same exposure/gamma); every view but "mask" shows the photo there
+        cheap = None
+        if view not in ("original", "mask") and self._face_box is not None:
+            cheap = (_MODES[mode], 0, _VIEWS["original"])
+            self._setup(cheap, L, split, exposure, gamma, out_size, flip)
+        self._setup(key, L, split, exposure, gamma, out_size, flip)
+        return self._variants[cheap] if cheap is not None else None
+
+    def _setup(self, key, L, split, exposure, gamma, out_size, flip):
+        """Select the program of ``key`` and set its uniforms and textures for one frame."""
+        w, h = out_size
+        self._variant(*key)
         if self._constants.get(key) is not self.maps:     # per-upload constants, once a program
             mp = self.maps
             self._set("u_src_size", (mp.shape[1], mp.shape[0]))
-            self._write("u_source", mp.source_lighting)
             self._write("u_eps", mp.eps)
             self._set("u_detail_eps", float(ref.DETAIL_EPS))
             self._set("u_detail_max", float(ref.DETAIL_MAX))
@@ -215,8 +248,62 @@ class Renderer:
         self._set("u_use_gamma", int(gamma != 1))
         self._set("u_inv_gamma", float(1.0 / gamma) if gamma != 0 else 1.0)
         for name, unit in self._units.items():
-            self._set(name, unit)
-            self._tex[name].use(location=unit)
+            if name in self._prog:
+                self._prog[name].value = unit
+                self._tex[name].use(location=unit)
+
+    def _span(self, axis: int, n_out: int):
+        """Output pixels ``[a, b)`` along ``axis`` (0 rows, 1 columns) that sample the face's box."""
+        key = (axis, n_out)
+        if key not in self._spans:
+            lo, hi = self._face_box[2 * axis:2 * axis + 2]
+            idx = ref.sample_index(n_out, self.maps.shape[axis])
+            sel = np.flatnonzero((idx >= lo) & (idx < hi))
+            self._spans[key] = (int(sel[0]), int(sel[-1]) + 1) if sel.size else None
+        return self._spans[key]
+
+    def _face_rect(self, out_size, tile, flip):
+        """The face's box in viewport pixels ``(x0, y0, x1, y1)`` of the tile ``(x, y, w, h)`` (output
+        pixels, row 0 = the photo's top), or None when the tile holds none of it."""
+        w, h = out_size
+        xs, ys = self._span(1, w), self._span(0, h)
+        if xs is None or ys is None:
+            return None
+        tx, ty, tw, th = tile
+        x0, x1 = max(xs[0] - tx, 0), min(xs[1] - tx, tw)
+        if flip:
+            ys = (h - ys[1], h - ys[0])
+        y0, y1 = max(ys[0] - ty, 0), min(ys[1] - ty, th)
+        if x0 >= x1 or y0 >= y1:
+            return None
+        return x0, y0, x1, y1
+
+    def _rect(self, prog, vao, vw, vh, rect):
+        x0, y0, x1, y1 = rect
+        if x0 < x1 and y0 < y1:
+            prog["u_rect"].value = (2.0 * x0 / vw - 1.0, 2.0 * y0 / vh - 1.0,
+                                    2.0 * x1 / vw - 1.0, 2.0 * y1 / vh - 1.0)
+            vao.render(self._mgl.TRIANGLE_STRIP, vertices=4)
+
+    def _draw(self, cheap, vw, vh, rect, origin):
+        """Draw one viewport (``vw`` x ``vh``): the frame program over ``rect`` (the face's box; all of
+        it when ``cheap`` is None) and the cheap photo program over the rest."""
+        prog, vao = self._prog, self._vao
+        if "u_origin" in prog:
+            prog["u_origin"].value = origin
+        if cheap is None:
+            self._rect(prog, vao, vw, vh, (0, 0, vw, vh))
+            return
+        cprog, cvao = cheap
+        if "u_origin" in cprog:
+            cprog["u_origin"].value = origin
+        if rect is None:
+            self._rect(cprog, cvao, vw, vh, (0, 0, vw, vh))
+            return
+        x0, y0, x1, y1 = rect
+        for r in ((0, 0, vw, y0), (0, y1, vw, vh), (0, y0, x0, y1), (x1, y0, vw, y1)):
+            self._rect(cprog, cvao, vw, vh, r)
+        self._rect(prog, vao, vw, vh, rect)
 
     def _tile_target(self, size):
         if self._target is not None and self._target[0] == size:
@@ -252,7 +339,7 @@ class Renderer:
         tw, th = min(w, self.max_tile), min(h, self.max_tile)
         out = np.empty((h, w, 3), np.float32) if read else None
         with self.ctx:
-            self._prepare(lighting, mode, detail, view, split, exposure, gamma, (w, h), False)
+            cheap = self._prepare(lighting, mode, detail, view, split, exposure, gamma, (w, h), False)
             _, _, fb = self._tile_target((tw, th))
             with self.ctx.scope(fb, enable_only=mgl.NOTHING):
                 for y0 in range(0, h, th):
@@ -260,8 +347,8 @@ class Renderer:
                     for x0 in range(0, w, tw):
                         cw = min(tw, w - x0)
                         fb.viewport = (0, 0, cw, ch)
-                        self._set("u_origin", (x0, y0))
-                        self._vao.render(mgl.TRIANGLES, vertices=3)
+                        rect = self._face_rect((w, h), (x0, y0, cw, ch), False) if cheap else None
+                        self._draw(cheap, cw, ch, rect, (x0, y0))
                         if read:
                             data = fb.read(viewport=(0, 0, cw, ch), components=3, dtype="f4")
                             out[y0:y0 + ch, x0:x0 + cw] = np.frombuffer(data, np.float32).reshape(ch, cw, 3)
@@ -281,8 +368,8 @@ class Renderer:
             viewport = (0, 0) + tuple(fbo.size)
         x, y, w, h = (int(v) for v in viewport)
         with self.ctx:
-            self._prepare(lighting, mode, detail, view, split, exposure, gamma, (w, h), True)
-            self._set("u_origin", (-x, -y))
+            cheap = self._prepare(lighting, mode, detail, view, split, exposure, gamma, (w, h), True)
+            rect = self._face_rect((w, h), (0, 0, w, h), True) if cheap else None
             with self.ctx.scope(fbo, enable_only=mgl.NOTHING):
                 fbo.viewport = (x, y, w, h)
-                self._vao.render(mgl.TRIANGLES, vertices=3)
+                self._draw(cheap, w, h, rect, (-x, -y))
