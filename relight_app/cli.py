@@ -385,9 +385,33 @@ def _write_output(path: Path, image, info, args, protect) -> list[str]:
     return notes
 
 
+def _render_relit(d, L, args):
+    """The relit photo of ``relight run``, rendered by :func:`relight_app.render.renderer.render_image`
+    (``--renderer``: GL when it can, else the numpy reference) in the ratio mode: Eq. 16 with detail,
+    the SHBMM rendering ``b . l`` (Eq. 10) with ``--no-detail`` -- ``solver.relight(d, L, detail=...)``
+    within 1/255. Returned in the input's layout: gray stays gray, the alpha channel is re-attached."""
+    import numpy as np
+
+    from relight_app.render.renderer import render_image
+    from solver.errors import RelightError
+    from solver.render_ref import maps_from_decomposition
+
+    try:
+        rgb = render_image(maps_from_decomposition(d), L, renderer=getattr(args, "renderer", "auto"),
+                           mode="ratio", detail=not args.no_detail)
+    except RelightError as exc:     # --renderer gl without a context, or maps beyond its size limit
+        raise CLIError(f"--renderer gl: {_one_line(exc)}", EXIT_FAIL) from None
+    out = rgb[..., 0] if d.channels == 1 else rgb
+    out = np.ascontiguousarray(out, dtype=np.float32).reshape(d.image.shape)
+    if d.alpha is not None:          # RGBA, or gray + alpha, as solver.decompose._composite writes it
+        rgb3 = out if out.ndim == 3 else np.repeat(out[..., None], 3, axis=2)
+        out = np.dstack([rgb3, d.alpha])
+    return out
+
+
 def _process_one(job: _Job, args, model, light, landmarks, protect):
     from relight_app.maps import save_maps
-    from solver.decompose import decompose, delight, relight
+    from solver.decompose import decompose, delight
     from solver.errors import ImageError, RelightError
 
     d = decompose(job.src, model=model, method=args.method, landmarks=landmarks,
@@ -399,7 +423,7 @@ def _process_one(job: _Job, args, model, light, landmarks, protect):
         if light.match:
             from solver.presets import match_exposure
             L = match_exposure(d, L)
-        image = relight(d, L, detail=not args.no_detail)
+        image = _render_relit(d, L, args)
     notes = _write_output(job.out, image, d.source, args, protect)
     if job.maps is not None:
         try:
@@ -575,8 +599,9 @@ def _add_decompose_options(p) -> None:
                    "JSON {\"landmarks\": [[x, y], ...]} (as --save-maps writes) or an iBUG .pts file")
     p.add_argument("--model", metavar="FILE.npz", help="face model (default: the shipped model)")
     p.add_argument("--renderer", choices=("auto", "gl", "numpy"), default="auto",
-                   help="rasterize the posed face model with OpenGL (EGL, offscreen) or numpy; "
-                        "auto: GL when a context can be made (default)")
+                   help="rasterize the posed face model and render the relit photo with OpenGL (EGL, "
+                        "offscreen) or numpy; auto: GL when a context can be made and the image fits its "
+                        "size limit (default)")
 
 
 def _rasterizer(args):

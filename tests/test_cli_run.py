@@ -248,3 +248,54 @@ def test_delight(gray16, tmp_path):
     src, sinfo = read_image(gray16)
     assert (info.format, info.bit_depth, info.channels, info.size) == ("TIFF", 16, 1, sinfo.size)
     assert np.abs(img - src).max() > 0.02 and "delit" in r.stdout
+
+
+@pytest.fixture(scope="module")
+def export_cases(data_dir, tmp_path_factory):
+    """Decompositions of a gray, a gray + alpha and an RGBA photo (for the renderer export)."""
+    from solver.decompose import decompose
+
+    tmp = tmp_path_factory.mktemp("export")
+    gray, _ = read_image(data_dir / YALE)
+    photo, _ = read_image(data_dir / "portraits" / "obama.jpg")
+    small = photo[::2, ::2]
+    la, rgba = tmp / "la.png", tmp / "rgba.png"
+    write_image(la, np.dstack([np.repeat(gray[..., None], 3, 2), np.full(gray.shape, 0.6, np.float32)]))
+    write_image(rgba, np.dstack([small, np.tile(np.linspace(0.2, 1.0, small.shape[1], dtype=np.float32),
+                                                (small.shape[0], 1))]))
+    return {"gray": decompose(data_dir / YALE), "gray+alpha": decompose(la), "rgba": decompose(rgba)}
+
+
+@pytest.mark.parametrize("case", ["gray", "gray+alpha", "rgba"])
+def test_run_renders_through_the_renderer_like_solver_relight(export_cases, case):
+    from types import SimpleNamespace
+
+    import solver
+    from relight_app.cli import _render_relit
+
+    d = export_cases[case]
+    L = solver.lighting_from_direction([-0.6, 0.2, 0.8], color=(1.0, 0.9, 0.8), ambient=0.2)
+    for renderer in ("gl", "numpy", "auto"):
+        for no_detail in (False, True):
+            want = solver.relight(d, L, detail=not no_detail)
+            got = _render_relit(d, L, SimpleNamespace(renderer=renderer, no_detail=no_detail))
+            assert got.shape == want.shape and got.dtype == np.float32, (case, renderer)
+            assert np.abs(got - want).max() <= 1.0 / 255.0, (case, renderer, no_detail)
+            if d.alpha is not None:
+                assert np.array_equal(got[..., 3], want[..., 3])
+
+
+def test_run_renderer_choice_keeps_size_channels_and_depth(gray16, tmp_path):
+    src, sinfo = read_image(gray16)
+    outs = {}
+    for renderer in ("gl", "numpy"):
+        for extra in ((), ("--no-detail",)):
+            out = tmp_path / f"{renderer}{'-nd' if extra else ''}.png"
+            r = relight("run", gray16, "-o", out, "--light", "top", "--renderer", renderer, *extra)
+            assert r.returncode == 0, r.stderr
+            img, info = read_image(out)
+            assert img.shape == src.shape and (info.mode, info.bit_depth) == (sinfo.mode, sinfo.bit_depth)
+            outs[renderer, bool(extra)] = img
+    for nd in (False, True):
+        assert np.abs(outs["gl", nd] - outs["numpy", nd]).max() <= 1.0 / 255.0
+    assert not np.array_equal(outs["gl", False], outs["gl", True])

@@ -264,3 +264,34 @@ def test_gl_render_to_with_face_box(renderer):
         with ctx:
             fbo.release()
             tex.release()
+
+
+def test_render_image_picks_gl_or_numpy(monkeypatch):
+    from relight_app.render import renderer as rmod
+    from solver.errors import RelightError
+
+    maps = random_maps(30, 44, seed=31)
+    L = random_lighting(32)
+    want = rr.render(maps, L, mode="ratio", view="split")
+    for choice in ("auto", "gl", "numpy"):
+        got = rmod.render_image(maps, L, renderer=choice, mode="ratio", view="split")
+        assert got.shape == want.shape and np.abs(got - want).max() <= TOL, choice
+    assert np.array_equal(rmod.render_image(maps, L, renderer="numpy"), rr.render(maps, L))
+    with pytest.raises(ValueError):
+        rmod.render_image(maps, L, renderer="vulkan")
+    # maps beyond the GL size limit: auto falls back to the numpy reference, gl says so clearly
+    r = rmod._thread_renderer()
+    monkeypatch.setattr(r, "_fb_limit", 40)
+    assert not r.fits(maps) and r.fits((40, 12))
+    calls = []
+    real = rr.render
+    monkeypatch.setattr(rr, "render", lambda *a, **k: calls.append(1) or real(*a, **k))
+    assert np.array_equal(rmod.render_image(maps, L, renderer="auto"), real(maps, L))
+    assert calls
+    with pytest.raises(RelightError, match="size limit"):
+        rmod.render_image(maps, L, renderer="gl")
+    # no GL context at all: auto is the reference, gl an error
+    monkeypatch.setattr(rmod, "_thread_renderer", lambda: (_ for _ in ()).throw(RelightError("no GL")))
+    assert np.array_equal(rmod.render_image(maps, L), real(maps, L))
+    with pytest.raises(RelightError, match="no GL"):
+        rmod.render_image(maps, L, renderer="gl")

@@ -20,7 +20,10 @@ and are read back as H x W x 3 float32 (rows top first), or are drawn into a cal
 is at the top of the screen).
 
 Sizes: the maps must fit the context's texture size limit (``GL_MAX_TEXTURE_SIZE``, 16384 on Mesa
-llvmpipe; larger maps raise :class:`~solver.errors.RelightError`, the textures are not tiled). The
+llvmpipe; :meth:`Renderer.fits`; larger maps make :meth:`Renderer.upload` raise
+:class:`~solver.errors.RelightError`, the textures are not tiled). :func:`render_image` is the one call
+for one-shot rendering (CLI export, app): GL when a context exists and the maps fit, else the numpy
+reference, or either one by name. The
 output of :meth:`render` may be any size (``size=(w, h)``, nearest-sampled like the reference): it is
 drawn and read back in tiles of at most ``max_tile`` pixels a side.
 """
@@ -373,3 +376,49 @@ class Renderer:
             with self.ctx.scope(fbo, enable_only=mgl.NOTHING):
                 fbo.viewport = (x, y, w, h)
                 self._draw(cheap, w, h, rect, (-x, -y))
+
+
+RENDERERS = ("auto", "gl", "numpy")
+_thread = __import__("threading").local()
+
+
+def _thread_renderer() -> Renderer:
+    """This thread's :class:`Renderer` on its standalone context (made on first use)."""
+    r = getattr(_thread, "renderer", None)
+    if r is None:
+        r = _thread.renderer = Renderer()
+    return r
+
+
+def render_image(maps: ref.RenderMaps, lighting, *, renderer: str = "auto", **kw) -> np.ndarray:
+    """One frame of ``maps`` under ``lighting`` (H x W x 3 float32), by GL or by the numpy reference.
+
+    ``renderer``: ``"gl"`` (this thread's offscreen context; :class:`~solver.errors.RelightError` when
+    there is none or the maps exceed its size limit), ``"numpy"`` (:func:`solver.render_ref.render`) or
+    ``"auto"`` (GL when a context exists and the maps fit it, else the numpy reference; the two agree
+    within 1/255). ``kw``: as :func:`solver.render_ref.render` (``mode``, ``detail``, ``view``, ...).
+    The GL textures are freed afterwards (one-shot use; interactive callers keep a :class:`Renderer`).
+    """
+    if renderer not in RENDERERS:
+        raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}")
+    if renderer == "numpy":
+        return ref.render(maps, lighting, **kw)
+    from .gl import gl_available
+
+    if renderer == "auto" and not gl_available():
+        return ref.render(maps, lighting, **kw)
+    try:
+        r = _thread_renderer()
+    except RelightError:
+        if renderer == "gl":
+            raise
+        return ref.render(maps, lighting, **kw)
+    if renderer == "auto" and not r.fits(maps.shape):
+        return ref.render(maps, lighting, **kw)
+    try:
+        r.upload(maps)
+        return r.render(lighting, **kw)
+    finally:
+        with r.ctx:
+            r._release_textures()
+            r.maps = None
