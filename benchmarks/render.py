@@ -119,7 +119,8 @@ def main(argv=None):
     out = {
         "benchmark": "render", "command": " ".join([Path(sys.argv[0]).name] + (argv or sys.argv[1:])),
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                    "gl_renderer": info.get("GL_RENDERER"), "gl_version": info.get("GL_VERSION")},
+                    "gl_renderer": info.get("GL_RENDERER"), "gl_version": info.get("GL_VERSION"),
+                    "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()]},
         "frames": args.frames, "numpy_frames": args.numpy_frames, "view": "relit, detail on",
         "goals": {"gl_ms": GOALS_MS, "speedup": SPEEDUP_GOAL}, "all_goals_met": bool(all_met),
         "results": results,
