@@ -3,6 +3,7 @@
 Nothing here is skipped: CI installs Mesa's EGL driver, so a missing GL context is a failure.
 """
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -279,19 +280,50 @@ def test_render_image_picks_gl_or_numpy(monkeypatch):
     assert np.array_equal(rmod.render_image(maps, L, renderer="numpy"), rr.render(maps, L))
     with pytest.raises(ValueError):
         rmod.render_image(maps, L, renderer="vulkan")
-    # maps beyond the GL size limit: auto falls back to the numpy reference, gl says so clearly
+    # maps beyond the GL size limit: GL renders them in tiles (auto and gl alike); a resized view of
+    # such maps is left to the numpy reference under auto, and refused clearly under gl
     r = rmod._thread_renderer()
     monkeypatch.setattr(r, "_fb_limit", 40)
     assert not r.fits(maps) and r.fits((40, 12))
     calls = []
     real = rr.render
     monkeypatch.setattr(rr, "render", lambda *a, **k: calls.append(1) or real(*a, **k))
-    assert np.array_equal(rmod.render_image(maps, L, renderer="auto"), real(maps, L))
+    for choice in ("auto", "gl"):
+        assert np.abs(rmod.render_image(maps, L, renderer=choice) - real(maps, L)).max() <= TOL
+    assert not calls
+    assert np.array_equal(rmod.render_image(maps, L, renderer="auto", size=(20, 30)),
+                          real(maps, L, size=(20, 30)))
     assert calls
     with pytest.raises(RelightError, match="size limit"):
-        rmod.render_image(maps, L, renderer="gl")
+        rmod.render_image(maps, L, renderer="gl", size=(20, 30))
     # no GL context at all: auto is the reference, gl an error
     monkeypatch.setattr(rmod, "_thread_renderer", lambda: (_ for _ in ()).throw(RelightError("no GL")))
     assert np.array_equal(rmod.render_image(maps, L), real(maps, L))
     with pytest.raises(RelightError, match="no GL"):
         rmod.render_image(maps, L, renderer="gl")
+
+
+@pytest.mark.parametrize("view", ["relit", "split", "albedo"])
+def test_maps_beyond_the_gl_limit_are_rendered_in_tiles(monkeypatch, view):
+    """Maps larger than the GL size limit: overlapping tiles give the full-size result (here the limit is
+    lowered to 96 px so that 150 x 230 maps need 2 x 3 tiles)."""
+    from relight_app.render import renderer as R
+    maps = random_maps(150, 230, seed=5)
+    maps = dataclasses.replace(maps, face_width=60.0)      # a 5 px Gaussian radius
+    L = random_lighting(6)
+    r = R._thread_renderer()
+    monkeypatch.setattr(r, "_fb_limit", 96)
+    assert not r.fits(maps.shape)
+    got = R.render_image(maps, L, renderer="gl", mode="eq22", detail=True, view=view, split=0.37)
+    want = rr.render(maps, L, mode="eq22", detail=True, view=view, split=0.37)
+    assert got.shape == want.shape
+    assert np.abs(got - want).max() <= 1 / 255
+
+
+def test_8000_px_wide_maps_within_the_gl_limit():
+    from relight_app.render.renderer import render_image
+    maps = random_maps(40, 8000, seed=8)
+    L = random_lighting(9)
+    for mode in ("ratio", "eq22"):
+        got = render_image(maps, L, renderer="gl", mode=mode, detail=True)
+        assert np.abs(got - rr.render(maps, L, mode=mode, detail=True)).max() <= TOL

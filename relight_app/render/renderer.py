@@ -30,6 +30,8 @@ drawn and read back in tiles of at most ``max_tile`` pixels a side.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from solver.errors import RelightError
@@ -394,9 +396,11 @@ def render_image(maps: ref.RenderMaps, lighting, *, renderer: str = "auto", **kw
     """One frame of ``maps`` under ``lighting`` (H x W x 3 float32), by GL or by the numpy reference.
 
     ``renderer``: ``"gl"`` (this thread's offscreen context; :class:`~solver.errors.RelightError` when
-    there is none or the maps exceed its size limit), ``"numpy"`` (:func:`solver.render_ref.render`) or
-    ``"auto"`` (GL when a context exists and the maps fit it, else the numpy reference; the two agree
-    within 1/255). ``kw``: as :func:`solver.render_ref.render` (``mode``, ``detail``, ``view``, ...).
+    there is none), ``"numpy"`` (:func:`solver.render_ref.render`) or ``"auto"`` (GL when a context
+    exists, else the numpy reference; the two agree within 1/255). Maps larger than the GL size limit
+    are rendered in overlapping tiles (:func:`_render_tiled`); a resized view (``size``) of such maps
+    is left to the numpy reference under ``"auto"`` and refused under ``"gl"``. ``kw``: as
+    :func:`solver.render_ref.render` (``mode``, ``detail``, ``view``, ...).
     The GL textures are freed afterwards (one-shot use; interactive callers keep a :class:`Renderer`).
     """
     if renderer not in RENDERERS:
@@ -413,8 +417,16 @@ def render_image(maps: ref.RenderMaps, lighting, *, renderer: str = "auto", **kw
         if renderer == "gl":
             raise
         return ref.render(maps, lighting, **kw)
-    if renderer == "auto" and not r.fits(maps.shape):
-        return ref.render(maps, lighting, **kw)
+    if not r.fits(maps.shape):
+        if kw.get("size") is not None:           # a resized view of huge maps: the numpy reference
+            if renderer == "gl":
+                raise RelightError("maps beyond the GL size limit can be rendered by GL only at full size")
+            return ref.render(maps, lighting, **kw)
+        return _render_tiled(r, maps, lighting, **kw)
+    return _render_once(r, maps, lighting, **kw)
+
+
+def _render_once(r: Renderer, maps, lighting, **kw) -> np.ndarray:
     try:
         r.upload(maps)
         return r.render(lighting, **kw)
@@ -422,3 +434,43 @@ def render_image(maps: ref.RenderMaps, lighting, *, renderer: str = "auto", **kw
         with r.ctx:
             r._release_textures()
             r.maps = None
+
+
+def _crop(maps: ref.RenderMaps, y0: int, y1: int, x0: int, x1: int) -> ref.RenderMaps:
+    return dataclasses.replace(
+        maps, image=maps.image[y0:y1, x0:x1], albedo=maps.albedo[y0:y1, x0:x1],
+        normals=maps.normals[y0:y1, x0:x1], b=maps.b[y0:y1, x0:x1], mask=maps.mask[y0:y1, x0:x1],
+        face_width=maps.face_width if maps.face_width is not None else _face_width(maps.mask))
+
+
+def _face_width(mask) -> float | None:
+    cols = np.nonzero(np.asarray(mask).max(axis=0) > 0)[0]
+    return float(cols[-1] - cols[0] + 1) if cols.size else None
+
+
+def _render_tiled(r: Renderer, maps: ref.RenderMaps, lighting, *, split: float = 0.5, **kw) -> np.ndarray:
+    """Maps larger than the GL limit: render overlapping tiles and keep each tile's interior.
+
+    The tiles overlap by the detail Gaussian's radius (+1), so every kept pixel sees the same blur as
+    in one full-size pass; the face's width (which sizes the Gaussian) and the split column are those of
+    the whole image.
+    """
+    H, W = maps.shape
+    face_width = maps.face_width if maps.face_width is not None else _face_width(maps.mask)
+    _, radius = ref.detail_kernel(face_width)
+    margin = radius + 1
+    step = r._fb_limit - 2 * margin
+    if step < 16:
+        raise RelightError("the GL size limit is too small to tile these maps")
+    column = ref.split_column(split, W)
+    out = np.empty((H, W, 3), dtype=np.float32)
+    for y in range(0, H, step):
+        for x in range(0, W, step):
+            y0, y1 = max(0, y - margin), min(H, y + step + margin)
+            x0, x1 = max(0, x - margin), min(W, x + step + margin)
+            tile_split = (column - x0) / (x1 - x0)       # the same split column, in tile pixels
+            frame = _render_once(r, _crop(maps, y0, y1, x0, x1), lighting,
+                                 split=float(np.clip(tile_split, 0.0, 1.0)), **kw)
+            ye, xe = min(H, y + step), min(W, x + step)
+            out[y:ye, x:xe] = frame[y - y0:ye - y0, x - x0:xe - x0]
+    return out
