@@ -1,9 +1,10 @@
 """The headless job on the bundled sample portrait (``relight demo``, run by ``make run``).
 
 Until the desktop app exists this is what ``make run`` shows: it takes scikit-image's astronaut
-portrait (Eileen Collins, NASA, public domain), detects the face and its 68 landmarks, and writes the
-photo, the landmarks and an overlay into the output folder, plus the shipped face model's mean albedo,
-normals and depth maps.
+portrait (Eileen Collins, NASA, public domain), detects the face and its 68 landmarks, decomposes it
+(SHBMM, Algorithm 1) and writes into the output folder the photo, the landmarks and an overlay, the
+delit photo (Eq. 13), the photo relit under a few presets (Eq. 16, exposure matched), and the shipped
+face model's mean albedo, normals and depth maps.
 """
 
 from __future__ import annotations
@@ -35,8 +36,10 @@ def draw_landmarks(image: np.ndarray, landmarks: np.ndarray, radius: int = 2) ->
 
 
 #: Files the demo writes into its output folder.
-OUTPUT_NAMES = ("astronaut.png", "landmarks_overlay.png", "landmarks.json", "model_mean_albedo.png",
-                "model_mean_normals.png", "model_mean_depth.png")
+DEMO_PRESETS = ("front", "rembrandt-left", "split-right", "butterfly", "loop-left")
+OUTPUT_NAMES = ("astronaut.png", "landmarks_overlay.png", "landmarks.json", "delit.png",
+                *(f"relit_{p}.png" for p in DEMO_PRESETS),
+                "model_mean_albedo.png", "model_mean_normals.png", "model_mean_depth.png")
 
 
 def existing_outputs(out_dir: Path) -> list[Path]:
@@ -61,6 +64,16 @@ def run_demo(out_dir: Path, *, overwrite: bool = False) -> list[str]:
             "image": "astronaut.png", "convention": "pixel (x, y), 0-based, iBUG 68-point order",
             "box": list(f.box), "landmarks": np.round(f.landmarks, 2).tolist()}, overwrite)
         lines.append(f"found {len(faces)} face(s); landmarks of the largest in landmarks.json")
+        import solver
+        from solver.presets import match_exposure, preset_lighting
+
+        d = solver.decompose(photo, landmarks=f.landmarks)
+        write_image(out_dir / "delit.png", solver.delight(d), overwrite=overwrite)
+        for name in DEMO_PRESETS:
+            relit = solver.relight(d, match_exposure(d, preset_lighting(name)))
+            write_image(out_dir / f"relit_{name}.png", relit, overwrite=overwrite)
+        lines.append(f"relit under {', '.join(DEMO_PRESETS)} (relit_<preset>.png) and delit (delit.png); "
+                     f"decomposed in {sum(d.timings.values()):.2f} s")
     else:
         lines.append("no face found in the sample portrait")
     model = load_model()
@@ -76,7 +89,7 @@ def run_demo(out_dir: Path, *, overwrite: bool = False) -> list[str]:
     write_image(out_dir / "model_mean_depth.png", np.clip(zn, 0, 1), overwrite=overwrite)
     lines.append(f"face model: {shipped_model_path()} ({len(model.subjects)} subjects)")
     lines.append(f"wrote results to {out_dir.resolve()}/")
-    lines.append("(the desktop app and the relighting solver are not built yet; this is the headless job)")
+    lines.append("(this is the headless job; the desktop app, relight-app, shows photos and landmarks so far)")
     return lines
 
 
