@@ -1,4 +1,4 @@
-"""The relight desktop app, first slice: a photo with its detected 68 facial landmarks drawn over it.
+"""The relight desktop app: a photo, its detected 68 facial landmarks, and the face relit.
 
 ``relight-app [IMAGE] [--screenshot OUT.png]``. Without IMAGE the bundled sample portrait
 (scikit-image's astronaut) is shown. ``--screenshot`` renders the window once detection has finished,
@@ -13,7 +13,13 @@ Layout (state separate from views, as in napari):
 
 Landmark detection (:func:`solver.landmarks.detect_faces`) runs on a ``QThreadPool`` worker; its result
 comes back through the queued signals of :class:`DetectionSignals` and is dropped if another image was
-opened meanwhile.
+opened meanwhile. Then the largest face is solved (:func:`solver.decompose` with its landmarks, plus
+:func:`solver.render_ref.maps_from_decomposition`) in the same pool (:class:`SolveJob`,
+:class:`SolveSignals`, the same generation check). The "Relight" dock (:class:`RelightPanel`) sets the
+state's preset (exposure-matched, :func:`solver.presets.match_exposure`), intensity, ambient and view;
+each change renders one frame on the GUI thread (:func:`relight_app.render.renderer.render_image`, the
+numpy reference under the offscreen platform) into the graphics view. Landmarks show on the original
+view only (and before the solve). ``--screenshot`` waits for detection and the solve.
 
 Exit codes of :func:`main` follow ``relight``: 0 success, 1 anything else, 2 usage error,
 4 unreadable image.
@@ -29,18 +35,22 @@ import numpy as np
 from PySide6.QtCore import QEventLoop, QObject, QRectF, QRunnable, Qt, QThreadPool, QTimer, Signal, Slot
 from PySide6.QtGui import QAction, QBrush, QColor, QImage, QKeySequence, QPainter, QPen, QPixmap
 from PySide6.QtWidgets import (
-    QApplication, QFileDialog, QGraphicsEllipseItem, QGraphicsItem, QGraphicsPixmapItem, QGraphicsRectItem,
-    QGraphicsScene, QGraphicsView, QLabel, QMainWindow, QMessageBox,
+    QApplication, QComboBox, QDockWidget, QFileDialog, QFormLayout, QGraphicsEllipseItem, QGraphicsItem,
+    QGraphicsPixmapItem, QGraphicsRectItem, QGraphicsScene, QGraphicsView, QLabel, QMainWindow, QMessageBox,
+    QPushButton, QSlider, QVBoxLayout, QWidget,
 )
 
-from solver import __version__
-from solver.errors import ImageError
+from solver import __version__, ambient_lighting, decompose
+from solver.errors import ImageError, RelightError
 from solver.io import same_file
+from solver.presets import PRESETS, match_exposure, preset_lighting
+from solver.render_ref import VIEWS, maps_from_decomposition
 
 __all__ = [
     "ViewerState", "ImageView", "MainWindow", "DetectionSignals", "DetectionJob", "to_qimage", "main",
     "save_screenshot", "IMAGE_SUFFIXES", "FILE_FILTER", "ATTRIBUTIONS", "DEFAULT_SIZE",
-    "LANDMARK_ROLE", "FACE_ROLE", "INDEX_ROLE",
+    "LANDMARK_ROLE", "FACE_ROLE", "INDEX_ROLE", "SolveSignals", "SolveJob", "RelightPanel", "ESTIMATED",
+    "SOLVING_TEXT", "VIEWS",
 ]
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_IMAGE = 0, 1, 2, 4
@@ -62,6 +72,13 @@ DEFAULT_SIZE = (1024, 768)
 SAMPLE_NAME = "sample portrait (astronaut)"
 NO_FACE_TEXT = "no face found \u2014 the solver needs a face"
 DETECTING_TEXT = "detecting\u2026"
+SOLVING_TEXT = "solving\u2026"
+
+#: The preset combo's first entry: the lighting estimated from the photo (relighting gives the photo).
+ESTIMATED = "estimated"
+#: Slider ranges in percent: intensity scales the chosen lighting, ambient adds a uniform light whose
+#: 100 % alone would give the face the photo's mean exposure.
+INTENSITY_RANGE, AMBIENT_RANGE = (0, 200), (0, 100)
 
 #: ``QGraphicsItem.data`` keys on landmark dots: LANDMARK_ROLE -> True, FACE_ROLE -> face index
 #: (0 = the largest face), INDEX_ROLE -> landmark index 0..67.
@@ -95,6 +112,19 @@ class ViewerState:
         self.faces: list | None = None
         self.detection_error: str | None = None
         self.generation = 0
+        self._clear_solve()
+
+    def _clear_solve(self) -> None:
+        self.decomposition = None          # solver.decompose.Decomposition of the largest face
+        self.maps = None                   # solver.render_ref.RenderMaps of it
+        self.solve_error: str | None = None
+        self.solve_started = False
+        self.preset: str | None = None     # None: the estimated lighting
+        self.intensity = 1.0
+        self.ambient = 0.0
+        self.view = "relit"
+        self._base_lighting = None
+        self._unit_ambient = None
 
     @property
     def has_image(self) -> bool:
@@ -120,6 +150,7 @@ class ViewerState:
         self.faces = None
         self.detection_error = None
         self.generation += 1
+        self._clear_solve()
         return self.generation
 
     def set_faces(self, generation: int, faces: list) -> bool:
@@ -136,6 +167,95 @@ class ViewerState:
         self.faces = None
         self.detection_error = message
         return True
+
+    # solve and lighting -----------------------------------------------------------------------------------
+
+    @property
+    def solving(self) -> bool:
+        return self.solve_started and self.decomposition is None and self.solve_error is None
+
+    @property
+    def busy(self) -> bool:
+        """Detection or the solve of the current image still running."""
+        return self.detecting or self.solving
+
+    @property
+    def solved(self) -> bool:
+        return self.decomposition is not None
+
+    def start_solve(self, generation: int) -> bool:
+        if generation != self.generation or not self.faces:
+            return False
+        self.solve_started = True
+        return True
+
+    def set_decomposition(self, generation: int, decomposition, maps) -> bool:
+        """Record a solve result (lighting back to the estimate); False when it is for a replaced image."""
+        if generation != self.generation:
+            return False
+        self.decomposition = decomposition
+        self.maps = maps
+        self.solve_error = None
+        try:
+            self._unit_ambient = match_exposure(decomposition, ambient_lighting(1.0))
+        except RelightError:
+            self._unit_ambient = None
+        self.reset_lighting()
+        return True
+
+    def set_solve_error(self, generation: int, message: str) -> bool:
+        if generation != self.generation:
+            return False
+        self.decomposition = self.maps = None
+        self.solve_error = message
+        return True
+
+    def reset_lighting(self) -> None:
+        """Back to the estimated lighting at intensity 1 and no extra ambient (relit = the photo)."""
+        self.preset = None
+        self.intensity = 1.0
+        self.ambient = 0.0
+        self._base_lighting = None if self.decomposition is None else np.asarray(self.decomposition.lighting)
+
+    def set_preset(self, name: str | None) -> None:
+        """Use preset ``name`` (None or :data:`ESTIMATED`: the estimate), exposure-matched to the photo.
+        Raises :class:`RelightError` (state unchanged) when it cannot be matched."""
+        if self.decomposition is None:
+            raise RelightError("no face has been solved yet")
+        if name is None or name == ESTIMATED:
+            self.preset, self._base_lighting = None, np.asarray(self.decomposition.lighting)
+            return
+        base = match_exposure(self.decomposition, preset_lighting(name))
+        self.preset, self._base_lighting = name, base
+
+    def set_intensity(self, value: float) -> None:
+        self.intensity = float(value)
+
+    def set_ambient(self, value: float) -> None:
+        self.ambient = float(value)
+
+    def set_view(self, view: str) -> None:
+        if view not in VIEWS:
+            raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
+        self.view = view
+
+    @property
+    def lighting(self) -> np.ndarray | None:
+        """The target lighting: ``intensity * base + ambient * unit ambient`` (white-balanced SH, (9, C))."""
+        if self._base_lighting is None:
+            return None
+        L = self.intensity * self._base_lighting
+        if self.ambient != 0.0 and self._unit_ambient is not None:
+            L = L + self.ambient * self._unit_ambient
+        return L
+
+    def frame(self, renderer: str = "auto") -> np.ndarray | None:
+        """The current view rendered (H x W x 3 float32), or None before the solve."""
+        if self.maps is None:
+            return None
+        from relight_app.render.renderer import render_image
+
+        return render_image(self.maps, self.lighting, renderer=renderer, mode="ratio", view=self.view)
 
     def size_text(self) -> str:
         if self.image is None:
@@ -154,7 +274,15 @@ class ViewerState:
         n = len(self.faces)
         if n == 0:
             return NO_FACE_TEXT
-        return "1 face found" if n == 1 else f"{n} faces found"
+        found = "1 face found" if n == 1 else f"{n} faces found"
+        if self.solve_error is not None:
+            return f"{found} \u2014 solving failed"
+        if self.solving:
+            return f"{found} \u2014 {SOLVING_TEXT}"
+        if self.solved:
+            lit = self.preset or "estimated lighting"
+            return f"{found} \u2014 relit: {lit}"
+        return found
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -206,6 +334,35 @@ class DetectionJob(QRunnable):
             self.signals.failed.emit(self.generation, msg)
         else:
             self.signals.finished.emit(self.generation, faces)
+
+
+class SolveSignals(QObject):
+    """Signals of the solve worker; lives in the GUI thread, emitted from the pool's thread."""
+
+    finished = Signal(int, object, object)   # generation, Decomposition, RenderMaps
+    failed = Signal(int, str)                # generation, one-line message
+
+
+class SolveJob(QRunnable):
+    """Runs :func:`solver.decompose` with given landmarks and builds the render maps; reports through
+    ``signals``."""
+
+    def __init__(self, generation: int, image: np.ndarray, landmarks, signals: SolveSignals):
+        super().__init__()
+        self.generation = generation
+        self.image = image
+        self.landmarks = landmarks
+        self.signals = signals
+
+    def run(self) -> None:  # runs in a pool thread
+        try:
+            d = decompose(self.image, landmarks=self.landmarks)
+            maps = maps_from_decomposition(d)
+        except Exception as exc:  # noqa: BLE001 - any failure goes to the user as a message
+            msg = " ".join(str(exc).split()) or type(exc).__name__
+            self.signals.failed.emit(self.generation, msg)
+        else:
+            self.signals.finished.emit(self.generation, d, maps)
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -269,6 +426,19 @@ class ImageView(QGraphicsView):
         h, w = image.shape[:2]
         self.scene().setSceneRect(QRectF(-0.5, -0.5, w, h))
         self.fit()
+
+    def set_frame(self, image: np.ndarray) -> None:
+        """Replace the shown pixels by ``image`` (float [0, 1], the photo's size); keeps the landmarks,
+        the zoom and the scroll position."""
+        if self.pixmap_item is None:
+            self.set_image(image)
+            return
+        self._qimage, self._buffer = to_qimage(image)
+        self.pixmap_item.setPixmap(QPixmap.fromImage(self._qimage))
+
+    def set_landmarks_visible(self, visible: bool) -> None:
+        for it in self.landmark_items + self.box_items:
+            it.setVisible(visible)
 
     def clear_faces(self) -> None:
         for it in self.landmark_items + self.box_items:
@@ -367,11 +537,70 @@ class ImageView(QGraphicsView):
             event.ignore()
 
 
+class RelightPanel(QWidget):
+    """Lighting controls: preset, intensity, ambient, reset, view. Holds no state of its own: the window
+    reads the widgets' values into :class:`ViewerState` and back (:meth:`show_state`)."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        form = QFormLayout()
+        self.preset_combo = QComboBox()
+        self.preset_combo.addItem(ESTIMATED)
+        for name, preset in PRESETS.items():
+            self.preset_combo.addItem(name)
+            self.preset_combo.setItemData(self.preset_combo.count() - 1, preset.description,
+                                          Qt.ItemDataRole.ToolTipRole)
+        form.addRow("Preset", self.preset_combo)
+        self.intensity_slider = self._slider(*INTENSITY_RANGE, 100)
+        self.intensity_label = QLabel()
+        form.addRow("Intensity", self.intensity_slider)
+        form.addRow("", self.intensity_label)
+        self.ambient_slider = self._slider(*AMBIENT_RANGE, 0)
+        self.ambient_label = QLabel()
+        form.addRow("Ambient", self.ambient_slider)
+        form.addRow("", self.ambient_label)
+        self.view_combo = QComboBox()
+        self.view_combo.addItems(list(VIEWS))
+        form.addRow("View", self.view_combo)
+        self.reset_button = QPushButton("Reset to estimated lighting")
+        layout = QVBoxLayout(self)
+        layout.addLayout(form)
+        layout.addWidget(self.reset_button)
+        layout.addStretch(1)
+
+    @staticmethod
+    def _slider(lo: int, hi: int, value: int) -> QSlider:
+        sl = QSlider(Qt.Orientation.Horizontal)
+        sl.setRange(lo, hi)
+        sl.setValue(value)
+        sl.setTracking(False)       # re-render on release, not on every step of a drag
+        return sl
+
+    def show_state(self, state: ViewerState) -> None:
+        """Set the widgets to ``state`` without emitting their change signals."""
+        widgets = (self.preset_combo, self.intensity_slider, self.ambient_slider, self.view_combo)
+        for w in widgets:
+            w.blockSignals(True)
+        try:
+            self.preset_combo.setCurrentText(state.preset or ESTIMATED)
+            self.intensity_slider.setValue(round(state.intensity * 100))
+            self.ambient_slider.setValue(round(state.ambient * 100))
+            self.view_combo.setCurrentText(state.view)
+        finally:
+            for w in widgets:
+                w.blockSignals(False)
+        self.intensity_label.setText(f"{self.intensity_slider.value()} %")
+        self.ambient_label.setText(f"{self.ambient_slider.value()} %")
+        self.setEnabled(state.solved)
+
+
 class MainWindow(QMainWindow):
     """The app window. ``detection_done`` is emitted (with the generation) when a detection run for the
-    current image has finished, successfully or not."""
+    current image has finished, successfully or not; ``solve_done`` when the solve of its largest face has
+    (or, with no face or a failed detection, right after ``detection_done``: nothing to solve)."""
 
     detection_done = Signal(int)
+    solve_done = Signal(int)
 
     def __init__(self, state: ViewerState | None = None, *, interactive: bool = True):
         super().__init__()
@@ -390,6 +619,23 @@ class MainWindow(QMainWindow):
         self._signals = DetectionSignals(self)
         self._signals.finished.connect(self._on_faces)
         self._signals.failed.connect(self._on_detection_failed)
+        self._solve_signals = SolveSignals(self)
+        self._solve_signals.finished.connect(self._on_solved)
+        self._solve_signals.failed.connect(self._on_solve_failed)
+        self.renderer = "numpy" if QApplication.platformName() == "offscreen" else "auto"
+
+        self.panel = RelightPanel()
+        self.dock = QDockWidget("Relight", self)
+        self.dock.setObjectName("relight-dock")
+        self.dock.setFeatures(QDockWidget.DockWidgetFeature.DockWidgetMovable
+                              | QDockWidget.DockWidgetFeature.DockWidgetFloatable)
+        self.dock.setWidget(self.panel)
+        self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.dock)
+        self.panel.preset_combo.currentTextChanged.connect(self.choose_preset)
+        self.panel.intensity_slider.valueChanged.connect(lambda v: self.set_intensity(v / 100.0))
+        self.panel.ambient_slider.valueChanged.connect(lambda v: self.set_ambient(v / 100.0))
+        self.panel.view_combo.currentTextChanged.connect(self.choose_view)
+        self.panel.reset_button.clicked.connect(self.reset_lighting)
         self._pool = QThreadPool(self)
         self._pool.setMaxThreadCount(1)    # one dlib run at a time; stale results are dropped anyway
         self._last_dir = str(Path.cwd())
@@ -485,8 +731,14 @@ class MainWindow(QMainWindow):
         if not self.state.set_faces(generation, faces):
             return
         self.view.set_faces(self.state.faces)
+        solving = self.state.start_solve(generation)
+        if solving:
+            self._pool.start(SolveJob(generation, self.state.image, self.state.faces[0].landmarks,
+                                      self._solve_signals))
         self._refresh()
         self.detection_done.emit(generation)
+        if not solving:
+            self.solve_done.emit(generation)
 
     @Slot(int, str)
     def _on_detection_failed(self, generation: int, message: str) -> None:
@@ -496,12 +748,69 @@ class MainWindow(QMainWindow):
         self._refresh()
         self.warn(f"landmark detection failed: {message}")
         self.detection_done.emit(generation)
+        self.solve_done.emit(generation)
+
+    # solve results and lighting ------------------------------------------------------------------------------
+
+    @Slot(int, object, object)
+    def _on_solved(self, generation: int, decomposition, maps) -> None:
+        if not self.state.set_decomposition(generation, decomposition, maps):
+            return              # a result for an image that was replaced meanwhile
+        self._show_frame()
+        self.solve_done.emit(generation)
+
+    @Slot(int, str)
+    def _on_solve_failed(self, generation: int, message: str) -> None:
+        if not self.state.set_solve_error(generation, message):
+            return
+        self._refresh()
+        self.warn(f"solving failed: {message}")
+        self.solve_done.emit(generation)
+
+    def _show_frame(self) -> None:
+        """Render the state's view and lighting into the graphics view (GUI thread, for now)."""
+        st = self.state
+        if st.solved:
+            try:
+                frame = st.frame(self.renderer)
+            except RelightError as exc:
+                self.warn(f"rendering failed: {exc}")
+            else:
+                self.view.set_frame(frame)
+        self.view.set_landmarks_visible(not st.solved or st.view == "original")
+        self._refresh()
+
+    def choose_preset(self, name: str) -> None:
+        if not self.state.solved:
+            return
+        try:
+            self.state.set_preset(name)
+        except RelightError as exc:
+            self.warn(str(exc))
+        self._show_frame()
+
+    def set_intensity(self, value: float) -> None:
+        self.state.set_intensity(value)
+        self._show_frame()
+
+    def set_ambient(self, value: float) -> None:
+        self.state.set_ambient(value)
+        self._show_frame()
+
+    def choose_view(self, view: str) -> None:
+        self.state.set_view(view)
+        self._show_frame()
+
+    def reset_lighting(self) -> None:
+        self.state.reset_lighting()
+        self._show_frame()
 
     def _refresh(self) -> None:
         st = self.state
         self.faces_label.setText(st.faces_text())
         self.size_label.setText(st.size_text())
         self.setWindowTitle(f"{st.name} \u2014 relight" if st.has_image and st.name else "relight")
+        self.panel.show_state(st)
 
     def status_text(self) -> str:
         return self.faces_label.text()
@@ -524,6 +833,24 @@ class MainWindow(QMainWindow):
             timer.stop()
         return not self.state.detecting
 
+    def wait_until_idle(self, timeout_ms: int = 180_000) -> bool:
+        """Run the event loop until detection and the solve of the current image are done; False on timeout."""
+        if not self.state.busy:
+            return True
+        loop = QEventLoop()
+        self.solve_done.connect(loop.quit)
+        timer = QTimer()
+        timer.setSingleShot(True)
+        timer.timeout.connect(loop.quit)
+        timer.start(timeout_ms)
+        try:
+            while self.state.busy and timer.isActive():
+                loop.exec()
+        finally:
+            self.solve_done.disconnect(loop.quit)
+            timer.stop()
+        return not self.state.busy
+
     # window drag and drop (drops outside the view, e.g. on the status bar) -----------------------------------
 
     def dragEnterEvent(self, event) -> None:
@@ -542,6 +869,7 @@ class MainWindow(QMainWindow):
 
     def closeEvent(self, event) -> None:
         self._pool.clear()   # drop queued runs; a running one finishes and its result is ignored
+        self._pool.waitForDone(30_000)   # ...before the signal objects it reports through go away
         super().closeEvent(event)
 
 
@@ -574,7 +902,7 @@ def _parser() -> argparse.ArgumentParser:
         description="relight desktop app: show a photo with its detected 68 facial landmarks.")
     p.add_argument("image", nargs="?", help="image to open (default: the bundled sample portrait)")
     p.add_argument("--screenshot", metavar="OUT.png",
-                   help="render the window after landmark detection, write it as PNG and exit")
+                   help="render the window after landmark detection and the solve, write it as PNG and exit")
     p.add_argument("--version", action="version", version=f"relight-app {__version__}")
     return p
 
@@ -625,6 +953,12 @@ def main(argv=None) -> int:
                 return EXIT_FAIL
             if window.state.detection_error is not None:
                 _err(f"landmark detection failed: {window.state.detection_error}")
+                return EXIT_FAIL
+            if not window.wait_until_idle():
+                _err("solving timed out")
+                return EXIT_FAIL
+            if window.state.solve_error is not None:
+                _err(f"solving failed: {window.state.solve_error}")
                 return EXIT_FAIL
             app.processEvents()
             window.view.fit()

@@ -62,7 +62,7 @@ def test_portrait_landmarks_drawn_where_detected(qtbot, window, obama, warnings_
     assert len(expected) == 1
     items = _landmark_items(window)
     assert len(items) == 68
-    assert window.status_text() == "1 face found"
+    assert window.status_text().startswith("1 face found")
     assert window.size_label.text().startswith("910 \u00d7 1137")
     assert window.state.path == obama and len(window.state.faces) == 1
     by_index = sorted(items, key=lambda it: it.data(gui.INDEX_ROLE))
@@ -159,7 +159,7 @@ def test_screenshot(qapp, obama, tmp_path, capsys):
     with Image.open(out) as im:
         assert im.format == "PNG"
         assert im.size == gui.DEFAULT_SIZE
-    assert "1 face found" in capsys.readouterr().out
+    assert "1 face found \u2014 relit" in capsys.readouterr().out
     assert [p.name for p in tmp_path.iterdir()] == ["shot.png"]    # no temporary file left behind
 
 
@@ -207,6 +207,136 @@ def test_detection_failure_warns(qtbot, window, tmp_path, warnings_shown, monkey
     assert window.view.pixmap_item is not None
 
 
+# --------------------------------------------------------------------------------------------------------------
+# solve and relight panel
+
+SOLVE_TIMEOUT_MS = 120_000
+
+
+def _pixels(window) -> np.ndarray:
+    """The displayed pixmap as an H x W x 3 uint8 array."""
+    from PySide6.QtGui import QImage
+
+    img = window.view.pixmap_item.pixmap().toImage().convertToFormat(QImage.Format.Format_RGB888)
+    h, w, bpl = img.height(), img.width(), img.bytesPerLine()
+    buf = np.frombuffer(img.constBits(), dtype=np.uint8, count=h * bpl).reshape(h, bpl)
+    return buf[:, : w * 3].reshape(h, w, 3).copy()
+
+
+def _photo_u8(path) -> np.ndarray:
+    return np.rint(np.clip(read_image(path)[0][..., :3], 0, 1) * 255).astype(np.uint8)
+
+
+@pytest.fixture
+def solved(qtbot, window, obama, warnings_shown):
+    with qtbot.waitSignal(window.solve_done, timeout=SOLVE_TIMEOUT_MS):
+        assert window.open_path(str(obama))
+    assert not warnings_shown
+    return window
+
+
+def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
+    from solver import Decomposition
+    from solver.presets import match_exposure, preset_lighting
+
+    window, st, panel = solved, solved.state, solved.panel
+    d = st.decomposition
+    assert isinstance(d, Decomposition) and st.maps is not None
+    assert window.status_text() == "1 face found \u2014 relit: estimated lighting"
+    assert panel.isEnabled() and panel.view_combo.currentText() == "relit"
+    photo = _photo_u8(obama)
+    face = st.maps.mask > 0.5
+    assert face.sum() > 1000
+    # the estimated lighting gives the photo back
+    np.testing.assert_array_equal(st.lighting, d.lighting)
+    start = _pixels(window)
+    assert start.shape == photo.shape
+    assert np.abs(start.astype(int) - photo).max() <= 1
+    assert all(not it.isVisible() for it in _landmark_items(window))    # landmarks: original view only
+
+    panel.preset_combo.setCurrentText("left")
+    assert st.preset == "left"
+    np.testing.assert_allclose(st.lighting, match_exposure(d, preset_lighting("left")), rtol=1e-12)
+    lit = _pixels(window)
+    diff = np.abs(lit.astype(int) - photo).max(axis=2)
+    assert np.mean(diff[face] > 8) > 0.2          # the face changed...
+    assert diff[~(st.maps.mask > 0)].max() == 0    # ...and nothing outside it
+    assert "left" in window.status_text()
+
+    panel.intensity_slider.setValue(150)
+    assert st.intensity == pytest.approx(1.5)
+    np.testing.assert_allclose(st.lighting, 1.5 * match_exposure(d, preset_lighting("left")), rtol=1e-12)
+    brighter = _pixels(window)
+    assert brighter[face].astype(int).mean() > lit[face].astype(int).mean()
+    panel.ambient_slider.setValue(50)
+    assert st.ambient == pytest.approx(0.5)
+    assert not np.array_equal(_pixels(window), brighter)
+
+    panel.reset_button.click()
+    assert st.preset is None and st.intensity == 1.0 and st.ambient == 0.0
+    np.testing.assert_array_equal(st.lighting, d.lighting)
+    assert panel.preset_combo.currentText() == gui.ESTIMATED
+    assert panel.intensity_slider.value() == 100 and panel.ambient_slider.value() == 0
+    assert np.abs(_pixels(window).astype(int) - photo).max() <= 1
+
+    panel.preset_combo.setCurrentText("top")
+    panel.view_combo.setCurrentText("original")
+    assert st.view == "original"
+    np.testing.assert_array_equal(_pixels(window), photo)
+    assert all(it.isVisible() for it in _landmark_items(window))
+    panel.view_combo.setCurrentText("mask")
+    mask_px = _pixels(window)
+    assert mask_px[face].min() >= 127 and mask_px[~(st.maps.mask > 0)].max() == 0
+    assert not warnings_shown
+
+
+def test_newer_image_drops_older_solve(qtbot, window, obama, tmp_path, warnings_shown):
+    with qtbot.waitSignal(window.detection_done, timeout=DETECT_TIMEOUT_MS):
+        assert window.open_path(str(obama))
+    assert window.state.solving and window.status_text().endswith(gui.SOLVING_TEXT)
+    old_gen = window.state.generation
+    flat = _gray_png(tmp_path / "flat.png")
+    with qtbot.waitSignal(window.solve_done, timeout=SOLVE_TIMEOUT_MS) as blocker:
+        assert window.open_path(str(flat))
+    assert blocker.args == [old_gen + 1]
+    window._pool.waitForDone(SOLVE_TIMEOUT_MS)      # the old solve finishes in the pool...
+    qtbot.wait(50)                                    # ...and its queued result is delivered and dropped
+    assert window.state.path == flat and window.state.decomposition is None
+    assert not window.panel.isEnabled()
+    assert not warnings_shown
+
+
+def test_solver_error_warns_and_keeps_running(qtbot, window, obama, warnings_shown, monkeypatch, tmp_path):
+    from solver.errors import RelightError
+
+    def broken(image, **kw):
+        raise RelightError("the fit did not converge")
+
+    monkeypatch.setattr(gui, "decompose", broken)
+    with qtbot.waitSignal(window.solve_done, timeout=SOLVE_TIMEOUT_MS):
+        assert window.open_path(str(obama))
+    assert len(warnings_shown) == 1 and "did not converge" in warnings_shown[0][2]
+    assert window.state.solve_error and window.state.decomposition is None
+    assert window.status_text() == "1 face found \u2014 solving failed"
+    assert not window.panel.isEnabled()
+    assert window.view.pixmap_item is not None
+    # the app keeps working: another image opens and is detected
+    _open_and_wait(qtbot, window, _gray_png(tmp_path / "next.png"))
+    assert window.state.faces == []
+
+
+def test_state_without_solve():
+    st = gui.ViewerState()
+    assert st.lighting is None and st.frame() is None and not st.solved
+    from solver.errors import RelightError
+
+    with pytest.raises(RelightError):
+        st.set_preset("left")
+    with pytest.raises(ValueError):
+        st.set_view("sideways")
+
+
+# kept last: after its main() has quit the event loop, later event loops in this process return at once
 def test_interactive_bad_image_shows_dialog_and_keeps_running(qapp, tmp_path, monkeypatch):
     from PySide6.QtWidgets import QApplication
 
