@@ -903,6 +903,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("image", nargs="?", help="image to open (default: the bundled sample portrait)")
     p.add_argument("--screenshot", metavar="OUT.png",
                    help="render the window after landmark detection and the solve, write it as PNG and exit")
+    p.add_argument("--preset", metavar="NAME",
+                   help="with --screenshot: relight with this lighting preset (relight presets) first")
     p.add_argument("--version", action="version", version=f"relight-app {__version__}")
     return p
 
@@ -918,6 +920,13 @@ def main(argv=None) -> int:
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_USAGE)
 
     out = None
+    if args.preset is not None:
+        if args.screenshot is None:
+            _err("--preset is used with --screenshot")
+            return EXIT_USAGE
+        if args.preset not in PRESETS:
+            _err(f"unknown preset {args.preset!r}; known: {', '.join(PRESETS)}")
+            return EXIT_USAGE
     if args.screenshot is not None:
         out = Path(args.screenshot)
         if out.suffix.lower() != ".png":
@@ -960,6 +969,11 @@ def main(argv=None) -> int:
             if window.state.solve_error is not None:
                 _err(f"solving failed: {window.state.solve_error}")
                 return EXIT_FAIL
+            if args.preset is not None:
+                window.panel.preset_combo.setCurrentText(args.preset)     # the user's way: the panel
+                if window.state.preset != args.preset:
+                    _err(f"could not apply the preset {args.preset}")
+                    return EXIT_FAIL
             app.processEvents()
             window.view.fit()
             app.processEvents()

@@ -163,6 +163,19 @@ def test_screenshot(qapp, obama, tmp_path, capsys):
     assert [p.name for p in tmp_path.iterdir()] == ["shot.png"]    # no temporary file left behind
 
 
+def test_screenshot_with_preset_shows_the_relit_face(qapp, obama, tmp_path, capsys):
+    plain, lit = tmp_path / "plain.png", tmp_path / "lit.png"
+    assert gui.main([str(obama), "--screenshot", str(plain)]) == 0
+    assert gui.main([str(obama), "--screenshot", str(lit), "--preset", "split-left"]) == 0
+    assert "relit: split-left" in capsys.readouterr().out
+    a = np.asarray(Image.open(plain).convert("RGB"), dtype=np.int16)
+    b = np.asarray(Image.open(lit).convert("RGB"), dtype=np.int16)
+    assert (np.abs(a - b).max(axis=2) > 8).mean() > 0.005      # the face changed on screen
+    assert gui.main([str(obama), "--screenshot", str(tmp_path / "x.png"), "--preset", "nope"]) == 2
+    assert gui.main(["--preset", "front"]) == 2
+    assert "unknown preset" in capsys.readouterr().err
+
+
 def test_screenshot_size_matches_window(qtbot, window, tmp_path, warnings_shown):
     _open_and_wait(qtbot, window, _gray_png(tmp_path / "s.png"))
     window.resize(640, 480)
