@@ -22,9 +22,16 @@ semi-axes (60, 80): 15,053 pixels, inside the model's coverage for 98-100 % of i
 
 from __future__ import annotations
 
+import os
+
+# One BLAS thread, set before numpy loads: the fits are small matrix products, and on the 2-core machine,
+# shared with other jobs, OpenBLAS's threads oversubscribe the cores (measured ~5x slower per
+# decompose). Results are unchanged. (recognition.py and transfer.py import this module first.)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 import hashlib
 import json
-import os
 import platform
 import sys
 import time

@@ -24,25 +24,18 @@ Writes benchmarks/results/recognition.json unless --json names another file.
 
 from __future__ import annotations
 
-import os
-
-# One BLAS thread: the fits are small matrix products, and on the 2-core machine, shared with other jobs,
-# OpenBLAS's threads oversubscribe the cores (measured ~5x slower per decompose). Results are unchanged.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
 import argparse
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from benchmarks import common as C  # noqa: E402
+from benchmarks import common as C  # noqa: E402  (first: it limits BLAS to one thread before numpy loads)
+
+import numpy as np  # noqa: E402
 from solver.decompose import delight, relight  # noqa: E402
 from solver.errors import RelightError  # noqa: E402
 

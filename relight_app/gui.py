@@ -817,39 +817,29 @@ class MainWindow(QMainWindow):
 
     def wait_for_detection(self, timeout_ms: int = 120_000) -> bool:
         """Run the event loop until the current image's detection is done; False on timeout."""
-        if not self.state.detecting:
-            return True
-        loop = QEventLoop()
-        self.detection_done.connect(loop.quit)
-        timer = QTimer()
-        timer.setSingleShot(True)
-        timer.timeout.connect(loop.quit)
-        timer.start(timeout_ms)
-        try:
-            if self.state.detecting:
-                loop.exec()
-        finally:
-            self.detection_done.disconnect(loop.quit)
-            timer.stop()
-        return not self.state.detecting
+        return self._wait(self.detection_done, lambda: self.state.detecting, timeout_ms)
 
     def wait_until_idle(self, timeout_ms: int = 180_000) -> bool:
         """Run the event loop until detection and the solve of the current image are done; False on timeout."""
-        if not self.state.busy:
+        return self._wait(self.solve_done, lambda: self.state.busy, timeout_ms)
+
+    def _wait(self, signal, pending, timeout_ms: int) -> bool:
+        """Run the event loop while ``pending()``, waking on ``signal``; False if still pending at the timeout."""
+        if not pending():
             return True
         loop = QEventLoop()
-        self.solve_done.connect(loop.quit)
+        signal.connect(loop.quit)
         timer = QTimer()
         timer.setSingleShot(True)
         timer.timeout.connect(loop.quit)
         timer.start(timeout_ms)
         try:
-            while self.state.busy and timer.isActive():
+            while pending() and timer.isActive():
                 loop.exec()
         finally:
-            self.solve_done.disconnect(loop.quit)
+            signal.disconnect(loop.quit)
             timer.stop()
-        return not self.state.busy
+        return not pending()
 
     # window drag and drop (drops outside the view, e.g. on the status bar) -----------------------------------
 
