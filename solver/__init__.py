@@ -14,7 +14,7 @@ Array conventions, used by every module of the package:
 """
 
 from ._version import __version__
-from .errors import RelightError, ImageError, ModelError
+from .errors import RelightError, ImageError, ModelError, Cancelled
 from .sh import (sh_basis, sh_basis_jacobian, irradiance, lighting_from_direction, ambient_lighting,
                  rotate_lighting, sh_rotation)
 from .model import load_model
@@ -25,7 +25,7 @@ from .decompose import Decomposition, NoFaceError, decompose, relight, delight, 
 
 __all__ = [
     "__version__",
-    "RelightError", "ImageError", "ModelError", "NoFaceError",
+    "RelightError", "ImageError", "ModelError", "NoFaceError", "Cancelled",
     "sh_basis", "sh_basis_jacobian", "irradiance", "lighting_from_direction", "ambient_lighting",
     "rotate_lighting", "sh_rotation",
     "load_model", "detect_faces", "fit_pose", "shbmm_fit",

@@ -185,8 +185,12 @@ def _rotated_shb(model, R):
     return mean, comps
 
 
+#: The stages :func:`decompose` reports to its ``progress`` callback, in order.
+STAGES = ("load", "landmarks", "pose", "rasterize", "shbmm", "composite")
+
+
 def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, rasterizer=None,
-              prior: float = 1e-3) -> Decomposition:
+              prior: float = 1e-3, progress=None) -> Decomposition:
     """Recover lighting, SH basis parameters, albedo and normals of the face in ``image``.
 
     Parameters
@@ -197,6 +201,9 @@ def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, raste
     landmarks : (68, 2) landmarks to use instead of detecting them
     rasterizer : callable with the signature of :func:`solver.raster.rasterize` (e.g. the GL one)
     prior : weight of the Gaussian prior on gamma in Algorithm 1 (0: the paper's plain least squares)
+    progress : optional callable ``progress(stage, fraction)``, called as each stage of :data:`STAGES`
+        starts (``fraction`` in [0, 1), the share of the work done); it may raise
+        :class:`solver.errors.Cancelled` to stop the solve, which then propagates to the caller.
 
     Raises :class:`NoFaceError` when no face is found, :class:`solver.errors.ImageError` for an
     unreadable image, :class:`RelightError` for an unknown method or bad landmarks.
@@ -204,6 +211,8 @@ def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, raste
     if method not in METHODS:
         raise RelightError(f"unknown method {method!r}; available: {', '.join(METHODS)}")
     timings = {}
+    report = _reporter(progress, STAGES)
+    report("load")
     t = time.perf_counter()
     img, alpha, info = _load(image)
     timings["load"] = time.perf_counter() - t
@@ -213,6 +222,7 @@ def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, raste
     work = img if img.ndim == 3 else img[..., None]
     C = work.shape[2]
 
+    report("landmarks")
     t = time.perf_counter()
     if landmarks is None:
         lm = _find_landmarks(img)
@@ -222,11 +232,13 @@ def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, raste
             raise RelightError(f"landmarks must be 68 finite (x, y) points, got shape {lm.shape}")
     timings["landmarks"] = time.perf_counter() - t
 
+    report("pose")
     t = time.perf_counter()
     pf = fit_pose(lm, model)
     pose = pf.pose
     timings["pose"] = time.perf_counter() - t
 
+    report("rasterize")
     t = time.perf_counter()
     verts = model_vertices(model, pf.alpha)
     xy, depth = pose.project(verts)
@@ -240,6 +252,7 @@ def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, raste
     uv = raster.attributes.reshape(-1, raster.attributes.shape[-1])[face_index, :2].astype(np.float64)
     timings["rasterize"] = time.perf_counter() - t
 
+    report("shbmm")
     t = time.perf_counter()
     R = pose.rotation
     b_mean, comps = _rotated_shb(model, R)
@@ -254,6 +267,7 @@ def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, raste
     res = shbmm_fit(Ifit, samp(b_mean), B_fit, weights=fit_weights(Ifit), std=model.shb.std, prior=prior)
     timings["shbmm"] = time.perf_counter() - t
 
+    report("composite")
     t = time.perf_counter()
     gamma = res.gamma
     b_fit = b_mean + np.tensordot(gamma, comps, axes=1)            # (N, 9) in camera space
@@ -282,6 +296,22 @@ def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, raste
         face_index=face_index, timings=timings, alpha=alpha, source=info,
         fit={"iterations": res.iterations, "converged": res.converged, "rms_history": res.history,
              "fit_pixels": int(sel.size), "landmark_rms_px": pf.info["rms_px"]})
+
+
+def _reporter(progress, stages):
+    """``report(stage)``: calls ``progress(stage, fraction)`` if given (it may raise Cancelled)."""
+    weights = {"load": 0.02, "landmarks": 0.25, "pose": 0.05, "rasterize": 0.08, "shbmm": 0.3,
+               "mrf": 0.25, "composite": 0.05}
+    total = sum(weights.get(s, 0.05) for s in stages)
+    start, acc = {}, 0.0
+    for s in stages:
+        start[s] = acc / total
+        acc += weights.get(s, 0.05)
+
+    def report(stage):
+        if progress is not None:
+            progress(stage, float(start[stage]))
+    return report
 
 
 @functools.lru_cache(maxsize=1)

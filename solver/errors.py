@@ -11,3 +11,7 @@ class ImageError(RelightError):
 
 class ModelError(RelightError):
     """A face model could not be built or loaded."""
+
+
+class Cancelled(Exception):
+    """Raised by a progress callback to stop a running :func:`solver.decompose` (not an error)."""

@@ -153,3 +153,22 @@ def test_refusals(portrait):
         solver.decompose(portrait.image, method="mrf")
     with pytest.raises(RelightError, match="68"):
         solver.decompose(portrait.image, landmarks=np.zeros((5, 2)))
+
+
+def test_progress_reports_stages_in_order_and_cancel_stops(synthetic):
+    from solver.decompose import STAGES
+
+    s = synthetic
+    seen = []
+    solver.decompose(s["img"], model=s["model"], landmarks=s["lm"],
+                     progress=lambda stage, frac: seen.append((stage, frac)))
+    stages = [st for st, _ in seen]
+    assert stages == [st for st in STAGES if st in stages] and "shbmm" in stages
+    fracs = [f for _, f in seen]
+    assert fracs == sorted(fracs) and 0.0 <= fracs[0] and fracs[-1] < 1.0
+
+    def cancel(stage, frac):
+        if stage == "shbmm":
+            raise solver.Cancelled()
+    with pytest.raises(solver.Cancelled):
+        solver.decompose(s["img"], model=s["model"], landmarks=s["lm"], progress=cancel)
