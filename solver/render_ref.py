@@ -57,7 +57,9 @@ class RenderMaps:
     face), b H x W x 9 (SH basis values of the fitted model, 0 outside), mask H x W (feathered, in
     [0, 1]), source_lighting (9, 3) the photo's raw per-channel lighting, eps (3,) the ratio's guard,
     chroma (3,) the face's colour (multiplies a target lighting in the ratio mode), gray whether the
-    photo has one channel, face_width the face's width in pixels (sizes the Gaussian of the detail).
+    photo has one channel, face_width the face's width in pixels (sizes the Gaussian of the detail),
+    mode the relighting mode that matches the decomposition (``"ratio"`` for SHBMM, ``"eq22"`` for MRF:
+    what :func:`solver.decompose.relight` computes; pass ``mode=maps.mode`` to render the same pixels).
     """
 
     image: np.ndarray
@@ -70,6 +72,7 @@ class RenderMaps:
     chroma: np.ndarray
     gray: bool = False
     face_width: float | None = None
+    mode: str = "ratio"
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -111,7 +114,7 @@ def maps_from_decomposition(d) -> RenderMaps:
     fw = float(cols[-1] - cols[0] + 1) if cols.size else None
     return RenderMaps(image=_rgb(d.image), albedo=_rgb(d.albedo), normals=_rgb(d.normals),
                       b=b.reshape(H, W, 9), mask=mask, source_lighting=src, eps=eps, chroma=chroma,
-                      gray=(C == 1), face_width=fw)
+                      gray=(C == 1), face_width=fw, mode="eq22" if d.method == "mrf" else "ratio")
 
 
 def sanitize(maps: RenderMaps) -> RenderMaps:
