@@ -1,0 +1,381 @@
+"""Synthetic faces with known ground truth, and the damage the MRF refinement is meant to survive.
+
+:func:`render_face` poses the face model into a photo and renders it with the image model of the MRF
+energy (Eq. 20, 22): at every covered pixel ``(u, v)``
+
+    I(u, v) = clip( rho(u, v) * sum_i h_i(n(u, v)) l_i , 0, 1 )
+
+with ``h_i`` the SH basis of Eq. 5 (:func:`solver.sh.sh_basis`), ``rho`` an albedo on the model's
+canonical pixels (a row of ``model.exemplar_albedo``, i.e. one real Yale B subject, or any per-pixel
+array), ``n`` the normals of the model's normal PCA (Eq. 19, ``mean + lambda . components``,
+normalised per pixel) rotated by the pose into camera space, and ``l`` a known lighting (9, C).
+The model mesh (shape PCA, Eq. 1) is posed by a weak-perspective :class:`solver.fit.Pose` and
+rasterized exactly as :func:`solver.decompose.decompose` does; albedo and normals are sampled
+bilinearly at each photo pixel's canonical coordinates (the normals renormalised), and the formula is
+evaluated on those per-pixel values, so the returned maps ARE the truth of the image: ``image ==
+clip(albedo * sh_basis(normals) @ lighting)`` on the coverage, ``background`` elsewhere. The 68
+landmarks are the model's 3D landmarks projected by the same pose (what a perfect detector returns).
+
+Damage (each takes an image and its landmarks, returns ``(damaged image, mask)``; the input is not
+modified). ``mask`` (H x W bool) is the damaged area proper, where the damage is complete; the soft
+edges of a shadow or highlight lie OUTSIDE the mask (use ``damaged != image`` for every changed pixel):
+
+* :func:`cast_shadow` -- a smooth-edged region multiplied by ``factor`` (default 0.04, so every pixel
+  of the mask is below 15/255, the paper's shadow threshold); the strip beside the nose of a side
+  light (``region="nose"``) or an elliptical blob;
+* :func:`saturate` -- an elliptical patch with ``boost`` added and the result clipped to 1 (a specular
+  highlight or an over-exposed cheek, Fig. 11; every pixel of the mask is 1, above 240/255);
+* :func:`occlude` -- a rectangle painted with a flat or textured value not explained by the face
+  model. The default is a mid-gray texture (values kept inside [20, 235] / 255), so the 15 / 240
+  thresholds of Algorithm 2's segmentation do NOT flag it; ``value=0, texture=0`` is a black
+  occluder, which they do.
+
+Everything here is numpy only; sizes default to fractions of the inter-ocular distance (outer eye
+corners, landmarks 36 and 45), so the damage scales with the face.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .decompose import _Sampler, _triangles
+from .errors import RelightError
+from .fit import Pose, model_landmarks, model_vertices
+from .raster import rasterize
+from .sh import lighting_from_direction, sh_basis
+
+__all__ = ["SyntheticFace", "render_face", "default_pose", "default_lighting", "cast_shadow", "saturate",
+           "occlude", "SHADOW_LEVEL", "SATURATION_LEVEL"]
+
+#: The paper's segmentation thresholds on the 0-255 scale (Sec. 6.2): below is shadow, above saturated.
+SHADOW_LEVEL = 15.0 / 255.0
+SATURATION_LEVEL = 240.0 / 255.0
+
+
+@dataclass
+class SyntheticFace:
+    """A rendered face and its ground truth, all in the photo's pixel frame.
+
+    ``image`` H x W (one channel) or H x W x C float32 in [0, 1]; ``albedo`` the same shape (rho,
+    0 outside the face); ``normals`` H x W x 3 camera-space unit normals (0 outside); ``coverage``
+    H x W bool; ``landmarks`` (68, 2); ``lighting`` (9, C); ``shading`` H x W (x C) the unclipped
+    ``sum_i h_i(n) l_i`` (0 outside); ``pose`` and ``alpha`` (shape parameters) of the mesh;
+    ``exemplar`` the model subject whose albedo was used (None for a given array).
+    """
+
+    image: np.ndarray
+    albedo: np.ndarray
+    normals: np.ndarray
+    coverage: np.ndarray
+    landmarks: np.ndarray
+    lighting: np.ndarray
+    shading: np.ndarray
+    pose: Pose
+    alpha: np.ndarray | None = None
+    exemplar: str | None = None
+
+    @property
+    def channels(self) -> int:
+        return 1 if self.image.ndim == 2 else self.image.shape[2]
+
+
+def default_pose(model, shape=(400, 360), *, face_fraction: float = 0.55, pitch: float = 0.0,
+                 yaw: float = 0.0, roll: float = 0.0) -> Pose:
+    """A pose centring the model in an image of ``shape``, its canonical width ``face_fraction`` of W."""
+    H, W = int(shape[0]), int(shape[1])
+    Hc, Wc = model.canonical_size
+    scale = face_fraction * W / Wc
+    return Pose(float(scale), float(pitch), float(yaw), float(roll), ((W - 1) / 2.0, (H - 1) / 2.0))
+
+
+def default_lighting(channels: int = 1) -> np.ndarray:
+    """A key light from the upper right front plus ambient: (9, channels), faces well exposed."""
+    return lighting_from_direction([0.35, 0.25, 0.9], color=(1.0,) * channels, intensity=0.75,
+                                   ambient=0.25)
+
+
+def render_face(model=None, *, albedo=0, normal_coeffs=None, lighting=None, pose=None, alpha=None,
+                shape=(400, 360), background=0.35) -> SyntheticFace:
+    """Render a face of the model with known albedo, normals and lighting (Eq. 20/22's image model).
+
+    Parameters
+    ----------
+    model : :class:`solver.model.FaceModel` (default: the shipped model)
+    albedo : an exemplar index into ``model.exemplar_albedo`` (a real subject), or per-model-pixel
+        albedo (N,) or (N, C)
+    normal_coeffs : lambda of the normal PCA (Eq. 19), up to ``K`` values (default: the mean normals)
+    lighting : (9,) or (9, C) SH lighting in the paper's convention (default :func:`default_lighting`)
+    pose : :class:`solver.fit.Pose` (default :func:`default_pose`)
+    alpha : shape parameters of the mesh (default: the mean shape)
+    shape : (H, W) of the image
+    background : a gray level, per-channel levels, or an H x W (x C) image for the pixels off the face
+
+    The result has one channel per lighting column (or per albedo column); a one-channel result is
+    H x W.
+    """
+    if model is None:
+        from .model import load_model
+
+        model = load_model()
+    H, W = int(shape[0]), int(shape[1])
+    N = model.n_pixels
+    exemplar = None
+    if np.ndim(albedo) == 0:
+        k = int(albedo)
+        M = model.exemplar_albedo.shape[0]
+        if not -M <= k < M:
+            raise RelightError(f"exemplar index {k} out of range: the model has {M} exemplars")
+        rho = model.exemplar_albedo[k].astype(np.float64)
+        subjects = model.subjects
+        exemplar = subjects[k] if len(subjects) == M else str(k % M)
+    else:
+        rho = np.asarray(albedo, dtype=np.float64)
+        if rho.shape[0] != N or rho.ndim not in (1, 2):
+            raise RelightError(f"albedo must have shape ({N},) or ({N}, C), got {rho.shape}")
+    rho = rho.reshape(N, -1)
+    L = default_lighting(rho.shape[1]) if lighting is None else np.asarray(lighting, dtype=np.float64)
+    if L.ndim not in (1, 2) or L.shape[0] != 9 or not np.all(np.isfinite(L)):
+        raise RelightError(f"lighting must have shape (9,) or (9, C), got {np.shape(lighting)}")
+    L = L.reshape(9, -1)
+    C = max(L.shape[1], rho.shape[1])
+    if {L.shape[1], rho.shape[1]} - {1, C}:
+        raise RelightError(f"lighting has {L.shape[1]} channels but the albedo has {rho.shape[1]}")
+    L = np.broadcast_to(L, (9, C))
+    rho = np.broadcast_to(rho, (N, C))
+
+    nrm = model.normals.mean.copy()
+    if normal_coeffs is not None:
+        lam = np.asarray(normal_coeffs, dtype=np.float64).ravel()
+        K = model.normals.components.shape[0]
+        if lam.size > K:
+            raise RelightError(f"{lam.size} normal coefficients given, the model has {K} components")
+        nrm = nrm + lam @ model.normals.components[:lam.size]
+    nrm = nrm.reshape(N, 3)
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+
+    if pose is None:
+        pose = default_pose(model, (H, W))
+    R = pose.rotation
+    xy, depth = pose.project(model_vertices(model, alpha))
+    raster = rasterize(xy, depth, _triangles(model), (H, W), model.pixel_coords())
+    fi = np.flatnonzero(raster.coverage)
+    if fi.size == 0:
+        raise RelightError("the posed face does not cover any pixel of the image")
+    samp = _Sampler(model, raster.attributes.reshape(-1, 2)[fi].astype(np.float64))
+    n_px = samp(nrm @ R.T)                                             # camera-space normals (n, 3)
+    n_px /= np.maximum(np.linalg.norm(n_px, axis=1, keepdims=True), 1e-12)
+    rho_px = samp(rho)                                                 # (n, C)
+    shading_px = sh_basis(n_px) @ L                                    # sum_i h_i(n) l_i, (n, C)
+
+    img = _background(background, H, W, C).reshape(-1, C)
+    img[fi] = np.clip(rho_px * shading_px, 0.0, 1.0)
+    alb = np.zeros((H * W, C), np.float32)
+    alb[fi] = rho_px
+    sh = np.zeros((H * W, C), np.float32)
+    sh[fi] = shading_px
+    normals = np.zeros((H * W, 3), np.float32)
+    normals[fi] = n_px
+    lm, _ = pose.project(model_landmarks(model, alpha))
+
+    def _shape(a):
+        a = a.reshape(H, W, C)
+        return a[..., 0] if C == 1 else a
+
+    return SyntheticFace(image=_shape(img.astype(np.float32)), albedo=_shape(alb),
+                         normals=normals.reshape(H, W, 3), coverage=raster.coverage.copy(), landmarks=lm,
+                         lighting=np.array(L), shading=_shape(sh), pose=pose,
+                         alpha=None if alpha is None else np.asarray(alpha, dtype=np.float64),
+                         exemplar=exemplar)
+
+
+def _background(background, H, W, C) -> np.ndarray:
+    b = np.asarray(background, dtype=np.float32)
+    if b.ndim <= 1:
+        out = np.empty((H, W, C), np.float32)
+        out[...] = np.broadcast_to(b.reshape(-1), (C,))
+        return out
+    if b.shape[:2] != (H, W):
+        raise RelightError(f"background image must be {H} x {W}, got {b.shape[:2]}")
+    return np.broadcast_to(b.reshape(H, W, -1), (H, W, C)).astype(np.float32).copy()
+
+
+# ----------------------------------------------------------------------------------------------------------
+# damage
+
+def _iod(landmarks) -> float:
+    lm = np.asarray(landmarks, dtype=np.float64)
+    if lm.shape != (68, 2):
+        raise RelightError(f"landmarks must be 68 (x, y) points, got shape {lm.shape}")
+    return float(np.linalg.norm(lm[36] - lm[45]))
+
+
+def _grid(image):
+    H, W = np.shape(image)[:2]
+    yy, xx = np.mgrid[:H, :W].astype(np.float64)
+    return xx, yy
+
+
+def _soft(outside_distance, softness):
+    """1 where the (signed) distance outside a region is <= 0, falling smoothly to 0 at ``softness``."""
+    if softness <= 0:
+        return (outside_distance <= 0).astype(np.float64)
+    t = np.clip(1.0 - outside_distance / softness, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _ellipse_distance(xx, yy, centre, radii):
+    """Approximate distance outside an axis-aligned ellipse (negative inside), in pixels."""
+    cx, cy = centre
+    rx, ry = radii
+    r = np.sqrt(((xx - cx) / rx) ** 2 + ((yy - cy) / ry) ** 2)
+    return (r - 1.0) * min(rx, ry)
+
+
+def _cheek(lm, side: int) -> np.ndarray:
+    """The cheek on ``side`` (-1 image left, +1 right): the mean of the outer eye corner, the mouth
+    corner and the nostril on that side (landmarks 36, 48, 31 or 45, 54, 35)."""
+    return lm[[36, 48, 31]].mean(0) if side < 0 else lm[[45, 54, 35]].mean(0)
+
+
+def _per_channel(weight, image):
+    return weight if np.ndim(image) == 2 else weight[..., None]
+
+
+def shadow_region(landmarks, shape, *, region: str = "nose", side: int = 1, width: float = 0.45,
+                  centre=None, radii=None, softness: float = 0.06):
+    """Weight (H x W, 1 inside the region, smooth edge outside) of :func:`cast_shadow`'s region."""
+    lm = np.asarray(landmarks, dtype=np.float64)
+    iod = _iod(lm)
+    xx, yy = _grid(np.empty(shape[:2]))
+    soft = softness * iod
+    if region == "nose":
+        if side not in (-1, 1):
+            raise RelightError(f"side must be -1 (image left) or 1 (image right), got {side}")
+        top, tip = lm[27], lm[33]                      # nose bridge top, nose base
+        axis = (tip - top) / max(np.linalg.norm(tip - top), 1e-9)
+        normal = np.array([axis[1], -axis[0]])         # perpendicular, pointing to the image right
+        if normal[0] < 0:
+            normal = -normal
+        normal = normal * side
+        px, py = xx - top[0], yy - top[1]
+        along = px * axis[0] + py * axis[1]
+        across = px * normal[0] + py * normal[1]
+        length = float(np.linalg.norm(tip - top))
+        nose_half = 0.5 * float(np.linalg.norm(lm[31] - lm[35]))     # half the nostril width
+        # the strip from the side of the nose out to ``width`` iod, from below the eyes to below the nose
+        d = np.maximum.reduce([nose_half * 0.5 - across, across - width * iod, 0.35 * length - along,
+                               along - 1.25 * length])
+        return _soft(d, soft)
+    if region == "blob":
+        if centre is None:
+            centre = _cheek(lm, side)
+        radii = (0.25 * iod, 0.2 * iod) if radii is None else radii
+        return _soft(_ellipse_distance(xx, yy, centre, radii), soft)
+    raise RelightError(f"unknown shadow region {region!r}; use 'nose' or 'blob'")
+
+
+def cast_shadow(image, landmarks, *, factor: float = 0.04, region: str = "nose", side: int = 1,
+                width: float = 0.45, centre=None, radii=None, softness: float = 0.06):
+    """A cast shadow: the region's pixels multiplied by ``factor`` (smooth edge outside the region).
+
+    ``region="nose"``: the strip beside the nose on ``side`` (+1 image right, -1 image left), from the
+    nose's side out to ``width`` inter-ocular distances, from a third of the way down the nose (the
+    bridge is landmark 27) to a quarter nose-length below the nose base (33) -- the shadow the nose casts under a light from the other
+    side. ``region="blob"``: an ellipse at ``centre`` (x, y) with ``radii`` (pixels; default the
+    cheek on ``side``, between the outer eye corner, the mouth corner and the nostril, 0.25 x 0.2 iod). ``softness`` is the width of the edge in iod. With
+    ``factor * 255 < 15`` every pixel of the returned mask is below the paper's shadow threshold.
+    Returns ``(damaged image, mask)``.
+    """
+    img = np.asarray(image, dtype=np.float32)
+    if not 0.0 <= factor <= 1.0:
+        raise RelightError(f"shadow factor must be in [0, 1], got {factor}")
+    s = shadow_region(landmarks, img.shape, region=region, side=side, width=width, centre=centre,
+                      radii=radii, softness=softness)
+    atten = 1.0 - s * (1.0 - factor)
+    out = (img * _per_channel(atten, img)).astype(np.float32)
+    return out, s >= 1.0
+
+
+def saturate(image, landmarks, *, centre=None, radii=None, boost: float = 1.0, side: int = -1,
+             softness: float = 0.1):
+    """A saturated patch: ``boost`` added inside an ellipse (smooth edge outside), clipped to 1.
+
+    Default: the cheek on ``side`` (-1 image left; the mean of its outer eye corner, mouth corner and
+    nostril landmarks), radii 0.22 x 0.18 iod. With ``boost >= 1`` every pixel of the mask is 1.0, above
+    the paper's 240/255 saturation threshold. Returns ``(damaged image, mask)``.
+    """
+    img = np.asarray(image, dtype=np.float32)
+    lm = np.asarray(landmarks, dtype=np.float64)
+    iod = _iod(lm)
+    if centre is None:
+        centre = _cheek(lm, side)
+    radii = (0.22 * iod, 0.18 * iod) if radii is None else radii
+    xx, yy = _grid(img)
+    s = _soft(_ellipse_distance(xx, yy, centre, radii), softness * iod)
+    out = np.clip(img + boost * _per_channel(s, img), 0.0, 1.0).astype(np.float32)
+    return out, s >= 1.0
+
+
+def occlusion_box(landmarks, shape, *, where: str = "mouth") -> tuple[int, int, int, int]:
+    """Default occluder rectangle (x0, y0, x1, y1), end-exclusive: over the mouth or one eye."""
+    lm = np.asarray(landmarks, dtype=np.float64)
+    iod = _iod(lm)
+    if where == "mouth":
+        pts = lm[48:68]
+        pad = (0.12 * iod, 0.1 * iod)
+    elif where in ("left_eye", "right_eye"):
+        pts = lm[36:42] if where == "left_eye" else lm[42:48]
+        pad = (0.1 * iod, 0.12 * iod)
+    else:
+        raise RelightError(f"unknown occluder place {where!r}; use 'mouth', 'left_eye' or 'right_eye'")
+    H, W = shape[:2]
+    x0 = int(np.clip(np.floor(pts[:, 0].min() - pad[0]), 0, W))
+    x1 = int(np.clip(np.ceil(pts[:, 0].max() + pad[0]) + 1, 0, W))
+    y0 = int(np.clip(np.floor(pts[:, 1].min() - pad[1]), 0, H))
+    y1 = int(np.clip(np.ceil(pts[:, 1].max() + pad[1]) + 1, 0, H))
+    return x0, y0, x1, y1
+
+
+def occlude(image, landmarks=None, *, box=None, where: str = "mouth", value=0.5, texture: float = 0.12,
+            period: float = 0.15, seed: int = 0):
+    """An occluding rectangle ``box`` = (x0, y0, x1, y1) (pixels, end-exclusive; default over the mouth).
+
+    It is painted ``value`` (a gray level or per-channel levels) plus, when ``texture`` > 0, a
+    seeded sum of random sinusoids of amplitude ``texture`` and wavelengths around ``period`` iod
+    (a fabric- or hand-like pattern), clipped to [20, 235] / 255 so that neither of the paper's
+    thresholds catches it. ``texture=0`` paints it flat (``value=0``: black, caught by the shadow
+    threshold). Returns ``(damaged image, mask)``.
+    """
+    img = np.asarray(image, dtype=np.float32)
+    H, W = img.shape[:2]
+    if box is None:
+        if landmarks is None:
+            raise RelightError("occlude needs landmarks or an explicit box")
+        box = occlusion_box(landmarks, img.shape, where=where)
+    x0, y0, x1, y1 = (int(v) for v in box)
+    x0, x1 = max(0, x0), min(W, x1)
+    y0, y1 = max(0, y0), min(H, y1)
+    if x1 <= x0 or y1 <= y0:
+        raise RelightError(f"occluder box {tuple(box)} does not overlap the {W} x {H} image")
+    mask = np.zeros((H, W), bool)
+    mask[y0:y1, x0:x1] = True
+    C = 1 if img.ndim == 2 else img.shape[2]
+    val = np.broadcast_to(np.asarray(value, dtype=np.float64).reshape(-1), (C,))
+    patch = np.broadcast_to(val, (y1 - y0, x1 - x0, C)).copy()
+    if texture > 0:
+        scale = (_iod(landmarks) if landmarks is not None else max(x1 - x0, y1 - y0)) * period
+        rng = np.random.default_rng(seed)
+        yy, xx = np.mgrid[y0:y1, x0:x1].astype(np.float64)
+        pattern = np.zeros(xx.shape)
+        n_waves = 6
+        for _ in range(n_waves):
+            ang = rng.uniform(0.0, np.pi)
+            k = 2.0 * np.pi / (scale * rng.uniform(0.6, 1.6))
+            pattern += np.sin(k * (np.cos(ang) * xx + np.sin(ang) * yy) + rng.uniform(0.0, 2 * np.pi))
+        pattern *= texture / np.sqrt(n_waves / 2.0)               # unit variance, then the amplitude
+        patch = np.clip(patch + pattern[..., None], 20.0 / 255.0, 235.0 / 255.0)
+    out = img.copy()
+    out[y0:y1, x0:x1] = patch[..., 0] if img.ndim == 2 else patch
+    return out.astype(np.float32), mask

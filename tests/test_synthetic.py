@@ -1,0 +1,158 @@
+"""solver.synthetic: ground-truth face renderings (Eq. 20/22's image model) and their damage."""
+
+import numpy as np
+import pytest
+
+import solver
+from solver import synthetic as S
+from solver.errors import RelightError
+from solver.fit import Pose
+from solver.sh import lighting_from_direction, sh_basis
+
+
+@pytest.fixture(scope="module")
+def model():
+    return solver.load_model()
+
+
+@pytest.fixture(scope="module")
+def face(model):
+    lam = np.random.default_rng(0).normal(size=model.normals.std.size) * model.normals.std * 0.5
+    return S.render_face(model, albedo=3, normal_coeffs=lam,
+                         pose=Pose(1.8, 4.0, 10.0, -3.0, (180.0, 205.0)))
+
+
+def test_rendering_is_the_image_model(face, model):
+    f = face
+    cov = f.coverage
+    assert f.image.shape == (400, 360) and f.image.dtype == np.float32 and f.exemplar == model.subjects[3]
+    n = f.normals[cov]
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-5)
+    # I = clip(rho * sum_i h_i(n) l_i) on the face, the background elsewhere
+    expect = np.clip(f.albedo[cov] * (sh_basis(n) @ f.lighting)[:, 0], 0, 1)
+    np.testing.assert_allclose(f.image[cov], expect, atol=2e-6)
+    np.testing.assert_allclose(f.shading[cov], (sh_basis(n) @ f.lighting)[:, 0], atol=1e-5)
+    assert np.all(f.image[~cov] == np.float32(0.35)) and np.all(f.albedo[~cov] == 0)
+    assert np.all(f.normals[~cov] == 0)
+    # a real exemplar under the default light is well exposed: few pixels at the thresholds
+    inner = f.image[cov]
+    assert 0.3 < inner.mean() < 0.7 and np.mean((inner < S.SHADOW_LEVEL) | (inner > S.SATURATION_LEVEL)) < 0.02
+
+
+def test_canonical_pose_reproduces_the_model_maps(model):
+    Hc, Wc = model.canonical_size
+    pose = Pose(1.0, 0.0, 0.0, 0.0, ((Wc - 1) / 2.0, (Hc - 1) / 2.0))   # model frame = pixel grid
+    f = S.render_face(model, albedo=5, pose=pose, shape=(Hc, Wc))
+    inner = f.coverage & model.mask
+    # the mean shape's vertices sit within 0.2 px of the grid, so the maps are the model's own
+    truth = model.to_image(model.exemplar_albedo[5])
+    assert np.median(np.abs(f.albedo[inner] - truth[inner])) < 0.02
+    assert np.corrcoef(f.albedo[inner], truth[inner])[0, 1] > 0.98
+    n_model = model.to_image(model.normals.mean.reshape(-1, 3) /
+                             np.linalg.norm(model.normals.mean.reshape(-1, 3), axis=1, keepdims=True))
+    cosang = np.sum(f.normals[inner] * n_model[inner], axis=1)
+    assert np.median(np.degrees(np.arccos(np.clip(cosang, -1, 1)))) < 1.0
+    # turning the head to the right (yaw > 0) turns the normals toward +x (the mean over the visible
+    # pixels turns by less than the yaw: the pixels facing the camera get more of the image)
+    g = S.render_face(model, albedo=5, pose=Pose(1.0, 0.0, 20.0, 0.0, pose.translation), shape=(Hc, Wc))
+    mean_n = [m.normals[m.coverage].mean(0) for m in (f, g)]
+    turn = np.degrees(np.arctan2(mean_n[1][0], mean_n[1][2]) - np.arctan2(mean_n[0][0], mean_n[0][2]))
+    assert 4.0 < turn < 20.0
+
+
+def test_color_and_given_albedo(model):
+    L = lighting_from_direction([-0.3, 0.2, 0.9], color=(1.0, 0.8, 0.6), intensity=0.8, ambient=0.2)
+    rho = np.full(model.n_pixels, 0.6)
+    f = S.render_face(model, albedo=rho, lighting=L, shape=(300, 280), background=(0.1, 0.2, 0.3))
+    assert f.image.shape == (300, 280, 3) and f.albedo.shape == (300, 280, 3) and f.exemplar is None
+    np.testing.assert_allclose(f.albedo[f.coverage], 0.6, atol=1e-6)
+    red, blue = f.image[f.coverage][:, 0], f.image[f.coverage][:, 2]
+    assert np.all(red >= blue)                                         # the light is orange
+    np.testing.assert_allclose(f.image[~f.coverage], np.tile([0.1, 0.2, 0.3], ((~f.coverage).sum(), 1)),
+                               atol=1e-6)
+    with pytest.raises(RelightError, match="albedo"):
+        S.render_face(model, albedo=np.ones(10))
+    with pytest.raises(RelightError, match="lighting"):
+        S.render_face(model, lighting=np.ones((8, 1)))
+    with pytest.raises(RelightError, match="exemplar"):
+        S.render_face(model, albedo=100)
+
+
+def test_landmarks_project_onto_the_face(face, model):
+    f = face
+    lm = np.round(f.landmarks).astype(int)
+    inner = lm[27:68]
+    assert np.all(f.coverage[inner[:, 1], inner[:, 0]])               # nose, eyes, mouth on the face
+    # the exact landmarks give back the pose through Eq. 3
+    pf = solver.fit_pose(f.landmarks, model)
+    assert pf.info["rms_px"] < 0.5
+    assert pf.pose.yaw == pytest.approx(10.0, abs=0.5) and pf.pose.scale == pytest.approx(1.8, rel=0.01)
+    # and a real detector finds them on the rendering
+    faces = solver.detect_faces(f.image)
+    assert faces, "no face detected on the synthetic rendering"
+    iod = np.linalg.norm(f.landmarks[36] - f.landmarks[45])
+    err = np.linalg.norm(faces[0].landmarks[17:68] - f.landmarks[17:68], axis=1)
+    assert np.median(err) < 0.1 * iod
+
+
+def _centroid(mask):
+    r, c = np.nonzero(mask)
+    return np.array([c.mean(), r.mean()])
+
+
+def test_cast_shadow(face):
+    f = face
+    before = f.image.copy()
+    out, mask = S.cast_shadow(f.image, f.landmarks, side=1)
+    np.testing.assert_array_equal(f.image, before)                     # the input is not modified
+    assert mask.sum() > 1000 and np.all(f.coverage[mask])
+    assert np.all(out[mask] < S.SHADOW_LEVEL)                          # the paper's shadow threshold
+    changed = out != f.image
+    assert np.all(changed[mask & (f.image > 0)])
+    assert changed.sum() < 2.5 * mask.sum()                            # the soft edge is a thin band
+    lm = f.landmarks
+    cx, cy = _centroid(mask)
+    assert lm[33, 0] < cx < lm[45, 0] and lm[29, 1] < cy < lm[51, 1]  # right of the nose, below the eye
+    _, left = S.cast_shadow(f.image, f.landmarks, side=-1)
+    assert lm[36, 0] < _centroid(left)[0] < lm[33, 0]
+    out_b, blob = S.cast_shadow(f.image, f.landmarks, region="blob", centre=(150, 220), radii=(20, 15))
+    assert np.linalg.norm(_centroid(blob) - [150, 220]) < 1.0 and np.all(out_b[blob] < S.SHADOW_LEVEL)
+    assert blob.sum() == pytest.approx(np.pi * 20 * 15, rel=0.05)
+    with pytest.raises(RelightError):
+        S.cast_shadow(f.image, f.landmarks, region="square")
+
+
+def test_saturated_patch(face):
+    f = face
+    out, mask = S.saturate(f.image, f.landmarks, side=-1)
+    assert mask.sum() > 500 and np.all(f.coverage[mask])
+    assert np.all(out[mask] == 1.0) and np.all(out[mask] > S.SATURATION_LEVEL)
+    assert np.all(out >= f.image) and out.max() <= 1.0
+    cx, cy = _centroid(mask)
+    lm = f.landmarks
+    assert lm[36, 0] < cx < lm[31, 0] and lm[36, 1] < cy < lm[48, 1]  # the left cheek
+
+
+def test_occluder(face):
+    f = face
+    out, mask = S.occlude(f.image, f.landmarks)
+    rows, cols = np.nonzero(mask)
+    x0, y0, x1, y1 = S.occlusion_box(f.landmarks, f.image.shape)
+    assert (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1) == (x0, y0, x1, y1)
+    assert mask.sum() == (x1 - x0) * (y1 - y0)
+    mouth = f.landmarks[48:68]
+    assert np.all((mouth[:, 0] > x0) & (mouth[:, 0] < x1) & (mouth[:, 1] > y0) & (mouth[:, 1] < y1))
+    np.testing.assert_array_equal(out[~mask], f.image[~mask])
+    v = out[mask]
+    # mid-gray and textured, inside the thresholds: not flagged by the 15/240 segmentation
+    assert abs(v.mean() - 0.5) < 0.05 and v.std() > 0.05
+    assert v.min() >= 20 / 255 - 1e-6 and v.max() <= 235 / 255 + 1e-6
+    black, bmask = S.occlude(f.image, f.landmarks, value=0.0, texture=0.0, where="left_eye")
+    assert np.all(black[bmask] == 0.0) and f.coverage[bmask].mean() > 0.7
+    assert bmask.sum() > 100 and _centroid(bmask)[0] < f.landmarks[27, 0]
+    rgb = np.dstack([f.image] * 3)
+    c_out, c_mask = S.occlude(rgb, box=(10, 20, 50, 40), value=(0.2, 0.4, 0.6), texture=0.0)
+    assert c_mask.sum() == 40 * 20
+    np.testing.assert_allclose(c_out[c_mask], np.tile([0.2, 0.4, 0.6], (800, 1)), atol=1e-6)
+    with pytest.raises(RelightError):
+        S.occlude(f.image, box=(500, 500, 600, 600))
