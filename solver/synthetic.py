@@ -30,6 +30,10 @@ edges of a shadow or highlight lie OUTSIDE the mask (use ``damaged != image`` fo
   thresholds of Algorithm 2's segmentation do NOT flag it; ``value=0, texture=0`` is a black
   occluder, which they do.
 
+:func:`evaluate` scores a decomposition against the truth inside and outside a damaged area (albedo
+RMSE after the one least-squares gain per channel that the albedo / lighting scale ambiguity leaves
+free, normal angular error, lighting error).
+
 Everything here is numpy only; sizes default to fractions of the inter-ocular distance (outer eye
 corners, landmarks 36 and 45), so the damage scales with the face.
 """
@@ -47,7 +51,7 @@ from .raster import rasterize
 from .sh import lighting_from_direction, sh_basis
 
 __all__ = ["SyntheticFace", "render_face", "default_pose", "default_lighting", "cast_shadow", "saturate",
-           "occlude", "SHADOW_LEVEL", "SATURATION_LEVEL"]
+           "occlude", "albedo_scale", "evaluate", "SHADOW_LEVEL", "SATURATION_LEVEL"]
 
 #: The paper's segmentation thresholds on the 0-255 scale (Sec. 6.2): below is shadow, above saturated.
 SHADOW_LEVEL = 15.0 / 255.0
@@ -379,3 +383,80 @@ def occlude(image, landmarks=None, *, box=None, where: str = "mouth", value=0.5,
     out = img.copy()
     out[y0:y1, x0:x1] = patch[..., 0] if img.ndim == 2 else patch
     return out.astype(np.float32), mask
+
+
+# ----------------------------------------------------------------------------------------------------------
+# scoring a decomposition against the truth
+
+def _erode(mask, steps: int) -> np.ndarray:
+    """``mask`` eroded ``steps`` times by the 4-neighbourhood (pixels off the image count as outside)."""
+    m = np.asarray(mask, dtype=bool).copy()
+    for _ in range(max(0, int(steps))):
+        p = np.pad(m, 1, constant_values=False)
+        m = m & p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
+    return m
+
+
+def albedo_scale(estimate, truth, region) -> np.ndarray:
+    """Per channel the least-squares gain ``k = argmin ||k est - truth||^2`` over ``region`` (C,).
+
+    The image model determines albedo and lighting only up to one factor per channel (``rho l =
+    (k rho)(l / k)``); this is the factor that best maps an estimated albedo onto the truth.
+    """
+    e = np.asarray(estimate, dtype=np.float64)
+    t = np.asarray(truth, dtype=np.float64)
+    if e.ndim == 2:
+        e, t = e[..., None], t[..., None]
+    e, t = e[region], t[region]
+    return (e * t).sum(0) / np.maximum((e * e).sum(0), 1e-12)
+
+
+def evaluate(decomposition, face: SyntheticFace, damage=None, *, changed=None, rim: float = 0.05) -> dict:
+    """Albedo and normal errors of a decomposition of ``face`` inside and outside a damaged area.
+
+    ``damage`` (H x W bool) is the damaged area (None: undamaged), ``changed`` every pixel the damage
+    altered (default ``damage``; a soft-edged shadow changes a band around its mask). The face is the
+    pixels both the truth and the decomposition cover, less a rim of ``rim`` inter-ocular distances
+    along the border of the truth's coverage (mixed face / background pixels). ``inside`` = face and
+    damage, ``outside`` = face less ``changed``. Albedo is compared after :func:`albedo_scale` fitted on
+    ``outside`` (the undamaged face pixels): RMSE on the 0-255 scale; normals by their mean angular
+    error in degrees. Also the lighting's relative error as irradiance on the face, ``||h(n) .
+    (raw_lighting / k) - h(n) . l|| / ||h(n) . l||`` over the face's true normals ``n``, same gain ``k``. Returns ``{"scale", "lighting_rel_error", "inside": {...}, "outside": {...}}``, each
+    region with ``pixels``, ``albedo_rmse``, ``normal_deg`` (None for an empty region).
+    """
+    d = decomposition
+    H, W = face.coverage.shape
+    if d.albedo.shape[:2] != (H, W):
+        raise RelightError(f"decomposition is {d.albedo.shape[:2]}, the synthetic face {H} x {W}")
+    steps = int(round(rim * _iod(face.landmarks)))
+    region = _erode(face.coverage, steps) & d.coverage
+    dmg = np.zeros((H, W), bool) if damage is None else np.asarray(damage, dtype=bool)
+    chg = dmg if changed is None else (np.asarray(changed, dtype=bool) | dmg)
+    inside, outside = region & dmg, region & ~chg
+    if not outside.any():
+        raise RelightError("no undamaged face pixels to fit the albedo scale on")
+    k = albedo_scale(d.albedo, face.albedo, outside)
+    est = np.asarray(d.albedo, dtype=np.float64)
+    est = (est[..., None] if est.ndim == 2 else est) * k
+    tru = np.asarray(face.albedo, dtype=np.float64)
+    tru = tru[..., None] if tru.ndim == 2 else tru
+    cos = np.clip(np.sum(np.asarray(d.normals, np.float64) * face.normals, axis=-1), -1.0, 1.0)
+    ang = np.degrees(np.arccos(cos))
+
+    def score(r):
+        if not r.any():
+            return {"pixels": 0, "albedo_rmse": None, "normal_deg": None}
+        return {"pixels": int(r.sum()), "albedo_rmse": float(np.sqrt(np.mean((est[r] - tru[r]) ** 2)) * 255),
+                "normal_deg": float(ang[r].mean())}
+
+    # the lighting as a function on this face: its irradiance on the TRUE normals (the SH coefficients
+    # themselves are ill-determined on a face: h1 and h2 ~ n_z are nearly collinear over its normals)
+    L = np.asarray(face.lighting, dtype=np.float64)
+    raw = np.asarray(d.raw_lighting, dtype=np.float64)
+    light_err = None
+    if raw.shape == L.shape:
+        hb = sh_basis(np.asarray(face.normals, np.float64)[region])
+        truth_E = hb @ L
+        light_err = float(np.linalg.norm(hb @ (raw / k[None, :]) - truth_E) / np.linalg.norm(truth_E))
+    return {"scale": k.tolist(), "lighting_rel_error": light_err, "inside": score(inside),
+            "outside": score(outside)}

@@ -156,3 +156,32 @@ def test_occluder(face):
     np.testing.assert_allclose(c_out[c_mask], np.tile([0.2, 0.4, 0.6], (800, 1)), atol=1e-6)
     with pytest.raises(RelightError):
         S.occlude(f.image, box=(500, 500, 600, 600))
+
+
+def test_evaluate_scores_against_the_truth(face, model):
+    from types import SimpleNamespace
+
+    f = face
+    _, mask = S.cast_shadow(f.image, f.landmarks)
+    # the truth itself, up to the albedo / lighting scale ambiguity: zero error, the gain found
+    exact = SimpleNamespace(albedo=2.0 * f.albedo, normals=f.normals, coverage=f.coverage,
+                            raw_lighting=f.lighting / 2.0)
+    r = S.evaluate(exact, f, mask)
+    assert r["scale"] == pytest.approx([0.5]) and r["lighting_rel_error"] == pytest.approx(0.0, abs=1e-6)
+    assert r["inside"]["albedo_rmse"] == pytest.approx(0.0, abs=1e-3)
+    assert r["outside"]["normal_deg"] == pytest.approx(0.0, abs=0.05)
+    # the rim is left out and inside + outside never overlap
+    assert 0.9 * mask.sum() < r["inside"]["pixels"] <= mask.sum()
+    assert r["outside"]["pixels"] < (f.coverage & ~mask).sum() - 500
+    # an albedo wrong by 10 gray levels inside the damage only
+    bad = f.albedo.copy()
+    bad[mask] += 10 / 255
+    r = S.evaluate(SimpleNamespace(albedo=bad, normals=f.normals, coverage=f.coverage,
+                                   raw_lighting=f.lighting), f, mask)
+    assert r["inside"]["albedo_rmse"] == pytest.approx(10.0, rel=1e-3)
+    assert r["outside"]["albedo_rmse"] == pytest.approx(0.0, abs=1e-3)
+    # a real SHBMM decomposition of the undamaged face with the exact landmarks
+    d = solver.decompose(f.image, model=model, landmarks=f.landmarks, method="shbmm")
+    r = S.evaluate(d, f)
+    assert r["inside"]["pixels"] == 0 and r["outside"]["albedo_rmse"] < 30
+    assert r["outside"]["normal_deg"] < 20 and r["lighting_rel_error"] < 0.1
