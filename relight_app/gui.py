@@ -1,25 +1,27 @@
-"""The relight desktop app: a photo, its detected 68 facial landmarks, and the face relit.
+"""The relight desktop app: open a photo, correct its 68 landmarks, solve in the background, relight, export.
 
-``relight-app [IMAGE] [--screenshot OUT.png]``. Without IMAGE the bundled sample portrait
-(scikit-image's astronaut) is shown. ``--screenshot`` renders the window once detection has finished,
-writes it as a PNG and exits (no dialogs; works with ``QT_QPA_PLATFORM=offscreen``).
+``relight-app [IMAGE|PROJECT.relight.json] [--screenshot OUT.png [--preset NAME]]``. Without IMAGE the
+bundled sample portrait (scikit-image's astronaut) is opened. ``--screenshot`` waits for detection, the
+solve and the first frame, writes the window as a PNG and exits (no dialogs; works with
+``QT_QPA_PLATFORM=offscreen``).
 
 Layout (state separate from views, as in napari):
 
-* :class:`ViewerState` — a plain Python object holding the image, its path, the detected faces and which
-  detection run is current. No Qt in it.
-* :class:`ImageView` — a ``QGraphicsView`` that shows a photo and landmark dots; wheel zoom, drag pan.
-* :class:`MainWindow` — menus, status bar, file dialogs, drag and drop, and the background detection.
+* :class:`relight_app.app_state.ViewerState` — plain Python: the image, faces, the landmarks being solved
+  with their undo history, the solve's status and result, the lighting and the view.
+* :class:`relight_app.landmark_editor.ImageView` — the photo with draggable landmark dots; zoom, pan, drop.
+* :class:`relight_app.render.qt_view.RelightView` — the GL view of the relit photo, used when Qt runs on a
+  real windowing platform; under the ``offscreen`` platform (tests, ``--screenshot``) frames are rendered
+  by the numpy reference on a worker thread (:class:`relight_app.workers.FrameJob`) into the ImageView.
+* :class:`MainWindow` — menus, toolbar, the Relight dock, status bar with the solve's progress and a
+  Cancel button, file dialogs, recent files (``QSettings``), project files, export.
 
-Landmark detection (:func:`solver.landmarks.detect_faces`) runs on a ``QThreadPool`` worker; its result
-comes back through the queued signals of :class:`DetectionSignals` and is dropped if another image was
-opened meanwhile. Then the largest face is solved (:func:`solver.decompose` with its landmarks, plus
-:func:`solver.render_ref.maps_from_decomposition`) in the same pool (:class:`SolveJob`,
-:class:`SolveSignals`, the same generation check). The "Relight" dock (:class:`RelightPanel`) sets the
-state's preset (exposure-matched, :func:`solver.presets.match_exposure`), intensity, ambient and view;
-each change renders one frame on the GUI thread (:func:`relight_app.render.renderer.render_image`, the
-numpy reference under the offscreen platform) into the graphics view. Landmarks show on the original
-view only (and before the solve). ``--screenshot`` waits for detection and the solve.
+Background work (:mod:`relight_app.workers`) runs on a one-thread ``QThreadPool``: detection
+(:func:`solver.landmarks.detect_faces`), then the solve of the picked face (:func:`solver.decompose`,
+the library's default method, with a progress callback that raises :class:`solver.Cancelled` when
+the user cancels). Each landmark edit (end of a drag, undo, redo, reset, pick a face, place the
+template) asks for a new solve after :data:`SOLVE_DELAY_MS`; the running one is cancelled and its
+result, if it still arrives, dropped by its solve id. Lighting changes only re-render, never re-solve.
 
 Exit codes of :func:`main` follow ``relight``: 0 success, 1 anything else, 2 usage error,
 4 unreadable image.
@@ -28,36 +30,53 @@ Exit codes of :func:`main` follow ``relight``: 0 success, 1 anything else, 2 usa
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
-from PySide6.QtCore import QEventLoop, QObject, QRectF, QRunnable, Qt, QThreadPool, QTimer, Signal, Slot
-from PySide6.QtGui import QAction, QBrush, QColor, QImage, QKeySequence, QPainter, QPen, QPixmap
+from PySide6.QtCore import QEventLoop, QRect, QSettings, Qt, QThreadPool, QTimer, Signal, Slot
+from PySide6.QtGui import QAction, QActionGroup, QColor, QKeySequence, QPalette
 from PySide6.QtWidgets import (
-    QApplication, QComboBox, QDockWidget, QFileDialog, QFormLayout, QGraphicsEllipseItem, QGraphicsItem,
-    QGraphicsPixmapItem, QGraphicsRectItem, QGraphicsScene, QGraphicsView, QLabel, QMainWindow, QMessageBox,
-    QPushButton, QSlider, QVBoxLayout, QWidget,
+    QApplication, QComboBox, QDockWidget, QFileDialog, QFormLayout, QFrame, QHBoxLayout, QLabel, QMainWindow,
+    QMessageBox, QProgressBar, QPushButton, QSlider, QStackedWidget, QToolBar, QVBoxLayout, QWidget,
 )
 
-from solver import __version__, ambient_lighting, decompose
+from solver import __version__, load_model
+from solver.decompose import STAGES
 from solver.errors import ImageError, RelightError
 from solver.io import same_file
-from solver.presets import PRESETS, match_exposure, preset_lighting
-from solver.render_ref import VIEWS, maps_from_decomposition
+from solver.presets import PRESETS
+from solver.render_ref import VIEWS
+
+from .app_state import (  # noqa: F401 - re-exported: the app's public names live here
+    CANCELLED_TEXT, DETECTING_TEXT, ESTIMATED, NO_FACE_TEXT, SOLVING_TEXT, TEMPLATE_FACE, ViewerState,
+)
+from .landmark_editor import (  # noqa: F401
+    FACE_ROLE, INDEX_ROLE, LANDMARK_ROLE, ZOOM_STEP, ImageView, dropped_path, to_qimage,
+)
+from .project import SUFFIX as PROJECT_SUFFIX, Project, load_project, project_path, save_project
+from .workers import (  # noqa: F401
+    DetectionJob, DetectionSignals, FrameJob, FrameSignals, SolveJob, SolveSignals, one_line,
+)
 
 __all__ = [
     "ViewerState", "ImageView", "MainWindow", "DetectionSignals", "DetectionJob", "to_qimage", "main",
     "save_screenshot", "IMAGE_SUFFIXES", "FILE_FILTER", "ATTRIBUTIONS", "DEFAULT_SIZE",
     "LANDMARK_ROLE", "FACE_ROLE", "INDEX_ROLE", "SolveSignals", "SolveJob", "RelightPanel", "ESTIMATED",
-    "SOLVING_TEXT", "VIEWS",
+    "SOLVING_TEXT", "VIEWS", "MAX_RECENT", "SOLVE_DELAY_MS", "settings",
 ]
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_IMAGE = 0, 1, 2, 4
 
 #: File suffixes the Open dialog offers (everything :func:`solver.io.read_image` reads).
 IMAGE_SUFFIXES = ("png", "jpg", "jpeg", "tif", "tiff", "bmp", "gif", "webp", "pgm", "ppm")
-FILE_FILTER = "Images (" + " ".join(f"*.{s}" for s in IMAGE_SUFFIXES) + ");;All files (*)"
+FILE_FILTER = ("Images and projects (" + " ".join(f"*.{s}" for s in IMAGE_SUFFIXES) + f" *{PROJECT_SUFFIX});;"
+               + "Images (" + " ".join(f"*.{s}" for s in IMAGE_SUFFIXES) + ");;"
+               + f"relight projects (*{PROJECT_SUFFIX});;All files (*)")
+PROJECT_FILTER = f"relight projects (*{PROJECT_SUFFIX})"
+EXPORT_FILTER = "PNG (*.png);;JPEG (*.jpg *.jpeg);;TIFF (*.tif *.tiff);;All files (*)"
 
 ATTRIBUTIONS = (
     "Sample portrait: NASA (public domain) via scikit-image. "
@@ -68,477 +87,37 @@ ATTRIBUTIONS = (
 
 #: Window size (width, height) on start and in ``--screenshot`` mode.
 DEFAULT_SIZE = (1024, 768)
-
 SAMPLE_NAME = "sample portrait (astronaut)"
-NO_FACE_TEXT = "no face found \u2014 the solver needs a face"
-DETECTING_TEXT = "detecting\u2026"
-SOLVING_TEXT = "solving\u2026"
 
-#: The preset combo's first entry: the lighting estimated from the photo (relighting gives the photo).
-ESTIMATED = "estimated"
+#: Delay between a landmark edit and the solve it asks for (further edits meanwhile restart it).
+SOLVE_DELAY_MS = 300
+#: Entries in File > Open Recent.
+MAX_RECENT = 8
+RECENT_KEY = "recent_files"
+
 #: Slider ranges in percent: intensity scales the chosen lighting, ambient adds a uniform light whose
 #: 100 % alone would give the face the photo's mean exposure.
 INTENSITY_RANGE, AMBIENT_RANGE = (0, 200), (0, 100)
 
-#: ``QGraphicsItem.data`` keys on landmark dots: LANDMARK_ROLE -> True, FACE_ROLE -> face index
-#: (0 = the largest face), INDEX_ROLE -> landmark index 0..67.
-LANDMARK_ROLE, FACE_ROLE, INDEX_ROLE = 0, 1, 2
 
-#: Dot radius in screen pixels (dots keep their size when zooming).
-DOT_RADIUS = 3.0
-PRIMARY_COLOUR = QColor(40, 255, 80)      # landmarks of the largest face
-OTHER_COLOUR = QColor(255, 170, 0)        # landmarks of the other faces
-
-ZOOM_STEP = 1.25
-MIN_SCALE, MAX_SCALE = 1e-3, 64.0
+def settings() -> QSettings:
+    """The app's settings (recent files): INI format in the user scope, organisation "relight".
+    Tests redirect it with ``QSettings.setPath(QSettings.IniFormat, QSettings.UserScope, folder)``."""
+    return QSettings(QSettings.Format.IniFormat, QSettings.Scope.UserScope, "relight", "relight-app")
 
 
-# --------------------------------------------------------------------------------------------------------------
-# state (plain Python, no Qt)
-
-class ViewerState:
-    """What the window shows: one image, where it came from, and its faces.
-
-    ``faces`` is ``None`` while detection is running (or before any), otherwise the list from
-    :func:`solver.landmarks.detect_faces` (largest first; possibly empty). ``generation`` grows with each
-    image so that a detection result for an image that was replaced since is recognised and dropped.
-    """
-
-    def __init__(self) -> None:
-        self.image: np.ndarray | None = None
-        self.info = None
-        self.path: Path | None = None
-        self.name: str = ""
-        self.faces: list | None = None
-        self.detection_error: str | None = None
-        self.generation = 0
-        self._clear_solve()
-
-    def _clear_solve(self) -> None:
-        self.decomposition = None          # solver.decompose.Decomposition of the largest face
-        self.maps = None                   # solver.render_ref.RenderMaps of it
-        self.solve_error: str | None = None
-        self.solve_started = False
-        self.preset: str | None = None     # None: the estimated lighting
-        self.intensity = 1.0
-        self.ambient = 0.0
-        self.view = "relit"
-        self._base_lighting = None
-        self._unit_ambient = None
-
-    @property
-    def has_image(self) -> bool:
-        return self.image is not None
-
-    @property
-    def detecting(self) -> bool:
-        return self.image is not None and self.faces is None and self.detection_error is None
-
-    @property
-    def size(self) -> tuple[int, int] | None:
-        """``(width, height)`` of the image, or None."""
-        if self.image is None:
-            return None
-        return int(self.image.shape[1]), int(self.image.shape[0])
-
-    def set_image(self, image: np.ndarray, path: Path | None, info=None, name: str | None = None) -> int:
-        """Replace the image; faces are unknown until :meth:`set_faces`. Returns the new generation."""
-        self.image = image
-        self.info = info
-        self.path = None if path is None else Path(path)
-        self.name = name if name is not None else (self.path.name if self.path is not None else "")
-        self.faces = None
-        self.detection_error = None
-        self.generation += 1
-        self._clear_solve()
-        return self.generation
-
-    def set_faces(self, generation: int, faces: list) -> bool:
-        """Record a detection result; False (and nothing changes) when it is for a replaced image."""
-        if generation != self.generation:
-            return False
-        self.faces = list(faces)
-        self.detection_error = None
-        return True
-
-    def set_detection_error(self, generation: int, message: str) -> bool:
-        if generation != self.generation:
-            return False
-        self.faces = None
-        self.detection_error = message
-        return True
-
-    # solve and lighting -----------------------------------------------------------------------------------
-
-    @property
-    def solving(self) -> bool:
-        return self.solve_started and self.decomposition is None and self.solve_error is None
-
-    @property
-    def busy(self) -> bool:
-        """Detection or the solve of the current image still running."""
-        return self.detecting or self.solving
-
-    @property
-    def solved(self) -> bool:
-        return self.decomposition is not None
-
-    def start_solve(self, generation: int) -> bool:
-        if generation != self.generation or not self.faces:
-            return False
-        self.solve_started = True
-        return True
-
-    def set_decomposition(self, generation: int, decomposition, maps) -> bool:
-        """Record a solve result (lighting back to the estimate); False when it is for a replaced image."""
-        if generation != self.generation:
-            return False
-        self.decomposition = decomposition
-        self.maps = maps
-        self.solve_error = None
-        try:
-            self._unit_ambient = match_exposure(decomposition, ambient_lighting(1.0))
-        except RelightError:
-            self._unit_ambient = None
-        self.reset_lighting()
-        return True
-
-    def set_solve_error(self, generation: int, message: str) -> bool:
-        if generation != self.generation:
-            return False
-        self.decomposition = self.maps = None
-        self.solve_error = message
-        return True
-
-    def reset_lighting(self) -> None:
-        """Back to the estimated lighting at intensity 1 and no extra ambient (relit = the photo)."""
-        self.preset = None
-        self.intensity = 1.0
-        self.ambient = 0.0
-        self._base_lighting = None if self.decomposition is None else np.asarray(self.decomposition.lighting)
-
-    def set_preset(self, name: str | None) -> None:
-        """Use preset ``name`` (None or :data:`ESTIMATED`: the estimate), exposure-matched to the photo.
-        Raises :class:`RelightError` (state unchanged) when it cannot be matched."""
-        if self.decomposition is None:
-            raise RelightError("no face has been solved yet")
-        if name is None or name == ESTIMATED:
-            self.preset, self._base_lighting = None, np.asarray(self.decomposition.lighting)
-            return
-        base = match_exposure(self.decomposition, preset_lighting(name))
-        self.preset, self._base_lighting = name, base
-
-    def set_intensity(self, value: float) -> None:
-        self.intensity = float(value)
-
-    def set_ambient(self, value: float) -> None:
-        self.ambient = float(value)
-
-    def set_view(self, view: str) -> None:
-        if view not in VIEWS:
-            raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
-        self.view = view
-
-    @property
-    def lighting(self) -> np.ndarray | None:
-        """The target lighting: ``intensity * base + ambient * unit ambient`` (white-balanced SH, (9, C))."""
-        if self._base_lighting is None:
-            return None
-        L = self.intensity * self._base_lighting
-        if self.ambient != 0.0 and self._unit_ambient is not None:
-            L = L + self.ambient * self._unit_ambient
-        return L
-
-    def frame(self, renderer: str = "auto") -> np.ndarray | None:
-        """The current view rendered (H x W x 3 float32), or None before the solve."""
-        if self.maps is None:
-            return None
-        from relight_app.render.renderer import render_image
-
-        return render_image(self.maps, self.lighting, renderer=renderer, mode="ratio", view=self.view)
-
-    def size_text(self) -> str:
-        if self.image is None:
-            return ""
-        w, h = self.size
-        kind = {2: "gray"}.get(self.image.ndim) or {3: "RGB", 4: "RGBA"}.get(self.image.shape[2], "")
-        return f"{w} \u00d7 {h} px {kind}".rstrip()
-
-    def faces_text(self) -> str:
-        if self.image is None:
-            return "no image \u2014 File \u25b8 Open\u2026 or drop an image here"
-        if self.detection_error is not None:
-            return "landmark detection failed"
-        if self.faces is None:
-            return DETECTING_TEXT
-        n = len(self.faces)
-        if n == 0:
-            return NO_FACE_TEXT
-        found = "1 face found" if n == 1 else f"{n} faces found"
-        if self.solve_error is not None:
-            return f"{found} \u2014 solving failed"
-        if self.solving:
-            return f"{found} \u2014 {SOLVING_TEXT}"
-        if self.solved:
-            lit = self.preset or "estimated lighting"
-            return f"{found} \u2014 relit: {lit}"
-        return found
+def use_gl_view() -> bool:
+    """Whether the window shows frames in the GL :class:`RelightView`: on a real windowing platform
+    (not ``offscreen``/``minimal``), unless ``RELIGHT_APP_GL=0``."""
+    return (QApplication.platformName() not in ("offscreen", "minimal")
+            and os.environ.get("RELIGHT_APP_GL", "1") != "0")
 
 
 # --------------------------------------------------------------------------------------------------------------
-# float image -> QImage
-
-def to_qimage(image: np.ndarray) -> tuple[QImage, np.ndarray]:
-    """A QImage of a float [0, 1] image (H x W gray, H x W x 3 RGB, H x W x 4 RGBA) and the uint8 buffer
-    it points into. The QImage does not copy: keep the buffer alive as long as the QImage is used."""
-    from solver.io import from_float_image
-
-    buf = np.ascontiguousarray(from_float_image(image, 8))
-    h, w = buf.shape[:2]
-    if buf.ndim == 2:
-        fmt = QImage.Format.Format_Grayscale8
-    elif buf.shape[2] == 3:
-        fmt = QImage.Format.Format_RGB888
-    else:
-        fmt = QImage.Format.Format_RGBA8888
-    qimg = QImage(buf.data, w, h, int(buf.strides[0]), fmt)
-    return qimg, buf
-
-
-# --------------------------------------------------------------------------------------------------------------
-# background detection
-
-class DetectionSignals(QObject):
-    """Signals of the detection worker; lives in the GUI thread, emitted from the pool's thread."""
-
-    finished = Signal(int, object)     # generation, list[Face]
-    failed = Signal(int, str)          # generation, one-line message
-
-
-class DetectionJob(QRunnable):
-    """Runs :func:`solver.landmarks.detect_faces` on one image and reports through ``signals``."""
-
-    def __init__(self, generation: int, image: np.ndarray, signals: DetectionSignals):
-        super().__init__()
-        self.generation = generation
-        self.image = image
-        self.signals = signals
-
-    def run(self) -> None:  # runs in a pool thread
-        try:
-            from solver.landmarks import detect_faces
-
-            faces = detect_faces(self.image)
-        except Exception as exc:  # noqa: BLE001 - any failure goes to the user as a message
-            msg = " ".join(str(exc).split()) or type(exc).__name__
-            self.signals.failed.emit(self.generation, msg)
-        else:
-            self.signals.finished.emit(self.generation, faces)
-
-
-class SolveSignals(QObject):
-    """Signals of the solve worker; lives in the GUI thread, emitted from the pool's thread."""
-
-    finished = Signal(int, object, object)   # generation, Decomposition, RenderMaps
-    failed = Signal(int, str)                # generation, one-line message
-
-
-class SolveJob(QRunnable):
-    """Runs :func:`solver.decompose` with given landmarks and builds the render maps; reports through
-    ``signals``."""
-
-    def __init__(self, generation: int, image: np.ndarray, landmarks, signals: SolveSignals):
-        super().__init__()
-        self.generation = generation
-        self.image = image
-        self.landmarks = landmarks
-        self.signals = signals
-
-    def run(self) -> None:  # runs in a pool thread
-        try:
-            d = decompose(self.image, landmarks=self.landmarks)
-            maps = maps_from_decomposition(d)
-        except Exception as exc:  # noqa: BLE001 - any failure goes to the user as a message
-            msg = " ".join(str(exc).split()) or type(exc).__name__
-            self.signals.failed.emit(self.generation, msg)
-        else:
-            self.signals.finished.emit(self.generation, d, maps)
-
-
-# --------------------------------------------------------------------------------------------------------------
-# views
-
-def _dropped_path(mime) -> str | None:
-    """The first local file of a drag's mime data, or None."""
-    if mime is None or not mime.hasUrls():
-        return None
-    for url in mime.urls():
-        if url.isLocalFile() and url.toLocalFile():
-            return url.toLocalFile()
-    return None
-
-
-class ImageView(QGraphicsView):
-    """A photo with landmark dots. Wheel zooms (about the cursor), dragging pans.
-
-    Scene coordinates are the package's pixel coordinates: the pixmap is offset by half a pixel so that
-    pixel (col, row)'s centre is at scene point (col, row), and a landmark (x, y) is drawn at (x, y).
-    Until the user zooms, the view keeps the photo fitted to the window.
-    """
-
-    fileDropped = Signal(str)
-
-    def __init__(self, parent=None):
-        super().__init__(parent)
-        self.setScene(QGraphicsScene(self))
-        self.setDragMode(QGraphicsView.DragMode.ScrollHandDrag)
-        self.setTransformationAnchor(QGraphicsView.ViewportAnchor.AnchorUnderMouse)
-        self.setResizeAnchor(QGraphicsView.ViewportAnchor.AnchorViewCenter)
-        self.setRenderHints(QPainter.RenderHint.Antialiasing | QPainter.RenderHint.SmoothPixmapTransform)
-        self.setBackgroundBrush(QBrush(QColor(48, 48, 48)))
-        self.setAcceptDrops(True)
-        self.pixmap_item: QGraphicsPixmapItem | None = None
-        self.landmark_items: list[QGraphicsEllipseItem] = []
-        self.box_items: list[QGraphicsRectItem] = []
-        self._qimage: QImage | None = None
-        self._buffer: np.ndarray | None = None
-        self._auto_fit = True
-
-    # content -------------------------------------------------------------------------------------------------
-
-    def set_image(self, image: np.ndarray | None) -> None:
-        """Show ``image`` (float [0, 1]) without landmarks and fit it to the window."""
-        self.clear_faces()
-        if self.pixmap_item is not None:
-            self.scene().removeItem(self.pixmap_item)
-            self.pixmap_item = None
-        self._qimage = self._buffer = None
-        if image is None:
-            self.scene().setSceneRect(QRectF())
-            return
-        self._qimage, self._buffer = to_qimage(image)
-        item = QGraphicsPixmapItem(QPixmap.fromImage(self._qimage))
-        item.setOffset(-0.5, -0.5)
-        item.setTransformationMode(Qt.TransformationMode.SmoothTransformation)
-        item.setZValue(0)
-        self.scene().addItem(item)
-        self.pixmap_item = item
-        h, w = image.shape[:2]
-        self.scene().setSceneRect(QRectF(-0.5, -0.5, w, h))
-        self.fit()
-
-    def set_frame(self, image: np.ndarray) -> None:
-        """Replace the shown pixels by ``image`` (float [0, 1], the photo's size); keeps the landmarks,
-        the zoom and the scroll position."""
-        if self.pixmap_item is None:
-            self.set_image(image)
-            return
-        self._qimage, self._buffer = to_qimage(image)
-        self.pixmap_item.setPixmap(QPixmap.fromImage(self._qimage))
-
-    def set_landmarks_visible(self, visible: bool) -> None:
-        for it in self.landmark_items + self.box_items:
-            it.setVisible(visible)
-
-    def clear_faces(self) -> None:
-        for it in self.landmark_items + self.box_items:
-            self.scene().removeItem(it)
-        self.landmark_items = []
-        self.box_items = []
-
-    def set_faces(self, faces) -> None:
-        """Draw each face's box and 68 landmarks; face 0 (the largest) in the primary colour."""
-        self.clear_faces()
-        scene = self.scene()
-        r = DOT_RADIUS
-        for fi, face in enumerate(faces):
-            colour = PRIMARY_COLOUR if fi == 0 else OTHER_COLOUR
-            z = 3 if fi == 0 else 2
-            box_pen = QPen(colour, 1.5, Qt.PenStyle.DashLine)
-            box_pen.setCosmetic(True)
-            left, top, right, bottom = (float(v) for v in face.box)
-            box = QGraphicsRectItem(QRectF(left, top, right - left, bottom - top))
-            box.setPen(box_pen)
-            box.setZValue(z - 0.5)
-            scene.addItem(box)
-            self.box_items.append(box)
-            dot_pen = QPen(QColor(0, 0, 0, 200), 1.0)
-            dot_pen.setCosmetic(True)
-            brush = QBrush(colour)
-            for li, (x, y) in enumerate(np.asarray(face.landmarks, dtype=np.float64)):
-                dot = QGraphicsEllipseItem(QRectF(-r, -r, 2 * r, 2 * r))
-                dot.setFlag(QGraphicsItem.GraphicsItemFlag.ItemIgnoresTransformations, True)
-                dot.setPos(float(x), float(y))
-                dot.setPen(dot_pen)
-                dot.setBrush(brush)
-                dot.setZValue(z)
-                dot.setData(LANDMARK_ROLE, True)
-                dot.setData(FACE_ROLE, fi)
-                dot.setData(INDEX_ROLE, li)
-                dot.setToolTip(f"face {fi + 1}, landmark {li}: ({x:.1f}, {y:.1f})")
-                scene.addItem(dot)
-                self.landmark_items.append(dot)
-
-    # zoom ----------------------------------------------------------------------------------------------------
-
-    def current_scale(self) -> float:
-        return float(self.transform().m11())
-
-    def zoom(self, factor: float) -> None:
-        if self.pixmap_item is None or factor <= 0:
-            return
-        s = self.current_scale()
-        factor = min(max(factor, MIN_SCALE / s), MAX_SCALE / s)
-        self._auto_fit = False
-        self.scale(factor, factor)
-
-    def zoom_in(self) -> None:
-        self.zoom(ZOOM_STEP)
-
-    def zoom_out(self) -> None:
-        self.zoom(1.0 / ZOOM_STEP)
-
-    def fit(self) -> None:
-        """Fit the whole photo into the window (and keep it fitted on resize until the next zoom)."""
-        self._auto_fit = True
-        if self.pixmap_item is not None:
-            self.fitInView(self.scene().sceneRect(), Qt.AspectRatioMode.KeepAspectRatio)
-
-    def wheelEvent(self, event) -> None:
-        dy = event.angleDelta().y()
-        if dy == 0 or self.pixmap_item is None:
-            super().wheelEvent(event)
-            return
-        self.zoom(ZOOM_STEP ** (dy / 120.0))
-        event.accept()
-
-    def resizeEvent(self, event) -> None:
-        super().resizeEvent(event)
-        if self._auto_fit:
-            self.fit()
-
-    # drag and drop (handled here: the scene would otherwise swallow the drop) ---------------------------------
-
-    def dragEnterEvent(self, event) -> None:
-        if _dropped_path(event.mimeData()):
-            event.acceptProposedAction()
-        else:
-            event.ignore()
-
-    def dragMoveEvent(self, event) -> None:
-        self.dragEnterEvent(event)
-
-    def dropEvent(self, event) -> None:
-        path = _dropped_path(event.mimeData())
-        if path:
-            event.acceptProposedAction()
-            self.fileDropped.emit(path)
-        else:
-            event.ignore()
-
+# widgets
 
 class RelightPanel(QWidget):
-    """Lighting controls: preset, intensity, ambient, reset, view. Holds no state of its own: the window
+    """Lighting controls: preset, intensity, ambient, reset. Holds no state of its own: the window
     reads the widgets' values into :class:`ViewerState` and back (:meth:`show_state`)."""
 
     def __init__(self, parent=None):
@@ -559,9 +138,6 @@ class RelightPanel(QWidget):
         self.ambient_label = QLabel()
         form.addRow("Ambient", self.ambient_slider)
         form.addRow("", self.ambient_label)
-        self.view_combo = QComboBox()
-        self.view_combo.addItems(list(VIEWS))
-        form.addRow("View", self.view_combo)
         self.reset_button = QPushButton("Reset to estimated lighting")
         layout = QVBoxLayout(self)
         layout.addLayout(form)
@@ -573,19 +149,17 @@ class RelightPanel(QWidget):
         sl = QSlider(Qt.Orientation.Horizontal)
         sl.setRange(lo, hi)
         sl.setValue(value)
-        sl.setTracking(False)       # re-render on release, not on every step of a drag
         return sl
 
     def show_state(self, state: ViewerState) -> None:
         """Set the widgets to ``state`` without emitting their change signals."""
-        widgets = (self.preset_combo, self.intensity_slider, self.ambient_slider, self.view_combo)
+        widgets = (self.preset_combo, self.intensity_slider, self.ambient_slider)
         for w in widgets:
             w.blockSignals(True)
         try:
             self.preset_combo.setCurrentText(state.preset or ESTIMATED)
             self.intensity_slider.setValue(round(state.intensity * 100))
             self.ambient_slider.setValue(round(state.ambient * 100))
-            self.view_combo.setCurrentText(state.view)
         finally:
             for w in widgets:
                 w.blockSignals(False)
@@ -594,36 +168,161 @@ class RelightPanel(QWidget):
         self.setEnabled(state.solved)
 
 
+class AspectBox(QWidget):
+    """Holds one child widget at the largest size of a given aspect ratio, centred (the GL view)."""
+
+    def __init__(self, child: QWidget, parent=None):
+        super().__init__(parent)
+        self.child = child
+        child.setParent(self)
+        self._aspect = (4, 3)
+        self.setAutoFillBackground(True)
+        pal = self.palette()
+        pal.setColor(QPalette.ColorRole.Window, QColor(48, 48, 48))
+        self.setPalette(pal)
+
+    def set_aspect(self, width: int, height: int) -> None:
+        self._aspect = (max(1, int(width)), max(1, int(height)))
+        self._place()
+
+    def child_rect(self) -> QRect:
+        W, H = self.width(), self.height()
+        aw, ah = self._aspect
+        w = min(W, round(H * aw / ah))
+        h = min(H, round(w * ah / aw))
+        w = min(w, round(h * aw / ah)) if h < H else w
+        return QRect((W - w) // 2, (H - h) // 2, max(1, w), max(1, h))
+
+    def _place(self) -> None:
+        self.child.setGeometry(self.child_rect())
+
+    def resizeEvent(self, event) -> None:
+        super().resizeEvent(event)
+        self._place()
+
+
+class Banner(QFrame):
+    """A message line above the photo with an action button and the face picker (no modal dialog)."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.setFrameShape(QFrame.Shape.StyledPanel)
+        self.setAutoFillBackground(True)
+        pal = self.palette()
+        pal.setColor(QPalette.ColorRole.Window, QColor(255, 244, 200))
+        pal.setColor(QPalette.ColorRole.WindowText, QColor(40, 30, 0))
+        self.setPalette(pal)
+        self.label = QLabel()
+        self.label.setWordWrap(True)
+        self.place_button = QPushButton("Place landmark template")
+        self.face_combo = QComboBox()
+        lay = QHBoxLayout(self)
+        lay.setContentsMargins(8, 4, 8, 4)
+        lay.addWidget(self.label, 1)
+        lay.addWidget(self.face_combo)
+        lay.addWidget(self.place_button)
+        self.hide()
+
+    def text(self) -> str:
+        return self.label.text() if self.isVisibleTo(self.parentWidget()) else ""
+
+
+# --------------------------------------------------------------------------------------------------------------
+# the window
+
 class MainWindow(QMainWindow):
-    """The app window. ``detection_done`` is emitted (with the generation) when a detection run for the
-    current image has finished, successfully or not; ``solve_done`` when the solve of its largest face has
-    (or, with no face or a failed detection, right after ``detection_done``: nothing to solve)."""
+    """The app window.
+
+    Signals: ``detection_done(generation)`` when a detection run for the current image has finished
+    (successfully or not); ``solve_done(generation)`` when the current solve request has ended (result,
+    failure, cancel; or right after detection when there is nothing to solve); ``frame_done()`` when a
+    frame rendered off the GUI thread has been shown.
+    """
 
     detection_done = Signal(int)
     solve_done = Signal(int)
+    frame_done = Signal()
 
-    def __init__(self, state: ViewerState | None = None, *, interactive: bool = True):
+    def __init__(self, state: ViewerState | None = None, *, interactive: bool = True,
+                 settings_store: QSettings | None = None, gl: bool | None = None):
         super().__init__()
         self.state = state if state is not None else ViewerState()
         self.interactive = interactive
+        self.settings = settings_store if settings_store is not None else (settings() if interactive else None)
+        self.warnings: list[str] = []      # every message shown (or, non-interactive, not shown)
+        self.project_file: Path | None = None
+        self._last_dir = str(Path.cwd())
+        self._job: SolveJob | None = None
+        self._jobs: list[SolveJob] = []    # submitted solve jobs, kept alive until they have run
+
+        # central area: banner over a stack of the photo view and (on a real display) the GL view
         self.view = ImageView(self)
-        self.setCentralWidget(self.view)
         self.view.fileDropped.connect(self.open_path)
+        self.view.landmarkMoved.connect(self.move_landmark, Qt.ConnectionType.QueuedConnection)
+        self.view.faceClicked.connect(self.pick_face, Qt.ConnectionType.QueuedConnection)
+        self.banner = Banner()
+        self.banner.place_button.clicked.connect(self.place_template)
+        self.banner.face_combo.activated.connect(self.pick_face)
+        self.stack = QStackedWidget()
+        self.stack.addWidget(self.view)
+        self.gl_view = None
+        self.use_gl = use_gl_view() if gl is None else bool(gl)
+        if self.use_gl:
+            from .render.qt_view import RelightView
+
+            self.gl_view = RelightView()
+            self.gl_view.setAcceptDrops(False)
+            self.gl_box = AspectBox(self.gl_view)
+            self.stack.addWidget(self.gl_box)
+        central = QWidget()
+        lay = QVBoxLayout(central)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.setSpacing(0)
+        lay.addWidget(self.banner)
+        lay.addWidget(self.stack, 1)
+        self.setCentralWidget(central)
         self.setAcceptDrops(True)
 
-        self.size_label = QLabel()
+        # status bar: what is going on, the solve's stage and Cancel, the image size
         self.faces_label = QLabel()
+        self.size_label = QLabel()
+        self.progress = QProgressBar()
+        self.progress.setRange(0, 100)
+        self.progress.setMaximumWidth(220)
+        self.progress.setTextVisible(True)
+        self.cancel_button = QPushButton("Cancel")
+        self.cancel_button.setToolTip("Stop the solve (Esc)")
+        self.cancel_button.clicked.connect(self.cancel_solve)
         self.statusBar().addWidget(self.faces_label, 1)
+        self.statusBar().addPermanentWidget(self.progress)
+        self.statusBar().addPermanentWidget(self.cancel_button)
         self.statusBar().addPermanentWidget(self.size_label)
 
+        # background work
         self._signals = DetectionSignals(self)
         self._signals.finished.connect(self._on_faces)
         self._signals.failed.connect(self._on_detection_failed)
         self._solve_signals = SolveSignals(self)
+        self._solve_signals.progress.connect(self._on_progress)
         self._solve_signals.finished.connect(self._on_solved)
         self._solve_signals.failed.connect(self._on_solve_failed)
-        self.renderer = "numpy" if QApplication.platformName() == "offscreen" else "auto"
+        self._solve_signals.cancelled.connect(self._on_solve_cancelled)
+        self._frame_signals = FrameSignals(self)
+        self._frame_signals.finished.connect(self._on_frame)
+        self._frame_signals.failed.connect(self._on_frame_failed)
+        self._pool = QThreadPool(self)
+        self._pool.setMaxThreadCount(1)    # detection and solves one at a time; stale results are dropped
+        self._render_pool = QThreadPool(self)
+        self._render_pool.setMaxThreadCount(1)
+        self._frame_wanted = 0             # id of the newest frame asked for
+        self._frame_running: int | None = None
+        self._frame_shown = 0
+        self._solve_timer = QTimer(self)
+        self._solve_timer.setSingleShot(True)
+        self._solve_timer.setInterval(SOLVE_DELAY_MS)
+        self._solve_timer.timeout.connect(self._start_solve)
 
+        # the Relight dock
         self.panel = RelightPanel()
         self.dock = QDockWidget("Relight", self)
         self.dock.setObjectName("relight-dock")
@@ -634,12 +333,7 @@ class MainWindow(QMainWindow):
         self.panel.preset_combo.currentTextChanged.connect(self.choose_preset)
         self.panel.intensity_slider.valueChanged.connect(lambda v: self.set_intensity(v / 100.0))
         self.panel.ambient_slider.valueChanged.connect(lambda v: self.set_ambient(v / 100.0))
-        self.panel.view_combo.currentTextChanged.connect(self.choose_view)
         self.panel.reset_button.clicked.connect(self.reset_lighting)
-        self._pool = QThreadPool(self)
-        self._pool.setMaxThreadCount(1)    # one dlib run at a time; stale results are dropped anyway
-        self._last_dir = str(Path.cwd())
-        self.warnings: list[str] = []      # every message shown (or, non-interactive, not shown)
 
         self._build_menus()
         self.resize(*DEFAULT_SIZE)
@@ -650,31 +344,134 @@ class MainWindow(QMainWindow):
     def _action(self, menu, text, slot, shortcut=None) -> QAction:
         act = QAction(text, self)
         if shortcut is not None:
-            act.setShortcut(QKeySequence(shortcut))
-        act.triggered.connect(slot)
+            keys, seen = [], set()
+            for k in shortcut if isinstance(shortcut, list) else [shortcut]:
+                for seq in (QKeySequence.keyBindings(k) if isinstance(k, QKeySequence.StandardKey)
+                            else [k if isinstance(k, QKeySequence) else QKeySequence(k)]):
+                    if not seq.isEmpty() and seq.toString() not in seen:
+                        seen.add(seq.toString())
+                        keys.append(seq)
+            act.setShortcuts(keys)
+        act.triggered.connect(lambda checked=False: slot())
         menu.addAction(act)
         return act
 
     def _build_menus(self) -> None:
+        K = QKeySequence.StandardKey
         bar = self.menuBar()
         file_menu = bar.addMenu("&File")
-        self.open_action = self._action(file_menu, "&Open\u2026", self.open_dialog, QKeySequence.StandardKey.Open)
-        self.open_action.setShortcut(QKeySequence("Ctrl+O"))
+        self.open_action = self._action(file_menu, "&Open\u2026", self.open_dialog, K.Open)
+        self.recent_menu = file_menu.addMenu("Open &Recent")
+        self.recent_menu.aboutToShow.connect(self._fill_recent_menu)
         file_menu.addSeparator()
-        self.quit_action = self._action(file_menu, "&Quit", self.close, "Ctrl+Q")
+        self.save_action = self._action(file_menu, "&Save project", self.save_project_now, K.Save)
+        self.save_as_action = self._action(file_menu, "Save project &as\u2026", self.save_project_dialog,
+                                           K.SaveAs)
+        file_menu.addSeparator()
+        self.export_action = self._action(file_menu, "&Export relit image\u2026", self.export_relit_dialog,
+                                          "Ctrl+E")
+        self.export_maps_action = self._action(file_menu, "Export &maps\u2026", self.export_maps_dialog,
+                                               "Ctrl+Shift+E")
+        file_menu.addSeparator()
+        self.quit_action = self._action(file_menu, "&Quit", self.close, ["Ctrl+Q", K.Quit])
+
+        edit_menu = bar.addMenu("&Edit")
+        self.undo_action = self._action(edit_menu, "&Undo landmark edit", self.undo, K.Undo)
+        self.redo_action = self._action(edit_menu, "&Redo landmark edit", self.redo,
+                                        ["Ctrl+Shift+Z", K.Redo])
+        edit_menu.addSeparator()
+        self.reset_landmarks_action = self._action(edit_menu, "Reset landmarks to &detected",
+                                                   self.reset_landmarks, "Ctrl+Shift+R")
+        self.place_action = self._action(edit_menu, "&Place landmark template", self.place_template)
+        self.face_menu = edit_menu.addMenu("Pick &face")
+        edit_menu.addSeparator()
+        self.solve_action = self._action(edit_menu, "&Solve again", lambda: self.request_solve(0), "Ctrl+R")
+        self.cancel_action = self._action(edit_menu, "&Cancel solve", self.cancel_solve, "Esc")
+        self.reset_lighting_action = self._action(edit_menu, "Reset &lighting", self.reset_lighting)
+
         view_menu = bar.addMenu("&View")
-        self.zoom_in_action = self._action(view_menu, "Zoom &in", self.view.zoom_in, QKeySequence.StandardKey.ZoomIn)
-        self.zoom_out_action = self._action(view_menu, "Zoom &out", self.view.zoom_out,
-                                            QKeySequence.StandardKey.ZoomOut)
+        self.view_group = QActionGroup(self)
+        self.view_actions: dict[str, QAction] = {}
+        for i, name in enumerate(VIEWS):
+            act = self._action(view_menu, name.capitalize(), lambda n=name: self.choose_view(n), f"Ctrl+{i + 1}")
+            act.setCheckable(True)
+            self.view_group.addAction(act)
+            self.view_actions[name] = act
+        view_menu.addSeparator()
+        self.zoom_in_action = self._action(view_menu, "Zoom &in", self.view.zoom_in, K.ZoomIn)
+        self.zoom_out_action = self._action(view_menu, "Zoom &out", self.view.zoom_out, K.ZoomOut)
         self.fit_action = self._action(view_menu, "&Fit to window", self.view.fit, "Ctrl+0")
         help_menu = bar.addMenu("&Help")
         self.about_action = self._action(help_menu, "&About relight", self.show_about)
+
+        tools = QToolBar("View", self)
+        tools.setObjectName("view-toolbar")
+        tools.setMovable(False)
+        tools.addWidget(QLabel(" View "))
+        self.view_combo = QComboBox()
+        self.view_combo.addItems(list(VIEWS))
+        self.view_combo.currentTextChanged.connect(self.choose_view)
+        tools.addWidget(self.view_combo)
+        tools.addSeparator()
+        self.undo_action.setIconText("Undo")
+        self.redo_action.setIconText("Redo")
+        self.reset_landmarks_action.setIconText("Reset landmarks")
+        tools.addAction(self.undo_action)
+        tools.addAction(self.redo_action)
+        tools.addAction(self.reset_landmarks_action)
+        self.addToolBar(tools)
 
     def about_text(self) -> str:
         return f"relight {__version__}\n\nRelight a human face from a single photograph.\n\n{ATTRIBUTIONS}"
 
     def show_about(self) -> None:
         QMessageBox.about(self, "About relight", self.about_text())
+
+    # messages ------------------------------------------------------------------------------------------------
+
+    def warn(self, message: str) -> None:
+        self.warnings.append(message)
+        if self.interactive:
+            QMessageBox.warning(self, "relight", message)
+
+    def confirm(self, message: str) -> bool:
+        """Ask a yes/no question (interactive only; otherwise no)."""
+        if not self.interactive:
+            return False
+        answer = QMessageBox.question(self, "relight", message)
+        return answer == QMessageBox.StandardButton.Yes
+
+    # recent files --------------------------------------------------------------------------------------------
+
+    def recent_files(self) -> list[str]:
+        if self.settings is None:
+            return []
+        value = self.settings.value(RECENT_KEY, [])
+        if isinstance(value, str):
+            value = [value]
+        return [str(v) for v in (value or [])][:MAX_RECENT]
+
+    def _set_recent(self, paths: list[str]) -> None:
+        if self.settings is not None:
+            self.settings.setValue(RECENT_KEY, paths[:MAX_RECENT])
+            self.settings.sync()
+
+    def add_recent(self, path) -> None:
+        p = str(Path(path).resolve())
+        self._set_recent([p] + [q for q in self.recent_files() if q != p])
+
+    def _fill_recent_menu(self) -> None:
+        self.recent_menu.clear()
+        paths = self.recent_files()
+        for i, p in enumerate(paths):
+            act = self.recent_menu.addAction(f"&{i + 1} {Path(p).name}")
+            act.setToolTip(p)
+            act.triggered.connect(lambda checked=False, p=p: self.open_path(p))
+        if not paths:
+            self.recent_menu.addAction("(none)").setEnabled(False)
+        else:
+            self.recent_menu.addSeparator()
+            self.recent_menu.addAction("Clear list").triggered.connect(lambda: self._set_recent([]))
 
     # loading -------------------------------------------------------------------------------------------------
 
@@ -687,23 +484,32 @@ class MainWindow(QMainWindow):
         image, info = read_image(path)
         self._last_dir = str(path.parent)
         self.set_image(image, path, info)
+        self.project_file = None
 
     def set_image(self, image: np.ndarray, path=None, info=None, name: str | None = None) -> int:
         """Show an in-memory image (float [0, 1]) and start detecting its faces; returns the generation."""
+        self._stop_solve()
         gen = self.state.set_image(image, path, info, name)
+        self._frame_wanted += 1            # any frame in flight is for the old image
         self.view.set_image(image)
-        self._refresh()
+        if self.gl_view is not None:
+            self.gl_box.set_aspect(image.shape[1], image.shape[0])
+        self._show_frame()
         self._pool.start(DetectionJob(gen, image, self._signals))
         return gen
 
     def load_sample(self) -> int:
         from relight_app.demo import sample_portrait
 
+        self.project_file = None
         return self.set_image(sample_portrait(), None, None, SAMPLE_NAME)
 
     @Slot(str)
     def open_path(self, path) -> bool:
-        """Interactive open: errors become a warning dialog and the previous image stays."""
+        """Interactive open of an image or a ``.relight.json`` project: errors become a warning dialog
+        and the previous image stays."""
+        if str(path).lower().endswith(PROJECT_SUFFIX):
+            return self.open_project(path)
         try:
             self.load(path)
         except ImageError as exc:
@@ -712,33 +518,26 @@ class MainWindow(QMainWindow):
         except OSError as exc:   # read_image reports its own failures as ImageError; this is a guard
             self.warn(f"cannot open {path}: {exc}")
             return False
+        self.add_recent(path)
         return True
 
     def open_dialog(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self, "Open image", self._last_dir, FILE_FILTER)
+        path, _ = QFileDialog.getOpenFileName(self, "Open image or project", self._last_dir, FILE_FILTER)
         if path:
             self.open_path(path)
 
-    def warn(self, message: str) -> None:
-        self.warnings.append(message)
-        if self.interactive:
-            QMessageBox.warning(self, "relight", message)
-
-    # detection results ---------------------------------------------------------------------------------------
+    # detection -----------------------------------------------------------------------------------------------
 
     @Slot(int, object)
     def _on_faces(self, generation: int, faces) -> None:
         if not self.state.set_faces(generation, faces):
             return
-        self.view.set_faces(self.state.faces)
-        solving = self.state.start_solve(generation)
-        if solving:
-            self._pool.start(SolveJob(generation, self.state.image, self.state.faces[0].landmarks,
-                                      self._solve_signals))
+        self._draw_landmarks()
+        solving = self.state.landmarks is not None and self.request_solve(0)
         self._refresh()
         self.detection_done.emit(generation)
         if not solving:
-            self.solve_done.emit(generation)
+            self.solve_done.emit(generation)     # nothing to solve
 
     @Slot(int, str)
     def _on_detection_failed(self, generation: int, message: str) -> None:
@@ -750,35 +549,187 @@ class MainWindow(QMainWindow):
         self.detection_done.emit(generation)
         self.solve_done.emit(generation)
 
-    # solve results and lighting ------------------------------------------------------------------------------
+    # landmark editing ----------------------------------------------------------------------------------------
 
-    @Slot(int, object, object)
-    def _on_solved(self, generation: int, decomposition, maps) -> None:
-        if not self.state.set_decomposition(generation, decomposition, maps):
-            return              # a result for an image that was replaced meanwhile
+    def _draw_landmarks(self) -> None:
+        st = self.state
+        self.view.show_landmarks(st.faces, st.face_index, st.landmarks)
+        self.view.set_landmarks_visible(not st.solved or st.view == "original")
+
+    def _edited(self, changed: bool) -> bool:
+        """After a landmark edit: redraw and ask for a new solve (debounced)."""
+        if changed:
+            self._draw_landmarks()
+            self.request_solve()
+        self._refresh()
+        return changed
+
+    @Slot(int, float, float)
+    def move_landmark(self, index: int, x: float, y: float) -> bool:
+        """Landmark ``index`` of the solved set dragged to ``(x, y)`` (image pixels)."""
+        return self._edited(self.state.move_landmark(index, x, y))
+
+    def undo(self) -> bool:
+        return self._edited(self.state.undo())
+
+    def redo(self) -> bool:
+        return self._edited(self.state.redo())
+
+    def reset_landmarks(self) -> bool:
+        return self._edited(self.state.reset_landmarks())
+
+    @Slot(int)
+    def pick_face(self, i: int) -> bool:
+        """Solve detected face ``i`` (0-based) instead."""
+        try:
+            changed = self.state.pick_face(i)
+        except RelightError as exc:
+            self.warn(str(exc))
+            return False
+        return self._edited(changed)
+
+    def place_template(self) -> bool:
+        """Put the face model's mean landmarks on the photo's centre (40 % of its width) to drag into place."""
+        if not self.state.has_image:
+            return False
+        changed = self._edited(self.state.place_template(load_model().template))
+        if changed and self.state.view != "original":
+            self.choose_view("original")          # where the landmarks can be dragged
+        return changed
+
+    # the solve -----------------------------------------------------------------------------------------------
+
+    def request_solve(self, delay_ms: int | None = None) -> bool:
+        """Solve the current landmarks after ``delay_ms`` (default :data:`SOLVE_DELAY_MS`); a running solve
+        is cancelled. False when there is nothing to solve."""
+        self._stop_solve()
+        if self.state.request_solve() is None:
+            self._refresh()
+            return False
+        self._solve_timer.start(SOLVE_DELAY_MS if delay_ms is None else int(delay_ms))
+        self._refresh()
+        return True
+
+    def _stop_solve(self) -> None:
+        self._solve_timer.stop()
+        if self._job is not None:
+            self._job.cancel()
+            self._job = None
+
+    @Slot()
+    def _start_solve(self) -> None:
+        args = self.state.begin_solve(self.state.solve_id)
+        if args is None:
+            return
+        gen, sid, image, landmarks = args
+        job = SolveJob(gen, sid, image, landmarks, self._solve_signals, method=self.state.method)
+        self._job = job
+        self._jobs = [j for j in self._jobs if not j.done] + [job]
+        self._pool.start(job)
+        self._refresh()
+
+    def cancel_solve(self) -> bool:
+        """Stop the solve (the worker stops at its next stage); the window stays usable."""
+        gen = self.state.generation
+        self._stop_solve()
+        if not self.state.cancel_solve():
+            return False
+        self._refresh()
+        self.solve_done.emit(gen)
+        return True
+
+    @Slot(int, int, str, float)
+    def _on_progress(self, generation: int, solve_id: int, stage: str, fraction: float) -> None:
+        if self.state.set_progress(generation, solve_id, stage, fraction):
+            self._refresh_progress()
+
+    @Slot(int, int, object, object)
+    def _on_solved(self, generation: int, solve_id: int, decomposition, maps) -> None:
+        if not self.state.set_decomposition(generation, solve_id, decomposition, maps):
+            return              # a result for an image or landmarks that were replaced meanwhile
+        self._job = None
+        if self.gl_view is not None:
+            self.gl_view.set_maps(maps)
         self._show_frame()
         self.solve_done.emit(generation)
 
-    @Slot(int, str)
-    def _on_solve_failed(self, generation: int, message: str) -> None:
-        if not self.state.set_solve_error(generation, message):
+    @Slot(int, int, str)
+    def _on_solve_failed(self, generation: int, solve_id: int, message: str) -> None:
+        if not self.state.set_solve_error(generation, solve_id, message):
             return
-        self._refresh()
+        self._job = None
+        self._show_frame()
         self.warn(f"solving failed: {message}")
         self.solve_done.emit(generation)
 
+    @Slot(int, int)
+    def _on_solve_cancelled(self, generation: int, solve_id: int) -> None:
+        if self.state.set_cancelled(generation, solve_id):
+            self._job = None
+            self._refresh()
+            self.solve_done.emit(generation)
+
+    # frames --------------------------------------------------------------------------------------------------
+
+    def _frame_options(self) -> dict:
+        return {"mode": self.state.maps.mode, "view": self.state.view}
+
     def _show_frame(self) -> None:
-        """Render the state's view and lighting into the graphics view (GUI thread, for now)."""
+        """Show the state's view and lighting: in the GL view, or rendered by the numpy reference on the
+        render thread into the photo view (the photo itself before the solve and in the original view)."""
         st = self.state
-        if st.solved:
-            try:
-                frame = st.frame(self.renderer)
-            except RelightError as exc:
-                self.warn(f"rendering failed: {exc}")
-            else:
-                self.view.set_frame(frame)
+        gl_page = self.gl_view is not None and st.solved and st.view != "original"
+        if gl_page:
+            self.gl_view.set_lighting(np.asarray(st.coefficients, dtype=np.float32))
+            self.gl_view.set_view(**self._frame_options())
+            self.stack.setCurrentWidget(self.gl_box)
+        else:
+            self.stack.setCurrentWidget(self.view)
+            if st.has_image and (not st.solved or st.view == "original" or self.gl_view is not None):
+                self._frame_wanted += 1
+                self._frame_shown = self._frame_wanted
+                self.view.set_frame(st.image)
+            elif st.solved:
+                self._frame_wanted += 1
+                self._render_next()
         self.view.set_landmarks_visible(not st.solved or st.view == "original")
         self._refresh()
+
+    def _render_next(self) -> None:
+        """Start the newest wanted frame unless one is being rendered (then it follows that one)."""
+        st = self.state
+        if self._frame_running is not None or self._frame_shown >= self._frame_wanted or not st.solved:
+            return
+        fid = self._frame_wanted
+        self._frame_running = fid
+        self._render_pool.start(FrameJob(fid, st.maps, st.coefficients, self._frame_options(),
+                                         self._frame_signals))
+
+    @Slot(int, object)
+    def _on_frame(self, frame_id: int, frame) -> None:
+        self._frame_running = None
+        if frame_id == self._frame_wanted:
+            self._frame_shown = frame_id
+            self.view.set_frame(frame)
+            self.frame_done.emit()
+        else:
+            self._render_next()
+
+    @Slot(int, str)
+    def _on_frame_failed(self, frame_id: int, message: str) -> None:
+        self._frame_running = None
+        if frame_id == self._frame_wanted:
+            self._frame_shown = frame_id
+            self.warn(f"rendering failed: {message}")
+            self.frame_done.emit()
+        else:
+            self._render_next()
+
+    @property
+    def frame_pending(self) -> bool:
+        return self._frame_shown < self._frame_wanted
+
+    # lighting and view ---------------------------------------------------------------------------------------
 
     def choose_preset(self, name: str) -> None:
         if not self.state.solved:
@@ -797,38 +748,111 @@ class MainWindow(QMainWindow):
         self.state.set_ambient(value)
         self._show_frame()
 
+    def reset_lighting(self) -> None:
+        self.state.reset_lighting()
+        self._show_frame()
+
     def choose_view(self, view: str) -> None:
         self.state.set_view(view)
         self._show_frame()
 
-    def reset_lighting(self) -> None:
-        self.state.reset_lighting()
-        self._show_frame()
+    # status --------------------------------------------------------------------------------------------------
+
+    def _refresh_progress(self) -> None:
+        st = self.state
+        running = st.solving
+        self.progress.setVisible(running)
+        self.cancel_button.setVisible(running)
+        self.cancel_action.setEnabled(running)
+        if running:
+            stage = st.solve_stage or "waiting"
+            pct = round(100 * st.solve_fraction)
+            self.progress.setValue(pct)
+            self.progress.setFormat(f"{stage} {pct} %")
 
     def _refresh(self) -> None:
         st = self.state
         self.faces_label.setText(st.faces_text())
         self.size_label.setText(st.size_text())
-        self.setWindowTitle(f"{st.name} \u2014 relight" if st.has_image and st.name else "relight")
+        title = st.name if self.project_file is None else f"{self.project_file.name} ({st.name})"
+        self.setWindowTitle(f"{title} \u2014 relight" if st.has_image and st.name else "relight")
         self.panel.show_state(st)
+        self._refresh_progress()
+        for w in (self.view_combo,):
+            w.blockSignals(True)
+            w.setCurrentText(st.view)
+            w.blockSignals(False)
+        self.view_actions[st.view].setChecked(True)
+        self.undo_action.setEnabled(st.can_undo)
+        self.redo_action.setEnabled(st.can_redo)
+        self.reset_landmarks_action.setEnabled(st.edited)
+        self.place_action.setEnabled(st.has_image and st.faces is not None)
+        self.solve_action.setEnabled(st.landmarks is not None)
+        self.export_action.setEnabled(st.solved)
+        self.export_maps_action.setEnabled(st.solved)
+        self.save_action.setEnabled(st.landmarks is not None)
+        self.save_as_action.setEnabled(st.landmarks is not None)
+        self.reset_lighting_action.setEnabled(st.solved)
+        self._refresh_faces()
+
+    def _refresh_faces(self) -> None:
+        st, b = self.state, self.banner
+        faces = st.faces or []
+        self.face_menu.clear()
+        for i in range(len(faces)):
+            act = self.face_menu.addAction(f"Face {i + 1}")
+            act.setCheckable(True)
+            act.setChecked(i == st.face_index)
+            act.triggered.connect(lambda checked=False, i=i: self.pick_face(i))
+        self.face_menu.setEnabled(len(faces) > 1)
+        b.face_combo.blockSignals(True)
+        b.face_combo.clear()
+        b.face_combo.addItems([f"Face {i + 1}" for i in range(len(faces))])
+        b.face_combo.setCurrentIndex(st.face_index if st.face_index is not None and st.face_index >= 0 else -1)
+        b.face_combo.blockSignals(False)
+        if st.has_image and st.faces == [] and st.face_index is None:
+            b.label.setText(f"No face was found in {st.name or 'this image'}. Place the face model's mean "
+                            "landmarks and drag them onto the face to solve it.")
+            b.place_button.show()
+            b.face_combo.hide()
+            b.show()
+        elif len(faces) > 1:
+            who = f"face {st.face_index + 1}" if st.face_index is not None and st.face_index >= 0 else "edited landmarks"
+            b.label.setText(f"{len(faces)} faces found; solving {who}. Click another face's orange landmarks "
+                            "(View \u25b8 Original) or pick it here:")
+            b.place_button.hide()
+            b.face_combo.show()
+            b.show()
+        else:
+            b.hide()
 
     def status_text(self) -> str:
         return self.faces_label.text()
 
+    # waiting (tests, --screenshot) ---------------------------------------------------------------------------
+
     def wait_for_detection(self, timeout_ms: int = 120_000) -> bool:
         """Run the event loop until the current image's detection is done; False on timeout."""
-        return self._wait(self.detection_done, lambda: self.state.detecting, timeout_ms)
+        return self._wait((self.detection_done,), lambda: self.state.detecting, timeout_ms)
 
     def wait_until_idle(self, timeout_ms: int = 180_000) -> bool:
-        """Run the event loop until detection and the solve of the current image are done; False on timeout."""
-        return self._wait(self.solve_done, lambda: self.state.busy, timeout_ms)
+        """Run the event loop until detection, the solve and the frame of the current image are done;
+        False on timeout."""
+        return self._wait((self.solve_done, self.frame_done), lambda: self.state.busy or self.frame_pending,
+                          timeout_ms)
 
-    def _wait(self, signal, pending, timeout_ms: int) -> bool:
-        """Run the event loop while ``pending()``, waking on ``signal``; False if still pending at the timeout."""
+    def wait_for_frame(self, timeout_ms: int = 60_000) -> bool:
+        """Run the event loop until the newest frame is shown; False on timeout."""
+        return self._wait((self.frame_done,), lambda: self.frame_pending, timeout_ms)
+
+    def _wait(self, signals, pending, timeout_ms: int) -> bool:
+        """Run the event loop while ``pending()``, waking on any of ``signals``; False if still pending at
+        the timeout."""
         if not pending():
             return True
         loop = QEventLoop()
-        signal.connect(loop.quit)
+        for s in signals:
+            s.connect(loop.quit)
         timer = QTimer()
         timer.setSingleShot(True)
         timer.timeout.connect(loop.quit)
@@ -837,20 +861,166 @@ class MainWindow(QMainWindow):
             while pending() and timer.isActive():
                 loop.exec()
         finally:
-            signal.disconnect(loop.quit)
+            for s in signals:
+                s.disconnect(loop.quit)
             timer.stop()
         return not pending()
+
+    # project files -------------------------------------------------------------------------------------------
+
+    def project(self) -> Project:
+        st = self.state
+        return Project(image=st.path, landmarks=st.landmarks, face=st.face_index,
+                       lighting=st.lighting_dict(), view=st.view)
+
+    def save_project(self, path) -> Path:
+        """Write the project (image path, landmarks, lighting, view) to ``path`` (``.relight.json``).
+        Raises :class:`RelightError` (nothing written) when there is nothing to save or it would
+        overwrite the photo."""
+        if self.state.landmarks is None:
+            raise RelightError("nothing to save: no landmarks yet")
+        out = save_project(path, self.project())
+        self.project_file = out
+        self._last_dir = str(out.parent)
+        self.add_recent(out)
+        self._refresh()
+        return out
+
+    def _save_or_warn(self, path) -> bool:
+        try:
+            out = self.save_project(path)
+        except (RelightError, ImageError, OSError) as exc:
+            self.warn(one_line(exc))
+            return False
+        self.statusBar().showMessage(f"saved {out}", 4000)
+        return True
+
+    def save_project_now(self) -> bool:
+        if self.project_file is not None:
+            return self._save_or_warn(self.project_file)
+        return self.save_project_dialog()
+
+    def save_project_dialog(self) -> bool:
+        st = self.state
+        stem = st.path.stem if st.path is not None else "sample"
+        start = str(Path(self._last_dir) / f"{stem}{PROJECT_SUFFIX}")
+        path, _ = QFileDialog.getSaveFileName(self, "Save project", start, PROJECT_FILTER)
+        return bool(path) and self._save_or_warn(project_path(path))
+
+    def open_project(self, path) -> bool:
+        """Open a ``.relight.json`` project: its image, landmarks (solved without waiting for an edit),
+        lighting (applied after the solve) and view. A bad file: a one-line warning, nothing changes."""
+        try:
+            proj = load_project(path)
+            if proj.image is None:
+                from relight_app.demo import sample_portrait
+
+                image, info, name = sample_portrait(), None, SAMPLE_NAME
+            else:
+                from solver.io import read_image
+
+                image, info = read_image(proj.image)
+                name = None
+        except (RelightError, ImageError, OSError) as exc:
+            self.warn(one_line(exc))
+            return False
+        self.set_image(image, proj.image, info, name)
+        st = self.state
+        st.pending_landmarks = proj.landmarks
+        st.pending_face = proj.face
+        st.pending_lighting = proj.lighting or None
+        st.set_view(proj.view)
+        self.project_file = Path(path)
+        self._last_dir = str(Path(path).parent)
+        self.add_recent(path)
+        self._show_frame()
+        return True
+
+    # export --------------------------------------------------------------------------------------------------
+
+    def export_relit(self, path) -> Path:
+        """Write the relit photo at full resolution: the pixels ``relight run`` writes for this lighting and
+        these landmarks (:func:`relight_app.cli._render_relit`, the input's layout and bit depth via
+        :func:`solver.io.write_like`). Refuses to overwrite the photo. Raises :class:`RelightError`."""
+        from relight_app import cli
+        from solver.io import write_image
+
+        st = self.state
+        if not st.solved:
+            raise RelightError("nothing to export: no face has been solved yet")
+        path = Path(path)
+        if st.path is not None and same_file(path, st.path):
+            raise RelightError(f"cannot write {path}: it is the input image; refusing to overwrite an input")
+        try:
+            image = cli._render_relit(st.decomposition, st.coefficients, SimpleNamespace(renderer="auto",
+                                                                                         no_detail=False))
+            if st.info is not None:
+                for note in cli._write_output(path, image, st.info, SimpleNamespace(quality=95, overwrite=True),
+                                              protect=[st.path]):
+                    self.statusBar().showMessage(note, 6000)
+            else:
+                write_image(path, image, overwrite=True)
+        except cli.CLIError as exc:
+            raise RelightError(str(exc)) from None
+        return path
+
+    def export_maps(self, folder, overwrite: bool = False) -> list[Path]:
+        """Write what ``relight run --save-maps`` writes (:func:`relight_app.maps.save_maps`) into ``folder``."""
+        from relight_app.maps import save_maps
+
+        st = self.state
+        if not st.solved:
+            raise RelightError("nothing to export: no face has been solved yet")
+        name = st.path.name if st.path is not None else "sample.png"
+        protect = [st.path] if st.path is not None else []
+        return save_maps(st.decomposition, load_model(), Path(folder), overwrite=overwrite, image_name=name,
+                         protect=protect)
+
+    def export_relit_dialog(self) -> bool:
+        st = self.state
+        stem = st.path.stem if st.path is not None else "sample"
+        suffix = st.path.suffix if st.path is not None else ".png"
+        start = str(Path(self._last_dir) / f"{stem}_relit{suffix}")
+        path, _ = QFileDialog.getSaveFileName(self, "Export relit image", start, EXPORT_FILTER)
+        if not path:
+            return False
+        try:
+            out = self.export_relit(path)
+        except (RelightError, ImageError, OSError) as exc:
+            self.warn(one_line(exc))
+            return False
+        self.statusBar().showMessage(f"wrote {out}", 4000)
+        return True
+
+    def export_maps_dialog(self) -> bool:
+        from relight_app.maps import MAP_NAMES
+
+        folder = QFileDialog.getExistingDirectory(self, "Export maps into folder", self._last_dir)
+        if not folder:
+            return False
+        existing = [n for n in MAP_NAMES if (Path(folder) / n).exists()]
+        overwrite = bool(existing) and self.confirm(f"{folder} already has {', '.join(existing[:3])}"
+                                                    f"{'…' if len(existing) > 3 else ''}. Overwrite?")
+        if existing and not overwrite:
+            return False
+        try:
+            self.export_maps(folder, overwrite=overwrite)
+        except (RelightError, ImageError, OSError) as exc:
+            self.warn(one_line(exc))
+            return False
+        self.statusBar().showMessage(f"wrote the maps into {folder}", 4000)
+        return True
 
     # window drag and drop (drops outside the view, e.g. on the status bar) -----------------------------------
 
     def dragEnterEvent(self, event) -> None:
-        if _dropped_path(event.mimeData()):
+        if dropped_path(event.mimeData()):
             event.acceptProposedAction()
         else:
             event.ignore()
 
     def dropEvent(self, event) -> None:
-        path = _dropped_path(event.mimeData())
+        path = dropped_path(event.mimeData())
         if path:
             event.acceptProposedAction()
             self.open_path(path)
@@ -858,8 +1028,13 @@ class MainWindow(QMainWindow):
             event.ignore()
 
     def closeEvent(self, event) -> None:
-        self._pool.clear()   # drop queued runs; a running one finishes and its result is ignored
+        self._stop_solve()
+        self._pool.clear()   # drop queued runs; a running one stops at its next stage, its result ignored
         self._pool.waitForDone(30_000)   # ...before the signal objects it reports through go away
+        self._render_pool.clear()
+        self._render_pool.waitForDone(30_000)
+        if self.gl_view is not None:
+            self.gl_view.release()
         super().closeEvent(event)
 
 
@@ -889,12 +1064,15 @@ def save_screenshot(window: MainWindow, out) -> Path:
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="relight-app",
-        description="relight desktop app: show a photo with its detected 68 facial landmarks.")
-    p.add_argument("image", nargs="?", help="image to open (default: the bundled sample portrait)")
+        description="relight desktop app: open a photo, correct its landmarks, relight the face, export.")
+    p.add_argument("image", nargs="?",
+                   help=f"image or project (*{PROJECT_SUFFIX}) to open (default: the bundled sample portrait)")
     p.add_argument("--screenshot", metavar="OUT.png",
                    help="render the window after landmark detection and the solve, write it as PNG and exit")
     p.add_argument("--preset", metavar="NAME",
                    help="with --screenshot: relight with this lighting preset (relight presets) first")
+    p.add_argument("--method", metavar="NAME",
+                   help="fitting method of solver.decompose (default: the library's default)")
     p.add_argument("--version", action="version", version=f"relight-app {__version__}")
     return p
 
@@ -910,6 +1088,12 @@ def main(argv=None) -> int:
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_USAGE)
 
     out = None
+    if args.method is not None:
+        from solver.decompose import METHODS
+
+        if args.method not in METHODS:
+            _err(f"unknown method {args.method!r}; available: {', '.join(METHODS)}")
+            return EXIT_USAGE
     if args.preset is not None:
         if args.screenshot is None:
             _err("--preset is used with --screenshot")
@@ -937,8 +1121,13 @@ def main(argv=None) -> int:
 
     if out is not None:
         window = MainWindow(interactive=False)
+        window.state.method = args.method
         try:
-            if args.image is not None:
+            if args.image is not None and args.image.lower().endswith(PROJECT_SUFFIX):
+                if not window.open_project(args.image):
+                    _err(window.warnings[-1])
+                    return EXIT_IMAGE
+            elif args.image is not None:
                 try:
                     window.load(args.image)
                 except ImageError as exc:
@@ -964,6 +1153,9 @@ def main(argv=None) -> int:
                 if window.state.preset != args.preset:
                     _err(f"could not apply the preset {args.preset}")
                     return EXIT_FAIL
+            if not window.wait_until_idle():
+                _err("rendering timed out")
+                return EXIT_FAIL
             app.processEvents()
             window.view.fit()
             app.processEvents()
@@ -979,6 +1171,7 @@ def main(argv=None) -> int:
             window.deleteLater()
 
     window = MainWindow(interactive=True)
+    window.state.method = args.method
     window.show()
     if args.image is not None:
         image_arg = args.image

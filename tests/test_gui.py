@@ -13,7 +13,7 @@ from PySide6.QtCore import QMimeData, QPointF, Qt, QUrl
 from PySide6.QtGui import QDropEvent
 from PySide6.QtWidgets import QMessageBox
 
-from relight_app import gui
+from relight_app import gui, workers
 from solver import __version__
 from solver.io import read_image, write_image
 from solver.landmarks import detect_faces
@@ -26,9 +26,25 @@ def obama(data_dir):
     return data_dir / "portraits" / "obama.jpg"
 
 
+@pytest.fixture(autouse=True)
+def private_settings(tmp_path_factory):
+    """Every QSettings the app makes lives in a temporary folder, never the user's real settings."""
+    from PySide6.QtCore import QSettings
+
+    folder = tmp_path_factory.mktemp("settings")
+    QSettings.setPath(QSettings.Format.IniFormat, QSettings.Scope.UserScope, str(folder))
+    return folder
+
+
+#: Tests whose behaviour does not depend on the fitting method use the fast SHBMM fit (Algorithm 1);
+#: the default method is exercised by the screenshot, latency and default-method tests.
+FAST = ["--method", "shbmm"]
+
+
 @pytest.fixture
 def window(qtbot):
     w = gui.MainWindow(interactive=True)
+    w.state.method = "shbmm"
     qtbot.addWidget(w)
     w.show()
     return w
@@ -165,8 +181,8 @@ def test_screenshot(qapp, obama, tmp_path, capsys):
 
 def test_screenshot_with_preset_shows_the_relit_face(qapp, obama, tmp_path, capsys):
     plain, lit = tmp_path / "plain.png", tmp_path / "lit.png"
-    assert gui.main([str(obama), "--screenshot", str(plain)]) == 0
-    assert gui.main([str(obama), "--screenshot", str(lit), "--preset", "split-left"]) == 0
+    assert gui.main([str(obama), "--screenshot", str(plain), *FAST]) == 0
+    assert gui.main([str(obama), "--screenshot", str(lit), "--preset", "split-left", *FAST]) == 0
     assert "relit: split-left" in capsys.readouterr().out
     a = np.asarray(Image.open(plain).convert("RGB"), dtype=np.int16)
     b = np.asarray(Image.open(lit).convert("RGB"), dtype=np.int16)
@@ -227,9 +243,10 @@ SOLVE_TIMEOUT_MS = 120_000
 
 
 def _pixels(window) -> np.ndarray:
-    """The displayed pixmap as an H x W x 3 uint8 array."""
+    """The displayed pixmap (once the newest frame is shown) as an H x W x 3 uint8 array."""
     from PySide6.QtGui import QImage
 
+    assert window.wait_for_frame()
     img = window.view.pixmap_item.pixmap().toImage().convertToFormat(QImage.Format.Format_RGB888)
     h, w, bpl = img.height(), img.width(), img.bytesPerLine()
     buf = np.frombuffer(img.constBits(), dtype=np.uint8, count=h * bpl).reshape(h, bpl)
@@ -256,12 +273,12 @@ def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
     d = st.decomposition
     assert isinstance(d, Decomposition) and st.maps is not None
     assert window.status_text() == "1 face found \u2014 relit: estimated lighting"
-    assert panel.isEnabled() and panel.view_combo.currentText() == "relit"
+    assert panel.isEnabled() and window.view_combo.currentText() == "relit"
     photo = _photo_u8(obama)
     face = st.maps.mask > 0.5
     assert face.sum() > 1000
     # the estimated lighting gives the photo back
-    np.testing.assert_array_equal(st.lighting, d.lighting)
+    np.testing.assert_array_equal(st.coefficients, d.lighting)
     start = _pixels(window)
     assert start.shape == photo.shape
     assert np.abs(start.astype(int) - photo).max() <= 1
@@ -269,7 +286,7 @@ def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
 
     panel.preset_combo.setCurrentText("left")
     assert st.preset == "left"
-    np.testing.assert_allclose(st.lighting, match_exposure(d, preset_lighting("left")), rtol=1e-12)
+    np.testing.assert_allclose(st.coefficients, match_exposure(d, preset_lighting("left")), rtol=1e-12)
     lit = _pixels(window)
     diff = np.abs(lit.astype(int) - photo).max(axis=2)
     assert np.mean(diff[face] > 8) > 0.2          # the face changed...
@@ -278,7 +295,7 @@ def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
 
     panel.intensity_slider.setValue(150)
     assert st.intensity == pytest.approx(1.5)
-    np.testing.assert_allclose(st.lighting, 1.5 * match_exposure(d, preset_lighting("left")), rtol=1e-12)
+    np.testing.assert_allclose(st.coefficients, 1.5 * match_exposure(d, preset_lighting("left")), rtol=1e-12)
     brighter = _pixels(window)
     assert brighter[face].astype(int).mean() > lit[face].astype(int).mean()
     panel.ambient_slider.setValue(50)
@@ -287,17 +304,17 @@ def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
 
     panel.reset_button.click()
     assert st.preset is None and st.intensity == 1.0 and st.ambient == 0.0
-    np.testing.assert_array_equal(st.lighting, d.lighting)
+    np.testing.assert_array_equal(st.coefficients, d.lighting)
     assert panel.preset_combo.currentText() == gui.ESTIMATED
     assert panel.intensity_slider.value() == 100 and panel.ambient_slider.value() == 0
     assert np.abs(_pixels(window).astype(int) - photo).max() <= 1
 
     panel.preset_combo.setCurrentText("top")
-    panel.view_combo.setCurrentText("original")
+    window.view_combo.setCurrentText("original")
     assert st.view == "original"
     np.testing.assert_array_equal(_pixels(window), photo)
     assert all(it.isVisible() for it in _landmark_items(window))
-    panel.view_combo.setCurrentText("mask")
+    window.view_combo.setCurrentText("mask")
     mask_px = _pixels(window)
     assert mask_px[face].min() >= 127 and mask_px[~(st.maps.mask > 0)].max() == 0
     assert not warnings_shown
@@ -325,7 +342,7 @@ def test_solver_error_warns_and_keeps_running(qtbot, window, obama, warnings_sho
     def broken(image, **kw):
         raise RelightError("the fit did not converge")
 
-    monkeypatch.setattr(gui, "decompose", broken)
+    monkeypatch.setattr(workers, "decompose", broken)
     with qtbot.waitSignal(window.solve_done, timeout=SOLVE_TIMEOUT_MS):
         assert window.open_path(str(obama))
     assert len(warnings_shown) == 1 and "did not converge" in warnings_shown[0][2]
@@ -340,7 +357,7 @@ def test_solver_error_warns_and_keeps_running(qtbot, window, obama, warnings_sho
 
 def test_state_without_solve():
     st = gui.ViewerState()
-    assert st.lighting is None and st.frame() is None and not st.solved
+    assert st.coefficients is None and st.frame() is None and not st.solved
     from solver.errors import RelightError
 
     with pytest.raises(RelightError):

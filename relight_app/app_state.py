@@ -1,0 +1,443 @@
+"""What the relight desktop app shows and edits, as plain Python (no Qt; the views in gui.py only read it).
+
+:class:`ViewerState` holds one photo, its detected faces, the 68 landmarks being solved (those of one
+picked face, edited by the user, or the model's mean template placed by hand when no face was found)
+with an undo/redo history, the state of the solve (:func:`solver.decompose`) and its result, the
+target lighting and the view. Every result that comes back from a background job carries the
+``generation`` (one per image) and the ``solve_id`` (one per solve) it was started with; a result for
+an image or a landmark set that was replaced since is recognised and dropped.
+
+Landmark coordinates are the package's pixel coordinates: ``(x, y)`` = (column, row), 0-based, the
+centre of the top-left pixel at (0, 0), iBUG 68-point order.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from solver import ambient_lighting
+from solver.errors import RelightError
+from solver.presets import match_exposure, preset_lighting
+from solver.render_ref import VIEWS
+
+__all__ = ["ViewerState", "place_template", "ESTIMATED", "SOLVE_STATES", "NO_FACE_TEXT", "DETECTING_TEXT",
+           "SOLVING_TEXT", "CANCELLED_TEXT", "TEMPLATE_FRACTION", "TEMPLATE_FACE"]
+
+NO_FACE_TEXT = "no face found \u2014 the solver needs a face"
+DETECTING_TEXT = "detecting\u2026"
+SOLVING_TEXT = "solving\u2026"
+CANCELLED_TEXT = "solve cancelled"
+
+#: The preset entry meaning the lighting estimated from the photo (relighting gives the photo back).
+ESTIMATED = "estimated"
+
+#: ``solve_status`` values: nothing to solve yet, a solve requested (debounced) or running, a result,
+#: a failure, or cancelled by the user.
+SOLVE_STATES = ("idle", "queued", "solving", "done", "failed", "cancelled")
+
+#: The placed mean template is as wide as this fraction of the photo.
+TEMPLATE_FRACTION = 0.4
+#: ``face_index`` of landmarks that come from the placed template (or a project file), not a detection.
+TEMPLATE_FACE = -1
+
+
+def place_template(template, size, fraction: float = TEMPLATE_FRACTION) -> np.ndarray:
+    """The model's mean landmarks (``FaceModel.template``, (68, 2) canonical pixels) scaled to
+    ``fraction`` of the photo's width and centred on the photo (``size = (width, height)``)."""
+    t = np.asarray(template, dtype=np.float64)
+    w, h = float(size[0]), float(size[1])
+    lo, hi = t.min(axis=0), t.max(axis=0)
+    scale = fraction * w / max(float(hi[0] - lo[0]), 1e-9)
+    centre = (lo + hi) / 2.0
+    return (t - centre) * scale + np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+
+
+class ViewerState:
+    """One photo, its faces and landmarks, the solve and the lighting (see the module docstring).
+
+    ``faces`` is ``None`` while detection runs (or before any), else the list from
+    :func:`solver.landmarks.detect_faces` (largest first; possibly empty). ``face_index`` is the picked
+    face (:data:`TEMPLATE_FACE` for the placed template), ``landmarks`` the (68, 2) landmarks the solve
+    uses (the picked face's, as edited), ``None`` when there are none.
+    """
+
+    def __init__(self) -> None:
+        self.image: np.ndarray | None = None
+        self.info = None
+        self.path: Path | None = None
+        self.name: str = ""
+        self.faces: list | None = None
+        self.detection_error: str | None = None
+        self.generation = 0
+        self.solve_id = 0
+        self.method: str | None = None     # None: the library's default method of solver.decompose
+        self.view = "relit"
+        self._clear_landmarks()
+        self._clear_solve()
+
+    def _clear_landmarks(self) -> None:
+        self.face_index: int | None = None
+        self.landmarks: np.ndarray | None = None
+        self._reset_to: np.ndarray | None = None
+        self._undo: list = []
+        self._redo: list = []
+        self.pending_landmarks: np.ndarray | None = None   # from a project file, used instead of detection
+        self.pending_face: int | None = None               # ... and the face they belong to
+        self.pending_lighting: dict | None = None          # from a project file, applied after the solve
+
+    def _clear_solve(self) -> None:
+        self.decomposition = None          # solver.decompose.Decomposition of the landmarks' face
+        self.maps = None                   # solver.render_ref.RenderMaps of it
+        self.solve_error: str | None = None
+        self.solve_status = "idle"
+        self.solve_stage = ""
+        self.solve_fraction = 0.0
+        self.preset: str | None = None     # None: the estimated lighting
+        self.intensity = 1.0
+        self.ambient = 0.0
+        self._base_lighting = None
+        self._unit_ambient = None
+
+    # image and detection ----------------------------------------------------------------------------------
+
+    @property
+    def has_image(self) -> bool:
+        return self.image is not None
+
+    @property
+    def detecting(self) -> bool:
+        return self.image is not None and self.faces is None and self.detection_error is None
+
+    @property
+    def size(self) -> tuple[int, int] | None:
+        """``(width, height)`` of the image, or None."""
+        if self.image is None:
+            return None
+        return int(self.image.shape[1]), int(self.image.shape[0])
+
+    def set_image(self, image: np.ndarray, path: Path | None, info=None, name: str | None = None) -> int:
+        """Replace the image; faces are unknown until :meth:`set_faces`. Returns the new generation."""
+        self.image = image
+        self.info = info
+        self.path = None if path is None else Path(path)
+        self.name = name if name is not None else (self.path.name if self.path is not None else "")
+        self.faces = None
+        self.detection_error = None
+        self.generation += 1
+        self.solve_id += 1
+        self._clear_landmarks()
+        self._clear_solve()
+        return self.generation
+
+    def set_faces(self, generation: int, faces: list) -> bool:
+        """Record a detection result and take the largest face's landmarks (or those of a project file);
+        False (and nothing changes) when it is for a replaced image."""
+        if generation != self.generation:
+            return False
+        self.faces = list(faces)
+        self.detection_error = None
+        self._undo, self._redo = [], []
+        if self.pending_landmarks is not None:
+            fi = self.pending_face
+            if fi is None or not 0 <= fi < len(self.faces):
+                fi = TEMPLATE_FACE
+            self.face_index, self.landmarks = fi, self.pending_landmarks.copy()
+            self._reset_to = self._detected(fi) if fi >= 0 else self.landmarks.copy()
+            self.pending_landmarks = self.pending_face = None
+        elif self.faces:
+            self.face_index, self.landmarks = 0, self._detected(0)
+            self._reset_to = self.landmarks.copy()
+        else:
+            self.face_index = self.landmarks = self._reset_to = None
+        return True
+
+    def set_detection_error(self, generation: int, message: str) -> bool:
+        if generation != self.generation:
+            return False
+        self.faces = None
+        self.detection_error = message
+        return True
+
+    def _detected(self, i: int) -> np.ndarray:
+        return np.array(self.faces[i].landmarks, dtype=np.float64)
+
+    # landmark editing (each edit is one undo step) ---------------------------------------------------------
+
+    def _snapshot(self):
+        return (self.face_index, None if self.landmarks is None else self.landmarks.copy(),
+                None if self._reset_to is None else self._reset_to.copy())
+
+    def _restore(self, snap) -> None:
+        self.face_index, self.landmarks, self._reset_to = snap
+
+    def _edit(self, face_index, landmarks, reset_to=None) -> bool:
+        new = np.array(landmarks, dtype=np.float64)
+        if new.shape != (68, 2) or not np.all(np.isfinite(new)):
+            raise RelightError(f"expected 68 finite (x, y) landmarks, got shape {new.shape}")
+        if (face_index == self.face_index and self.landmarks is not None
+                and np.array_equal(new, self.landmarks) and reset_to is None):
+            return False
+        self._undo.append(self._snapshot())
+        self._redo.clear()
+        self.face_index, self.landmarks = face_index, new
+        if reset_to is not None:
+            self._reset_to = np.array(reset_to, dtype=np.float64)
+        return True
+
+    def move_landmark(self, index: int, x: float, y: float) -> bool:
+        """Move landmark ``index`` (0..67) of the current set to ``(x, y)``; False if nothing changed."""
+        if self.landmarks is None:
+            return False
+        if not 0 <= int(index) < 68:
+            raise IndexError(f"landmark index {index} out of 0..67")
+        new = self.landmarks.copy()
+        new[int(index)] = (float(x), float(y))
+        return self._edit(self.face_index, new)
+
+    def set_landmarks(self, landmarks) -> bool:
+        """Replace all 68 landmarks (one undo step)."""
+        return self._edit(TEMPLATE_FACE if self.face_index is None else self.face_index, landmarks)
+
+    def pick_face(self, i: int) -> bool:
+        """Solve detected face ``i`` (its detected landmarks); False if it is already the current one."""
+        if not self.faces or not 0 <= int(i) < len(self.faces):
+            raise RelightError(f"there is no face {int(i) + 1} (found {len(self.faces or [])})")
+        if int(i) == self.face_index:
+            return False
+        det = self._detected(int(i))
+        return self._edit(int(i), det, reset_to=det)
+
+    def place_template(self, template) -> bool:
+        """Put the model's mean landmarks (``FaceModel.template``) on the photo for the user to adjust
+        (:func:`place_template`); they become what "reset" goes back to."""
+        if self.image is None:
+            raise RelightError("no image is open")
+        placed = place_template(template, self.size)
+        return self._edit(TEMPLATE_FACE, placed, reset_to=placed)
+
+    def reset_landmarks(self) -> bool:
+        """Back to the picked face's detected landmarks (or the template as placed)."""
+        if self._reset_to is None:
+            return False
+        return self._edit(self.face_index, self._reset_to)
+
+    @property
+    def can_undo(self) -> bool:
+        return bool(self._undo)
+
+    @property
+    def can_redo(self) -> bool:
+        return bool(self._redo)
+
+    def undo(self) -> bool:
+        if not self._undo:
+            return False
+        self._redo.append(self._snapshot())
+        self._restore(self._undo.pop())
+        return True
+
+    def redo(self) -> bool:
+        if not self._redo:
+            return False
+        self._undo.append(self._snapshot())
+        self._restore(self._redo.pop())
+        return True
+
+    @property
+    def edited(self) -> bool:
+        """Whether the landmarks differ from what "reset" goes back to."""
+        return (self.landmarks is not None and self._reset_to is not None
+                and not np.array_equal(self.landmarks, self._reset_to))
+
+    # the solve -----------------------------------------------------------------------------------------------
+
+    @property
+    def solving(self) -> bool:
+        """A solve requested or running for the current landmarks."""
+        return self.solve_status in ("queued", "solving")
+
+    @property
+    def busy(self) -> bool:
+        """Detection or the solve of the current image still pending."""
+        return self.detecting or self.solving
+
+    @property
+    def solved(self) -> bool:
+        return self.decomposition is not None
+
+    def request_solve(self) -> int | None:
+        """Mark a solve of the current landmarks as wanted (started after a delay); any running solve's
+        result will be dropped. Returns the new solve id, None when there are no landmarks."""
+        self.solve_id += 1
+        if self.landmarks is None:
+            self.solve_status = "idle"
+            return None
+        self.solve_status = "queued"
+        self.solve_error = None
+        return self.solve_id
+
+    def begin_solve(self, solve_id: int):
+        """Start the requested solve ``solve_id``: ``(generation, solve_id, image, landmarks)`` for the
+        worker, or None when it was replaced or cancelled meanwhile."""
+        if solve_id != self.solve_id or self.solve_status != "queued" or self.landmarks is None:
+            return None
+        self.solve_status, self.solve_stage, self.solve_fraction = "solving", "", 0.0
+        return self.generation, self.solve_id, self.image, self.landmarks.copy()
+
+    def _current(self, generation: int, solve_id: int) -> bool:
+        return generation == self.generation and solve_id == self.solve_id and self.solve_status == "solving"
+
+    def set_progress(self, generation: int, solve_id: int, stage: str, fraction: float) -> bool:
+        if not self._current(generation, solve_id):
+            return False
+        self.solve_stage, self.solve_fraction = stage, float(fraction)
+        return True
+
+    def cancel_solve(self) -> bool:
+        """Stop waiting for the solve (its result, if any, is dropped); the previous result stays shown."""
+        if not self.solving:
+            return False
+        self.solve_id += 1
+        self.solve_status = "cancelled"
+        return True
+
+    def set_decomposition(self, generation: int, solve_id: int, decomposition, maps) -> bool:
+        """Record a solve result; the lighting keeps the chosen preset, intensity and ambient (re-matched
+        to the new face) or a project's saved lighting. False when the result is stale."""
+        if not self._current(generation, solve_id):
+            return False
+        first = self.decomposition is None
+        self.decomposition, self.maps = decomposition, maps
+        self.solve_error = None
+        self.solve_status = "done"
+        try:
+            self._unit_ambient = match_exposure(decomposition, ambient_lighting(1.0))
+        except RelightError:
+            self._unit_ambient = None
+        if self.pending_lighting is not None:
+            saved, self.pending_lighting = self.pending_lighting, None
+            self.apply_lighting_dict(saved)
+        elif first:
+            self.reset_lighting()
+        else:
+            try:
+                self.set_preset(self.preset)
+            except RelightError:
+                self.reset_lighting()
+        return True
+
+    def set_solve_error(self, generation: int, solve_id: int, message: str) -> bool:
+        if not self._current(generation, solve_id):
+            return False
+        self.decomposition = self.maps = None
+        self.solve_error = message
+        self.solve_status = "failed"
+        return True
+
+    def set_cancelled(self, generation: int, solve_id: int) -> bool:
+        """The worker stopped at a stage boundary (:class:`solver.Cancelled`)."""
+        if not self._current(generation, solve_id):
+            return False
+        self.solve_status = "cancelled"
+        return True
+
+    # lighting ----------------------------------------------------------------------------------------------
+
+    def reset_lighting(self) -> None:
+        """Back to the estimated lighting at intensity 1 and no extra ambient (relit = the photo)."""
+        self.preset = None
+        self.intensity = 1.0
+        self.ambient = 0.0
+        self._base_lighting = None if self.decomposition is None else np.asarray(self.decomposition.lighting)
+
+    def set_preset(self, name: str | None) -> None:
+        """Use preset ``name`` (None or :data:`ESTIMATED`: the estimate), exposure-matched to the photo.
+        Raises :class:`RelightError` (state unchanged) when it cannot be matched."""
+        if self.decomposition is None:
+            raise RelightError("no face has been solved yet")
+        if name is None or name == ESTIMATED:
+            self.preset, self._base_lighting = None, np.asarray(self.decomposition.lighting)
+            return
+        base = match_exposure(self.decomposition, preset_lighting(name))
+        self.preset, self._base_lighting = name, base
+
+    def set_intensity(self, value: float) -> None:
+        self.intensity = float(value)
+
+    def set_ambient(self, value: float) -> None:
+        self.ambient = float(value)
+
+    @property
+    def coefficients(self) -> np.ndarray | None:
+        """The target lighting: ``intensity * base + ambient * unit ambient`` (white-balanced SH, (9, C))."""
+        if self._base_lighting is None:
+            return None
+        L = self.intensity * self._base_lighting
+        if self.ambient != 0.0 and self._unit_ambient is not None:
+            L = L + self.ambient * self._unit_ambient
+        return L
+
+    def lighting_dict(self) -> dict:
+        """The lighting as saved in a project file."""
+        L = self.coefficients
+        return {"preset": self.preset, "intensity": self.intensity, "ambient": self.ambient,
+                "coefficients": None if L is None else np.asarray(L, dtype=np.float64).tolist()}
+
+    def apply_lighting_dict(self, saved: dict) -> None:
+        """Restore :meth:`lighting_dict` (after the solve). Raises :class:`RelightError` on bad content."""
+        try:
+            self.set_preset(saved.get("preset"))
+            self.set_intensity(float(saved.get("intensity", 1.0)))
+            self.set_ambient(float(saved.get("ambient", 0.0)))
+        except (TypeError, ValueError, KeyError) as exc:
+            raise RelightError(f"bad lighting in the project file: {exc}") from None
+
+    # view and texts ------------------------------------------------------------------------------------------
+
+    def set_view(self, view: str) -> None:
+        if view not in VIEWS:
+            raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
+        self.view = view
+
+    def frame(self, renderer: str = "auto", size=None) -> np.ndarray | None:
+        """The current view rendered (H x W x 3 float32, or ``size = (w, h)``), or None before the solve."""
+        if self.maps is None:
+            return None
+        from relight_app.render.renderer import render_image
+
+        return render_image(self.maps, self.coefficients, renderer=renderer, mode=self.maps.mode,
+                            view=self.view, size=size)
+
+    def size_text(self) -> str:
+        if self.image is None:
+            return ""
+        w, h = self.size
+        kind = {2: "gray"}.get(self.image.ndim) or {3: "RGB", 4: "RGBA"}.get(self.image.shape[2], "")
+        return f"{w} \u00d7 {h} px {kind}".rstrip()
+
+    def faces_text(self) -> str:
+        if self.image is None:
+            return "no image \u2014 File \u25b8 Open\u2026 or drop an image here"
+        if self.detection_error is not None:
+            return "landmark detection failed"
+        if self.faces is None:
+            return DETECTING_TEXT
+        n = len(self.faces)
+        if self.face_index == TEMPLATE_FACE:
+            found = "landmarks placed by hand" if n == 0 else "landmarks edited"
+        elif n == 0:
+            return NO_FACE_TEXT
+        else:
+            found = "1 face found" if n == 1 else f"{n} faces found, face {self.face_index + 1} picked"
+        if self.solve_status == "failed":
+            return f"{found} \u2014 solving failed"
+        if self.solving:
+            return f"{found} \u2014 {SOLVING_TEXT}"
+        if self.solve_status == "cancelled":
+            return f"{found} \u2014 {CANCELLED_TEXT}"
+        if self.solved:
+            lit = self.preset or "estimated lighting"
+            return f"{found} \u2014 relit: {lit}"
+        return found
