@@ -203,6 +203,13 @@ def _finite(value, name: str) -> float:
     return f
 
 
+def _nonnegative(value, name: str) -> float:
+    v = _finite(value, name)
+    if v < 0:
+        raise LightingError(f"{name} must be >= 0, got {v}")
+    return v
+
+
 def _as_lighting(L, name: str = "lighting") -> np.ndarray:
     """(9,), (9, 1) or (9, 3) finite -> (9, 3) float64 (one channel broadcast to three)."""
     try:
@@ -463,10 +470,7 @@ class LightingState:
     def set_intensity(self, value: float) -> None:
         """Scale of the base light (1 = as estimated / as the preset), >= 0."""
         self._require()
-        v = _finite(value, "intensity")
-        if v < 0:
-            raise LightingError(f"intensity must be >= 0, got {v}")
-        self._intensity = v
+        self._intensity = _nonnegative(value, "intensity")
         self._changed()
 
     def set_color(self, rgb) -> None:
@@ -478,10 +482,7 @@ class LightingState:
     def set_ambient(self, value: float) -> None:
         """Extra uniform white light, >= 0; 1 alone gives the face the photo's mean exposure."""
         self._require()
-        v = _finite(value, "ambient")
-        if v < 0:
-            raise LightingError(f"ambient must be >= 0, got {v}")
-        self._ambient = v
+        self._ambient = _nonnegative(value, "ambient")
         self._changed()
 
     def set_coefficient(self, index: int, channel: int, value: float) -> None:
@@ -559,10 +560,8 @@ class LightingState:
             raise LightingError(f"not a relight lighting record (format {d.get('format')!r})")
         base = _as_lighting(d["base"], "base")
         R = _as_rotation(d.get("rotation", np.eye(3).tolist()))
-        intensity = _finite(d.get("intensity", 1.0), "intensity")
-        ambient = _finite(d.get("ambient", 0.0), "ambient")
-        if intensity < 0 or ambient < 0:
-            raise LightingError("intensity and ambient must be >= 0")
+        intensity = _nonnegative(d.get("intensity", 1.0), "intensity")
+        ambient = _nonnegative(d.get("ambient", 0.0), "ambient")
         color = _as_color(d.get("color", (1.0, 1.0, 1.0)))
         kind = d.get("kind", CUSTOM)
         preset = d.get("preset")
@@ -751,7 +750,7 @@ class LightingPanel(QWidget):
         self._pool = QThreadPool(self)
         self._pool.setMaxThreadCount(1)
         self._matching = 0
-        self._match_signals = _MatchSignals()
+        self._match_signals = _MatchSignals(self)      # after the pool: the pool waits for its jobs first
         self._match_signals.finished.connect(self._on_matched)
         self._match_signals.failed.connect(self._on_match_failed)
 
@@ -1043,9 +1042,10 @@ class LightingPanel(QWidget):
 
     def choose_match_photo(self) -> None:
         """The file dialog of "Match lighting of another photo..."; a chosen file goes to :meth:`match_photo`."""
-        from relight_app.gui import FILE_FILTER
+        from relight_app.gui import IMAGE_SUFFIXES
 
-        path, _ = QFileDialog.getOpenFileName(self, "Match lighting of another photo", "", FILE_FILTER)
+        images = "Images (" + " ".join(f"*.{s}" for s in IMAGE_SUFFIXES) + ");;All files (*)"
+        path, _ = QFileDialog.getOpenFileName(self, "Match lighting of another photo", "", images)
         if path:
             self.match_photo(path)
 
