@@ -415,7 +415,7 @@ def evaluate(decomposition, face: SyntheticFace, damage=None, *, changed=None, r
     """Albedo and normal errors of a decomposition of ``face`` inside and outside a damaged area.
 
     ``damage`` (H x W bool) is the damaged area (None: undamaged), ``changed`` every pixel the damage
-    altered (default ``damage``; a soft-edged shadow changes a band around its mask). The face is the
+    altered (H x W, or H x W x C reduced over the channels; default ``damage``; a soft-edged shadow changes a band around its mask). The face is the
     pixels both the truth and the decomposition cover, less a rim of ``rim`` inter-ocular distances
     along the border of the truth's coverage (mixed face / background pixels). ``inside`` = face and
     damage, ``outside`` = face less ``changed``. Albedo is compared after :func:`albedo_scale` fitted on
@@ -431,7 +431,10 @@ def evaluate(decomposition, face: SyntheticFace, damage=None, *, changed=None, r
     steps = int(round(rim * _iod(face.landmarks)))
     region = _erode(face.coverage, steps) & d.coverage
     dmg = np.zeros((H, W), bool) if damage is None else np.asarray(damage, dtype=bool)
-    chg = dmg if changed is None else (np.asarray(changed, dtype=bool) | dmg)
+    if changed is not None:
+        changed = np.asarray(changed, dtype=bool)
+        changed = changed if changed.ndim == 2 else changed.any(axis=-1)
+    chg = dmg if changed is None else (changed | dmg)
     inside, outside = region & dmg, region & ~chg
     if not outside.any():
         raise RelightError("no undamaged face pixels to fit the albedo scale on")
