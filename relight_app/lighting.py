@@ -59,7 +59,8 @@ radius, a point ``(u, v)`` (u right, v up) inside the disc is the visible front 
 ``(u, v, sqrt(1 - u^2 - v^2))``; a ring of width ``GIZMO_RIM`` around it reaches the back hemisphere:
 at ``rho = 1 + GIZMO_RIM t`` (t in [0, 1]) the direction is ``(u, v)/rho`` in azimuth at polar angle
 ``(1 + t) pi/2`` from the viewer, so the rim is ``z = 0`` and the ring's outer edge directly behind the
-head (points further out clamp to it). The handle is drawn filled in front, hollow behind.
+head (points further out clamp to it). The handle is drawn filled in front, hollow behind. With the
+keyboard focus, the arrow keys move the light by ``GIZMO_KEY_STEP`` degrees in azimuth / elevation.
 
 Changes made through the panel emit ``changed``; the state's listeners (:meth:`LightingState.add_listener`)
 hear every change from anywhere. A window should render on one of the two, not both.
@@ -82,12 +83,13 @@ from PySide6.QtWidgets import (
 from solver import ambient_lighting, irradiance, sh_rotation
 from solver.decompose import LUMINANCE
 from solver.errors import RelightError
-from solver.presets import PRESETS, get_preset, match_exposure, preset_lighting
+from solver.presets import PRESETS, direction_from_angles, get_preset, match_exposure, preset_lighting
 
 __all__ = [
     "LightingError", "LightingState", "LightingPanel", "LightGizmo", "ESTIMATED", "CUSTOM",
     "dominant_direction", "rotation_between", "angles_from_direction", "direction_from_disc",
     "disc_from_direction", "INTENSITY_RANGE", "AMBIENT_RANGE", "SH_RANGE_FACTOR", "SH_STEPS", "GIZMO_RIM",
+    "GIZMO_KEY_STEP",
     "FORMAT", "CHANNEL_NAMES",
 ]
 
@@ -102,8 +104,8 @@ CHANNEL_NAMES = ("R", "G", "B")
 INTENSITY_RANGE, AMBIENT_RANGE = (0, 300), (0, 100)
 #: Coefficient sliders span +- SH_RANGE_FACTOR * max|estimated| in 2 * SH_STEPS steps.
 SH_RANGE_FACTOR, SH_STEPS = 2.0, 1000
-#: Width of the gizmo's back-hemisphere ring, in sphere radii.
-GIZMO_RIM = 0.3
+#: Width of the gizmo's back-hemisphere ring, in sphere radii; the arrow keys' step in degrees.
+GIZMO_RIM, GIZMO_KEY_STEP = 0.3, 5.0
 #: Below this, a band-1 vector has no direction and ``intensity * color`` cannot be divided out.
 _TINY = 1e-9
 _CAMERA_AXIS = np.array([0.0, 0.0, 1.0])
@@ -295,10 +297,15 @@ class LightingState:
 
     # source ------------------------------------------------------------------------------------------------
 
-    def set_source(self, decomposition) -> None:
+    def set_source(self, decomposition, *, keep: bool = False) -> None:
         """The solved face (a :class:`solver.Decomposition`, or None): its estimated lighting becomes the
         estimate (broadcast to three channels on a gray photo), presets and the ambient are exposure-matched
-        to it, and the lighting resets to the estimate."""
+        to it, and the lighting resets to the estimate.
+
+        ``keep=True`` (a re-solve of the same photo, e.g. after a landmark edit) keeps the editing instead:
+        an estimated base becomes the new estimate, a preset is matched to the new face again, a custom
+        base stays as it is; direction (when turned), intensity, colour and ambient keep their values.
+        """
         self.generation += 1
         if decomposition is None:
             self._clear()
@@ -309,11 +316,31 @@ class LightingState:
             unit = match_exposure(decomposition, ambient_lighting(1.0))
         except RelightError:           # a face with (almost) no albedo: fall back to unit irradiance
             unit = ambient_lighting(1.0)
+        old = None
+        if keep and self._base is not None:
+            turned = not np.array_equal(self._rotation, np.eye(3))
+            old = (self._kind, self.preset, self._base, self.direction, turned, self._intensity, self._color,
+                   self._ambient)
         self._clear()
         self._source = decomposition
         self._estimated = est
         self._unit_ambient = _as_lighting(unit)
         self._set_base(est.copy(), ESTIMATED, None)
+        if old is not None:
+            kind, preset, base, direction, turned, intensity, color, ambient = old
+            if kind == "preset":
+                try:
+                    self._set_base(_as_lighting(match_exposure(decomposition, preset_lighting(preset))),
+                                   "preset", preset)
+                except RelightError:   # cannot be matched to this face: its estimate
+                    pass
+            elif kind == CUSTOM:
+                self._set_base(base, CUSTOM, None)
+            if turned:
+                d0 = dominant_direction(self._base)
+                self._rotation = rotation_between(_CAMERA_AXIS if d0 is None else d0, direction)
+                self._D = sh_rotation(self._rotation)
+            self._intensity, self._color, self._ambient = intensity, color, ambient
         self._changed()
 
     @property
@@ -598,6 +625,7 @@ class LightGizmo(QWidget):
         self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Fixed)
         self.setFixedHeight(170)
         self.setCursor(Qt.CursorShape.CrossCursor)
+        self.setFocusPolicy(Qt.FocusPolicy.StrongFocus)
         self._coefficients: np.ndarray | None = None
         self._reference = 1.0
         self._direction: np.ndarray | None = None
@@ -708,6 +736,21 @@ class LightGizmo(QWidget):
             event.accept()
         else:
             super().mouseReleaseEvent(event)
+
+    def keyPressEvent(self, event) -> None:
+        """Arrow keys move the light by ``GIZMO_KEY_STEP`` degrees in azimuth (left/right) or elevation
+        (up/down, at most +-89 degrees)."""
+        steps = {Qt.Key.Key_Left: (-1, 0), Qt.Key.Key_Right: (1, 0), Qt.Key.Key_Up: (0, 1),
+                 Qt.Key.Key_Down: (0, -1)}
+        step = steps.get(Qt.Key(event.key()))
+        if step is None or self._direction is None:
+            super().keyPressEvent(event)
+            return
+        az, el = angles_from_direction(self._direction)
+        az += step[0] * GIZMO_KEY_STEP
+        el = max(-89.0, min(89.0, el + step[1] * GIZMO_KEY_STEP))
+        self.dragged.emit(np.array(direction_from_angles(az, el)))
+        event.accept()
 
 
 class _MatchSignals(QObject):

@@ -336,6 +336,35 @@ def test_from_dict_rejects_bad_records(state, change, msg):
         state.from_dict([1, 2])
 
 
+def test_set_source_keep_for_a_re_solve(state, color_decomposition, gray_decomposition):
+    state.set_preset("loop-right")
+    state.set_direction((0.4, 0.4, 0.8))
+    state.set_intensity(0.9)
+    state.set_color((1.0, 0.9, 0.7))
+    state.set_ambient(0.1)
+    direction = state.direction
+    state.set_source(gray_decomposition, keep=True)                 # another face: the preset re-matched
+    assert (state.preset, state.intensity, state.ambient) == ("loop-right", 0.9, 0.1)
+    np.testing.assert_allclose(state.direction, direction, atol=1e-14)
+    np.testing.assert_array_equal(state.color, (1.0, 0.9, 0.7))
+    state.set_intensity(1.0)
+    state.set_color((1, 1, 1))
+    state.set_ambient(0.0)
+    state.set_direction(PRESETS["loop-right"].direction)
+    expected = match_exposure(gray_decomposition, preset_lighting("loop-right"))
+    np.testing.assert_allclose(state.coefficients, np.repeat(expected, 3, axis=1), atol=1e-12)
+    # an estimated base becomes the new estimate; a custom one stays
+    state.reset()
+    state.set_intensity(1.2)
+    state.set_source(color_decomposition, keep=True)
+    np.testing.assert_allclose(state.coefficients, 1.2 * color_decomposition.lighting, atol=1e-14)
+    state.set_coefficients(np.ones(9))
+    state.set_source(gray_decomposition, keep=True)
+    np.testing.assert_array_equal(state.coefficients, np.ones((9, 3)))
+    state.set_source(color_decomposition)                            # without keep: the estimate
+    np.testing.assert_array_equal(state.coefficients, color_decomposition.lighting)
+
+
 def test_listeners_hear_every_change(state):
     calls = []
     state.add_listener(lambda: calls.append(state.coefficients))
@@ -436,6 +465,17 @@ def test_gizmo_ring_reaches_behind(qtbot, panel, state):
     assert d[2] < -0.5 and d[0] < -0.5
     np.testing.assert_allclose(d, g.direction_at(p), atol=1e-12)
     assert "behind" in panel.direction_label.text()
+
+
+def test_gizmo_arrow_keys(qtbot, panel, state):
+    state.set_preset("front")
+    panel.refresh()
+    with qtbot.waitSignal(panel.changed):
+        qtbot.keyClick(panel.gizmo, Qt.Key.Key_Right)
+    assert lt.angles_from_direction(state.direction) == pytest.approx((lt.GIZMO_KEY_STEP, 0.0), abs=1e-9)
+    qtbot.keyClick(panel.gizmo, Qt.Key.Key_Up)
+    qtbot.keyClick(panel.gizmo, Qt.Key.Key_Up)
+    assert lt.angles_from_direction(state.direction) == pytest.approx((5.0, 2 * lt.GIZMO_KEY_STEP), abs=1e-9)
 
 
 def test_sh_slider_linked_and_unlinked(qtbot, panel, state):
