@@ -72,7 +72,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-
 from PySide6.QtCore import QObject, QPointF, QRectF, QRunnable, Qt, QThreadPool, Signal
 from PySide6.QtGui import QBrush, QColor, QIcon, QImage, QPainter, QPen, QPixmap
 from PySide6.QtWidgets import (
@@ -89,8 +88,7 @@ __all__ = [
     "LightingError", "LightingState", "LightingPanel", "LightGizmo", "ESTIMATED", "CUSTOM",
     "dominant_direction", "rotation_between", "angles_from_direction", "direction_from_disc",
     "disc_from_direction", "INTENSITY_RANGE", "AMBIENT_RANGE", "SH_RANGE_FACTOR", "SH_STEPS", "GIZMO_RIM",
-    "GIZMO_KEY_STEP",
-    "FORMAT", "CHANNEL_NAMES",
+    "GIZMO_KEY_STEP", "FORMAT", "CHANNEL_NAMES",
 ]
 
 #: The preset combo's first entry and :attr:`LightingState.label` of the photo's own lighting.
@@ -697,7 +695,7 @@ class LightGizmo(QWidget):
         p.setPen(Qt.PenStyle.NoPen)
         p.setBrush(QBrush(QColor(60, 60, 60, 110)))
         p.drawEllipse(QPointF(cx, cy), outer, outer)
-        size = max(8, int(round(2 * r)))
+        size = max(8, round(2 * r))
         p.drawImage(QRectF(cx - r, cy - r, 2 * r, 2 * r), self._sphere_image(size))
         p.setBrush(Qt.BrushStyle.NoBrush)
         p.setPen(QPen(QColor(130, 130, 130), 1.0, Qt.PenStyle.DashLine))
