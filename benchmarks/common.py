@@ -8,7 +8,8 @@ loso=False)``) and cached as ``benchmarks/cache/fold{i}_<hash>.npz``; the hash c
 the relight version and the contents of ``solver/model/*.py``, ``solver/sh.py`` and
 ``solver/landmarks.py`` (the code a build runs), so a changed builder gives a fresh model.
 
-Decomposing a crop: ``decompose(path, model=m)``; on :class:`NoFaceError` (no detection, which happens
+Decomposing a crop: ``decompose(path, model=m, method=...)`` (the method always explicit, default
+``shbmm``); on :class:`NoFaceError` (no detection, which happens
 under extreme side light) it is retried with ``landmarks=`` the landmarks found on the subject's
 ``A+000E+00`` crop (the crops of one subject share the pose). The retries are counted. The crops of
 one subject are only aligned to within a few pixels (the subject moves up to ~5 px between captures);
@@ -148,25 +149,32 @@ def spread(photos, n: int) -> list:
 
 @dataclass
 class RobustDecomposer:
-    """``decompose`` with the frontal-landmark fallback for one model; counts the fallbacks.
+    """``decompose`` with the frontal-landmark fallback for one model and ``method``; counts the fallbacks.
 
-    ``fallbacks`` maps subset -> number of photos that needed the fallback, ``failures`` lists the photos
-    that failed even then (with the error). ``frontal_landmarks`` is filled lazily per subject.
+    ``method`` is passed explicitly (default ``"shbmm"``), so a benchmark row does not change when the
+    library's default method does. ``fallbacks`` maps subset -> number of photos that needed the
+    fallback, ``failures`` lists the photos that failed even then (with the error).
+    ``frontal_landmarks`` is filled lazily per subject. :meth:`again` decomposes the same photo with
+    another method from the landmarks already found (same landmarks, so the same pose and fallback).
     """
 
     model: object
     data: Path = DATA
+    method: str = "shbmm"
     fallbacks: dict = field(default_factory=lambda: {s: 0 for s in SUBSETS})
     fallback_tags: list = field(default_factory=list)
     failures: list = field(default_factory=list)
     frontal_landmarks: dict = field(default_factory=dict)
     seconds: float = 0.0
     count: int = 0
+    method_seconds: dict = field(default_factory=dict)
+    method_count: dict = field(default_factory=dict)
 
     def _frontal(self, subject: str) -> np.ndarray:
         if subject not in self.frontal_landmarks:
             ph = frontal_of(yale.subject_photos(Path(self.data) / subject))
-            self.frontal_landmarks[subject] = decompose(ph.path, model=self.model).landmarks
+            self.frontal_landmarks[subject] = decompose(ph.path, model=self.model,
+                                                        method="shbmm").landmarks
         return self.frontal_landmarks[subject]
 
     def __call__(self, photo):
@@ -174,19 +182,29 @@ class RobustDecomposer:
         t = time.perf_counter()
         try:
             try:
-                d = decompose(photo.path, model=self.model)
+                d = decompose(photo.path, model=self.model, method=self.method)
                 if photo.tag == FRONTAL_TAG:
                     self.frontal_landmarks.setdefault(photo.subject, d.landmarks)
                 return d, False
             except NoFaceError:
                 pass
-            d = decompose(photo.path, model=self.model, landmarks=self._frontal(photo.subject))
+            d = decompose(photo.path, model=self.model, landmarks=self._frontal(photo.subject),
+                          method=self.method)
             self.fallbacks[photo.subset] += 1
             self.fallback_tags.append(f"{photo.subject}_{photo.tag}")
             return d, True
         finally:
             self.seconds += time.perf_counter() - t
             self.count += 1
+
+    def again(self, d, photo, method: str):
+        """``photo`` decomposed with ``method`` from the landmarks of its decomposition ``d``."""
+        t = time.perf_counter()
+        try:
+            return decompose(photo.path, model=self.model, landmarks=d.landmarks, method=method)
+        finally:
+            self.method_seconds[method] = self.method_seconds.get(method, 0.0) + time.perf_counter() - t
+            self.method_count[method] = self.method_count.get(method, 0) + 1
 
 
 def subject_shifts(subject: str, data=DATA, say=print) -> dict:
@@ -254,6 +272,28 @@ def machine() -> dict:
     return {"cores": os.cpu_count(), "processor": platform.processor() or platform.machine(),
             "python": platform.python_version(), "platform": platform.platform(),
             "relight_version": __version__}
+
+
+def provenance() -> dict:
+    """The code a run measured: the git commit, whether ``solver/`` differed from it, and the sha256
+    (first 12 hex digits) of the solver files behind the methods (read at the start of the run)."""
+    import subprocess
+
+    def git(*a):
+        try:
+            return subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True,
+                                  timeout=30).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    files = {}
+    for name in ("decompose.py", "mrf.py", "shbmm.py", "synthetic.py"):
+        f = ROOT / "solver" / name
+        if f.is_file():
+            files[f"solver/{name}"] = hashlib.sha256(f.read_bytes()).hexdigest()[:12]
+    return {"commit": git("rev-parse", "--short", "HEAD"),
+            "solver_uncommitted": git("status", "--porcelain", "--", "solver").splitlines(),
+            "solver_sha256": files}
 
 
 def command() -> str:

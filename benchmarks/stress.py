@@ -161,6 +161,7 @@ def main(argv=None) -> int:
         raise SystemExit(f"method(s) not available in solver.decompose: {', '.join(missing)} "
                          f"(available: {', '.join(AVAILABLE)})")
     t0 = time.perf_counter()
+    code = C.provenance()
     shipped = load_model()
     folds = C.make_folds(C.subject_names(args.data), args.folds)
     if args.quick:
@@ -207,7 +208,7 @@ def main(argv=None) -> int:
                   f"shbmm outside on {row['mrf_within_20pct_outside']}")
     print(f"total time {total_s:.0f} s")
 
-    result = {"benchmark": "stress", "command": C.command(), "machine": C.machine(),
+    result = {"benchmark": "stress", "command": C.command(), "machine": C.machine(), "code": code,
               "seconds": round(total_s, 1), "quick": args.quick, "methods": methods,
               "setup": {"image_hw": list(SHAPE), "pose": POSE.as_dict(), "light_direction": list(LIGHT_DIR),
                         "lighting": LIGHTING.ravel().round(5).tolist(), "normal_spread_std": NORMAL_SPREAD,
