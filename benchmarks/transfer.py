@@ -14,8 +14,12 @@ RMSE (gray levels 0-255), PSNR (dB, peak 255) and SSIM (skimage, data_range 1, o
 box with the pixels outside the ellipse set to the real photo's values in both images).
 
 Rows: ``shbmm`` (r's lighting, the transfer itself); ``shbmm_own_light`` (s's own estimated lighting of
-s_j, an upper bound that separates the relighting from the cross-subject lighting estimate); and
-``identity`` (s_i itself against s_j, same gain: doing nothing). Means per target subset 1-5, each row
+s_j, an upper bound that separates the relighting from the cross-subject lighting estimate);
+``mrf`` and ``mrf_own_light`` the same with ``method="mrf"`` (Algorithm 2) for the source and for the
+lighting estimates (``relight`` is then Eq. 22 with the Gaussian ratio detail; every photo decomposed
+from the same landmarks as its SHBMM decomposition; measured when ``"mrf"`` is in
+``solver.decompose.METHODS``, ``--no-mrf`` skips them); and ``identity`` (s_i itself against s_j, same
+gain: doing nothing). Means per target subset 1-5, each row
 over the same pairs (a pair is skipped when r_j or s_j cannot be decomposed, e.g. too few lit pixels).
 Both comparisons are reported: ``registered`` (s_j first moved into s_i's pixel frame by the model
 builder's photometric-stereo registration shifts, benchmarks/common.py) and ``unregistered`` (the crops
@@ -38,12 +42,15 @@ from benchmarks import common as C  # noqa: E402  (first: it limits BLAS to one 
 
 import numpy as np  # noqa: E402
 from skimage.metrics import structural_similarity  # noqa: E402
-from solver.decompose import relight  # noqa: E402
+from solver.decompose import METHODS as AVAILABLE, relight  # noqa: E402
 from solver.errors import RelightError  # noqa: E402
 
-ROWS = {"shbmm": "SHBMM, lighting of another subject r_j",
-        "shbmm_own_light": "SHBMM, s's own lighting of s_j",
-        "identity": "identity (s_i itself)"}
+SHBMM_ROWS = {"shbmm": "SHBMM, lighting of another subject r_j",
+              "shbmm_own_light": "SHBMM, s's own lighting of s_j"}
+MRF_ROWS = {"mrf": "MRF, lighting of another subject r_j",
+            "mrf_own_light": "MRF, s's own lighting of s_j"}
+IDENTITY_ROW = {"identity": "identity (s_i itself)"}
+ROWS = {**SHBMM_ROWS, **IDENTITY_ROW}        # the rows of a run; main() adds MRF_ROWS when mrf runs
 METRICS = ("rmse", "psnr", "ssim")
 MODES = {"registered": "real s_j first moved into s_i's pixel frame by the photometric-stereo "
                        "registration shifts (the subject moves up to ~5 px between captures)",
@@ -73,16 +80,20 @@ class Scorer:
 
 def run_fold(index, test, train, args, score, say):
     model, build_s, cached = C.fold_model(index, train, args.data, say)
-    dec = C.RobustDecomposer(model, args.data)
+    dec = C.RobustDecomposer(model, args.data, method="shbmm")
+    use_mrf = "mrf" in ROWS
     photos = {s: C.photos_of(s, args.data) for s in test}
     by_tag = {s: {p.tag: p for p in photos[s]} for s in test}
-    lights = {}                                   # (subject, tag) -> (lighting, fallback): in memory only
+    lights = {}                # (subject, tag) -> ({method: lighting}, fallback): in memory only
 
     def lighting_of(p):
         key = (p.subject, p.tag)
         if key not in lights:
             d, fb = dec(p)
-            lights[key] = (d.lighting.copy(), fb)
+            ls = {"shbmm": d.lighting.copy()}
+            if use_mrf:
+                ls["mrf"] = dec.again(d, p, "mrf").lighting.copy()
+            lights[key] = (ls, fb)
         return lights[key]
 
     records, failures = [], []
@@ -92,6 +103,7 @@ def run_fold(index, test, train, args, score, say):
     for a, s in enumerate(subjects):
         src = C.frontal_of(photos[s])
         d_si, _ = dec(src)
+        d_si_mrf = dec.again(d_si, src, "mrf") if use_mrf else None
         targets = [p for p in photos[s] if p is not src]
         if args.quick:
             targets = C.spread(targets, 10)
@@ -109,8 +121,11 @@ def run_fold(index, test, train, args, score, say):
                 failures.append(f"{s}_{pj.tag} (r = {r}): {exc.__class__.__name__}: {exc}")
                 continue
             real = _read(pj.path)
-            preds = {"shbmm": relight(d_si, L_r), "shbmm_own_light": relight(d_si, L_s),
+            preds = {"shbmm": relight(d_si, L_r["shbmm"]), "shbmm_own_light": relight(d_si, L_s["shbmm"]),
                      "identity": d_si.image}
+            if use_mrf:
+                preds["mrf"] = relight(d_si_mrf, L_r["mrf"])
+                preds["mrf_own_light"] = relight(d_si_mrf, L_s["mrf"])
             reals = {"unregistered": real,
                      "registered": C.register_to(real, shifts[s], pj.tag, src.tag)}
             rec = {"subject": s, "tag": pj.tag, "subset": pj.subset, "r": r,
@@ -122,12 +137,15 @@ def run_fold(index, test, train, args, score, say):
             records.append(rec)
         say(f"  fold {index}: {s} done ({len(records)} pairs, {time.perf_counter() - t0:.0f} s)")
     seconds = time.perf_counter() - t0
+    mrf_s = dec.method_seconds.get("mrf", 0.0) / max(dec.method_count.get("mrf", 0), 1)
     say(f"fold {index}: {len(records)} pairs in {seconds:.0f} s "
-        f"({dec.seconds / max(dec.count, 1):.2f} s per decompose), {sum(dec.fallbacks.values())} landmark "
-        f"fallbacks, {len(failures)} failures")
+        f"({dec.seconds / max(dec.count, 1):.2f} s per shbmm decompose"
+        + (f", {mrf_s:.2f} s per mrf decompose" if use_mrf else "")
+        + f"), {sum(dec.fallbacks.values())} landmark fallbacks, {len(failures)} failures")
     return {"fold": index, "test_subjects": test, "train_subjects": train, "model_cached": cached,
             "model_build_seconds": round(build_s, 1), "seconds": round(seconds, 1),
             "decompose_seconds_mean": round(dec.seconds / max(dec.count, 1), 3),
+            "mrf_decompose_seconds_mean": round(mrf_s, 3) if use_mrf else None,
             "fallbacks_per_subset": dec.fallbacks, "fallback_photos": dec.fallback_tags,
             "failures": failures, "records": records}
 
@@ -138,12 +156,13 @@ def _read(path):
     return read_image(path)[0]
 
 
-RECORD_COLUMNS = ["subject", "tag", "subset", "r", "shift_dx", "shift_dy"] + [
-    f"{mode}.{row}.{m}" for mode in MODES for row in ROWS for m in (*METRICS, "gain")]
+def record_columns() -> list:
+    return ["subject", "tag", "subset", "r", "shift_dx", "shift_dy"] + [
+        f"{mode}.{row}.{m}" for mode in MODES for row in ROWS for m in (*METRICS, "gain")]
 
 
 def compact(r) -> list:
-    """One pair as a flat row (``RECORD_COLUMNS``), rounded."""
+    """One pair as a flat row (:func:`record_columns`), rounded."""
     return [r["subject"], r["tag"], r["subset"], r["r"], *r["shift_px"]] + [
         round(float(r[mode][row][m]), 4) for mode in MODES for row in ROWS for m in (*METRICS, "gain")]
 
@@ -169,8 +188,12 @@ def main(argv=None) -> int:
     ap.add_argument("--folds", type=int, default=3, help="number of leave-subjects-out folds (default 3)")
     ap.add_argument("--quick", action="store_true",
                     help="smoke test: fold 0 only, its first 3 subjects, 10 target lights each")
+    ap.add_argument("--no-mrf", action="store_true", help="skip the MRF rows")
     args = ap.parse_args(argv)
+    global ROWS
+    ROWS = {**SHBMM_ROWS, **(MRF_ROWS if "mrf" in AVAILABLE and not args.no_mrf else {}), **IDENTITY_ROW}
     t0 = time.perf_counter()
+    code = C.provenance()
     score = Scorer()
     folds = C.make_folds(C.subject_names(args.data), args.folds)
     if args.quick:
@@ -205,7 +228,7 @@ def main(argv=None) -> int:
         print(f"{len(fails)} pairs skipped: " + "; ".join(fails[:5]))
     print(f"total time {total_s:.0f} s")
 
-    result = {"benchmark": "transfer", "command": C.command(), "machine": C.machine(),
+    result = {"benchmark": "transfer", "command": C.command(), "machine": C.machine(), "code": code,
               "seconds": round(total_s, 1), "quick": args.quick, "n_folds": args.folds,
               "protocol": "source s_i = A+000E+00 of test subject s; target lighting = "
                           "decompose(r_j).lighting of the next fold subject r with light j; "
@@ -215,7 +238,7 @@ def main(argv=None) -> int:
                       "pixels outside the ellipse set to the real photo's values in both",
               "rows": ROWS, "modes": MODES, "summary": summary, "fallbacks_per_subset": fb, "skipped": fails,
               "folds": [{k: v for k, v in f.items() if k != "records"} for f in results],
-              "record_columns": RECORD_COLUMNS,
+              "record_columns": record_columns(),
               "records": [compact(r) for r in records]}
     C.write_json(args.json, result)
     return 0
