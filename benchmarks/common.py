@@ -207,6 +207,29 @@ class RobustDecomposer:
             self.method_count[method] = self.method_count.get(method, 0) + 1
 
 
+def add_method_arguments(ap, json_name: str) -> None:
+    """The options every method-comparing benchmark takes: --data, --json, --methods, --folds."""
+    from solver.decompose import METHODS as available
+
+    ap.add_argument("--data", type=Path, default=DATA)
+    ap.add_argument("--json", type=Path, default=RESULTS / json_name)
+    ap.add_argument("--methods", default=",".join(m for m in ("shbmm", "mrf") if m in available),
+                    help="comma-separated methods (default: shbmm and mrf, those available)")
+    ap.add_argument("--folds", type=int, default=3, help="number of leave-subjects-out folds (default 3)")
+
+
+def parse_methods(text: str) -> list[str]:
+    """The --methods list, checked against ``solver.decompose.METHODS``."""
+    from solver.decompose import METHODS as available
+
+    methods = [m.strip() for m in text.split(",") if m.strip()]
+    missing = [m for m in methods if m not in available]
+    if missing or not methods:
+        raise SystemExit(f"method(s) not available in solver.decompose: {', '.join(missing) or '(none)'} "
+                         f"(available: {', '.join(available)})")
+    return methods
+
+
 def subject_shifts(subject: str, data=DATA, say=print) -> dict:
     """tag -> (dx, dy): the translation of each photo of ``subject`` to the stack's common frame.
 

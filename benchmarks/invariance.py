@@ -41,7 +41,7 @@ if str(ROOT) not in sys.path:
 from benchmarks import common as C  # noqa: E402  (first: it limits BLAS to one thread before numpy loads)
 
 import numpy as np  # noqa: E402
-from solver.decompose import METHODS as AVAILABLE, delight  # noqa: E402
+from solver.decompose import delight  # noqa: E402
 from solver.errors import RelightError  # noqa: E402
 
 #: Paper, Sec. 8.2 (CMU-PIE, one subject, 40 photos): variation of the delit images and of the photos.
@@ -130,18 +130,10 @@ def summarize(subjects, methods) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", type=Path, default=C.DATA)
-    ap.add_argument("--json", type=Path, default=C.RESULTS / "invariance.json")
-    ap.add_argument("--methods", default=",".join(m for m in ("shbmm", "mrf") if m in AVAILABLE),
-                    help="comma-separated methods (default: shbmm and mrf, those available)")
-    ap.add_argument("--folds", type=int, default=3, help="number of leave-subjects-out folds (default 3)")
+    C.add_method_arguments(ap, "invariance.json")
     ap.add_argument("--quick", action="store_true", help="smoke test: fold 0, its first 2 subjects")
     args = ap.parse_args(argv)
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    missing = [m for m in methods if m not in AVAILABLE]
-    if missing:
-        raise SystemExit(f"method(s) not available in solver.decompose: {', '.join(missing)} "
-                         f"(available: {', '.join(AVAILABLE)})")
+    methods = C.parse_methods(args.methods)
     t0 = time.perf_counter()
     code = C.provenance()
     folds = C.make_folds(C.subject_names(args.data), args.folds)

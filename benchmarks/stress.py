@@ -53,7 +53,7 @@ from benchmarks import common as C  # noqa: E402  (first: it limits BLAS to one 
 
 import numpy as np  # noqa: E402
 from solver import synthetic as S  # noqa: E402
-from solver.decompose import METHODS as AVAILABLE, decompose  # noqa: E402
+from solver.decompose import decompose  # noqa: E402
 from solver.fit import Pose  # noqa: E402
 from solver.model.face_model import load_model  # noqa: E402
 from solver.sh import lighting_from_direction  # noqa: E402
@@ -147,19 +147,11 @@ def summarize(records, methods) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", type=Path, default=C.DATA)
-    ap.add_argument("--json", type=Path, default=C.RESULTS / "stress.json")
-    ap.add_argument("--methods", default=",".join(m for m in ("shbmm", "mrf") if m in AVAILABLE),
-                    help="comma-separated methods (default: shbmm and mrf, those available)")
-    ap.add_argument("--folds", type=int, default=3, help="number of leave-subjects-out folds (default 3)")
+    C.add_method_arguments(ap, "stress.json")
     ap.add_argument("--per-fold", type=int, default=0, help="subjects per fold (default 0: all)")
     ap.add_argument("--quick", action="store_true", help="smoke test: fold 0, its first 2 subjects")
     args = ap.parse_args(argv)
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    missing = [m for m in methods if m not in AVAILABLE]
-    if missing:
-        raise SystemExit(f"method(s) not available in solver.decompose: {', '.join(missing)} "
-                         f"(available: {', '.join(AVAILABLE)})")
+    methods = C.parse_methods(args.methods)
     t0 = time.perf_counter()
     code = C.provenance()
     shipped = load_model()
