@@ -587,17 +587,26 @@ def test_enabled_only_when_solved(qtbot, color_decomposition):
     assert errors == ["cannot match lighting: no face has been solved yet"]
 
 
+def _recorder(signal):
+    got = []
+    signal.connect(lambda *args: got.append(args))
+    return got
+
+
+# The match tests wait by processing events (LightingPanel.wait_for_match), not in a nested event loop
+# (qtbot.waitSignal): an earlier test module may have quit the application's loop, after which nested
+# loops return at once.
+
 def test_match_photo(qtbot, panel, state, data_dir, monkeypatch):
     other = _yale(data_dir, "yaleB20", "P00A-050E+00")
     expected = solver.estimate_lighting(other, method="shbmm")
     monkeypatch.setattr(QFileDialog, "getOpenFileName", lambda *a, **k: (str(other), ""))
-    errors = []
-    panel.failed.connect(errors.append)
-    with qtbot.waitSignal(panel.changed, timeout=MATCH_TIMEOUT_MS):
-        panel.match_button.click()
-        assert panel.matching and not panel.match_button.isEnabled()
-    assert panel.wait_for_match()
-    assert not errors and not panel.matching and panel.match_button.isEnabled()
+    errors, changed, done = _recorder(panel.failed), _recorder(panel.changed), _recorder(panel.match_done)
+    panel.match_button.click()
+    assert panel.matching and not panel.match_button.isEnabled()
+    assert panel.wait_for_match(MATCH_TIMEOUT_MS)
+    assert not errors and len(changed) == 1 and len(done) == 1
+    assert not panel.matching and panel.match_button.isEnabled()
     np.testing.assert_allclose(state.coefficients, np.repeat(expected, 3, axis=1), rtol=1e-9, atol=1e-12)
     assert state.label == lt.CUSTOM and panel.preset_combo.currentIndex() == -1
     # Yale B's light at azimuth -50 is on the picture's right (solver.model.yale.light_direction)
@@ -607,22 +616,27 @@ def test_match_photo(qtbot, panel, state, data_dir, monkeypatch):
 def test_match_photo_errors(qtbot, panel, state, tmp_path):
     not_image = tmp_path / "notes.png"
     not_image.write_text("this is not a picture\n")
-    before = state.coefficients
-    with qtbot.waitSignal(panel.failed, timeout=MATCH_TIMEOUT_MS) as blocker:
-        panel.match_photo(not_image)
-    msg = blocker.args[0]
-    assert msg.startswith("cannot match the lighting of notes.png: ") and "\n" not in msg
     flat = tmp_path / "flat.png"
     write_image(flat, np.full((120, 160), 0.5, dtype=np.float32))
-    with qtbot.waitSignal(panel.failed, timeout=MATCH_TIMEOUT_MS) as blocker:
-        panel.match_photo(flat)
-    assert "no face" in blocker.args[0] and "\n" not in blocker.args[0]
-    assert panel.wait_for_match()
+    before = state.coefficients
+    errors, changed = _recorder(panel.failed), _recorder(panel.changed)
+    panel.match_photo(not_image)
+    assert panel.wait_for_match(MATCH_TIMEOUT_MS)
+    panel.match_photo(flat)
+    assert panel.wait_for_match(MATCH_TIMEOUT_MS)
+    assert len(errors) == 2 and not changed
+    (first,), (second,) = errors
+    assert first.startswith("cannot match the lighting of notes.png: ") and "\n" not in first
+    assert second.startswith("cannot match the lighting of flat.png: ") and "no face" in second
+    assert "\n" not in second
     np.testing.assert_array_equal(state.coefficients, before)
+    assert panel.match_button.isEnabled()
 
 
 def test_match_result_for_a_replaced_photo_is_dropped(qtbot, panel, state, data_dir, color_decomposition):
-    with qtbot.waitSignal(panel.match_done, timeout=MATCH_TIMEOUT_MS):
-        panel.match_photo(_yale(data_dir, "yaleB20", "P00A-050E+00"))
-        state.set_source(color_decomposition)                     # another solve meanwhile
+    errors, changed, done = _recorder(panel.failed), _recorder(panel.changed), _recorder(panel.match_done)
+    panel.match_photo(_yale(data_dir, "yaleB20", "P00A-050E+00"))
+    state.set_source(color_decomposition)                         # another solve meanwhile
+    assert panel.wait_for_match(MATCH_TIMEOUT_MS)
+    assert len(done) == 1 and not changed and not errors
     np.testing.assert_array_equal(state.coefficients, color_decomposition.lighting)
