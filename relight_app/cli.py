@@ -387,9 +387,10 @@ def _write_output(path: Path, image, info, args, protect) -> list[str]:
 
 def _render_relit(d, L, args):
     """The relit photo of ``relight run``, rendered by :func:`relight_app.render.renderer.render_image`
-    (``--renderer``: GL when it can, else the numpy reference) in the ratio mode: Eq. 16 with detail,
-    the SHBMM rendering ``b . l`` (Eq. 10) with ``--no-detail`` -- ``solver.relight(d, L, detail=...)``
-    within 1/255. Returned in the input's layout: gray stays gray, the alpha channel is re-attached."""
+    (``--renderer``: GL when it can, else the numpy reference) in the decomposition's mode
+    (``RenderMaps.mode``): for ``--method mrf`` Eq. 22 with the Gaussian ratio detail, ``rho h(n) . l``
+    with ``--no-detail``; for ``shbmm`` Eq. 16 with detail, the SHBMM rendering ``b . l`` (Eq. 10) with
+    ``--no-detail`` -- ``solver.relight(d, L, detail=...)`` within 1/255. Returned in the input's layout: gray stays gray, the alpha channel is re-attached."""
     import numpy as np
 
     from relight_app.render.renderer import render_image
@@ -397,8 +398,9 @@ def _render_relit(d, L, args):
     from solver.render_ref import maps_from_decomposition
 
     try:
-        rgb = render_image(maps_from_decomposition(d), L, renderer=getattr(args, "renderer", "auto"),
-                           mode="ratio", detail=not args.no_detail)
+        maps = maps_from_decomposition(d)
+        rgb = render_image(maps, L, renderer=getattr(args, "renderer", "auto"), mode=maps.mode,
+                           detail=not args.no_detail)
     except RelightError as exc:     # --renderer gl without a context, or maps beyond its size limit
         raise CLIError(f"--renderer gl: {_one_line(exc)}", EXIT_FAIL) from None
     out = rgb[..., 0] if d.channels == 1 else rgb
@@ -594,7 +596,8 @@ def _cmd_presets(args) -> int:
 def _add_decompose_options(p) -> None:
     p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks on errors (also accepted before the command)")
-    p.add_argument("--method", default="shbmm", help="decomposition method (default shbmm: Algorithm 1)")
+    p.add_argument("--method", default="mrf", help="decomposition method: mrf (default: Algorithm 2, the "
+                   "MRF refinement) or shbmm (Algorithm 1 alone, faster)")
     p.add_argument("--landmarks", metavar="FILE", help="68 landmarks to use instead of detecting them: "
                    "JSON {\"landmarks\": [[x, y], ...]} (as --save-maps writes) or an iBUG .pts file")
     p.add_argument("--model", metavar="FILE.npz", help="face model (default: the shipped model)")
@@ -635,7 +638,8 @@ def _add_output_options(p) -> None:
 
 def _add_commands(sub) -> None:
     pr = sub.add_parser("run", help="relight a photo (or a folder of photos)",
-                        description="Relight the face in IN (Eq. 16 ratio image) and write OUT with the "
+                        description="Relight the face in IN (Eq. 22 with Gaussian ratio detail; Eq. 16 with "
+                        "--method shbmm) and write OUT with the "
                         "input's size, channels and bit depth. Presets keep the photo's exposure; a "
                         "lighting file or --light-from is applied as is (see --match-exposure).")
     pr.add_argument("input", metavar="IN", help="photo, or folder of photos")

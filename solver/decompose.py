@@ -32,11 +32,13 @@ from scipy.ndimage import distance_transform_edt
 
 from .errors import RelightError
 from .fit import Pose, fit_pose, model_vertices
-from .raster import Raster, grid_triangles, rasterize
-from .sh import sh_rotation
+from .raster import CanonicalSampler, Raster, grid_triangles, rasterize
+from .sh import sh_basis, sh_rotation
 from .shbmm import shbmm_fit, fit_weights
 
-METHODS = ("shbmm",)
+#: Decomposition methods: ``"mrf"`` (Algorithm 2, the default) refines the ``"shbmm"`` fit (Algorithm 1).
+METHODS = ("mrf", "shbmm")
+DEFAULT_METHOD = "mrf"
 #: Luminance weights (Rec. 709) for colour lighting applied to a gray photo.
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 #: Width of the feathered mask's ramp inside the face, as a fraction of the outer-eye-corner distance.
@@ -83,6 +85,8 @@ class Decomposition:
     fit: dict = field(default_factory=dict)
     alpha: np.ndarray | None = None
     source: object = None          # the ImageInfo of a file input, else None
+    rho: np.ndarray | None = None      # "mrf": the albedo rho (n, C) of Eq. 20 as fitted (raw, not white-balanced)
+    weights: np.ndarray | None = None  # "mrf": the weights W (n, C) it used (0: shadow, saturated, occluded)
 
     @property
     def channels(self) -> int:
@@ -94,8 +98,12 @@ class Decomposition:
         return self.lighting * self.chroma[None, :]
 
     def shading(self, lighting=None) -> np.ndarray:
-        """Per covered pixel (n, C): ``b . l`` for the face's raw lighting or a target lighting."""
+        """The face rendered without detail, per covered pixel (n, C), under the face's raw lighting or a
+        target lighting: ``b . l`` (Eq. 10) for ``"shbmm"``, ``rho h(n) . l`` (Eq. 22) for ``"mrf"``."""
         L = self.raw_lighting if lighting is None else _target_lighting(lighting, self)
+        if self.rho is not None:
+            n = self.normals.reshape(-1, 3)[self.face_index]
+            return self.rho * (sh_basis(n) @ L)
         return self.shb @ L
 
 
@@ -141,32 +149,8 @@ def _feather(coverage, width: float) -> np.ndarray:
     return (t * t * (3.0 - 2.0 * t)).astype(np.float32)
 
 
-class _Sampler:
-    """Bilinear sampling of per-model-pixel values at canonical coordinates (mask-aware)."""
-
-    def __init__(self, model, uv):
-        Hc, Wc = model.mask.shape
-        idx = -np.ones((Hc + 1, Wc + 1), dtype=np.int64)
-        idx[:Hc, :Wc][model.mask] = np.arange(model.n_pixels)
-        x, y = uv[:, 0], uv[:, 1]
-        x0 = np.clip(np.floor(x).astype(np.int64), 0, Wc - 1)
-        y0 = np.clip(np.floor(y).astype(np.int64), 0, Hc - 1)
-        fx, fy = np.clip(x - x0, 0, 1), np.clip(y - y0, 0, 1)
-        corners = [(y0, x0, (1 - fx) * (1 - fy)), (y0, x0 + 1, fx * (1 - fy)),
-                   (y0 + 1, x0, (1 - fx) * fy), (y0 + 1, x0 + 1, fx * fy)]
-        self.rows = np.stack([idx[r, c] for r, c, _ in corners], axis=1)          # (n, 4)
-        w = np.stack([wt for _, _, wt in corners], axis=1) * (self.rows >= 0)
-        self.w = w / np.maximum(w.sum(1, keepdims=True), 1e-12)
-        self.rows = np.maximum(self.rows, 0)
-
-    def __call__(self, values):
-        """values (N, ...) -> (n, ...)"""
-        v = np.asarray(values)
-        out = np.zeros((self.rows.shape[0],) + v.shape[1:], dtype=np.float64)
-        for k in range(4):
-            wk = self.w[:, k].reshape((-1,) + (1,) * (v.ndim - 1))
-            out += wk * v[self.rows[:, k]]
-        return out
+#: The bilinear canonical sampler (kept under its old private name for existing callers).
+_Sampler = CanonicalSampler
 
 
 def _triangles(model):
@@ -186,24 +170,27 @@ def _rotated_shb(model, R):
 
 
 #: The stages :func:`decompose` reports to its ``progress`` callback, in order.
-STAGES = ("load", "landmarks", "pose", "rasterize", "shbmm", "composite")
+STAGES = ("load", "landmarks", "pose", "rasterize", "shbmm", "mrf", "composite")
 
 
-def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, rasterizer=None,
-              prior: float = 1e-3, progress=None) -> Decomposition:
+def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None, rasterizer=None,
+              prior: float = 1e-3, progress=None, occlusion: bool = True) -> Decomposition:
     """Recover lighting, SH basis parameters, albedo and normals of the face in ``image``.
 
     Parameters
     ----------
     image : path, or array (uint8, uint16, or float in [0, 1]; H x W or H x W x C with C in 1, 3, 4)
     model : a :class:`solver.model.FaceModel` (default: the shipped model)
-    method : ``"shbmm"`` (Algorithm 1)
+    method : ``"mrf"`` (default: Algorithm 2, :func:`solver.mrf.mrf_refine` after Algorithm 1) or
+        ``"shbmm"`` (Algorithm 1 alone)
     landmarks : (68, 2) landmarks to use instead of detecting them
     rasterizer : callable with the signature of :func:`solver.raster.rasterize` (e.g. the GL one)
     prior : weight of the Gaussian prior on gamma in Algorithm 1 (0: the paper's plain least squares)
     progress : optional callable ``progress(stage, fraction)``, called as each stage of :data:`STAGES`
         starts (``fraction`` in [0, 1), the share of the work done); it may raise
         :class:`solver.errors.Cancelled` to stop the solve, which then propagates to the caller.
+    occlusion : ``"mrf"`` only: also leave out pixels the regional texture model cannot explain
+        (occluders), see :mod:`solver.mrf`
 
     Raises :class:`NoFaceError` when no face is found, :class:`solver.errors.ImageError` for an
     unreadable image, :class:`RelightError` for an unknown method or bad landmarks.
@@ -211,7 +198,7 @@ def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, raste
     if method not in METHODS:
         raise RelightError(f"unknown method {method!r}; available: {', '.join(METHODS)}")
     timings = {}
-    report = _reporter(progress, STAGES)
+    report = _reporter(progress, STAGES if method == "mrf" else tuple(st for st in STAGES if st != "mrf"))
     report("load")
     t = time.perf_counter()
     img, alpha, info = _load(image)
@@ -261,45 +248,70 @@ def decompose(image, *, model=None, method: str = "shbmm", landmarks=None, raste
     stride = max(1, int(np.ceil(np.sqrt(inner.size / MAX_FIT_PIXELS))))
     rows, cols = np.divmod(face_index[inner], W)
     sel = inner[(rows % stride == 0) & (cols % stride == 0)]
-    samp = _Sampler(model, uv[sel])
+    samp = CanonicalSampler(model, uv[sel])
     Ifit = work.reshape(-1, C)[face_index[sel]].astype(np.float64)
     B_fit = samp(np.moveaxis(comps, 0, -1))                         # (n, 9, K)
     res = shbmm_fit(Ifit, samp(b_mean), B_fit, weights=fit_weights(Ifit), std=model.shb.std, prior=prior)
     timings["shbmm"] = time.perf_counter() - t
 
-    report("composite")
-    t = time.perf_counter()
     gamma = res.gamma
     b_fit = b_mean + np.tensordot(gamma, comps, axes=1)            # (N, 9) in camera space
-    shb = _Sampler(model, uv)(b_fit)                                # (n, 9) at every covered pixel
-    raw = res.lighting                                              # (9, C)
-    shading = shb @ raw                                             # (n, C)
+    full = CanonicalSampler(model, uv)
+    shb = full(b_fit)                                               # (n, 9) at every covered pixel
+    nrm = shb[:, [3, 2, 1]]
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+    I = work.reshape(-1, C)[face_index]
+    fit = {"iterations": res.iterations, "converged": res.converged, "rms_history": res.history,
+           "fit_pixels": int(sel.size), "landmark_rms_px": pf.info["rms_px"]}
+    mrf = None
+    if method == "mrf":
+        from .mrf import mrf_refine
+
+        report("mrf")
+        t = time.perf_counter()
+        mrf = mrf_refine(I, uv, model, R, res.lighting, nrm, sample=sel, occlusion=occlusion,
+                         progress=lambda frac: report("mrf", frac), sampler=full)
+        timings["mrf"] = time.perf_counter() - t
+        fit = {**fit, "shbmm_iterations": res.iterations, "iterations": mrf.iterations,
+               "converged": mrf.converged, "energy_history": mrf.energy, **mrf.info}
+
+    report("composite")
+    t = time.perf_counter()
+    if mrf is None:
+        raw = res.lighting                                          # (9, C)
+        shading = shb @ raw                                         # (n, C)
+    else:
+        raw, nrm = mrf.lighting, mrf.normals.astype(np.float64)
+        shading = sh_basis(nrm) @ raw                               # irradiance E(n) (n, C)
     level = np.maximum(shading, 0.0).mean(axis=0)                   # mean face shading per channel
     chroma = level / level.mean() if np.all(level > 1e-6) else np.ones(C)
     lighting = raw / chroma[None, :]
-    rho = SQRT_4PI * shb[:, 0]
-    floor = _shading_floor(shading)
-    I = work.reshape(-1, C)[face_index]
-    delit = rho[:, None] * chroma[None, :] * I / np.maximum(shading, floor)     # Eq. 13, white-balanced
+    if mrf is None:
+        rho = SQRT_4PI * shb[:, 0]
+        floor = _shading_floor(shading)
+        face_albedo = rho[:, None] * chroma[None, :] * I / np.maximum(shading, floor)   # Eq. 13, white-balanced
+    else:
+        face_albedo = mrf.albedo * chroma[None, :]                  # rho of Eq. 20, white-balanced
     albedo = np.zeros((H * W, C), dtype=np.float32)
-    albedo[face_index] = delit
-    nrm = shb[:, [3, 2, 1]]
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+    albedo[face_index] = face_albedo
     normals = np.zeros((H * W, 3), dtype=np.float32)
     normals[face_index] = nrm
     timings["composite"] = time.perf_counter() - t
     albedo = albedo.reshape(H, W, C)
+    params = {"alpha": pf.alpha, "gamma": gamma}
+    if mrf is not None:
+        params.update(lam=mrf.lam, beta=mrf.beta)
     return Decomposition(
         image=img, albedo=albedo if img.ndim == 3 else albedo[..., 0], normals=normals.reshape(H, W, 3),
         mask=mask, coverage=coverage, lighting=lighting, chroma=chroma, landmarks=lm, pose=pose,
-        params={"alpha": pf.alpha, "gamma": gamma}, method=method, shb=shb.astype(np.float32),
-        face_index=face_index, timings=timings, alpha=alpha, source=info,
-        fit={"iterations": res.iterations, "converged": res.converged, "rms_history": res.history,
-             "fit_pixels": int(sel.size), "landmark_rms_px": pf.info["rms_px"]})
+        params=params, method=method, shb=shb.astype(np.float32),
+        face_index=face_index, timings=timings, alpha=alpha, source=info, fit=fit,
+        rho=None if mrf is None else mrf.albedo, weights=None if mrf is None else mrf.weights)
 
 
 def _reporter(progress, stages):
-    """``report(stage)``: calls ``progress(stage, fraction)`` if given (it may raise Cancelled)."""
+    """``report(stage, within)``: calls ``progress(stage, fraction)`` if given (it may raise Cancelled);
+    ``within`` in [0, 1) is how far the stage has got."""
     weights = {"load": 0.02, "landmarks": 0.25, "pose": 0.05, "rasterize": 0.08, "shbmm": 0.3,
                "mrf": 0.25, "composite": 0.05}
     total = sum(weights.get(s, 0.05) for s in stages)
@@ -308,9 +320,10 @@ def _reporter(progress, stages):
         start[s] = acc / total
         acc += weights.get(s, 0.05)
 
-    def report(stage):
+    def report(stage, within: float = 0.0):
         if progress is not None:
-            progress(stage, float(start[stage]))
+            share = weights.get(stage, 0.05) / total
+            progress(stage, float(start[stage] + min(max(within, 0.0), 0.99) * share))
     return report
 
 
@@ -364,7 +377,10 @@ def _composite(d: Decomposition, face_values) -> np.ndarray:
 def relight(decomposition: Decomposition, lighting, *, detail: bool = True) -> np.ndarray:
     """The photo relit to ``lighting`` (shape (9,), (9, 1) or (9, 3)), same shape as the input.
 
-    With ``detail`` the face is the ratio image of Eq. 16, ``I_r = I_s (b . l_t) / (b . l_s)``, which
+    ``"mrf"`` decompositions: Eq. 22, ``rho sum_i h_i(n) l'_i`` with the recovered albedo and normals,
+    times (``detail``) the ratio of the photo to its Gaussian-smoothed self (Sec. 7.1; the kernel scales
+    with the face: :func:`solver.render_ref.detail_kernel`), exactly what the renderer's ``eq22`` mode
+    draws. ``"shbmm"``: with ``detail`` the face is the ratio image of Eq. 16, ``I_r = I_s (b . l_t) / (b . l_s)``, which
     keeps every detail of the photo; without it, the SHBMM rendering ``b . l_t`` (Eq. 10) itself.
     Both shadings get ``eps`` = 2% of the source shading's 95th percentile added,
     ``(b . l_t + eps) / (b . l_s + eps)``, so deep shadows are not amplified into noise and the
@@ -372,6 +388,9 @@ def relight(decomposition: Decomposition, lighting, *, detail: bool = True) -> n
     """
     d = decomposition
     target = d.shading(lighting)
+    if d.method == "mrf":                    # Eq. 22, times the Gaussian ratio image of Sec. 7.1
+        face = target * _gaussian_detail(d) if detail else target
+        return _composite(d, face.astype(np.float32))
     if detail:
         source = d.shading()
         I = d.image.reshape(-1, d.channels)[d.face_index]
@@ -382,8 +401,27 @@ def relight(decomposition: Decomposition, lighting, *, detail: bool = True) -> n
     return _composite(d, face.astype(np.float32))
 
 
+def _gaussian_detail(d: Decomposition) -> np.ndarray:
+    """The Gaussian ratio image ``I / G(I)`` of Sec. 7.1 at the face pixels (n, C).
+
+    Computed on the face's bounding box plus the kernel radius, which gives the same values as blurring
+    the whole photo (clamp-to-edge at the photo's borders), as :func:`solver.render_ref.render` does.
+    """
+    from .render_ref import detail_kernel, gaussian_detail
+
+    H, W = d.image.shape[:2]
+    rows, cols = np.divmod(d.face_index, W)
+    sigma, radius = detail_kernel(float(cols.max() - cols.min() + 1))
+    y0, y1 = max(int(rows.min()) - radius, 0), min(int(rows.max()) + radius + 1, H)
+    x0, x1 = max(int(cols.min()) - radius, 0), min(int(cols.max()) + radius + 1, W)
+    crop = d.image[y0:y1, x0:x1]
+    ratio = gaussian_detail(crop if crop.ndim == 3 else crop[..., None], sigma, radius)
+    return ratio[rows - y0, cols - x0]
+
+
 def delight(decomposition: Decomposition) -> np.ndarray:
-    """The delit photo (Eq. 13): the face's albedo with the photo's detail, composited into the photo."""
+    """The delit photo composited into the photo: the face's albedo ``rho`` for ``"mrf"`` (Eq. 20), the
+    delit face of Eq. 13 (the albedo with the photo's detail) for ``"shbmm"``."""
     d = decomposition
     face = d.albedo.reshape(-1, d.channels)[d.face_index]
     return _composite(d, face)

@@ -25,6 +25,48 @@ class Raster:
     triangle: np.ndarray      # (H, W) int32, -1 where not covered
 
 
+class CanonicalSampler:
+    """Bilinear sampling of per-model-pixel values at canonical coordinates (mask-aware).
+
+    ``uv`` (n, 2) canonical ``(x, y)`` coordinates (e.g. the rasterized attributes of photo pixels);
+    each sample is the weighted mean of the (up to) four neighbouring model pixels that lie in the mask.
+    Calling it on per-model-pixel values (N, ...) gives (n, ...); :meth:`matrix` is the same map as a
+    sparse (n, N) matrix.
+    """
+
+    def __init__(self, model, uv):
+        Hc, Wc = model.mask.shape
+        idx = -np.ones((Hc + 1, Wc + 1), dtype=np.int64)
+        idx[:Hc, :Wc][model.mask] = np.arange(model.n_pixels)
+        x, y = uv[:, 0], uv[:, 1]
+        x0 = np.clip(np.floor(x).astype(np.int64), 0, Wc - 1)
+        y0 = np.clip(np.floor(y).astype(np.int64), 0, Hc - 1)
+        fx, fy = np.clip(x - x0, 0, 1), np.clip(y - y0, 0, 1)
+        corners = [(y0, x0, (1 - fx) * (1 - fy)), (y0, x0 + 1, fx * (1 - fy)),
+                   (y0 + 1, x0, (1 - fx) * fy), (y0 + 1, x0 + 1, fx * fy)]
+        self.rows = np.stack([idx[r, c] for r, c, _ in corners], axis=1)          # (n, 4)
+        w = np.stack([wt for _, _, wt in corners], axis=1) * (self.rows >= 0)
+        self.w = w / np.maximum(w.sum(1, keepdims=True), 1e-12)
+        self.rows = np.maximum(self.rows, 0)
+
+    def __call__(self, values):
+        """values (N, ...) -> (n, ...)"""
+        v = np.asarray(values)
+        out = np.zeros((self.rows.shape[0],) + v.shape[1:], dtype=np.float64)
+        for k in range(4):
+            wk = self.w[:, k].reshape((-1,) + (1,) * (v.ndim - 1))
+            out += wk * v[self.rows[:, k]]
+        return out
+
+    def matrix(self, n_pixels: int):
+        """The sampling as a scipy.sparse CSR matrix (n, n_pixels): ``S @ values == self(values)``."""
+        from scipy.sparse import csr_matrix
+
+        n = self.rows.shape[0]
+        return csr_matrix((self.w.ravel(), (np.repeat(np.arange(n), 4), self.rows.ravel())),
+                          shape=(n, n_pixels))
+
+
 def grid_triangles(mask) -> np.ndarray:
     """Triangles (T, 3) over the pixels of ``mask`` (indices in row-major mask order).
 

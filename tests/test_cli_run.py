@@ -117,7 +117,7 @@ def test_run_changes_the_face_only(obama):
 def test_estimate_json_round_trip_on_16bit_gray(gray16, tmp_path):
     from solver.fit import Pose
 
-    r = relight("estimate", gray16, "--json")
+    r = relight("estimate", gray16, "--json", "--method", "shbmm")
     assert r.returncode == 0, r.stderr
     est = json.loads(r.stdout)
     assert np.array(est["coefficients"]).shape == (9, 1) and est["channels"] == 1
@@ -127,12 +127,20 @@ def test_estimate_json_round_trip_on_16bit_gray(gray16, tmp_path):
     light = tmp_path / "light.json"
     light.write_text(r.stdout)
     out = tmp_path / "out.png"
-    r = relight("run", gray16, "-o", out, "--light", light)
+    r = relight("run", gray16, "-o", out, "--light", light, "--method", "shbmm")
     assert r.returncode == 0, r.stderr
     img, info = read_image(out)
     src, sinfo = read_image(gray16)
     assert (info.bit_depth, info.channels, info.is_gray, info.size) == (16, 1, True, sinfo.size)
-    assert np.abs(img - src).max() < 1e-3                   # the photo's own lighting gives it back
+    assert np.abs(img - src).max() < 1e-3                   # Eq. 16: the photo's own lighting gives it back
+    # the default method (mrf, Eq. 22 with Gaussian detail) under its own estimated lighting stays close
+    r = relight("estimate", gray16, "--json")
+    light.write_text(r.stdout)
+    assert json.loads(r.stdout)["method"] == "mrf"
+    r = relight("run", gray16, "-o", out, "--light", light, "--overwrite")
+    assert r.returncode == 0, r.stderr
+    img, _ = read_image(out)
+    assert np.abs(img - src).mean() * 255 < 10
 
     r = relight("estimate", gray16)
     assert r.returncode == 0, r.stderr

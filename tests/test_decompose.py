@@ -43,7 +43,7 @@ def synthetic(model):
 
 def test_synthetic_round_trip_recovers_lighting_and_relights(synthetic):
     s = synthetic
-    d = solver.decompose(s["img"], model=s["model"], landmarks=s["lm"], prior=0.0)
+    d = solver.decompose(s["img"], model=s["model"], landmarks=s["lm"], prior=0.0, method="shbmm")
     # the exact landmarks give back the pose
     assert d.pose.yaw == pytest.approx(12.0, abs=0.1) and d.pose.scale == pytest.approx(2.5, rel=1e-3)
     # Algorithm 1 recovers the lighting to 5% (the remaining gamma/lighting trade-off of Eq. 11)
@@ -62,7 +62,7 @@ def test_synthetic_round_trip_recovers_lighting_and_relights(synthetic):
 
 @pytest.fixture(scope="module")
 def portrait(data_dir):
-    return solver.decompose(data_dir / "portraits" / "obama.jpg")
+    return solver.decompose(data_dir / "portraits" / "obama.jpg", method="shbmm")
 
 
 def test_decomposition_contract_color(portrait):
@@ -112,7 +112,7 @@ def test_delight_and_estimate(portrait, data_dir):
     assert dl.shape == portrait.image.shape
     outside = portrait.mask == 0
     np.testing.assert_array_equal(dl[outside], portrait.image[outside])
-    L = solver.estimate_lighting(data_dir / "portraits" / "obama.jpg")
+    L = solver.estimate_lighting(data_dir / "portraits" / "obama.jpg", method="shbmm")
     np.testing.assert_allclose(L, portrait.lighting, rtol=1e-6)
 
 
@@ -120,8 +120,8 @@ def test_gray_crop_uint8_uint16_and_color_lighting(data_dir):
     from solver.io import read_image
     path = data_dir / "CroppedYale" / "yaleB11" / "yaleB11_P00A+000E+00.pgm"
     img, _ = read_image(path)
-    d8 = solver.decompose((img * 255).round().astype(np.uint8))
-    d16 = solver.decompose((img * 65535).round().astype(np.uint16))
+    d8 = solver.decompose((img * 255).round().astype(np.uint8), method="shbmm")
+    d16 = solver.decompose((img * 65535).round().astype(np.uint16), method="shbmm")
     assert d8.lighting.shape == (9, 1) and d8.image.shape == (192, 168)
     np.testing.assert_allclose(d8.lighting, d16.lighting, rtol=0.02, atol=1e-3)
     L = lighting_from_direction([0.5, 0.2, 0.8], color=(1.0, 0.5, 0.2))
@@ -140,7 +140,7 @@ def test_side_lit_tight_crop(data_dir):
 def test_rgba_keeps_alpha(portrait):
     rgba = np.dstack([portrait.image, np.linspace(0, 1, portrait.image.size // 3).reshape(
         portrait.image.shape[:2]).astype(np.float32)])
-    d = solver.decompose(rgba, landmarks=portrait.landmarks)
+    d = solver.decompose(rgba, landmarks=portrait.landmarks, method="shbmm")
     out = solver.relight(d, lighting_from_direction([0, 0, 1]))
     assert out.shape == rgba.shape
     np.testing.assert_array_equal(out[..., 3], rgba[..., 3])
@@ -149,8 +149,8 @@ def test_rgba_keeps_alpha(portrait):
 def test_refusals(portrait):
     with pytest.raises(NoFaceError):
         solver.decompose(np.full((300, 300, 3), 0.5, np.float32))
-    with pytest.raises(RelightError, match="shbmm"):
-        solver.decompose(portrait.image, method="mrf")
+    with pytest.raises(RelightError, match="mrf, shbmm"):
+        solver.decompose(portrait.image, method="mrf2")
     with pytest.raises(RelightError, match="68"):
         solver.decompose(portrait.image, landmarks=np.zeros((5, 2)))
 
@@ -162,8 +162,8 @@ def test_progress_reports_stages_in_order_and_cancel_stops(synthetic):
     seen = []
     solver.decompose(s["img"], model=s["model"], landmarks=s["lm"],
                      progress=lambda stage, frac: seen.append((stage, frac)))
-    stages = [st for st, _ in seen]
-    assert stages == [st for st in STAGES if st in stages] and "shbmm" in stages
+    stages = [st for i, (st, _) in enumerate(seen) if i == 0 or seen[i - 1][0] != st]
+    assert stages == [st for st in STAGES if st in stages] and "shbmm" in stages and "mrf" in stages
     fracs = [f for _, f in seen]
     assert fracs == sorted(fracs) and 0.0 <= fracs[0] and fracs[-1] < 1.0
 

@@ -70,6 +70,11 @@ def yale():
     return solver.decompose(YALE)
 
 
+@pytest.fixture(scope="module")
+def obama_shbmm():
+    return solver.decompose(OBAMA, method="shbmm")
+
+
 # ------------------------------------------------------------------ reference
 def test_detail_kernel_matches_paper_at_640x480():
     assert rr.detail_kernel(300) == (2.0, 5)          # 11 x 11, sigma 2
@@ -89,7 +94,7 @@ def test_gaussian_blur_is_separable_clamp_to_edge():
     assert np.all(ratio == 1.0)
 
 
-@pytest.mark.parametrize("which", ["obama", "yale"])
+@pytest.mark.parametrize("which", ["obama", "yale", "obama_shbmm"])
 @pytest.mark.parametrize("detail", [True, False])
 def test_reference_reproduces_relight(which, detail, request):
     d = request.getfixturevalue(which)
@@ -97,7 +102,7 @@ def test_reference_reproduces_relight(which, detail, request):
     for L in (solver.lighting_from_direction([0.5, 0.3, 1.0], ambient=0.3), d.lighting,
               random_lighting(5, 3) * 0.5):
         want = solver.relight(d, L, detail=detail)
-        got = rr.render(maps, L, mode="ratio", detail=detail)
+        got = rr.render(maps, L, mode=maps.mode, detail=detail)     # eq22 for mrf, ratio for shbmm
         if want.ndim == 2:
             assert np.all(got[..., 0] == got[..., 1]) and np.all(got[..., 1] == got[..., 2])
             got = got[..., 0]
@@ -164,9 +169,9 @@ def test_gl_matches_reference_on_real_decomposition(renderer, which, request):
                 got = renderer.render(L, **kw)
                 want = rr.render(maps, L, **kw)
                 assert np.abs(got - want).max() <= TOL, kw
-    # the GL ratio mode is solver.decompose.relight
+    # the GL frame in the decomposition's mode is solver.decompose.relight
     want = solver.relight(d, L)
-    got = renderer.render(L, mode="ratio")
+    got = renderer.render(L, mode=maps.mode)
     got = got[..., 0] if want.ndim == 2 else got
     assert np.abs(got - want).max() <= TOL
 

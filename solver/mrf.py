@@ -1,0 +1,438 @@
+"""The MRF-based refinement of albedo, normals and lighting: Algorithm 2 of the paper (Sec. 6, Appendix).
+
+Starting from the SHBMM fit (Algorithm 1: pose, lighting ``l_init``, the SH-basis normals), the face is
+explained pixel by pixel as ``I = rho * sum_i h_i(n^M) l_i`` (Eq. 4) with
+
+* a per-pixel albedo ``rho`` tied to a per-region texture PCA ``rho^q = mean^q + sum_k beta_k^q t_k^q``
+  (Eq. 17; the model's exemplar albedo restricted to each cell of a regular grid,
+  :func:`solver.model.regions.region_statistics`),
+* normals from the normal PCA ``n^M = normalize(n_mean + sum_j lambda_j n^j)`` (Eq. 19), rotated with the
+  head pose,
+* one global lighting ``l`` (9, C),
+
+by minimizing the energy of Eq. 20::
+
+    F = sum_p W_p (I_p - rho_p h(n_p) . l)^2 + W_MM sum_p (rho_p - rho^q_p)^2
+        + W_SM N_sr sum_{(i,j) neighbours} sum_k ((beta_k^i - beta_k^j) / sigma_k^ij)^2
+        [+ P_lambda sum_j (lambda_j / std_j)^2]
+
+``W_p`` is 0 for shadowed (< 15/255) and saturated (> 240/255) samples, per channel, 1 elsewhere;
+``W_MM = 4``, ``W_SM = 500``, ``N_sr`` the mean number of (fit) pixels of a region, ``sigma_k^ij`` from the
+exemplars (Eq. 18). As in the paper the intensities and albedo are on the 0-255 scale inside this module
+(the weights are meaningful on that scale); inputs and outputs are in [0, 1].
+
+The alternation of Algorithm 2 step 3, each block solved exactly or by a descent step, so ``F`` never grows:
+
+1. normals: ``lambda`` by Gauss-Newton / Levenberg-Marquardt on the data term with the analytic
+   derivatives of the Appendix (Eq. 25; :func:`solver.sh.sh_basis_jacobian` chained with
+   ``d n / d lambda``), plus a weak Gaussian prior ``P_lambda`` (our addition; the model's PCA ``std``,
+   noise :data:`NOISE` gray levels) that keeps 27 normal coefficients well posed on a small face;
+2. albedo and texture coefficients jointly, in closed form: for fixed ``beta`` the best ``rho_p`` is
+   ``(W I s + W_MM rho^q) / (W s^2 + W_MM)`` (``s = h(n) . l``; zero of Eq. 24), and substituting it
+   leaves ``sum_p w~_p (I_p - s_p rho^q_p)^2 + coherence`` with ``w~ = W W_MM / (W s^2 + W_MM)``: one
+   sparse linear system for all regions' ``beta`` (``scipy.sparse``). Shadowed or occluded pixels
+   (``W = 0``) carry no weight, so their regions' coefficients come from the coherence with their
+   neighbours (Fig. 12), and their albedo is ``rho^q``;
+3. lighting ``l`` by linear least squares given ``rho`` and ``n`` (the zero of Eq. 23).
+
+The paper initializes the albedo by Eq. 21, ``rho_init = I / (h(n) . l_init)``; it is the albedo the first
+normal step uses. The iterations run on a regular subsample of the face; the albedo of every face pixel is
+then computed in closed form at full resolution.
+
+Occlusions (our addition; the paper thresholds only): samples that the regional texture model cannot
+explain, ``|I - s rho^q|`` over :data:`OCCLUSION_K` robust standard deviations (median absolute deviation)
+on the channels' mean, are given ``W = 0`` after the first two iterations (``occlusion=False`` turns
+this off), so an occluder that is neither dark nor saturated is filled in from the neighbours as well.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from .errors import Cancelled, RelightError  # noqa: F401  (Cancelled: raised by progress callbacks)
+from .raster import CanonicalSampler
+from .sh import sh_basis, sh_basis_jacobian
+from .shbmm import HIGH, LOW
+
+__all__ = ["W_MM", "W_SM", "REGION_FRACTION", "NOISE", "OCCLUSION_K", "MrfResult", "MrfProblem",
+           "region_model", "mrf_refine"]
+
+#: Weights of Eq. 20 (the paper's values, for intensities on the 0-255 scale).
+W_MM = 4.0
+W_SM = 500.0
+#: Region size as a fraction of the canonical face width: the paper's 50 x 50 pixel regions in a
+#: 640 x 480 photo, whose faces are about 170 px wide (the Yale B crops are 168 px wide at the photos'
+#: scale), i.e. 50 / 168 of the face.
+REGION_FRACTION = 50.0 / 168.0
+#: Image noise (gray levels) that sets the weak prior on the normal coefficients.
+NOISE = 5.0
+#: Occlusion test: samples more than this many robust standard deviations from the texture model.
+OCCLUSION_K = 3.5
+SCALE = 255.0
+
+
+@dataclass
+class MrfResult:
+    """What :func:`mrf_refine` recovers at the face pixels it was given (n of them).
+
+    ``albedo`` (n, C) in [0, 1] (``rho`` of Eq. 20), ``normals`` (n, 3) unit camera-space normals of
+    Eq. 19, ``lighting`` (9, C) (the scale of ``albedo * h(n) . lighting`` is the photo's), ``lam`` (K,)
+    normal PCA coefficients, ``beta`` (Q, K, C) per-region texture coefficients, ``weights`` (n, C) the
+    ``W`` used (0: shadow, saturated or occluded), ``iterations``, ``energy`` (F after each iteration),
+    ``converged``.
+    """
+
+    albedo: np.ndarray
+    normals: np.ndarray
+    lighting: np.ndarray
+    lam: np.ndarray
+    beta: np.ndarray
+    weights: np.ndarray
+    iterations: int
+    converged: bool
+    energy: list = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+
+
+def _cache(model) -> dict:
+    return model.__dict__.setdefault("_cache", {})
+
+
+def region_model(model, region_size: int | None = None):
+    """Per-region texture PCA of Eq. 17-18 on a grid of ``region_size`` canonical pixels (cached).
+
+    Returns ``(labels (N,), components (K, N), pairs (P, 2), sigma (P, K))``. The model's stored grid is
+    used when the size matches; any other size is computed from its exemplar albedo.
+    """
+    from .model.regions import grid_labels, grid_pairs, region_statistics
+
+    if region_size is None:
+        region_size = max(4, int(round(REGION_FRACTION * model.mask.any(axis=0).sum())))
+    region_size = int(region_size)
+    if region_size == model.region_size:
+        return model.region_labels, model.region_components, model.region_pairs, model.region_sigma
+    key = ("regions", region_size)
+    cache = _cache(model)
+    if key not in cache:
+        labels, cells = grid_labels(model.mask, region_size)
+        pairs = grid_pairs(cells)
+        comps, sigma, _ = region_statistics(model.exemplar_albedo, labels, pairs)
+        cache[key] = (labels, comps, pairs, sigma)
+    return cache[key]
+
+
+def _laplacian(pairs, sigma, Q: int, K: int):
+    """The coherence term's matrix L (QK x QK): ``beta^T L beta = sum_pairs sum_k (d beta / sigma)^2``."""
+    a = 1.0 / np.asarray(sigma, dtype=np.float64) ** 2                       # (P, K)
+    i = pairs[:, 0:1] * K + np.arange(K)                                     # (P, K)
+    j = pairs[:, 1:2] * K + np.arange(K)
+    rows = np.concatenate([i.ravel(), j.ravel(), i.ravel(), j.ravel()])
+    cols = np.concatenate([i.ravel(), j.ravel(), j.ravel(), i.ravel()])
+    vals = np.concatenate([a.ravel(), a.ravel(), -a.ravel(), -a.ravel()])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(Q * K, Q * K))
+
+
+def _texture_matrix(labels, comps, Q: int):
+    """T (N x QK): ``(T beta)_j = sum_k beta_k^{q(j)} t_k^{q(j)}(j)`` (Eq. 17 without the mean)."""
+    K, N = comps.shape
+    rows = np.repeat(np.arange(N), K)
+    cols = (labels[:, None] * K + np.arange(K)).ravel()
+    return sp.csr_matrix((comps.T.ravel(), (rows, cols)), shape=(N, Q * K))
+
+
+class MrfProblem:
+    """Eq. 20 on a set of face pixels: the energy, its analytic gradients (Eq. 23-25) and the block steps.
+
+    Parameters
+    ----------
+    I : (n, C) image values in [0, 1]
+    uv : (n, 2) canonical coordinates of those pixels
+    model : the face model; R : (3, 3) head rotation (model -> camera)
+    region_size : canonical pixels per region (default: :data:`REGION_FRACTION` of the face width)
+    """
+
+    def __init__(self, I, uv, model, R, *, region_size=None, w_mm: float = W_MM, w_sm: float = W_SM,
+                 noise: float = NOISE):
+        self.I = np.asarray(I, dtype=np.float64).reshape(len(uv), -1) * SCALE        # (n, C)
+        n, C = self.I.shape
+        self.n, self.C = n, C
+        N = model.n_pixels
+        self.w_mm, self.w_sm = float(w_mm), float(w_sm)
+        S = CanonicalSampler(model, np.asarray(uv, dtype=np.float64)).matrix(N)
+        # Eq. 19: normal PCA sampled at the pixels, rotated into camera space
+        Kn = model.normals.components.shape[0]
+        mean_n = model.normals.mean.reshape(N, 3) @ R.T
+        comps_n = model.normals.components.reshape(Kn, N, 3) @ R.T
+        self.n_mean = S @ mean_n                                                   # (n, 3)
+        self.n_comps = (S @ np.moveaxis(comps_n, 0, 1).reshape(N, Kn * 3)).reshape(n, Kn, 3)
+        self._comps_t = np.ascontiguousarray(np.moveaxis(self.n_comps, 1, 2))                  # (n, 3, K)
+        self._comps_flat = np.ascontiguousarray(np.moveaxis(self.n_comps, 1, 0).reshape(Kn, n * 3))
+        self.lam_std = np.maximum(model.normals.std, 1e-9)
+        self.W = ((self.I >= LOW * SCALE) & (self.I <= HIGH * SCALE)).astype(np.float64)
+        # the normal prior: one standard deviation of every coefficient costs as much as an error of
+        # ``noise`` gray levels on every usable sample
+        self.p_lam = float(noise) ** 2 * float(self.W.sum()) / max(Kn, 1)
+        # Eq. 17: region texture PCA, on the 0-255 scale
+        labels, comps, pairs, sigma = region_model(model, region_size)
+        self.labels = labels
+        self.Q, self.K = int(labels.max()) + 1, comps.shape[0]
+        self.ST = (S @ _texture_matrix(labels, comps, self.Q)).tocsr()               # (n, QK)
+        self.STt = self.ST.T.tocsr()                                                   # (QK, n)
+        self.mu = (S @ model.albedo.mean) * SCALE                                     # (n,)
+        self.L = _laplacian(pairs, sigma * SCALE, self.Q, self.K)
+        # weak Gaussian prior on beta (our addition): the exemplars' spread of each region coefficient
+        T = _texture_matrix(labels, comps, self.Q)
+        spread = ((model.exemplar_albedo - model.albedo.mean) @ T).std(axis=0) * SCALE         # (QK,)
+        self.beta_prior = float(noise) ** 2 / np.maximum(spread, 1e-3) ** 2
+        # N_sr: the mean number of (these) pixels in a region that has any
+        owner = np.asarray(S.argmax(axis=1)).ravel()
+        counts = np.bincount(labels[owner], minlength=self.Q)
+        self.n_sr = float(counts[counts > 0].mean()) if n else 0.0
+
+    # --- model pieces ---------------------------------------------------------------------------------
+
+    def normals(self, lam):
+        """Eq. 19: unit normals (n, 3) and the unnormalized ``N`` (n, 3)."""
+        Nv = self.n_mean + (lam @ self._comps_flat).reshape(self.n, 3)
+        norm = np.maximum(np.linalg.norm(Nv, axis=1, keepdims=True), 1e-12)
+        return Nv / norm, Nv
+
+    def shading(self, lam, l):
+        """``s = h(n^M) . l`` (n, C)."""
+        return sh_basis(self.normals(lam)[0]) @ l
+
+    def texture(self, beta):
+        """``rho^q`` (n, C) of Eq. 17 for ``beta`` (Q, K, C)."""
+        return self.mu[:, None] + self.ST @ beta.reshape(self.Q * self.K, self.C)
+
+    # --- Eq. 20 and its gradients -----------------------------------------------------------------------
+
+    def energy(self, rho, beta, lam, l, W=None) -> float:
+        """F of Eq. 20 (plus the normal prior); ``rho`` (n, C) and intensities on the 0-255 scale."""
+        W = self.W if W is None else W
+        s = self.shading(lam, l)
+        data = float((W * (self.I - rho * s) ** 2).sum())
+        mm = self.w_mm * float(((rho - self.texture(beta)) ** 2).sum())
+        b = beta.reshape(self.Q * self.K, self.C)
+        coh = self.w_sm * self.n_sr * float(np.einsum("ic,ic->", b, self.L @ b))
+        prior = self.p_lam * float(((lam / self.lam_std) ** 2).sum())
+        prior += float((self.beta_prior[:, None] * b ** 2).sum())
+        return data + mm + coh + prior
+
+    def _dn_dlam(self, lam):
+        """``d n / d lambda`` (n, 3, K) of the Appendix: ``n^j / |N| - N (N . n^j) / |N|^3``."""
+        n_unit, Nv = self.normals(lam)
+        norm = np.linalg.norm(Nv, axis=1)
+        proj = np.matmul(self.n_comps, Nv[:, :, None])[:, :, 0]                          # N . n^j (n, K)
+        return (self._comps_t / norm[:, None, None]
+                - Nv[:, :, None] * proj[:, None, :] / norm[:, None, None] ** 3), n_unit
+
+    def _ds_dlam(self, lam, l):
+        """``d s_c / d lambda`` (n, C, K): ``sum_i l_ic dh_i/dn . dn/dlambda`` (Eq. 25's inner sum)."""
+        dn, n_unit = self._dn_dlam(lam)
+        # only band 1-2 rows of dh/dn are non-zero; contract l first: (n, C, 3) then (n, C, K)
+        lJ = np.matmul(l.T[None, :, :], sh_basis_jacobian(n_unit))                         # (n, C, 3)
+        return np.matmul(lJ, dn), n_unit
+
+    def gradient(self, rho, beta, lam, l, W=None) -> dict:
+        """Analytic gradients of :meth:`energy`: ``l`` (Eq. 23), ``rho`` (Eq. 24), ``lam`` (Eq. 25),
+        ``beta`` (the texture and coherence terms)."""
+        W = self.W if W is None else W
+        n_unit = self.normals(lam)[0]
+        h = sh_basis(n_unit)
+        s = h @ l
+        r = W * (rho * s - self.I)                                                   # (n, C)
+        g_l = 2.0 * h.T @ (r * rho)                                                    # Eq. 23
+        g_rho = 2.0 * (r * s + self.w_mm * (rho - self.texture(beta)))                # Eq. 24
+        ds, _ = self._ds_dlam(lam, l)
+        g_lam = 2.0 * np.einsum("pc,pck->k", r * rho, ds, optimize=True) + 2.0 * self.p_lam * lam / self.lam_std ** 2
+        b = beta.reshape(self.Q * self.K, self.C)
+        g_b = (-2.0 * self.w_mm * (self.ST.T @ (rho - self.texture(beta)))
+               + 2.0 * self.w_sm * self.n_sr * (self.L @ b) + 2.0 * self.beta_prior[:, None] * b)
+        return {"l": g_l, "rho": g_rho, "lam": g_lam, "beta": g_b.reshape(self.Q, self.K, self.C)}
+
+    # --- block steps ------------------------------------------------------------------------------------
+
+    def solve_lighting(self, rho, lam, W=None):
+        """Step "fix rho and n, solve l": weighted least squares of ``I = rho h(n) . l`` per channel."""
+        W = self.W if W is None else W
+        h = sh_basis(self.normals(lam)[0])
+        l = np.zeros((9, self.C))
+        for c in range(self.C):
+            A = h * rho[:, c:c + 1]
+            AtW = A.T * W[:, c]
+            G = AtW @ A
+            l[:, c] = np.linalg.solve(G + 1e-12 * np.trace(G) * np.eye(9), AtW @ self.I[:, c])
+        return l
+
+    def solve_albedo(self, lam, l, W=None):
+        """Albedo ``rho`` and texture coefficients ``beta`` jointly, exactly (see the module docstring)."""
+        W = self.W if W is None else W
+        s = self.shading(lam, l)
+        QK = self.Q * self.K
+        beta = np.zeros((QK, self.C))
+        coh = (self.w_sm * self.n_sr) * self.L + sp.diags(self.beta_prior)
+        for c in range(self.C):
+            wt = W[:, c] * self.w_mm / (W[:, c] * s[:, c] ** 2 + self.w_mm)
+            a2 = wt * s[:, c] ** 2                                  # A = diag(sqrt(wt) s) ST
+            y = wt * s[:, c] * (self.I[:, c] - s[:, c] * self.mu)   # A^T sqrt(wt) (I - s mu) = ST^T y
+            AtA = self._scaled_t(a2) @ self.ST
+            beta[:, c] = splu((AtA + coh).tocsc()).solve(self.STt @ y)
+        beta = beta.reshape(self.Q, self.K, self.C)
+        rho = self.albedo_given(s, self.texture(beta), W)
+        return rho, beta
+
+    def _scaled_t(self, d):
+        """``ST^T diag(d)`` as CSR (scales the columns of the stored transpose)."""
+        M = self.STt.copy()
+        M.data = M.data * d[M.indices]
+        return M
+
+    def albedo_given(self, s, rq, W=None):
+        """The zero of Eq. 24: ``rho = (W I s + W_MM rho^q) / (W s^2 + W_MM)``."""
+        W = self.W if W is None else W
+        return (W * self.I * s + self.w_mm * rq) / (W * s ** 2 + self.w_mm)
+
+    def solve_normals(self, rho, lam, l, W=None, steps: int = 3):
+        """Levenberg-Marquardt steps on ``lambda`` (data term of Eq. 20 plus the prior); never worse."""
+        W = self.W if W is None else W
+        sw = np.sqrt(W)
+        Pd = self.p_lam / self.lam_std ** 2
+
+        def cost(lm):
+            return float((W * (self.I - rho * self.shading(lm, l)) ** 2).sum() + (Pd * lm ** 2).sum())
+
+        f = cost(lam)
+        mu = 1e-3
+        for _ in range(steps):
+            ds, n_unit = self._ds_dlam(lam, l)
+            s = sh_basis(n_unit) @ l
+            e = (sw * (self.I - rho * s)).reshape(-1)                                    # (nC,)
+            J = (-(sw * rho)[..., None] * ds).reshape(-1, lam.size)                      # (nC, K)
+            H = J.T @ J + np.diag(Pd)
+            g = J.T @ e + Pd * lam
+            for _ in range(8):
+                step = np.linalg.solve(H + mu * np.diag(np.diag(H)), -g)
+                f_new = cost(lam + step)
+                if f_new < f:
+                    lam, f, mu = lam + step, f_new, max(mu / 3.0, 1e-6)
+                    break
+                mu *= 4.0
+            else:
+                break
+        return lam
+
+    def occluded(self, lam, l, beta, W=None, k: float = OCCLUSION_K):
+        """Pixels the regional texture model cannot explain (n,) bool, and the robust scale per channel."""
+        W = self.W if W is None else W
+        e = np.abs(self.I - self.shading(lam, l) * self.texture(beta))
+        scale = np.ones(self.C)
+        for c in range(self.C):
+            good = W[:, c] > 0
+            if good.sum() > 10:
+                scale[c] = max(1.4826 * float(np.median(e[good, c])), 1.0)
+        z = (e / scale).mean(axis=1)
+        return z > k, scale
+
+
+def _normal_coefficients(model, normals_cam, uv, R):
+    """Least-squares normal PCA coefficients (Eq. 19) of camera-space normals at canonical points."""
+    N = model.n_pixels
+    S = CanonicalSampler(model, uv).matrix(N)
+    Kn = model.normals.components.shape[0]
+    mean = S @ (model.normals.mean.reshape(N, 3) @ R.T)
+    comps = (S @ np.moveaxis(model.normals.components.reshape(Kn, N, 3) @ R.T, 0, 1).reshape(N, Kn * 3))
+    A = comps.reshape(-1, Kn, 3).transpose(0, 2, 1).reshape(-1, Kn)
+    y = (np.asarray(normals_cam, dtype=np.float64) - mean).reshape(-1)
+    Pd = 0.05 ** 2 / np.maximum(model.normals.std, 1e-9) ** 2     # normals known to ~0.05 per component
+    return np.linalg.solve(A.T @ A + np.diag(Pd), A.T @ y)
+
+
+def mrf_refine(I, uv, model, R, lighting, normals, *, sample=None, region_size=None, max_iter: int = 10,
+               tol: float = 1e-3, occlusion: bool = True, progress=None, w_mm: float | None = None,
+               w_sm: float | None = None, sampler=None) -> MrfResult:
+    """Algorithm 2: refine albedo, normals and lighting of one face from the SHBMM start.
+
+    Parameters
+    ----------
+    I : (n, C) image values in [0, 1] at the face pixels
+    uv : (n, 2) canonical coordinates of those pixels
+    model : the face model; R : (3, 3) the head rotation of the pose fit (Eq. 3)
+    lighting : (9, C) the SHBMM lighting ``l_init`` (Algorithm 1)
+    normals : (n, 3) the SHBMM normals (camera space), giving the initial normal coefficients
+    sample : indices of the pixels the iterations run on (default: all); the albedo of all n pixels is
+        computed at the end
+    region_size : canonical pixels per region (default :data:`REGION_FRACTION` of the face width)
+    max_iter, tol : stop after ``max_iter`` iterations or when F falls by less than ``tol`` (relative)
+    occlusion : also give ``W = 0`` to samples the texture model cannot explain (see module docstring)
+    progress : called as ``progress(fraction)`` before each iteration (``fraction`` = iterations done /
+        ``max_iter``); may raise :class:`solver.errors.Cancelled`
+    sampler : the :class:`solver.raster.CanonicalSampler` of ``uv`` if the caller has one (saves time)
+    """
+    w_mm = W_MM if w_mm is None else float(w_mm)
+    w_sm = W_SM if w_sm is None else float(w_sm)
+    I = np.asarray(I, dtype=np.float64)
+    if I.ndim == 1:
+        I = I[:, None]
+    uv = np.asarray(uv, dtype=np.float64)
+    n, C = I.shape
+    sample = np.arange(n) if sample is None else np.asarray(sample)
+    l = np.asarray(lighting, dtype=np.float64).reshape(9, -1)
+    if l.shape[1] != C:
+        raise RelightError(f"lighting has {l.shape[1]} channels but the image has {C}")
+    prob = MrfProblem(I[sample], uv[sample], model, R, region_size=region_size, w_mm=w_mm, w_sm=w_sm)
+    if prob.W.sum() < 20:
+        raise RelightError("too few usable face pixels for the MRF refinement: the face is almost entirely "
+                           "in shadow or saturated")
+    lam = _normal_coefficients(model, np.asarray(normals)[sample], uv[sample], R)
+    # Eq. 21: the initial albedo from the SHBMM lighting and normals (the first normal step uses it)
+    s0 = prob.shading(lam, l)
+    floor = np.maximum(0.05 * np.percentile(np.abs(s0), 95, axis=0), 1e-6)
+    rho = prob.I / np.maximum(s0, floor)
+    W = prob.W.copy()
+    history = []
+    converged = False
+    it = 0
+    beta = np.zeros((prob.Q, prob.K, C))
+    for it in range(1, max_iter + 1):
+        if progress is not None:
+            progress((it - 1) / max_iter)
+        lam = prob.solve_normals(rho, lam, l, W)              # fix l: normals ...
+        rho, beta = prob.solve_albedo(lam, l, W)              # ... albedo and texture coefficients
+        if occlusion and it <= 2:
+            occ, _ = prob.occluded(lam, l, beta, prob.W)
+            W = prob.W * (~occ)[:, None]
+            rho, beta = prob.solve_albedo(lam, l, W)
+        l = prob.solve_lighting(rho, lam, W)                  # fix rho and n: lighting
+        history.append(prob.energy(rho, beta, lam, l, W))
+        if it > (2 if occlusion else 1) and history[-2] - history[-1] < tol * history[-2]:
+            converged = True
+            break
+
+    # every face pixel: normals of Eq. 19, the texture model, and the closed-form albedo
+    full = CanonicalSampler(model, uv) if sampler is None else sampler
+    N = model.n_pixels
+    Kn = model.normals.components.shape[0]
+    Ncan = model.normals.mean.reshape(N, 3) + np.tensordot(lam, model.normals.components.reshape(Kn, N, 3), 1)
+    Nv = full(Ncan) @ R.T
+    n_all = Nv / np.maximum(np.linalg.norm(Nv, axis=1, keepdims=True), 1e-12)
+    labels, comps, _, _ = region_model(model, region_size)
+    T = _texture_matrix(labels, comps, prob.Q)
+    rq_can = model.albedo.mean[:, None] * SCALE + T @ beta.reshape(prob.Q * prob.K, C)      # (N, C)
+    rq = full(rq_can)
+    s = sh_basis(n_all) @ l
+    Is = I * SCALE
+    W_all = ((Is >= LOW * SCALE) & (Is <= HIGH * SCALE)).astype(np.float64)
+    if occlusion:
+        _, scale = prob.occluded(lam, l, beta, W)
+        W_all = W_all * ~((np.abs(Is - s * rq) / scale).mean(axis=1) > OCCLUSION_K)[:, None]
+    rho_all = (W_all * Is * s + w_mm * rq) / (W_all * s ** 2 + w_mm)
+    return MrfResult(albedo=(rho_all / SCALE).astype(np.float32), normals=n_all.astype(np.float32),
+                     lighting=l, lam=lam, beta=beta, weights=W_all.astype(np.float32), iterations=it,
+                     converged=converged, energy=history,
+                     info={"regions": prob.Q, "region_pixels": prob.n_sr, "samples": int(sample.size),
+                           "occluded_fraction": float((W_all.sum(1) == 0).mean())})

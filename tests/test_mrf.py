@@ -1,0 +1,224 @@
+"""Algorithm 2 (solver.mrf): Eq. 20, its analytic gradients (Eq. 23-25), the block steps and the
+``method="mrf"`` decomposition (Eq. 22 relighting, delighting returns rho)."""
+
+import numpy as np
+import pytest
+
+import solver
+from solver.fit import Pose, model_landmarks, model_vertices
+from solver.mrf import MrfProblem, mrf_refine, region_model
+from solver.raster import CanonicalSampler, grid_triangles, rasterize
+from solver.render_ref import maps_from_decomposition, render
+from solver.sh import lighting_from_direction, sh_basis
+
+
+@pytest.fixture(scope="module")
+def model():
+    return solver.load_model()
+
+
+def exemplar_photo(model, *, exemplar=3, lam_scale=0.6, seed=0, pose=None, lighting=None, shape=(400, 360)):
+    """A model exemplar's albedo with PCA normals (Eq. 19) rendered by Eq. 4 into a gray photo, and the truth."""
+    rng = np.random.default_rng(seed)
+    N, Kn = model.n_pixels, model.normals.components.shape[0]
+    lam = rng.normal(size=Kn) * model.normals.std * lam_scale
+    pose = pose or Pose(2.3, 2.0, 6.0, -1.0, (180.0, 205.0))
+    L = lighting if lighting is not None else lighting_from_direction([0.45, 0.25, 0.85], ambient=0.15)
+    xy, z = pose.project(model_vertices(model))
+    r = rasterize(xy, z, grid_triangles(model.mask), shape, model.pixel_coords())
+    fi = np.flatnonzero(r.coverage)
+    S = CanonicalSampler(model, r.attributes.reshape(-1, 2)[fi].astype(float))
+    Nc = model.normals.mean.reshape(N, 3) + np.tensordot(lam, model.normals.components.reshape(Kn, N, 3), 1)
+    n = S(Nc) @ pose.rotation.T
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    rho = S(model.exemplar_albedo[exemplar])
+    img = np.full((shape[0] * shape[1], L.reshape(9, -1).shape[1]), 0.3)
+    img[fi] = rho[:, None] * (sh_basis(n) @ L.reshape(9, -1))
+    tn = np.zeros((img.shape[0], 3))
+    tn[fi] = n
+    trho = np.zeros(img.shape[0])
+    trho[fi] = rho
+    lm, _ = pose.project(model_landmarks(model))
+    H, W = shape
+    return dict(img=np.clip(img.reshape(H, W, -1)[..., 0], 0, 1).astype(np.float32), normals=tn.reshape(H, W, 3),
+                albedo=trho.reshape(H, W), coverage=r.coverage, landmarks=lm, lighting=L)
+
+
+@pytest.fixture(scope="module")
+def problem(model):
+    rng = np.random.default_rng(5)
+    uv = model.pixel_coords()[rng.choice(model.n_pixels, 600, replace=False)] + rng.uniform(0, 0.9, (600, 2))
+    I = rng.uniform(0.02, 0.98, (600, 3))
+    R = Pose(1.0, 5.0, 10.0, 3.0, (0.0, 0.0)).rotation
+    return MrfProblem(I, uv, model, R)
+
+
+def test_gradients_match_finite_differences(problem):
+    """Eq. 23 (l), Eq. 24 (rho), Eq. 25 (lambda, with dh/dn of Eq. 5 and dn/dlambda of the Appendix) and
+    the beta gradient of the texture and coherence terms, against central differences of Eq. 20."""
+    p = problem
+    rng = np.random.default_rng(0)
+    rho = rng.uniform(50, 200, (p.n, p.C))
+    beta = rng.normal(size=(p.Q, p.K, p.C)) * 3.0
+    lam = rng.normal(size=p.lam_std.size) * p.lam_std * 0.5
+    l = lighting_from_direction([0.3, 0.4, 0.8], color=(1.0, 0.9, 0.8), ambient=0.2)
+    g = p.gradient(rho, beta, lam, l)
+
+    def fd(name, x, idx, h):
+        def f(v):
+            args = dict(rho=rho, beta=beta, lam=lam, l=l)
+            y = x.copy()
+            y[idx] = v
+            args[name] = y
+            return p.energy(**args)
+        return (f(x[idx] + h) - f(x[idx] - h)) / (2 * h)
+
+    for name, x, h in (("l", l, 1e-5), ("rho", rho, 1e-4), ("lam", lam, 1e-6), ("beta", beta, 1e-4)):
+        flat = np.unravel_index(rng.choice(x.size, 6, replace=False), x.shape)
+        for idx in zip(*flat):
+            num = fd(name, x, idx, h)
+            assert g[name][idx] == pytest.approx(num, rel=2e-4, abs=1e-3 * (1 + abs(num))), (name, idx)
+
+
+def test_block_steps_are_exact_minimizers(problem):
+    p = problem
+    rng = np.random.default_rng(1)
+    lam = rng.normal(size=p.lam_std.size) * p.lam_std * 0.3
+    l = lighting_from_direction([-0.2, 0.3, 0.9], ambient=0.3) * np.array([1.0, 0.8, 0.7])
+    rho, beta = p.solve_albedo(lam, l)
+    g = p.gradient(rho, beta, lam, l)
+    scale = np.abs(p.gradient(rho * 1.1, beta * 0.9, lam, l)["rho"]).max()
+    assert np.abs(g["rho"]).max() < 1e-6 * scale
+    assert np.abs(g["beta"]).max() < 1e-6 * np.abs(p.gradient(rho, beta * 0.9 + 1, lam, l)["beta"]).max()
+    l2 = p.solve_lighting(rho, lam)
+    g2 = p.gradient(rho, beta, lam, l2)["l"]
+    assert np.abs(g2).max() < 1e-6 * np.abs(p.gradient(rho, beta, lam, l2 * 1.1)["l"]).max()
+    e0 = p.energy(rho, beta, lam, l2)
+    lam2 = p.solve_normals(rho, lam, l2)
+    assert p.energy(rho, beta, lam2, l2) <= e0
+
+
+def test_region_model_sizes(model):
+    labels, comps, pairs, sigma = region_model(model)
+    Q = labels.max() + 1
+    assert 9 <= Q <= 40 and pairs.shape[1] == 2 and sigma.shape == (len(pairs), comps.shape[0])
+    stored = region_model(model, model.region_size)
+    assert stored[0] is model.region_labels
+
+
+@pytest.fixture(scope="module")
+def exemplar(model):
+    return exemplar_photo(model)
+
+
+def _errors(d, t, where):
+    a = d.albedo if d.albedo.ndim == 2 else d.albedo[..., 0]
+    k = (a[where] * t["albedo"][where]).sum() / (a[where] ** 2).sum()
+    rmse = np.sqrt(((k * a[where] - t["albedo"][where]) ** 2).mean()) * 255
+    ang = np.degrees(np.arccos(np.clip((d.normals[where] * t["normals"][where]).sum(-1), -1, 1))).mean()
+    return rmse, ang
+
+
+def test_mrf_recovers_normals_and_albedo_better_than_shbmm(model, exemplar):
+    t = exemplar
+    d_s = solver.decompose(t["img"], model=model, landmarks=t["landmarks"], method="shbmm")
+    d_m = solver.decompose(t["img"], model=model, landmarks=t["landmarks"], method="mrf")
+    inner = (d_m.mask > 0.99) & t["coverage"]
+    rmse_s, ang_s = _errors(d_s, t, inner)
+    rmse_m, ang_m = _errors(d_m, t, inner)
+    assert ang_m < 0.6 * ang_s and ang_m < 5.0, (ang_m, ang_s)
+    # on an undamaged photo the albedo is about as good (rho leans on the regional texture PCA, Eq. 20)
+    assert rmse_m < 1.3 * rmse_s and rmse_m < 20, (rmse_m, rmse_s)
+    assert d_m.fit["iterations"] >= 2 and d_m.fit["energy_history"] == sorted(d_m.fit["energy_history"],
+                                                                              reverse=True)
+
+
+def test_shadowed_region_gets_albedo_from_neighbours(model, exemplar):
+    """Fig. 12: a cast shadow (below 15/255) carries no data; its albedo comes from the coherence."""
+    t = exemplar
+    img = t["img"].copy()
+    H, W = img.shape
+    yy, xx = np.mgrid[:H, :W]
+    dark = t["coverage"] & (xx < 150)
+    img[dark] *= 0.04
+    d_s = solver.decompose(img, model=model, landmarks=t["landmarks"], method="shbmm")
+    d_m = solver.decompose(img, model=model, landmarks=t["landmarks"], method="mrf")
+    inside = dark & (d_m.mask > 0.99)
+    outside = ~dark & (d_m.mask > 0.99) & t["coverage"]
+    # weights: the shadow is left out
+    w = np.zeros(H * W)
+    w[d_m.face_index] = d_m.weights[:, 0]
+    assert w.reshape(H, W)[inside].mean() < 0.01
+    a = d_m.albedo
+    k = (a[outside] * t["albedo"][outside]).sum() / (a[outside] ** 2).sum()
+    rmse_in_m = np.sqrt(((k * a[inside] - t["albedo"][inside]) ** 2).mean()) * 255
+    a_s = d_s.albedo
+    k_s = (a_s[outside] * t["albedo"][outside]).sum() / (a_s[outside] ** 2).sum()
+    rmse_in_s = np.sqrt(((k_s * a_s[inside] - t["albedo"][inside]) ** 2).mean()) * 255
+    assert rmse_in_m < 25 and rmse_in_m < 0.3 * rmse_in_s, (rmse_in_m, rmse_in_s)
+
+
+@pytest.fixture(scope="module")
+def portrait_mrf(data_dir):
+    return solver.decompose(data_dir / "portraits" / "obama.jpg", method="mrf")
+
+
+def test_color_photo_contract_and_eq22_relight(portrait_mrf):
+    d = portrait_mrf
+    assert d.method == "mrf" and d.lighting.shape == (9, 3) and d.rho.shape == (d.face_index.size, 3)
+    assert d.albedo.shape == d.image.shape and np.all(np.isfinite(d.albedo))
+    n = d.normals.reshape(-1, 3)[d.face_index]
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-4)
+    # relighting is Eq. 22 with the Gaussian detail: the numpy reference renderer's eq22 mode
+    from solver.presets import match_exposure, preset_lighting
+
+    L = match_exposure(d, preset_lighting("left"))
+    out = solver.relight(d, L)
+    maps = maps_from_decomposition(d)
+    assert maps.mode == "eq22"
+    np.testing.assert_allclose(out, render(maps, L, mode="eq22"), atol=1e-5)
+    # without detail: rho h(n) . l composited
+    plain = solver.relight(d, L, detail=False)
+    np.testing.assert_allclose(plain, render(maps, L, mode="eq22", detail=False), atol=1e-5)
+    # outside the face the photo is untouched
+    outside = d.mask == 0
+    assert np.array_equal(out[outside], d.image[outside])
+    # the face's own lighting gives back a face close to the photo (mean error in gray levels)
+    own = solver.relight(d, d.lighting)
+    inner = d.mask > 0.99
+    assert np.abs(own[inner] - d.image[inner]).mean() * 255 < 25
+
+
+def test_delight_returns_rho(portrait_mrf):
+    d = portrait_mrf
+    out = solver.delight(d)
+    inner = d.mask >= 1.0
+    np.testing.assert_allclose(out[inner], np.clip(d.albedo[inner], 0, 1), atol=1e-6)
+    np.testing.assert_allclose(d.albedo.reshape(-1, 3)[d.face_index], d.rho * d.chroma, rtol=1e-5, atol=1e-6)
+
+
+def test_progress_and_cancel_during_mrf(model, exemplar):
+    t = exemplar
+    seen = []
+    solver.decompose(t["img"], model=model, landmarks=t["landmarks"], method="mrf",
+                     progress=lambda st, f: seen.append(st))
+    assert seen.count("mrf") >= 3        # once on entering the stage, then once per iteration
+
+    calls = []
+
+    def cancel(stage, frac):
+        calls.append(stage)
+        if calls.count("mrf") == 2:
+            raise solver.Cancelled()
+    with pytest.raises(solver.Cancelled):
+        solver.decompose(t["img"], model=model, landmarks=t["landmarks"], method="mrf", progress=cancel)
+
+
+def test_refusals(model):
+    rng = np.random.default_rng(0)
+    uv = model.pixel_coords()[:200]
+    with pytest.raises(solver.RelightError, match="channels"):
+        mrf_refine(rng.uniform(0.2, 0.8, (200, 3)), uv, model, np.eye(3), np.zeros((9, 1)),
+                   np.tile([0.0, 0.0, 1.0], (200, 1)))
+    with pytest.raises(solver.RelightError, match="shadow or saturated"):
+        mrf_refine(np.zeros((200, 1)), uv, model, np.eye(3), np.ones((9, 1)), np.tile([0.0, 0.0, 1.0], (200, 1)))
