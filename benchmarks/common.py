@@ -33,6 +33,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import hashlib
 import json
+import pickle
 import platform
 import sys
 import time
@@ -156,6 +157,11 @@ class RobustDecomposer:
     fallback, ``failures`` lists the photos that failed even then (with the error).
     ``frontal_landmarks`` is filled lazily per subject. :meth:`again` decomposes the same photo with
     another method from the landmarks already found (same landmarks, so the same pose and fallback).
+
+    ``store`` (a folder, from :func:`decomposition_store`) keeps every decomposition on disk (pickled,
+    ~2 MB each), so the benchmarks that decompose the same photos with the same fold model and solver
+    code (recognition, invariance, transfer) compute each one once; ``seconds`` then counts the
+    computed ones only (``reused`` counts the others).
     """
 
     model: object
@@ -169,6 +175,28 @@ class RobustDecomposer:
     count: int = 0
     method_seconds: dict = field(default_factory=dict)
     method_count: dict = field(default_factory=dict)
+    store: Path | None = None
+    reused: int = 0
+
+    def _load(self, photo, method):
+        if self.store is None:
+            return None
+        f = self.store / f"{photo.subject}_{photo.tag}_{method}.pkl"
+        if not f.is_file():
+            return None
+        with open(f, "rb") as fh:
+            self.reused += 1
+            return pickle.load(fh)
+
+    def _save(self, photo, method, value):
+        if self.store is None:
+            return
+        self.store.mkdir(parents=True, exist_ok=True)
+        f = self.store / f"{photo.subject}_{photo.tag}_{method}.pkl"
+        tmp = f.with_suffix(f".{os.getpid()}.tmp")
+        with open(tmp, "wb") as fh:
+            pickle.dump(value, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, f)
 
     def _frontal(self, subject: str) -> np.ndarray:
         if subject not in self.frontal_landmarks:
@@ -179,6 +207,20 @@ class RobustDecomposer:
 
     def __call__(self, photo):
         """(Decomposition, used_fallback) of a YalePhoto; raises when even the fallback fails."""
+        kept = self._load(photo, self.method)
+        if kept is not None:
+            d, fb = kept
+            if fb:
+                self.fallbacks[photo.subset] += 1
+                self.fallback_tags.append(f"{photo.subject}_{photo.tag}")
+            elif photo.tag == FRONTAL_TAG:
+                self.frontal_landmarks.setdefault(photo.subject, d.landmarks)
+            return d, fb
+        d, fb = self._compute(photo)
+        self._save(photo, self.method, (d, fb))
+        return d, fb
+
+    def _compute(self, photo):
         t = time.perf_counter()
         try:
             try:
@@ -199,9 +241,14 @@ class RobustDecomposer:
 
     def again(self, d, photo, method: str):
         """``photo`` decomposed with ``method`` from the landmarks of its decomposition ``d``."""
+        kept = self._load(photo, method)
+        if kept is not None:
+            return kept
         t = time.perf_counter()
         try:
-            return decompose(photo.path, model=self.model, landmarks=d.landmarks, method=method)
+            out = decompose(photo.path, model=self.model, landmarks=d.landmarks, method=method)
+            self._save(photo, method, out)
+            return out
         finally:
             self.method_seconds[method] = self.method_seconds.get(method, 0.0) + time.perf_counter() - t
             self.method_count[method] = self.method_count.get(method, 0) + 1
@@ -228,6 +275,22 @@ def parse_methods(text: str) -> list[str]:
         raise SystemExit(f"method(s) not available in solver.decompose: {', '.join(missing) or '(none)'} "
                          f"(available: {', '.join(available)})")
     return methods
+
+
+def solver_hash() -> str:
+    """sha256 of every ``solver/**/*.py`` and the version: what a decomposition depends on."""
+    h = hashlib.sha256(__version__.encode())
+    for f in sorted((ROOT / "solver").rglob("*.py")):
+        h.update(str(f.relative_to(ROOT)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def decomposition_store(train) -> Path:
+    """The folder of stored decompositions for the fold model of ``train`` and the current solver code."""
+    h = hashlib.sha256(json.dumps(sorted(train)).encode())
+    h.update(code_hash().encode())
+    return CACHE / "decompositions" / f"{h.hexdigest()[:16]}_{solver_hash()[:16]}"
 
 
 def subject_shifts(subject: str, data=DATA, say=print) -> dict:

@@ -142,7 +142,7 @@ def main(argv=None) -> int:
     subjects, fold_info = [], []
     for i, (test, train) in enumerate(folds):
         model, build_s, cached = C.fold_model(i, train, args.data)
-        dec = C.RobustDecomposer(model, args.data, method=methods[0])
+        dec = C.RobustDecomposer(model, args.data, method=methods[0], store=C.decomposition_store(train))
         t = time.perf_counter()
         for s in test:
             subjects.append(run_subject(s, dec, methods, lambda msg: print(msg, flush=True)))

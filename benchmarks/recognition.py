@@ -108,7 +108,7 @@ def predict(probe: Features, gallery: list[Features]) -> dict:
 
 def run_fold(index, test, train, args, ellipse, say, methods):
     model, build_s, cached = C.fold_model(index, train, args.data, say)
-    dec = C.RobustDecomposer(model, args.data, method="shbmm")
+    dec = C.RobustDecomposer(model, args.data, method="shbmm", store=C.decomposition_store(train))
     use_mrf = "mrf_relit_ellipse" in methods
     std = np.maximum(model.shb.std, 1e-12)
     t0 = time.perf_counter()

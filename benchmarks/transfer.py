@@ -80,7 +80,7 @@ class Scorer:
 
 def run_fold(index, test, train, args, score, say):
     model, build_s, cached = C.fold_model(index, train, args.data, say)
-    dec = C.RobustDecomposer(model, args.data, method="shbmm")
+    dec = C.RobustDecomposer(model, args.data, method="shbmm", store=C.decomposition_store(train))
     use_mrf = "mrf" in ROWS
     photos = {s: C.photos_of(s, args.data) for s in test}
     by_tag = {s: {p.tag: p for p in photos[s]} for s in test}
