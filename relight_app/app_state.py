@@ -17,21 +17,18 @@ from pathlib import Path
 
 import numpy as np
 
-from solver import ambient_lighting
 from solver.errors import RelightError
-from solver.presets import match_exposure, preset_lighting
 from solver.render_ref import VIEWS
 
-__all__ = ["ViewerState", "place_template", "ESTIMATED", "SOLVE_STATES", "NO_FACE_TEXT", "DETECTING_TEXT",
+from .lighting import LightingState
+
+__all__ = ["ViewerState", "place_template", "SOLVE_STATES", "NO_FACE_TEXT", "DETECTING_TEXT",
            "SOLVING_TEXT", "CANCELLED_TEXT", "TEMPLATE_FRACTION", "TEMPLATE_FACE"]
 
 NO_FACE_TEXT = "no face found \u2014 the solver needs a face"
 DETECTING_TEXT = "detecting\u2026"
 SOLVING_TEXT = "solving\u2026"
 CANCELLED_TEXT = "solve cancelled"
-
-#: The preset entry meaning the lighting estimated from the photo (relighting gives the photo back).
-ESTIMATED = "estimated"
 
 #: ``solve_status`` values: nothing to solve yet, a solve requested (debounced) or running, a result,
 #: a failure, or cancelled by the user.
@@ -60,7 +57,9 @@ class ViewerState:
     ``faces`` is ``None`` while detection runs (or before any), else the list from
     :func:`solver.landmarks.detect_faces` (largest first; possibly empty). ``face_index`` is the picked
     face (:data:`TEMPLATE_FACE` for the placed template), ``landmarks`` the (68, 2) landmarks the solve
-    uses (the picked face's, as edited), ``None`` when there are none.
+    uses (the picked face's, as edited), ``None`` when there are none. ``lighting`` is the
+    :class:`relight_app.lighting.LightingState` (one for the state's life; its source is the current
+    decomposition) and ``coefficients`` its target lighting, what frames are rendered with.
     """
 
     def __init__(self) -> None:
@@ -74,6 +73,7 @@ class ViewerState:
         self.solve_id = 0
         self.method: str | None = None     # None: the library's default method of solver.decompose
         self.view = "relit"
+        self.lighting = LightingState()
         self._clear_landmarks()
         self._clear_solve()
 
@@ -94,11 +94,6 @@ class ViewerState:
         self.solve_status = "idle"
         self.solve_stage = ""
         self.solve_fraction = 0.0
-        self.preset: str | None = None     # None: the estimated lighting
-        self.intensity = 1.0
-        self.ambient = 0.0
-        self._base_lighting = None
-        self._unit_ambient = None
 
     # image and detection ----------------------------------------------------------------------------------
 
@@ -129,6 +124,7 @@ class ViewerState:
         self.solve_id += 1
         self._clear_landmarks()
         self._clear_solve()
+        self.lighting.set_source(None)
         return self.generation
 
     def set_faces(self, generation: int, faces: list) -> bool:
@@ -304,28 +300,18 @@ class ViewerState:
         return True
 
     def set_decomposition(self, generation: int, solve_id: int, decomposition, maps) -> bool:
-        """Record a solve result; the lighting keeps the chosen preset, intensity and ambient (re-matched
-        to the new face) or a project's saved lighting. False when the result is stale."""
+        """Record a solve result. The lighting's source becomes it: the first solve of a photo starts from
+        the estimate (or a project's saved lighting), a re-solve keeps the lighting being edited
+        (``LightingState.set_source(keep=True)``). False when the result is stale."""
         if not self._current(generation, solve_id):
             return False
-        first = self.decomposition is None
         self.decomposition, self.maps = decomposition, maps
         self.solve_error = None
         self.solve_status = "done"
-        try:
-            self._unit_ambient = match_exposure(decomposition, ambient_lighting(1.0))
-        except RelightError:
-            self._unit_ambient = None
+        self.lighting.set_source(decomposition, keep=self.lighting.solved)
         if self.pending_lighting is not None:
             saved, self.pending_lighting = self.pending_lighting, None
-            self.apply_lighting_dict(saved)
-        elif first:
-            self.reset_lighting()
-        else:
-            try:
-                self.set_preset(self.preset)
-            except RelightError:
-                self.reset_lighting()
+            self.lighting.from_dict(saved)
         return True
 
     def set_solve_error(self, generation: int, solve_id: int, message: str) -> bool:
@@ -345,54 +331,14 @@ class ViewerState:
 
     # lighting ----------------------------------------------------------------------------------------------
 
-    def reset_lighting(self) -> None:
-        """Back to the estimated lighting at intensity 1 and no extra ambient (relit = the photo)."""
-        self.preset = None
-        self.intensity = 1.0
-        self.ambient = 0.0
-        self._base_lighting = None if self.decomposition is None else np.asarray(self.decomposition.lighting)
-
-    def set_preset(self, name: str | None) -> None:
-        """Use preset ``name`` (None or :data:`ESTIMATED`: the estimate), exposure-matched to the photo.
-        Raises :class:`RelightError` (state unchanged) when it cannot be matched."""
-        if self.decomposition is None:
-            raise RelightError("no face has been solved yet")
-        if name is None or name == ESTIMATED:
-            self.preset, self._base_lighting = None, np.asarray(self.decomposition.lighting)
-            return
-        base = match_exposure(self.decomposition, preset_lighting(name))
-        self.preset, self._base_lighting = name, base
-
-    def set_intensity(self, value: float) -> None:
-        self.intensity = float(value)
-
-    def set_ambient(self, value: float) -> None:
-        self.ambient = float(value)
-
     @property
     def coefficients(self) -> np.ndarray | None:
-        """The target lighting: ``intensity * base + ambient * unit ambient`` (white-balanced SH, (9, C))."""
-        if self._base_lighting is None:
-            return None
-        L = self.intensity * self._base_lighting
-        if self.ambient != 0.0 and self._unit_ambient is not None:
-            L = L + self.ambient * self._unit_ambient
-        return L
+        """The target lighting (white-balanced SH, (9, 3)) frames are rendered with; None before a solve."""
+        return self.lighting.coefficients if self.solved else None
 
-    def lighting_dict(self) -> dict:
-        """The lighting as saved in a project file."""
-        L = self.coefficients
-        return {"preset": self.preset, "intensity": self.intensity, "ambient": self.ambient,
-                "coefficients": None if L is None else np.asarray(L, dtype=np.float64).tolist()}
-
-    def apply_lighting_dict(self, saved: dict) -> None:
-        """Restore :meth:`lighting_dict` (after the solve). Raises :class:`RelightError` on bad content."""
-        try:
-            self.set_preset(saved.get("preset"))
-            self.set_intensity(float(saved.get("intensity", 1.0)))
-            self.set_ambient(float(saved.get("ambient", 0.0)))
-        except (TypeError, ValueError, KeyError) as exc:
-            raise RelightError(f"bad lighting in the project file: {exc}") from None
+    def lighting_dict(self) -> dict | None:
+        """The lighting as saved in a project file (:meth:`LightingState.to_dict`), None before a solve."""
+        return self.lighting.to_dict() if self.lighting.solved else None
 
     # view and texts ------------------------------------------------------------------------------------------
 
@@ -438,6 +384,7 @@ class ViewerState:
         if self.solve_status == "cancelled":
             return f"{found} \u2014 {CANCELLED_TEXT}"
         if self.solved:
-            lit = self.preset or "estimated lighting"
-            return f"{found} \u2014 relit: {lit}"
+            label = self.lighting.label
+            lit = "estimated lighting" if label == "estimated" else label
+            return f"{found} \u2014 relit: {lit}{' (adjusted)' if self.lighting.modified else ''}"
         return found

@@ -39,8 +39,8 @@ import numpy as np
 from PySide6.QtCore import QEventLoop, QRect, QSettings, Qt, QThreadPool, QTimer, Signal, Slot
 from PySide6.QtGui import QAction, QActionGroup, QColor, QKeySequence, QPalette
 from PySide6.QtWidgets import (
-    QApplication, QComboBox, QDockWidget, QFileDialog, QFormLayout, QFrame, QHBoxLayout, QLabel, QMainWindow,
-    QMessageBox, QProgressBar, QPushButton, QSlider, QStackedWidget, QToolBar, QVBoxLayout, QWidget,
+    QApplication, QComboBox, QDockWidget, QFileDialog, QFrame, QHBoxLayout, QLabel, QMainWindow, QMessageBox,
+    QProgressBar, QPushButton, QScrollArea, QStackedWidget, QToolBar, QVBoxLayout, QWidget,
 )
 
 from solver import __version__, load_model
@@ -51,8 +51,9 @@ from solver.presets import PRESETS
 from solver.render_ref import VIEWS
 
 from .app_state import (  # noqa: F401 - re-exported: the app's public names live here
-    CANCELLED_TEXT, DETECTING_TEXT, ESTIMATED, NO_FACE_TEXT, SOLVING_TEXT, TEMPLATE_FACE, ViewerState,
+    CANCELLED_TEXT, DETECTING_TEXT, NO_FACE_TEXT, SOLVING_TEXT, TEMPLATE_FACE, ViewerState,
 )
+from .lighting import ESTIMATED, LightingPanel  # noqa: F401
 from .landmark_editor import (  # noqa: F401
     FACE_ROLE, INDEX_ROLE, LANDMARK_ROLE, ZOOM_STEP, ImageView, dropped_path, to_qimage,
 )
@@ -64,7 +65,7 @@ from .workers import (  # noqa: F401
 __all__ = [
     "ViewerState", "ImageView", "MainWindow", "DetectionSignals", "DetectionJob", "to_qimage", "main",
     "save_screenshot", "IMAGE_SUFFIXES", "FILE_FILTER", "ATTRIBUTIONS", "DEFAULT_SIZE",
-    "LANDMARK_ROLE", "FACE_ROLE", "INDEX_ROLE", "SolveSignals", "SolveJob", "RelightPanel", "ESTIMATED",
+    "LANDMARK_ROLE", "FACE_ROLE", "INDEX_ROLE", "SolveSignals", "SolveJob", "LightingPanel", "ESTIMATED",
     "SOLVING_TEXT", "VIEWS", "MAX_RECENT", "SOLVE_DELAY_MS", "settings",
 ]
 
@@ -95,10 +96,6 @@ SOLVE_DELAY_MS = 300
 MAX_RECENT = 8
 RECENT_KEY = "recent_files"
 
-#: Slider ranges in percent: intensity scales the chosen lighting, ambient adds a uniform light whose
-#: 100 % alone would give the face the photo's mean exposure.
-INTENSITY_RANGE, AMBIENT_RANGE = (0, 200), (0, 100)
-
 
 def settings() -> QSettings:
     """The app's settings (recent files): INI format in the user scope, organisation "relight".
@@ -115,58 +112,6 @@ def use_gl_view() -> bool:
 
 # --------------------------------------------------------------------------------------------------------------
 # widgets
-
-class RelightPanel(QWidget):
-    """Lighting controls: preset, intensity, ambient, reset. Holds no state of its own: the window
-    reads the widgets' values into :class:`ViewerState` and back (:meth:`show_state`)."""
-
-    def __init__(self, parent=None):
-        super().__init__(parent)
-        form = QFormLayout()
-        self.preset_combo = QComboBox()
-        self.preset_combo.addItem(ESTIMATED)
-        for name, preset in PRESETS.items():
-            self.preset_combo.addItem(name)
-            self.preset_combo.setItemData(self.preset_combo.count() - 1, preset.description,
-                                          Qt.ItemDataRole.ToolTipRole)
-        form.addRow("Preset", self.preset_combo)
-        self.intensity_slider = self._slider(*INTENSITY_RANGE, 100)
-        self.intensity_label = QLabel()
-        form.addRow("Intensity", self.intensity_slider)
-        form.addRow("", self.intensity_label)
-        self.ambient_slider = self._slider(*AMBIENT_RANGE, 0)
-        self.ambient_label = QLabel()
-        form.addRow("Ambient", self.ambient_slider)
-        form.addRow("", self.ambient_label)
-        self.reset_button = QPushButton("Reset to estimated lighting")
-        layout = QVBoxLayout(self)
-        layout.addLayout(form)
-        layout.addWidget(self.reset_button)
-        layout.addStretch(1)
-
-    @staticmethod
-    def _slider(lo: int, hi: int, value: int) -> QSlider:
-        sl = QSlider(Qt.Orientation.Horizontal)
-        sl.setRange(lo, hi)
-        sl.setValue(value)
-        return sl
-
-    def show_state(self, state: ViewerState) -> None:
-        """Set the widgets to ``state`` without emitting their change signals."""
-        widgets = (self.preset_combo, self.intensity_slider, self.ambient_slider)
-        for w in widgets:
-            w.blockSignals(True)
-        try:
-            self.preset_combo.setCurrentText(state.preset or ESTIMATED)
-            self.intensity_slider.setValue(round(state.intensity * 100))
-            self.ambient_slider.setValue(round(state.ambient * 100))
-        finally:
-            for w in widgets:
-                w.blockSignals(False)
-        self.intensity_label.setText(f"{self.intensity_slider.value()} %")
-        self.ambient_label.setText(f"{self.ambient_slider.value()} %")
-        self.setEnabled(state.solved)
-
 
 class AspectBox(QWidget):
     """Holds one child widget at the largest size of a given aspect ratio, centred (the GL view)."""
@@ -322,18 +267,20 @@ class MainWindow(QMainWindow):
         self._solve_timer.setInterval(SOLVE_DELAY_MS)
         self._solve_timer.timeout.connect(self._start_solve)
 
-        # the Relight dock
-        self.panel = RelightPanel()
+        # the Relight dock: the lighting controls of relight_app.lighting over the state's LightingState
+        self.panel = LightingPanel(self.state.lighting)
+        self.panel.changed.connect(self._show_frame)
+        self.panel.failed.connect(self.warn)
+        scroll = QScrollArea()
+        scroll.setWidgetResizable(True)
+        scroll.setWidget(self.panel)
+        scroll.setFrameShape(QFrame.Shape.NoFrame)
         self.dock = QDockWidget("Relight", self)
         self.dock.setObjectName("relight-dock")
         self.dock.setFeatures(QDockWidget.DockWidgetFeature.DockWidgetMovable
                               | QDockWidget.DockWidgetFeature.DockWidgetFloatable)
-        self.dock.setWidget(self.panel)
+        self.dock.setWidget(scroll)
         self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.dock)
-        self.panel.preset_combo.currentTextChanged.connect(self.choose_preset)
-        self.panel.intensity_slider.valueChanged.connect(lambda v: self.set_intensity(v / 100.0))
-        self.panel.ambient_slider.valueChanged.connect(lambda v: self.set_ambient(v / 100.0))
-        self.panel.reset_button.clicked.connect(self.reset_lighting)
 
         self._build_menus()
         self.resize(*DEFAULT_SIZE)
@@ -492,6 +439,7 @@ class MainWindow(QMainWindow):
         gen = self.state.set_image(image, path, info, name)
         self._frame_wanted += 1            # any frame in flight is for the old image
         self.view.set_image(image)
+        self.panel.refresh()
         if self.gl_view is not None:
             self.gl_box.set_aspect(image.shape[1], image.shape[0])
         self._show_frame()
@@ -650,6 +598,7 @@ class MainWindow(QMainWindow):
         self._job = None
         if self.gl_view is not None:
             self.gl_view.set_maps(maps)
+        self.panel.refresh()
         self._show_frame()
         self.solve_done.emit(generation)
 
@@ -731,26 +680,12 @@ class MainWindow(QMainWindow):
 
     # lighting and view ---------------------------------------------------------------------------------------
 
-    def choose_preset(self, name: str) -> None:
-        if not self.state.solved:
-            return
-        try:
-            self.state.set_preset(name)
-        except RelightError as exc:
-            self.warn(str(exc))
-        self._show_frame()
-
-    def set_intensity(self, value: float) -> None:
-        self.state.set_intensity(value)
-        self._show_frame()
-
-    def set_ambient(self, value: float) -> None:
-        self.state.set_ambient(value)
-        self._show_frame()
-
     def reset_lighting(self) -> None:
-        self.state.reset_lighting()
-        self._show_frame()
+        """Back to the lighting estimated from the photo."""
+        if self.state.lighting.solved:
+            self.state.lighting.reset()
+            self.panel.refresh()
+            self._show_frame()
 
     def choose_view(self, view: str) -> None:
         self.state.set_view(view)
@@ -776,7 +711,7 @@ class MainWindow(QMainWindow):
         self.size_label.setText(st.size_text())
         title = st.name if self.project_file is None else f"{self.project_file.name} ({st.name})"
         self.setWindowTitle(f"{title} \u2014 relight" if st.has_image and st.name else "relight")
-        self.panel.show_state(st)
+        self.panel.set_enabled_for(st.solved)
         self._refresh_progress()
         for w in (self.view_combo,):
             w.blockSignals(True)
@@ -1150,7 +1085,7 @@ def main(argv=None) -> int:
                 return EXIT_FAIL
             if args.preset is not None:
                 window.panel.preset_combo.setCurrentText(args.preset)     # the user's way: the panel
-                if window.state.preset != args.preset:
+                if window.state.lighting.preset != args.preset:
                     _err(f"could not apply the preset {args.preset}")
                     return EXIT_FAIL
             if not window.wait_until_idle():

@@ -100,7 +100,7 @@ def load_project(path) -> Project:
         if not isinstance(obj["image"], str):
             raise RelightError(f"{path}: \"image\" must be a path or null")
         candidates.append(Path(obj["image"]))
-        image = next((c for c in candidates if c.is_file()), candidates[-1])
+        image = next((c.resolve() for c in candidates if c.is_file()), candidates[-1])
     landmarks = obj.get("landmarks")
     if landmarks is not None:
         try:

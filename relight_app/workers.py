@@ -2,7 +2,8 @@
 
 * :class:`DetectionJob` — :func:`solver.landmarks.detect_faces` on one image.
 * :class:`SolveJob` — :func:`solver.decompose` with given landmarks (the library's default method unless
-  one is named), then :func:`solver.render_ref.maps_from_decomposition`. Its ``progress`` callback
+  one is named; the rasterizer ``relight run --renderer`` would use, :func:`relight_app.cli._rasterizer`,
+  so that the GUI's result is the command line's), then :func:`solver.render_ref.maps_from_decomposition`. Its ``progress`` callback
   forwards each stage of :data:`solver.decompose.STAGES` to the GUI thread and raises
   :class:`solver.Cancelled` once :meth:`SolveJob.cancel` was called, which stops the solve at the next
   stage boundary.
@@ -72,7 +73,7 @@ class SolveJob(QRunnable):
     method to :func:`solver.decompose`'s default."""
 
     def __init__(self, generation: int, solve_id: int, image: np.ndarray, landmarks, signals: SolveSignals,
-                 method: str | None = None):
+                 method: str | None = None, renderer: str = "auto"):
         super().__init__()
         self.setAutoDelete(False)        # the window keeps a reference to cancel it
         self.generation = generation
@@ -81,6 +82,7 @@ class SolveJob(QRunnable):
         self.landmarks = landmarks
         self.signals = signals
         self.method = method
+        self.renderer = renderer
         self.done = False                # set when run() has returned (the window may then drop it)
         self._cancel = threading.Event()
 
@@ -99,9 +101,16 @@ class SolveJob(QRunnable):
 
     def run(self) -> None:  # runs in a pool thread
         ids = (self.generation, self.solve_id)
+        rasterizer = None
         try:
+            from types import SimpleNamespace
+
+            from relight_app.cli import _rasterizer
+
             kw = {} if self.method is None else {"method": self.method}
-            d = decompose(self.image, landmarks=self.landmarks, progress=self._progress, **kw)
+            rasterizer = _rasterizer(SimpleNamespace(renderer=self.renderer))
+            d = decompose(self.image, landmarks=self.landmarks, progress=self._progress, rasterizer=rasterizer,
+                          **kw)
             if self._cancel.is_set():
                 raise Cancelled("solve cancelled")
             maps = maps_from_decomposition(d)
@@ -112,6 +121,8 @@ class SolveJob(QRunnable):
         else:
             self.signals.finished.emit(*ids, d, maps)
         finally:
+            if rasterizer is not None:
+                rasterizer.release()
             self.done = True
 
 

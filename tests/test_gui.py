@@ -273,7 +273,7 @@ def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
     d = st.decomposition
     assert isinstance(d, Decomposition) and st.maps is not None
     assert window.status_text() == "1 face found \u2014 relit: estimated lighting"
-    assert panel.isEnabled() and window.view_combo.currentText() == "relit"
+    assert panel.controls.isEnabled() and window.view_combo.currentText() == "relit"
     photo = _photo_u8(obama)
     face = st.maps.mask > 0.5
     assert face.sum() > 1000
@@ -285,8 +285,9 @@ def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
     assert all(not it.isVisible() for it in _landmark_items(window))    # landmarks: original view only
 
     panel.preset_combo.setCurrentText("left")
-    assert st.preset == "left"
-    np.testing.assert_allclose(st.coefficients, match_exposure(d, preset_lighting("left")), rtol=1e-12)
+    assert st.lighting.preset == "left"
+    left = np.broadcast_to(match_exposure(d, preset_lighting("left")), (9, 3))
+    np.testing.assert_allclose(st.coefficients, left, rtol=1e-12)
     lit = _pixels(window)
     diff = np.abs(lit.astype(int) - photo).max(axis=2)
     assert np.mean(diff[face] > 8) > 0.2          # the face changed...
@@ -294,16 +295,16 @@ def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
     assert "left" in window.status_text()
 
     panel.intensity_slider.setValue(150)
-    assert st.intensity == pytest.approx(1.5)
-    np.testing.assert_allclose(st.coefficients, 1.5 * match_exposure(d, preset_lighting("left")), rtol=1e-12)
+    assert st.lighting.intensity == pytest.approx(1.5)
+    np.testing.assert_allclose(st.coefficients, 1.5 * left, rtol=1e-12)
     brighter = _pixels(window)
     assert brighter[face].astype(int).mean() > lit[face].astype(int).mean()
     panel.ambient_slider.setValue(50)
-    assert st.ambient == pytest.approx(0.5)
+    assert st.lighting.ambient == pytest.approx(0.5)
     assert not np.array_equal(_pixels(window), brighter)
 
     panel.reset_button.click()
-    assert st.preset is None and st.intensity == 1.0 and st.ambient == 0.0
+    assert st.lighting.preset is None and st.lighting.intensity == 1.0 and st.lighting.ambient == 0.0
     np.testing.assert_array_equal(st.coefficients, d.lighting)
     assert panel.preset_combo.currentText() == gui.ESTIMATED
     assert panel.intensity_slider.value() == 100 and panel.ambient_slider.value() == 0
@@ -332,7 +333,7 @@ def test_newer_image_drops_older_solve(qtbot, window, obama, tmp_path, warnings_
     window._pool.waitForDone(SOLVE_TIMEOUT_MS)      # the old solve finishes in the pool...
     qtbot.wait(50)                                    # ...and its queued result is delivered and dropped
     assert window.state.path == flat and window.state.decomposition is None
-    assert not window.panel.isEnabled()
+    assert not window.panel.controls.isEnabled()
     assert not warnings_shown
 
 
@@ -348,7 +349,7 @@ def test_solver_error_warns_and_keeps_running(qtbot, window, obama, warnings_sho
     assert len(warnings_shown) == 1 and "did not converge" in warnings_shown[0][2]
     assert window.state.solve_error and window.state.decomposition is None
     assert window.status_text() == "1 face found \u2014 solving failed"
-    assert not window.panel.isEnabled()
+    assert not window.panel.controls.isEnabled()
     assert window.view.pixmap_item is not None
     # the app keeps working: another image opens and is detected
     _open_and_wait(qtbot, window, _gray_png(tmp_path / "next.png"))
@@ -361,25 +362,42 @@ def test_state_without_solve():
     from solver.errors import RelightError
 
     with pytest.raises(RelightError):
-        st.set_preset("left")
+        st.lighting.set_preset("left")
     with pytest.raises(ValueError):
         st.set_view("sideways")
 
 
-# kept last: after its main() has quit the event loop, later event loops in this process return at once
-def test_interactive_bad_image_shows_dialog_and_keeps_running(qapp, tmp_path, monkeypatch):
-    from PySide6.QtWidgets import QApplication
+_INTERACTIVE_CHILD = """
+import json, sys
+from PySide6.QtCore import QSettings
+from PySide6.QtWidgets import QApplication, QMessageBox
+QSettings.setPath(QSettings.Format.IniFormat, QSettings.Scope.UserScope, sys.argv[2])
+from relight_app import gui
+calls = []
+def record(parent, title, text, *a, **k):
+    calls.append({"window": isinstance(parent, gui.MainWindow), "text": text,
+                  "has_image": parent.state.has_image, "visible": parent.isVisible()})
+    QApplication.instance().quit()      # end main()'s event loop once the dialog would be up
+    return QMessageBox.StandardButton.Ok
+QMessageBox.warning = record
+rc = gui.main([sys.argv[1]])
+print(json.dumps({"rc": rc, "calls": calls}))
+"""
 
-    calls = []
 
-    def record(*args, **kw):
-        calls.append(args)
-        QApplication.instance().quit()    # end main()'s event loop once the dialog would be up
-        return QMessageBox.StandardButton.Ok
+def test_interactive_bad_image_shows_dialog_and_keeps_running(tmp_path):
+    """The interactive app (its own event loop, app.exec) in a subprocess: quitting that loop would leave
+    this process's later event loops returning at once."""
+    import json
+    import subprocess
+    import sys
 
-    monkeypatch.setattr(QMessageBox, "warning", record)
-    assert gui.main([str(tmp_path / "missing.jpg")]) == 0
-    assert len(calls) == 1 and "missing.jpg" in calls[0][2]
-    window = calls[0][0]
-    assert isinstance(window, gui.MainWindow) and not window.state.has_image
-    window.close()
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
+    r = subprocess.run([sys.executable, "-c", _INTERACTIVE_CHILD, str(tmp_path / "missing.jpg"), str(tmp_path)],
+                       capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["rc"] == 0 and len(out["calls"]) == 1
+    call = out["calls"][0]
+    assert call["window"] and call["visible"] and not call["has_image"] and "missing.jpg" in call["text"]
+    assert "\n" not in call["text"]

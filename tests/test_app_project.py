@@ -1,0 +1,180 @@
+"""The desktop app's files: project save/open round trip, bad project files, export of the relit photo
+(the pixels ``relight run`` writes) and of the maps, recent files, and the File/Edit/View/Help menus."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from test_app_support import (  # noqa: F401 - fixtures
+    make_window, open_and_solve, private_settings, wait_idle, warnings_shown, window, yale,
+)
+
+from relight_app import gui
+from relight_app.maps import MAP_NAMES
+from relight_app.project import SUFFIX, load_project
+from solver.errors import RelightError
+from solver.io import read_image, write_image
+
+
+def test_project_round_trip(qtbot, window, yale, tmp_path, warnings_shown):
+    open_and_solve(qtbot, window, yale)
+    st = window.state
+    window.move_landmark(30, float(st.landmarks[30, 0]) + 3.25, float(st.landmarks[30, 1]) - 2.5)
+    wait_idle(window)
+    window.panel.preset_combo.setCurrentText("left")
+    window.panel.intensity_slider.setValue(130)
+    window.panel.ambient_slider.setValue(20)
+    window.choose_view("split")
+    assert st.lighting.preset == "left" and st.lighting.intensity == pytest.approx(1.3)
+    out = window.save_project(tmp_path / "session")               # the suffix is added
+    assert out == tmp_path / f"session{SUFFIX}" and out.is_file()
+    assert [p.name for p in tmp_path.iterdir()] == [out.name]      # written atomically: no temporary left
+    assert window.project_file == out and out.name in window.windowTitle()
+    saved = json.loads(out.read_text())
+    assert saved["image"] == str(yale.resolve()) and saved["view"] == "split"
+    np.testing.assert_allclose(saved["lighting"]["coefficients"], st.coefficients)
+
+    other = make_window(qtbot)
+    assert other.open_path(str(out))
+    wait_idle(other)
+    s2 = other.state
+    assert s2.path == yale and s2.view == "split" and other.view_combo.currentText() == "split"
+    np.testing.assert_allclose(s2.landmarks, st.landmarks, atol=1e-4)
+    np.testing.assert_allclose(s2.decomposition.landmarks, s2.landmarks)       # solved with the saved points
+    assert s2.face_index == st.face_index == 0
+    np.testing.assert_array_equal(s2.faces[0].landmarks, st.faces[0].landmarks)
+    assert s2.lighting.preset == "left" and s2.lighting.intensity == pytest.approx(1.3)
+    assert s2.lighting.ambient == pytest.approx(0.2)
+    np.testing.assert_allclose(s2.coefficients, st.coefficients, rtol=1e-6, atol=1e-9)
+    assert other.panel.intensity_slider.value() == 130
+    other.reset_landmarks()                                         # reset goes back to the detection
+    np.testing.assert_array_equal(s2.landmarks, s2.faces[0].landmarks)
+    wait_idle(other)
+    assert not warnings_shown
+
+
+@pytest.mark.parametrize("content, message", [
+    ("{not json", "not a relight project (invalid JSON"),
+    ('{"format": "something-else"}', "not a relight project"),
+    ('{"format": "relight-project", "version": 1, "image": "/nowhere/p.png", "landmarks": null}', "p.png"),
+    ('{"format": "relight-project", "version": 1, "image": null, "landmarks": [[1, 2]]}', "68 finite"),
+    ('{"format": "relight-project", "version": 1, "image": null, "view": "sideways"}', "unknown view"),
+])
+def test_bad_project_file_is_a_one_line_dialog(qtbot, window, tmp_path, warnings_shown, content, message):
+    path = tmp_path / f"bad{SUFFIX}"
+    path.write_text(content)
+    gen = window.state.generation
+    assert window.open_path(str(path)) is False
+    assert len(warnings_shown) == 1
+    text = warnings_shown[0][2]
+    assert message in text and "\n" not in text
+    assert window.state.generation == gen and not window.state.has_image
+
+
+def test_save_project_refuses_to_overwrite_the_photo(qtbot, window, tmp_path, yale, warnings_shown):
+    photo = tmp_path / f"face{SUFFIX}"
+    photo.write_bytes(yale.read_bytes())                  # a photo that happens to have the project suffix
+    image, info = read_image(yale)
+    window.set_image(image, photo, info)
+    wait_idle(window)
+    before = photo.read_bytes()
+    with pytest.raises(RelightError, match="refusing to overwrite an input"):
+        window.save_project(photo)
+    assert photo.read_bytes() == before
+    with pytest.raises(RelightError, match="not found|relight project"):
+        load_project(tmp_path / f"missing{SUFFIX}")
+
+
+def test_export_relit_is_what_relight_run_writes(qtbot, window, data_dir, tmp_path, warnings_shown):
+    src = data_dir / "portraits" / "obama.jpg"
+    open_and_solve(qtbot, window, src)
+    st = window.state
+    window.move_landmark(33, float(st.landmarks[33, 0]) + 2, float(st.landmarks[33, 1]) + 1)
+    wait_idle(window)
+    window.panel.preset_combo.setCurrentText("loop-left")
+    window.panel.ambient_slider.setValue(10)
+    out = window.export_relit(tmp_path / "gui.png")
+    assert out.is_file()
+    # the same job on the command line: these landmarks, this lighting as a lighting file, same method
+    (tmp_path / "L.json").write_text(json.dumps(st.lighting.to_dict()))
+    (tmp_path / "lm.json").write_text(json.dumps({"landmarks": st.landmarks.tolist()}))
+    r = subprocess.run([sys.executable, "-m", "relight_app.cli", "run", str(src), "-o", str(tmp_path / "cli.png"),
+                        "--light", str(tmp_path / "L.json"), "--landmarks", str(tmp_path / "lm.json"),
+                        "--method", st.decomposition.method], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    a, ia = read_image(out)
+    b, ib = read_image(tmp_path / "cli.png")
+    assert a.shape == b.shape == read_image(src)[0].shape and ia.bit_depth == ib.bit_depth
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - read_image(src)[0]).max() > 0.1                 # relit, not the photo
+    # never over the input
+    photo = tmp_path / "in.png"
+    write_image(photo, read_image(src)[0])
+    image, info = read_image(photo)
+    window.set_image(image, photo, info)
+    wait_idle(window)
+    before = photo.read_bytes()
+    with pytest.raises(RelightError, match="input"):
+        window.export_relit(photo)
+    assert photo.read_bytes() == before
+    assert not warnings_shown
+
+
+def test_export_maps_writes_the_save_maps_files(qtbot, window, yale, tmp_path, warnings_shown):
+    open_and_solve(qtbot, window, yale)
+    folder = tmp_path / "maps"
+    written = window.export_maps(folder)
+    assert sorted(p.name for p in written) == sorted(MAP_NAMES)
+    rec = json.loads((folder / "lighting.json").read_text())
+    np.testing.assert_allclose(rec["coefficients"], window.state.decomposition.lighting, atol=1e-7)
+    lm = json.loads((folder / "landmarks.json").read_text())
+    np.testing.assert_allclose(lm["landmarks"], window.state.landmarks, atol=1e-3)
+    with pytest.raises(RelightError, match="already exists"):
+        window.export_maps(folder)
+    assert window.export_maps(folder, overwrite=True)
+
+
+def test_recent_files_max_8_in_private_settings(qtbot, window, tmp_path, private_settings, warnings_shown):
+    paths = []
+    for i in range(gui.MAX_RECENT + 2):
+        p = tmp_path / f"img{i}.png"
+        write_image(p, np.full((40, 50), i / 20, np.float32))
+        assert window.open_path(str(p))
+        wait_idle(window)
+        paths.append(str(p.resolve()))
+    recent = window.recent_files()
+    assert recent == paths[::-1][: gui.MAX_RECENT]
+    assert window.open_path(paths[3])
+    wait_idle(window)
+    assert window.recent_files()[0] == paths[3] and len(window.recent_files()) == gui.MAX_RECENT
+    ini = list(private_settings.rglob("*.ini"))
+    assert ini and paths[3] in "".join(f.read_text() for f in ini)    # stored in the private folder
+    assert window.settings.fileName().startswith(str(private_settings))
+    window._fill_recent_menu()
+    acts = [a for a in window.recent_menu.actions() if a.toolTip() in paths]
+    assert [a.toolTip() for a in acts] == window.recent_files()
+    acts[1].trigger()                                     # File > Open Recent > 2
+    wait_idle(window)
+    assert str(window.state.path.resolve()) == window.recent_files()[0]
+    gone = tmp_path / "img9.png"
+    gone.unlink()
+    assert window.open_path(str(gone)) is False and len(warnings_shown) == 1
+
+
+def test_menus_and_standard_shortcuts(window):
+    menus = [a.text().replace("&", "") for a in window.menuBar().actions()]
+    assert menus == ["File", "Edit", "View", "Help"]
+    assert window.open_action.shortcut().toString() == "Ctrl+O"
+    assert window.save_action.shortcut().toString() == "Ctrl+S"
+    assert window.undo_action.shortcut().toString() == "Ctrl+Z"
+    assert window.quit_action.shortcut().toString() == "Ctrl+Q"
+    assert window.zoom_in_action.shortcut().toString() in ("Ctrl++", "Ctrl+=")
+    assert window.zoom_out_action.shortcut().toString() == "Ctrl+-"
+    assert sorted(window.view_actions) == sorted(gui.VIEWS)
+    window.view_actions["albedo"].trigger()
+    assert window.state.view == "albedo" and window.view_combo.currentText() == "albedo"
+    assert "Extended Yale Face Database B" in window.about_text()
