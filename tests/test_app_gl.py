@@ -1,0 +1,124 @@
+"""The main window's GL view on a real display (a private Xvfb, xcb): after a solve, the RelightView's
+framebuffer matches the offscreen numpy reference for the same lighting at the widget's size, and
+dragging an SH coefficient slider changes the face's pixels (without a new solve).
+
+The Qt part runs in a subprocess (this file run as a script), as in tests/test_renderer_qt.py, whose
+private-Xvfb fixture is reused here. Nothing is skipped: CI installs Xvfb, Mesa and the xcb libraries.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+CHILD_TIMEOUT = 180.0
+
+
+# ------------------------------------------------------------------ child (the Qt part)
+def _child(image_path: str, dst: str) -> int:
+    from PySide6.QtCore import QEventLoop, QTimer
+    from PySide6.QtWidgets import QApplication
+
+    from relight_app import gui
+    from test_renderer_qt import _grab
+
+    app = QApplication.instance() or QApplication(["relight-app-gl-test"])
+    out = {"platform": app.platformName(), "errors": [], "frames": [], "lighting": []}
+    window = gui.MainWindow(interactive=False)
+    window.state.method = "shbmm"
+    out["use_gl"] = window.gl_view is not None
+    window.resize(900, 700)
+    window.show()
+    window.load(image_path)
+    if not window.wait_until_idle(120_000) or not window.state.solved:
+        out["errors"].append(f"no solve: {window.status_text()} {window.warnings}")
+    view = window.gl_view
+
+    def wait_frame(n_before: int, timeout_ms: int = 20_000) -> bool:
+        loop = QEventLoop()
+        view.frameRendered.connect(loop.quit)
+        QTimer.singleShot(timeout_ms, loop.quit)
+        if view.frames <= n_before:
+            loop.exec()
+        view.frameRendered.disconnect(loop.quit)
+        for _ in range(5):                    # let Qt finish the paint event
+            app.processEvents()
+        return view.frames > n_before
+
+    if view is not None and not out["errors"]:
+        out["page_is_gl"] = window.stack.currentWidget() is window.gl_box
+        if not wait_frame(0):
+            out["errors"].append(f"no GL frame (gl_error: {view.gl_error})")
+        else:
+            out["frames"].append(_grab(view))
+            out["lighting"].append(np.array(window.state.coefficients))
+            out["device_size"] = view.device_size()
+            out["maps"] = window.state.maps
+            solves = window.state.solve_id
+            n = view.frames
+            panel = window.panel
+            slider = panel.sh_sliders[1][0]            # h2 (z), linked channels: the light towards the viewer
+            slider.setValue(slider.value() + max(40, abs(slider.maximum()) // 4))
+            if not wait_frame(n):
+                out["errors"].append(f"no frame after the slider moved (gl_error: {view.gl_error})")
+            else:
+                out["frames"].append(_grab(view))
+                out["lighting"].append(np.array(window.state.coefficients))
+            out["resolved"] = window.state.solve_id != solves or window.state.solving
+    out["gl_error"] = None if view is None else view.gl_error
+    window.close()
+    with open(dst, "wb") as f:
+        pickle.dump(out, f)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    sys.exit(_child(sys.argv[1], sys.argv[2]))
+
+
+# ------------------------------------------------------------------ test
+from test_renderer_qt import xvfb  # noqa: E402,F401 - the private Xvfb server fixture
+
+
+def test_main_window_gl_view_matches_the_offscreen_renderer(xvfb, tmp_path, data_dir):  # noqa: F811
+    from relight_app.render.renderer import render_image
+
+    photo = data_dir / "yalefaces" / "subject01.normal"
+    dst = tmp_path / "out.pkl"
+    env = dict(os.environ, DISPLAY=xvfb, QT_QPA_PLATFORM="xcb", QT_ENABLE_HIGHDPI_SCALING="0", QT_SCALE_FACTOR="1")
+    env.pop("WAYLAND_DISPLAY", None)
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join([root, str(Path(__file__).parent)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    r = subprocess.run([sys.executable, __file__, str(photo), str(dst)], env=env, cwd=root, capture_output=True,
+                       text=True, timeout=CHILD_TIMEOUT)
+    assert r.returncode == 0 and dst.exists(), f"rc {r.returncode}\nstdout: {r.stdout[-3000:]}\nstderr: {r.stderr[-3000:]}"
+    with open(dst, "rb") as f:
+        out = pickle.load(f)
+    assert out["platform"] == "xcb" and out["use_gl"], out
+    assert not out["errors"] and out["gl_error"] is None, (out["errors"], out["gl_error"], r.stderr[-3000:])
+    assert out["page_is_gl"] and len(out["frames"]) == 2
+    assert not out["resolved"]                              # a lighting change re-renders, never re-solves
+    maps = out["maps"]
+    w, h = out["device_size"]
+    H, W = maps.image.shape[:2]
+    assert abs(w / h - W / H) < 0.02 and w > W              # the photo's aspect, scaled up to the window
+    face = render_image(maps, out["lighting"][0], renderer="numpy", mode=maps.mode, size=(w, h))
+    mask = render_image(maps, out["lighting"][0], renderer="numpy", mode=maps.mode, size=(w, h), view="mask")
+    inside = mask[..., 0] > 0.5
+    refs = [face, render_image(maps, out["lighting"][1], renderer="numpy", mode=maps.mode, size=(w, h))]
+    for i, (got, want) in enumerate(zip(out["frames"], refs)):
+        got = got.astype(np.float64) / 255.0
+        assert got.shape == want.shape, (got.shape, want.shape)
+        err = np.abs(got - want)
+        print(f"frame {i}: mean |GL - numpy| = {err.mean() * 255:.3f}/255, inside the face "
+              f"{err[inside].mean() * 255:.3f}/255")
+        assert err.mean() < 2 / 255 and err[inside].mean() < 2 / 255
+    changed = np.abs(out["frames"][1].astype(int) - out["frames"][0]).max(axis=2)
+    assert np.mean(changed[inside] > 2) > 0.3               # the face's pixels changed ...
+    assert np.mean(changed[mask[..., 0] == 0] > 0) < 0.001  # ... and not the rest of the photo
