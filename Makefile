@@ -12,9 +12,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-# Until the desktop app exists, `make run` runs the headless job on the sample portrait.
+# `make run` opens the desktop app on the bundled sample portrait (IMAGE=photo.jpg opens that instead).
 run: $(STAMP)
-	$(VENV)/bin/relight demo -o out/demo --overwrite
+	$(VENV)/bin/relight-app $(IMAGE)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
