@@ -10,7 +10,11 @@ Each figure is the median of ``--runs`` (default 3) runs: the ``timings`` stages
 rasterize, shbmm, composite), the wall time of ``decompose``, and ``relight`` (to the other photo's
 lighting, with detail) and ``delight``.
 
-Goal: ``decompose`` under 1 s for a 1 MP photo on this machine; the output says whether it is met.
+Both methods are timed: ``mrf`` (the default, Algorithm 2 after Algorithm 1; its ``mrf`` stage and
+iterations are reported) and ``shbmm`` (Algorithm 1 alone).
+
+Goals: the MRF refinement under 1 s for a 1 MP portrait, and ``decompose`` with ``shbmm`` under 1 s for a
+1 MP photo, on this machine; the output says whether they are met.
 Writes benchmarks/results/timing.json unless --json names another file.
 """
 
@@ -44,8 +48,11 @@ from solver.model import load_model  # noqa: E402
 
 PHOTOS = ("ffhq_00040.png", "ffhq_00104.png")
 SIZES = {"0.26 MP": (512, cv2.INTER_AREA), "1.05 MP": (1024, None), "4.19 MP": (2048, cv2.INTER_CUBIC)}
-STAGES = ("load", "landmarks", "pose", "rasterize", "shbmm", "composite")
+STAGES = ("load", "landmarks", "pose", "rasterize", "shbmm", "mrf", "composite")
+METHODS = ("mrf", "shbmm")
 GOAL_S = 1.0
+#: Goal of the MRF issue: the refinement stage (Algorithm 2) alone on a 1 MP portrait.
+MRF_GOAL_S = 1.0
 GOAL_SIZE = "1.05 MP"
 
 
@@ -88,19 +95,20 @@ def main(argv=None) -> int:
         t_first = time.perf_counter() - t
         print(f"first (untimed warm-up) decompose at {GOAL_SIZE}: {t_first:.2f} s")
         target_light = {}
-        for size in SIZES:
+        for method, size in [(m, s) for m in METHODS for s in SIZES]:
             for name in photos:
-                walls, stages, rel, dl = [], {k: [] for k in STAGES}, [], []
+                walls, stages, rel, dl, iters = [], {k: [] for k in STAGES}, [], [], []
                 d = None
                 for _ in range(runs):
                     t = time.perf_counter()
-                    d = decompose(files[(name, size)], model=model)
+                    d = decompose(files[(name, size)], model=model, method=method)
                     walls.append(time.perf_counter() - t)
+                    iters.append(int(d.fit.get("iterations", 0)))
                     for k in STAGES:
                         stages[k].append(d.timings.get(k, 0.0))
-                target_light.setdefault(name, d.lighting)
+                target_light.setdefault((method, name), d.lighting)
                 other = next((n for n in photos if n != name), None)
-                L = target_light.get(other, d0.lighting) if other else np.roll(d.lighting, 1, axis=0)
+                L = target_light.get((method, other), d0.lighting) if other else np.roll(d.lighting, 1, axis=0)
                 for _ in range(runs):
                     t = time.perf_counter()
                     relight(d, L)
@@ -109,7 +117,8 @@ def main(argv=None) -> int:
                     delight(d)
                     dl.append(time.perf_counter() - t)
                 H, W = d.image.shape[:2]
-                results.setdefault(size, {})[name] = {
+                results.setdefault(method, {}).setdefault(size, {})[name] = {
+                    "iterations": iters,
                     "shape": [H, W], "megapixels": round(H * W / 1e6, 3),
                     "face_pixels": int(d.coverage.sum()), "fit_pixels": d.fit.get("fit_pixels"),
                     "decompose_s": round(statistics.median(walls), 4),
@@ -117,21 +126,28 @@ def main(argv=None) -> int:
                     "relight_s": round(statistics.median(rel), 4),
                     "delight_s": round(statistics.median(dl), 4),
                     "runs_decompose_s": [round(v, 4) for v in walls]}
-                print(f"  {name} {size}: decompose {statistics.median(walls):.3f} s", flush=True)
+                print(f"  {method} {name} {size}: decompose {statistics.median(walls):.3f} s", flush=True)
 
     print(f"\nmedian of {runs} run(s), seconds (warm; model and landmark predictor loaded)")
-    head = ["size", "photo", *STAGES, "decompose", "relight", "delight"]
-    widths = [8, 15] + [10] * (len(head) - 2)
+    head = ["method", "size", "photo", *STAGES, "decompose", "relight", "delight", "iters"]
+    widths = [7, 9, 15] + [10] * (len(head) - 3)
     print("".join(f"{h:>{w}s}" for h, w in zip(head, widths)))
-    for size, per in results.items():
-        for name, r in per.items():
-            vals = [r["stages_s"][k] for k in STAGES] + [r["decompose_s"], r["relight_s"], r["delight_s"]]
-            print(f"{size:>8s}{Path(name).stem:>15s}" + "".join(f"{v:10.3f}" for v in vals))
-    goal = [r["decompose_s"] for r in results[GOAL_SIZE].values()]
+    for method, per_size in results.items():
+        for size, per in per_size.items():
+            for name, r in per.items():
+                vals = [r["stages_s"][k] for k in STAGES] + [r["decompose_s"], r["relight_s"], r["delight_s"]]
+                print(f"{method:>7s}{size:>9s}{Path(name).stem:>15s}" + "".join(f"{v:10.3f}" for v in vals)
+                      + f"{statistics.median(r['iterations']):10.0f}")
+    goal = [r["decompose_s"] for r in results["shbmm"][GOAL_SIZE].values()]
     met = max(goal) < GOAL_S
+    mrf_goal = [r["stages_s"]["mrf"] for r in results["mrf"][GOAL_SIZE].values()]
+    mrf_met = max(mrf_goal) < MRF_GOAL_S
+    print(f"goal: MRF refinement (the mrf stage) under {MRF_GOAL_S:.0f} s for a 1 MP portrait: "
+          f"{'MET' if mrf_met else 'NOT MET'} (median {', '.join(f'{v:.3f} s' for v in mrf_goal)}; "
+          f"iterations {[r['iterations'] for r in results['mrf'][GOAL_SIZE].values()]})")
     print(f"\none-off: face model load {t_model:.2f} s, landmark detector + predictor load {t_lmk:.2f} s, "
           f"first decompose {t_first:.2f} s")
-    print(f"goal: decompose under {GOAL_S:.0f} s for a 1 MP photo on this machine ({os.cpu_count()} cores): "
+    print(f"goal: decompose (shbmm) under {GOAL_S:.0f} s for a 1 MP photo on this machine ({os.cpu_count()} cores): "
           f"{'MET' if met else 'NOT MET'} (median {', '.join(f'{v:.3f} s' for v in goal)})")
     load_avg_end = os.getloadavg()
     print(f"load average at start / end: {load_avg_start[0]:.2f} / {load_avg_end[0]:.2f} "
@@ -145,6 +161,7 @@ def main(argv=None) -> int:
                                                  "first_decompose": round(t_first, 3)},
               "results": results,
               "goal": {"decompose_1mp_under_s": GOAL_S, "met": met, "medians_s": goal},
+              "mrf_goal": {"mrf_stage_1mp_under_s": MRF_GOAL_S, "met": mrf_met, "medians_s": mrf_goal},
               "load_average_start_end": [round(load_avg_start[0], 2), round(load_avg_end[0], 2)]}
     C.write_json(args.json, result)
     return 0

@@ -56,6 +56,7 @@ from scipy.sparse.linalg import splu
 from .errors import Cancelled, RelightError  # noqa: F401  (Cancelled: raised by progress callbacks)
 from .raster import CanonicalSampler
 from .sh import sh_basis, sh_basis_jacobian
+from .model.regions import grid_labels, grid_pairs, region_statistics
 from .shbmm import HIGH, LOW
 
 __all__ = ["W_MM", "W_SM", "REGION_FRACTION", "NOISE", "OCCLUSION_K", "MrfResult", "MrfProblem",
@@ -64,15 +65,23 @@ __all__ = ["W_MM", "W_SM", "REGION_FRACTION", "NOISE", "OCCLUSION_K", "MrfResult
 #: Weights of Eq. 20 (the paper's values, for intensities on the 0-255 scale).
 W_MM = 4.0
 W_SM = 500.0
-#: Region size as a fraction of the canonical face width: the paper's 50 x 50 pixel regions in a
-#: 640 x 480 photo, whose faces are about 170 px wide (the Yale B crops are 168 px wide at the photos'
-#: scale), i.e. 50 / 168 of the face.
-REGION_FRACTION = 50.0 / 168.0
 #: Image noise (gray levels) that sets the weak prior on the normal coefficients.
 NOISE = 5.0
 #: Occlusion test: samples more than this many robust standard deviations from the texture model.
 OCCLUSION_K = 3.5
 SCALE = 255.0
+#: Region size as a fraction of the canonical face width: the paper's 50 x 50 pixel regions in a
+#: 640 x 480 photo, whose faces are about 170 px wide (the Yale B crops are 168 px wide at the photos'
+#: scale), i.e. 50 / 168 of the face.
+REGION_FRACTION = 50.0 / 168.0
+
+
+def default_region_size(mask) -> int:
+    """The MRF region grid size (canonical pixels) for a model mask: :data:`REGION_FRACTION` of its width.
+
+    The region size thus scales with the face in the photo, as the issue asks."""
+    width = int(np.asarray(mask, dtype=bool).any(axis=0).sum())
+    return max(4, int(round(REGION_FRACTION * width)))
 
 
 @dataclass
@@ -106,12 +115,11 @@ def region_model(model, region_size: int | None = None):
     """Per-region texture PCA of Eq. 17-18 on a grid of ``region_size`` canonical pixels (cached).
 
     Returns ``(labels (N,), components (K, N), pairs (P, 2), sigma (P, K))``. The model's stored grid is
-    used when the size matches; any other size is computed from its exemplar albedo.
+    used when the size matches; any other size (the default :func:`default_region_size`, 31 px on the
+    shipped model, whose stored grid is 12 px) is computed from its exemplar albedo once per model.
     """
-    from .model.regions import grid_labels, grid_pairs, region_statistics
-
     if region_size is None:
-        region_size = max(4, int(round(REGION_FRACTION * model.mask.any(axis=0).sum())))
+        region_size = default_region_size(model.mask)
     region_size = int(region_size)
     if region_size == model.region_size:
         return model.region_labels, model.region_components, model.region_pairs, model.region_sigma
@@ -176,21 +184,28 @@ class MrfProblem:
         # the normal prior: one standard deviation of every coefficient costs as much as an error of
         # ``noise`` gray levels on every usable sample
         self.p_lam = float(noise) ** 2 * float(self.W.sum()) / max(Kn, 1)
-        # Eq. 17: region texture PCA, on the 0-255 scale
+        # Eq. 17: region texture PCA, on the 0-255 scale. During the iterations each pixel takes the
+        # texture of its nearest model pixel (one region per pixel: the normal equations of beta are
+        # block-diagonal plus the coherence couplings); the final full-resolution albedo samples the
+        # texture bilinearly.
         labels, comps, pairs, sigma = region_model(model, region_size)
-        self.labels = labels
         self.Q, self.K = int(labels.max()) + 1, comps.shape[0]
-        self.ST = (S @ _texture_matrix(labels, comps, self.Q)).tocsr()               # (n, QK)
-        self.STt = self.ST.T.tocsr()                                                   # (QK, n)
-        self.mu = (S @ model.albedo.mean) * SCALE                                     # (n,)
+        owner = np.asarray(S.argmax(axis=1)).ravel()                                    # nearest model pixel
+        self.region = labels[owner]                                                      # (n,)
+        self.X = comps[:, owner].T * 1.0                                                 # (n, K) t_k^q(p)
+        cols = (self.region[:, None] * self.K + np.arange(self.K)).ravel()
+        self.ST = sp.csr_matrix((self.X.ravel(), (np.repeat(np.arange(n), self.K), cols)),
+                                shape=(n, self.Q * self.K))                              # (n, QK)
+        self.STt = self.ST.T.tocsr()
+        self.rows = [np.flatnonzero(self.region == q) for q in range(self.Q)]
+        self.mu = model.albedo.mean[owner] * SCALE                                       # (n,)
         self.L = _laplacian(pairs, sigma * SCALE, self.Q, self.K)
         # weak Gaussian prior on beta (our addition): the exemplars' spread of each region coefficient
         T = _texture_matrix(labels, comps, self.Q)
         spread = ((model.exemplar_albedo - model.albedo.mean) @ T).std(axis=0) * SCALE         # (QK,)
         self.beta_prior = float(noise) ** 2 / np.maximum(spread, 1e-3) ** 2
         # N_sr: the mean number of (these) pixels in a region that has any
-        owner = np.asarray(S.argmax(axis=1)).ravel()
-        counts = np.bincount(labels[owner], minlength=self.Q)
+        counts = np.bincount(self.region, minlength=self.Q)
         self.n_sr = float(counts[counts > 0].mean()) if n else 0.0
 
     # --- model pieces ---------------------------------------------------------------------------------
@@ -280,17 +295,12 @@ class MrfProblem:
             wt = W[:, c] * self.w_mm / (W[:, c] * s[:, c] ** 2 + self.w_mm)
             a2 = wt * s[:, c] ** 2                                  # A = diag(sqrt(wt) s) ST
             y = wt * s[:, c] * (self.I[:, c] - s[:, c] * self.mu)   # A^T sqrt(wt) (I - s mu) = ST^T y
-            AtA = self._scaled_t(a2) @ self.ST
+            blocks = [self.X[r].T @ (a2[r, None] * self.X[r]) for r in self.rows]   # A^T A, per region
+            AtA = sp.block_diag(blocks, format="csc")
             beta[:, c] = splu((AtA + coh).tocsc()).solve(self.STt @ y)
         beta = beta.reshape(self.Q, self.K, self.C)
         rho = self.albedo_given(s, self.texture(beta), W)
         return rho, beta
-
-    def _scaled_t(self, d):
-        """``ST^T diag(d)`` as CSR (scales the columns of the stored transpose)."""
-        M = self.STt.copy()
-        M.data = M.data * d[M.indices]
-        return M
 
     def albedo_given(self, s, rq, W=None):
         """The zero of Eq. 24: ``rho = (W I s + W_MM rho^q) / (W s^2 + W_MM)``."""
@@ -352,8 +362,8 @@ def _normal_coefficients(model, normals_cam, uv, R):
     return np.linalg.solve(A.T @ A + np.diag(Pd), A.T @ y)
 
 
-def mrf_refine(I, uv, model, R, lighting, normals, *, sample=None, region_size=None, max_iter: int = 10,
-               tol: float = 1e-3, occlusion: bool = True, progress=None, w_mm: float | None = None,
+def mrf_refine(I, uv, model, R, lighting, normals, *, sample=None, region_size=None, max_iter: int = 15,
+               tol: float = 5e-3, occlusion: bool = True, progress=None, w_mm: float | None = None,
                w_sm: float | None = None, sampler=None) -> MrfResult:
     """Algorithm 2: refine albedo, normals and lighting of one face from the SHBMM start.
 
