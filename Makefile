@@ -20,7 +20,8 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 # Each benchmark prints its figures and writes benchmarks/results/NAME.json; the leave-subjects-out
-# fold models are cached in benchmarks/cache/ (recognition + transfer take ~15 min the first time).
+# fold models are cached in benchmarks/cache/ (recognition + transfer + invariance take ~30 min or more
+# the first time: every Yale B photo is decomposed with both methods).
 bench: $(STAMP)
 	$(PY) benchmarks/model_build.py
 	$(PY) benchmarks/landmarks.py
@@ -29,6 +30,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/render.py
 	$(PY) benchmarks/recognition.py
 	$(PY) benchmarks/transfer.py
+	$(PY) benchmarks/stress.py
+	$(PY) benchmarks/invariance.py
 
 # Rebuild the shipped model from ../shared/data/CroppedYale (deterministic).
 model: $(STAMP)
