@@ -44,7 +44,6 @@ from PySide6.QtWidgets import (
 )
 
 from solver import __version__, load_model
-from solver.decompose import STAGES
 from solver.errors import ImageError, RelightError
 from solver.io import same_file
 from solver.presets import PRESETS
@@ -821,14 +820,18 @@ class MainWindow(QMainWindow):
         self._refresh()
         return out
 
-    def _save_or_warn(self, path) -> bool:
+    def _attempt(self, action, *args, done: str = "wrote {}") -> bool:
+        """Run a file action of a menu; a failure is a one-line warning, success a status message."""
         try:
-            out = self.save_project(path)
+            out = action(*args)
         except (RelightError, ImageError, OSError) as exc:
             self.warn(one_line(exc))
             return False
-        self.statusBar().showMessage(f"saved {out}", 4000)
+        self.statusBar().showMessage(done.format(out), 4000)
         return True
+
+    def _save_or_warn(self, path) -> bool:
+        return self._attempt(self.save_project, path, done="saved {}")
 
     def save_project_now(self) -> bool:
         if self.project_file is not None:
@@ -917,15 +920,7 @@ class MainWindow(QMainWindow):
         suffix = st.path.suffix if st.path is not None else ".png"
         start = str(Path(self._last_dir) / f"{stem}_relit{suffix}")
         path, _ = QFileDialog.getSaveFileName(self, "Export relit image", start, EXPORT_FILTER)
-        if not path:
-            return False
-        try:
-            out = self.export_relit(path)
-        except (RelightError, ImageError, OSError) as exc:
-            self.warn(one_line(exc))
-            return False
-        self.statusBar().showMessage(f"wrote {out}", 4000)
-        return True
+        return bool(path) and self._attempt(self.export_relit, path)
 
     def export_maps_dialog(self) -> bool:
         from relight_app.maps import MAP_NAMES
@@ -938,13 +933,7 @@ class MainWindow(QMainWindow):
                                                     f"{'…' if len(existing) > 3 else ''}. Overwrite?")
         if existing and not overwrite:
             return False
-        try:
-            self.export_maps(folder, overwrite=overwrite)
-        except (RelightError, ImageError, OSError) as exc:
-            self.warn(one_line(exc))
-            return False
-        self.statusBar().showMessage(f"wrote the maps into {folder}", 4000)
-        return True
+        return self._attempt(self.export_maps, folder, overwrite, done=f"wrote the maps into {folder}")
 
     # window drag and drop (drops outside the view, e.g. on the status bar) -----------------------------------
 

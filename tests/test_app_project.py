@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 from test_app_support import (  # noqa: F401 - fixtures
-    make_window, open_and_solve, private_settings, wait_idle, warnings_shown, window, yale,
+    make_window, open_and_solve, private_settings, show_photo_as, wait_idle, warnings_shown, window, yale,
 )
 
 from relight_app import gui
@@ -78,9 +78,7 @@ def test_bad_project_file_is_a_one_line_dialog(qtbot, window, tmp_path, warnings
 def test_save_project_refuses_to_overwrite_the_photo(qtbot, window, tmp_path, yale, warnings_shown):
     photo = tmp_path / f"face{SUFFIX}"
     photo.write_bytes(yale.read_bytes())                  # a photo that happens to have the project suffix
-    image, info = read_image(yale)
-    window.set_image(image, photo, info)
-    wait_idle(window)
+    show_photo_as(window, yale, photo)
     before = photo.read_bytes()
     with pytest.raises(RelightError, match="refusing to overwrite an input"):
         window.save_project(photo)
@@ -114,9 +112,7 @@ def test_export_relit_is_what_relight_run_writes(qtbot, window, data_dir, tmp_pa
     # never over the input
     photo = tmp_path / "in.png"
     write_image(photo, read_image(src)[0])
-    image, info = read_image(photo)
-    window.set_image(image, photo, info)
-    wait_idle(window)
+    show_photo_as(window, photo, photo)
     before = photo.read_bytes()
     with pytest.raises(RelightError, match="input"):
         window.export_relit(photo)

@@ -17,6 +17,7 @@ from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication, QMessageBox
 
 from relight_app import gui
+from solver.io import read_image
 
 SOLVE_TIMEOUT_MS = 120_000
 
@@ -72,6 +73,13 @@ def open_and_solve(qtbot, window, path, timeout=SOLVE_TIMEOUT_MS) -> None:
 
 def wait_idle(window, timeout=SOLVE_TIMEOUT_MS) -> None:
     assert window.wait_until_idle(timeout), window.status_text()
+
+
+def show_photo_as(window, src, path) -> None:
+    """Show the photo ``src`` as if it had been opened from ``path`` (a copy) and wait for its solve."""
+    image, info = read_image(src)
+    window.set_image(image, path, info)
+    wait_idle(window)
 
 
 def pixels(window) -> np.ndarray:

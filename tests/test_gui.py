@@ -11,9 +11,9 @@ import pytest
 from PIL import Image
 from PySide6.QtCore import QMimeData, QPointF, Qt, QUrl
 from PySide6.QtGui import QDropEvent
-from PySide6.QtWidgets import QMessageBox
 
 from relight_app import gui, workers
+from test_app_support import make_window, private_settings, warnings_shown  # noqa: F401 - fixtures
 from solver import __version__
 from solver.io import read_image, write_image
 from solver.landmarks import detect_faces
@@ -26,16 +26,6 @@ def obama(data_dir):
     return data_dir / "portraits" / "obama.jpg"
 
 
-@pytest.fixture(autouse=True)
-def private_settings(tmp_path_factory):
-    """Every QSettings the app makes lives in a temporary folder, never the user's real settings."""
-    from PySide6.QtCore import QSettings
-
-    folder = tmp_path_factory.mktemp("settings")
-    QSettings.setPath(QSettings.Format.IniFormat, QSettings.Scope.UserScope, str(folder))
-    return folder
-
-
 #: Tests whose behaviour does not depend on the fitting method use the fast SHBMM fit (Algorithm 1);
 #: the default method is exercised by the screenshot, latency and default-method tests.
 FAST = ["--method", "shbmm"]
@@ -43,18 +33,7 @@ FAST = ["--method", "shbmm"]
 
 @pytest.fixture
 def window(qtbot):
-    w = gui.MainWindow(interactive=True)
-    w.state.method = "shbmm"
-    qtbot.addWidget(w)
-    w.show()
-    return w
-
-
-@pytest.fixture
-def warnings_shown(monkeypatch):
-    calls = []
-    monkeypatch.setattr(QMessageBox, "warning", lambda *a, **k: calls.append(a) or QMessageBox.StandardButton.Ok)
-    return calls
+    return make_window(qtbot)
 
 
 def _gray_png(path, value=0.5, shape=(120, 160)):
