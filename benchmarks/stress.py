@@ -30,6 +30,8 @@ less a rim of 0.05 inter-ocular distances (mixed face / background pixels at the
 * normal angular error (degrees, mean) of ``d.normals``;
 * lighting error: the estimated lighting's irradiance on the true normals relative to the truth's
   (same gain), ``||h(n) . l_est / k - h(n) . l|| / ||h(n) . l||``;
+* for mrf, the share of pixels it gave the weight ``W = 0`` of Eq. 20 (thresholded shadow / saturation,
+  and its occlusion test) inside the damage and on the undamaged face (``d.weights``);
 * ``iterations`` (``d.fit["iterations"]``: Algorithm 1's for shbmm, Algorithm 2's for mrf) and seconds
   (the ``shbmm`` and ``mrf`` stages of ``d.timings``, and the whole decompose).
 
@@ -106,6 +108,14 @@ def run_case(face, damage, model, method) -> dict:
     d = decompose(img, model=model, landmarks=face.landmarks, method=method)
     seconds = time.perf_counter() - t
     r = S.evaluate(d, face, mask, changed=changed)
+    W = getattr(d, "weights", None)                # mrf: the weights W of Eq. 20 it used, per face pixel
+    if W is not None:
+        w = np.ones(face.coverage.size)
+        w[d.face_index] = np.asarray(W).min(axis=-1) if np.ndim(W) == 2 else np.asarray(W)
+        w = w.reshape(face.coverage.shape)
+        inside, outside = mask & d.coverage, d.coverage & ~changed
+        r["w0_inside"] = round(float((w[inside] == 0).mean()), 4) if inside.any() else None
+        r["w0_outside"] = round(float((w[outside] == 0).mean()), 4)
     r.update(iterations=d.fit.get("iterations"), seconds=round(seconds, 3),
              stage_seconds={k: round(float(v), 3) for k, v in d.timings.items() if k in ("shbmm", "mrf")},
              converged=d.fit.get("converged"))
@@ -132,6 +142,9 @@ def summarize(records, methods) -> dict:
             e["seconds_mean"] = round(float(np.mean([x["seconds"] for x in rs])), 3)
             st = [x["stage_seconds"].get(m) for x in rs if x["stage_seconds"].get(m) is not None]
             e["stage_seconds_mean"] = round(float(np.mean(st)), 3) if st else None
+            for key in ("w0_inside", "w0_outside"):
+                v = [x[key] for x in rs if x.get(key) is not None]
+                e[key] = round(float(np.mean(v)), 4) if v else None
             e["n"] = len(rs)
             row[m] = e
         if "mrf" in methods and "shbmm" in methods and dmg != "none":
@@ -198,6 +211,11 @@ def main(argv=None) -> int:
         if "mrf_wins_inside" in row:
             print(f"{'':15s} mrf albedo better inside on {row['mrf_wins_inside']} faces, within 20% of "
                   f"shbmm outside on {row['mrf_within_20pct_outside']}")
+        w0 = row.get("mrf", {})
+        if w0.get("w0_outside") is not None:
+            print(f"{'':15s} mrf W = 0 (shadow / saturated / occluded) on "
+                  + (f"{100 * w0['w0_inside']:.1f} % of the damage, " if w0.get("w0_inside") is not None else "")
+                  + f"{100 * w0['w0_outside']:.1f} % of the undamaged face")
     print(f"total time {total_s:.0f} s")
 
     result = {"benchmark": "stress", "command": C.command(), "machine": C.machine(), "code": code,
