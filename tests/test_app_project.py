@@ -88,7 +88,7 @@ def test_save_project_refuses_to_overwrite_the_photo(qtbot, window, tmp_path, ya
 
 
 def test_export_relit_is_what_relight_run_writes(qtbot, window, data_dir, tmp_path, warnings_shown):
-    src = data_dir / "portraits" / "obama.jpg"
+    src = data_dir / "yalefaces" / "subject01.normal"      # a 320 x 243 gray photo with background (GIF)
     open_and_solve(qtbot, window, src)
     st = window.state
     window.move_landmark(33, float(st.landmarks[33, 0]) + 2, float(st.landmarks[33, 1]) + 1)
