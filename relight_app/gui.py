@@ -36,7 +36,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
-from PySide6.QtCore import QEventLoop, QRect, QSettings, Qt, QThreadPool, QTimer, Signal, Slot
+from PySide6.QtCore import QEvent, QEventLoop, QSettings, Qt, QThreadPool, QTimer, Signal, Slot
 from PySide6.QtGui import QAction, QActionGroup, QColor, QKeySequence, QPalette
 from PySide6.QtWidgets import (
     QApplication, QComboBox, QDockWidget, QFileDialog, QFrame, QHBoxLayout, QLabel, QMainWindow, QMessageBox,
@@ -91,6 +91,9 @@ SAMPLE_NAME = "sample portrait (astronaut)"
 
 #: Delay between a landmark edit and the solve it asks for (further edits meanwhile restart it).
 SOLVE_DELAY_MS = 300
+#: The GL view's zoom stops where its framebuffer would pass this many device pixels a side; the
+#: smallest zoom is this fraction of the photo's size (or the fitted size, if smaller).
+MAX_GL_VIEW, MIN_ZOOM = 8192, 0.05
 #: Entries in File > Open Recent.
 MAX_RECENT = 8
 RECENT_KEY = "recent_files"
@@ -112,37 +115,97 @@ def use_gl_view() -> bool:
 # --------------------------------------------------------------------------------------------------------------
 # widgets
 
-class AspectBox(QWidget):
-    """Holds one child widget at the largest size of a given aspect ratio, centred (the GL view)."""
+class ZoomArea(QScrollArea):
+    """Holds the GL view at the photo's aspect ratio: fitted to the area (centred) until zoomed; the wheel
+    or :meth:`zoom` scales it (scroll bars appear), dragging it pans. The framebuffer grows with the zoom,
+    so the zoom stops where the view would pass :data:`MAX_GL_VIEW` device pixels."""
 
     def __init__(self, child: QWidget, parent=None):
         super().__init__(parent)
         self.child = child
-        child.setParent(self)
-        self._aspect = (4, 3)
-        self.setAutoFillBackground(True)
+        self.setWidgetResizable(False)
+        self.setAlignment(Qt.AlignmentFlag.AlignCenter)
+        self.setFrameShape(QFrame.Shape.NoFrame)
         pal = self.palette()
         pal.setColor(QPalette.ColorRole.Window, QColor(48, 48, 48))
         self.setPalette(pal)
+        self.setBackgroundRole(QPalette.ColorRole.Window)
+        self.setWidget(child)
+        self._aspect = (4, 3)
+        self._scale: float | None = None      # view pixels per photo pixel; None: fitted
+        self._drag = None
+        child.installEventFilter(self)
 
     def set_aspect(self, width: int, height: int) -> None:
+        """The photo's size; back to fitted."""
         self._aspect = (max(1, int(width)), max(1, int(height)))
+        self._scale = None
         self._place()
 
-    def child_rect(self) -> QRect:
-        W, H = self.width(), self.height()
+    def fit_size(self) -> tuple[int, int]:
+        vp = self.maximumViewportSize()
+        W, H = max(1, vp.width()), max(1, vp.height())
         aw, ah = self._aspect
-        w = min(W, round(H * aw / ah))
-        h = min(H, round(w * ah / aw))
-        w = min(w, round(h * aw / ah)) if h < H else w
-        return QRect((W - w) // 2, (H - h) // 2, max(1, w), max(1, h))
+        s = min(W / aw, H / ah)
+        return max(1, int(aw * s)), max(1, int(ah * s))
+
+    def current_scale(self) -> float:
+        return self.child.width() / self._aspect[0]
 
     def _place(self) -> None:
-        self.child.setGeometry(self.child_rect())
+        if self._scale is None:
+            w, h = self.fit_size()
+        else:
+            w, h = round(self._aspect[0] * self._scale), round(self._aspect[1] * self._scale)
+        self.child.resize(max(1, w), max(1, h))
+
+    def zoom(self, factor: float) -> None:
+        """Scale the view by ``factor`` about the centre of what is shown."""
+        if factor <= 0:
+            return
+        old = self.current_scale()
+        ratio = self.child.devicePixelRatioF()
+        top = MAX_GL_VIEW / (max(self._aspect) * ratio)
+        fit = self.fit_size()[0] / self._aspect[0]
+        new = min(max(old * factor, min(fit, MIN_ZOOM)), top)
+        hs, vs = self.horizontalScrollBar(), self.verticalScrollBar()
+        cx = (hs.value() + self.viewport().width() / 2) / max(1, self.child.width())
+        cy = (vs.value() + self.viewport().height() / 2) / max(1, self.child.height())
+        self._scale = new
+        self._place()
+        hs.setValue(round(cx * self.child.width() - self.viewport().width() / 2))
+        vs.setValue(round(cy * self.child.height() - self.viewport().height() / 2))
+
+    def fit(self) -> None:
+        self._scale = None
+        self._place()
 
     def resizeEvent(self, event) -> None:
         super().resizeEvent(event)
-        self._place()
+        if self._scale is None:
+            self._place()
+
+    def eventFilter(self, obj, event) -> bool:
+        if obj is self.child:
+            t = event.type()
+            if t == QEvent.Type.Wheel and event.angleDelta().y():
+                self.zoom(ZOOM_STEP ** (event.angleDelta().y() / 120.0))
+                return True
+            if t == QEvent.Type.MouseButtonPress and event.button() == Qt.MouseButton.LeftButton:
+                self._drag = event.globalPosition()
+                self.child.setCursor(Qt.CursorShape.ClosedHandCursor)
+                return True
+            if t == QEvent.Type.MouseMove and self._drag is not None:
+                d = event.globalPosition() - self._drag
+                self._drag = event.globalPosition()
+                self.horizontalScrollBar().setValue(self.horizontalScrollBar().value() - round(d.x()))
+                self.verticalScrollBar().setValue(self.verticalScrollBar().value() - round(d.y()))
+                return True
+            if t == QEvent.Type.MouseButtonRelease and self._drag is not None:
+                self._drag = None
+                self.child.unsetCursor()
+                return True
+        return super().eventFilter(obj, event)
 
 
 class Banner(QFrame):
@@ -216,7 +279,7 @@ class MainWindow(QMainWindow):
 
             self.gl_view = RelightView()
             self.gl_view.setAcceptDrops(False)
-            self.gl_box = AspectBox(self.gl_view)
+            self.gl_box = ZoomArea(self.gl_view)
             self.stack.addWidget(self.gl_box)
         central = QWidget()
         lay = QVBoxLayout(central)
@@ -344,9 +407,9 @@ class MainWindow(QMainWindow):
             self.view_group.addAction(act)
             self.view_actions[name] = act
         view_menu.addSeparator()
-        self.zoom_in_action = self._action(view_menu, "Zoom &in", self.view.zoom_in, K.ZoomIn)
-        self.zoom_out_action = self._action(view_menu, "Zoom &out", self.view.zoom_out, K.ZoomOut)
-        self.fit_action = self._action(view_menu, "&Fit to window", self.view.fit, "Ctrl+0")
+        self.zoom_in_action = self._action(view_menu, "Zoom &in", lambda: self.zoom(ZOOM_STEP), K.ZoomIn)
+        self.zoom_out_action = self._action(view_menu, "Zoom &out", lambda: self.zoom(1 / ZOOM_STEP), K.ZoomOut)
+        self.fit_action = self._action(view_menu, "&Fit to window", self.fit, "Ctrl+0")
         help_menu = bar.addMenu("&Help")
         self.about_action = self._action(help_menu, "&About relight", self.show_about)
 
@@ -366,6 +429,18 @@ class MainWindow(QMainWindow):
         tools.addAction(self.redo_action)
         tools.addAction(self.reset_landmarks_action)
         self.addToolBar(tools)
+
+    def zoom(self, factor: float) -> None:
+        """Zoom the view shown (the GL view or the photo view)."""
+        if self.gl_view is not None and self.stack.currentWidget() is self.gl_box:
+            self.gl_box.zoom(factor)
+        else:
+            self.view.zoom(factor)
+
+    def fit(self) -> None:
+        self.view.fit()
+        if self.gl_view is not None:
+            self.gl_box.fit()
 
     def about_text(self) -> str:
         return f"relight {__version__}\n\nRelight a human face from a single photograph.\n\n{ATTRIBUTIONS}"
@@ -1081,7 +1156,7 @@ def main(argv=None) -> int:
                 _err("rendering timed out")
                 return EXIT_FAIL
             app.processEvents()
-            window.view.fit()
+            window.fit()
             app.processEvents()
             try:
                 save_screenshot(window, out)

@@ -1,6 +1,7 @@
 """The main window's GL view on a real display (a private Xvfb, xcb): after a solve, the RelightView's
-framebuffer matches the offscreen numpy reference for the same lighting at the widget's size, and
-dragging an SH coefficient slider changes the face's pixels (without a new solve).
+framebuffer matches the offscreen numpy reference for the same lighting at the widget's size,
+dragging an SH coefficient slider changes the face's pixels (without a new solve), and View > Zoom in
+enlarges the view inside its scroll area.
 
 The Qt part runs in a subprocess (this file run as a script), as in tests/test_renderer_qt.py, whose
 private-Xvfb fixture is reused here. Nothing is skipped: CI installs Xvfb, Mesa and the xcb libraries.
@@ -70,6 +71,16 @@ def _child(image_path: str, dst: str) -> int:
                 out["frames"].append(_grab(view))
                 out["lighting"].append(np.array(window.state.coefficients))
             out["resolved"] = window.state.solve_id != solves or window.state.solving
+            # zoom in (View menu), then fit again: the GL view grows, scroll bars appear
+            s0 = view.device_size()
+            n = view.frames
+            window.zoom_in_action.trigger()
+            wait_frame(n)
+            out["zoom"] = (s0, view.device_size(), window.gl_box.horizontalScrollBar().maximum() > 0,
+                           view.gl_error)
+            window.fit_action.trigger()
+            app.processEvents()
+            out["fit"] = view.device_size()
     out["gl_error"] = None if view is None else view.gl_error
     window.close()
     with open(dst, "wb") as f:
@@ -104,6 +115,9 @@ def test_main_window_gl_view_matches_the_offscreen_renderer(xvfb, tmp_path, data
     assert not out["errors"] and out["gl_error"] is None, (out["errors"], out["gl_error"], r.stderr[-3000:])
     assert out["page_is_gl"] and len(out["frames"]) == 2
     assert not out["resolved"]                              # a lighting change re-renders, never re-solves
+    (z0, z1, scrolls, zoom_error) = out["zoom"]
+    assert abs(z1[0] / z0[0] - 1.25) < 0.02 and scrolls and zoom_error is None, out["zoom"]
+    assert tuple(out["fit"]) == tuple(z0)
     maps = out["maps"]
     w, h = out["device_size"]
     H, W = maps.image.shape[:2]
