@@ -273,6 +273,7 @@ class MainWindow(QMainWindow):
         self.stack = QStackedWidget()
         self.stack.addWidget(self.view)
         self.gl_view = None
+        self._gl_failed = False
         self.use_gl = use_gl_view() if gl is None else bool(gl)
         if self.use_gl:
             from .render.qt_view import RelightView
@@ -432,7 +433,7 @@ class MainWindow(QMainWindow):
 
     def zoom(self, factor: float) -> None:
         """Zoom the view shown (the GL view or the photo view)."""
-        if self.gl_view is not None and self.stack.currentWidget() is self.gl_box:
+        if self.gl_active and self.stack.currentWidget() is self.gl_box:
             self.gl_box.zoom(factor)
         else:
             self.view.zoom(factor)
@@ -701,14 +702,16 @@ class MainWindow(QMainWindow):
         """Show the state's view and lighting: in the GL view, or rendered by the numpy reference on the
         render thread into the photo view (the photo itself before the solve and in the original view)."""
         st = self.state
-        gl_page = self.gl_view is not None and st.solved and st.view != "original"
-        if gl_page:
+        gl = self.gl_active
+        if gl and st.solved and st.view != "original":
             self.gl_view.set_lighting(np.asarray(st.coefficients, dtype=np.float32))
             self.gl_view.set_view(**self._frame_options())
-            self.stack.setCurrentWidget(self.gl_box)
+            if self.stack.currentWidget() is not self.gl_box:
+                self.stack.setCurrentWidget(self.gl_box)
+                QTimer.singleShot(500, self._check_gl)
         else:
             self.stack.setCurrentWidget(self.view)
-            if st.has_image and (not st.solved or st.view == "original" or self.gl_view is not None):
+            if st.has_image and (not st.solved or st.view == "original" or gl):
                 self._frame_wanted += 1
                 self._frame_shown = self._frame_wanted
                 self.view.set_frame(st.image)
@@ -717,6 +720,18 @@ class MainWindow(QMainWindow):
                 self._render_next()
         self.view.set_landmarks_visible(not st.solved or st.view == "original")
         self._refresh()
+
+    @property
+    def gl_active(self) -> bool:
+        """Whether frames go to the GL view (it exists and has not failed)."""
+        return self.gl_view is not None and not self._gl_failed
+
+    def _check_gl(self) -> None:
+        """After the GL view was shown: if its context or drawing failed, fall back to numpy frames."""
+        if self.gl_view is not None and not self._gl_failed and self.gl_view.gl_error is not None:
+            self._gl_failed = True
+            self.warn(f"{self.gl_view.gl_error}; showing frames rendered without OpenGL")
+            self._show_frame()
 
     def _render_next(self) -> None:
         """Start the newest wanted frame unless one is being rendered (then it follows that one)."""

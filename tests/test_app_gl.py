@@ -21,7 +21,7 @@ CHILD_TIMEOUT = 180.0
 
 
 # ------------------------------------------------------------------ child (the Qt part)
-def _child(image_path: str, dst: str) -> int:
+def _child(image_path: str, dst: str, mode: str) -> int:
     from PySide6.QtCore import QEventLoop, QTimer
     from PySide6.QtWidgets import QApplication
 
@@ -51,7 +51,15 @@ def _child(image_path: str, dst: str) -> int:
             app.processEvents()
         return view.frames > n_before
 
-    if view is not None and not out["errors"]:
+    if mode == "fallback" and view is not None:
+        loop = QEventLoop()
+        QTimer.singleShot(1500, loop.quit)             # the GL failure is noticed after the first paint
+        loop.exec()
+        window.wait_for_frame()
+        out["fallback"] = {"failed": window._gl_failed, "photo_page": window.stack.currentWidget() is window.view,
+                           "warnings": list(window.warnings), "frame_pending": window.frame_pending,
+                           "gl_error": view.gl_error}
+    elif view is not None and not out["errors"]:
         out["page_is_gl"] = window.stack.currentWidget() is window.gl_box
         if not wait_frame(0):
             out["errors"].append(f"no GL frame (gl_error: {view.gl_error})")
@@ -90,29 +98,37 @@ def _child(image_path: str, dst: str) -> int:
 
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    sys.exit(_child(sys.argv[1], sys.argv[2]))
+    sys.exit(_child(sys.argv[1], sys.argv[2], sys.argv[3]))
 
 
 # ------------------------------------------------------------------ test
 from test_renderer_qt import xvfb  # noqa: E402,F401 - the private Xvfb server fixture
 
 
+def _run_child(display, tmp_path, photo, mode, **extra_env) -> dict:
+    dst = tmp_path / f"{mode}.pkl"
+    env = dict(os.environ, DISPLAY=display, QT_QPA_PLATFORM="xcb", QT_ENABLE_HIGHDPI_SCALING="0",
+               QT_SCALE_FACTOR="1", **extra_env)
+    env.pop("WAYLAND_DISPLAY", None)
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join([root, str(Path(__file__).parent)]
+                                        + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    r = subprocess.run([sys.executable, __file__, str(photo), str(dst), mode], env=env, cwd=root,
+                       capture_output=True, text=True, timeout=CHILD_TIMEOUT)
+    assert r.returncode == 0 and dst.exists(), f"rc {r.returncode}\nstdout: {r.stdout[-3000:]}\nstderr: {out["stderr"][-3000:]}"
+    with open(dst, "rb") as f:
+        out = pickle.load(f)
+    out["stderr"] = r.stderr
+    return out
+
+
 def test_main_window_gl_view_matches_the_offscreen_renderer(xvfb, tmp_path, data_dir):  # noqa: F811
     from relight_app.render.renderer import render_image
 
     photo = data_dir / "yalefaces" / "subject01.normal"
-    dst = tmp_path / "out.pkl"
-    env = dict(os.environ, DISPLAY=xvfb, QT_QPA_PLATFORM="xcb", QT_ENABLE_HIGHDPI_SCALING="0", QT_SCALE_FACTOR="1")
-    env.pop("WAYLAND_DISPLAY", None)
-    root = str(Path(__file__).resolve().parents[1])
-    env["PYTHONPATH"] = os.pathsep.join([root, str(Path(__file__).parent)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-    r = subprocess.run([sys.executable, __file__, str(photo), str(dst)], env=env, cwd=root, capture_output=True,
-                       text=True, timeout=CHILD_TIMEOUT)
-    assert r.returncode == 0 and dst.exists(), f"rc {r.returncode}\nstdout: {r.stdout[-3000:]}\nstderr: {r.stderr[-3000:]}"
-    with open(dst, "rb") as f:
-        out = pickle.load(f)
+    out = _run_child(xvfb, tmp_path, photo, "compare")
     assert out["platform"] == "xcb" and out["use_gl"], out
-    assert not out["errors"] and out["gl_error"] is None, (out["errors"], out["gl_error"], r.stderr[-3000:])
+    assert not out["errors"] and out["gl_error"] is None, (out["errors"], out["gl_error"], out["stderr"][-3000:])
     assert out["page_is_gl"] and len(out["frames"]) == 2
     assert not out["resolved"]                              # a lighting change re-renders, never re-solves
     (z0, z1, scrolls, zoom_error) = out["zoom"]
@@ -136,3 +152,14 @@ def test_main_window_gl_view_matches_the_offscreen_renderer(xvfb, tmp_path, data
     changed = np.abs(out["frames"][1].astype(int) - out["frames"][0]).max(axis=2)
     assert np.mean(changed[inside] > 2) > 0.3               # the face's pixels changed ...
     assert np.mean(changed[mask[..., 0] == 0] > 0) < 0.001  # ... and not the rest of the photo
+
+
+def test_main_window_falls_back_to_numpy_frames_without_gl_33(xvfb, tmp_path, data_dir):  # noqa: F811
+    """A GL context below 3.3 (Mesa told to offer 3.0): one warning, frames in the photo view instead."""
+    photo = data_dir / "CroppedYale" / "yaleB11" / "yaleB11_P00A+000E+00.pgm"
+    out = _run_child(xvfb, tmp_path, photo, "fallback", MESA_GL_VERSION_OVERRIDE="3.0",
+                     MESA_GLSL_VERSION_OVERRIDE="130")
+    assert out["use_gl"] and not out["errors"], out
+    fb = out["fallback"]
+    assert fb["gl_error"] and fb["failed"] and fb["photo_page"] and not fb["frame_pending"], fb
+    assert len(fb["warnings"]) == 1 and "without OpenGL" in fb["warnings"][0]
