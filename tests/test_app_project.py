@@ -174,3 +174,35 @@ def test_menus_and_standard_shortcuts(window):
     window.view_actions["albedo"].trigger()
     assert window.state.view == "albedo" and window.view_combo.currentText() == "albedo"
     assert "Extended Yale Face Database B" in window.about_text()
+
+
+def test_file_dialog_paths(qtbot, window, yale, tmp_path, warnings_shown, monkeypatch):
+    """The menu actions behind the file dialogs (the dialogs answer with chosen paths)."""
+    from PySide6.QtWidgets import QFileDialog, QMessageBox
+
+    answers = {}
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", lambda *a, **k: (answers["open"], ""))
+    monkeypatch.setattr(QFileDialog, "getSaveFileName", lambda *a, **k: (answers["save"], ""))
+    monkeypatch.setattr(QFileDialog, "getExistingDirectory", lambda *a, **k: answers["folder"])
+    questions = []
+    monkeypatch.setattr(QMessageBox, "question",
+                        lambda *a, **k: questions.append(a[2]) or QMessageBox.StandardButton.Yes)
+    answers["open"] = str(yale)
+    window.open_action.trigger()
+    wait_idle(window)
+    assert window.state.path == yale and window.state.solved
+    answers["save"] = str(tmp_path / "p")                       # Save project: asks for a name the first time
+    window.save_action.trigger()
+    assert (tmp_path / f"p{SUFFIX}").is_file() and window.project_file == tmp_path / f"p{SUFFIX}"
+    answers["save"] = str(tmp_path / "relit.png")
+    window.export_action.trigger()
+    assert read_image(tmp_path / "relit.png")[0].shape == read_image(yale)[0].shape
+    answers["folder"] = str(tmp_path / "maps")
+    (tmp_path / "maps").mkdir()
+    window.export_maps_action.trigger()
+    assert not questions and all((tmp_path / "maps" / n).is_file() for n in MAP_NAMES)
+    window.export_maps_action.trigger()                          # again: asks before overwriting
+    assert len(questions) == 1 and "Overwrite" in questions[0]
+    answers["save"] = str(yale)                                   # never over the photo: a dialog
+    window.export_action.trigger()
+    assert len(warnings_shown) == 1 and "refusing to overwrite an input" in warnings_shown[0][2]
