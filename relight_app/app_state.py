@@ -73,6 +73,7 @@ class ViewerState:
         self.solve_id = 0
         self.method: str | None = None     # None: the library's default method of solver.decompose
         self.view = "relit"
+        self.split = 0.5                   # split view: the fraction of the width showing the photo
         self.lighting = LightingState()
         self._clear_landmarks()
         self._clear_solve()
@@ -347,6 +348,10 @@ class ViewerState:
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
         self.view = view
 
+    def set_split(self, fraction: float) -> None:
+        """Where the split view changes from the photo (left) to the relit photo, 0..1 of the width."""
+        self.split = float(np.clip(float(fraction), 0.0, 1.0))
+
     def frame(self, renderer: str = "auto", size=None) -> np.ndarray | None:
         """The current view rendered (H x W x 3 float32, or ``size = (w, h)``), or None before the solve."""
         if self.maps is None:
@@ -354,7 +359,7 @@ class ViewerState:
         from relight_app.render.renderer import render_image
 
         return render_image(self.maps, self.coefficients, renderer=renderer, mode=self.maps.mode,
-                            view=self.view, size=size)
+                            view=self.view, split=self.split, size=size)
 
     def size_text(self) -> str:
         if self.image is None:

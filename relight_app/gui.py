@@ -40,7 +40,7 @@ from PySide6.QtCore import QEvent, QEventLoop, QSettings, Qt, QThreadPool, QTime
 from PySide6.QtGui import QAction, QActionGroup, QColor, QKeySequence, QPalette
 from PySide6.QtWidgets import (
     QApplication, QComboBox, QDockWidget, QFileDialog, QFrame, QHBoxLayout, QLabel, QMainWindow, QMessageBox,
-    QProgressBar, QPushButton, QScrollArea, QStackedWidget, QToolBar, QVBoxLayout, QWidget,
+    QProgressBar, QPushButton, QScrollArea, QSlider, QStackedWidget, QToolBar, QVBoxLayout, QWidget,
 )
 
 from solver import __version__, load_model
@@ -422,6 +422,13 @@ class MainWindow(QMainWindow):
         self.view_combo.addItems(list(VIEWS))
         self.view_combo.currentTextChanged.connect(self.choose_view)
         tools.addWidget(self.view_combo)
+        self.split_slider = QSlider(Qt.Orientation.Horizontal)
+        self.split_slider.setRange(0, 100)
+        self.split_slider.setValue(50)
+        self.split_slider.setMaximumWidth(160)
+        self.split_slider.setToolTip("split view: photo on the left, relit on the right of this position")
+        self.split_slider.valueChanged.connect(lambda v: self.set_split(v / 100.0))
+        self.split_action = tools.addWidget(self.split_slider)
         tools.addSeparator()
         self.undo_action.setIconText("Undo")
         self.redo_action.setIconText("Redo")
@@ -696,7 +703,7 @@ class MainWindow(QMainWindow):
     # frames --------------------------------------------------------------------------------------------------
 
     def _frame_options(self) -> dict:
-        return {"mode": self.state.maps.mode, "view": self.state.view}
+        return {"mode": self.state.maps.mode, "view": self.state.view, "split": self.state.split}
 
     def _show_frame(self) -> None:
         """Show the state's view and lighting: in the GL view, or rendered by the numpy reference on the
@@ -780,6 +787,12 @@ class MainWindow(QMainWindow):
         self.state.set_view(view)
         self._show_frame()
 
+    def set_split(self, fraction: float) -> None:
+        """Move the split view's divider (fraction of the width showing the photo)."""
+        self.state.set_split(fraction)
+        if self.state.view == "split":
+            self._show_frame()
+
     # status --------------------------------------------------------------------------------------------------
 
     def _refresh_progress(self) -> None:
@@ -807,6 +820,10 @@ class MainWindow(QMainWindow):
             w.setCurrentText(st.view)
             w.blockSignals(False)
         self.view_actions[st.view].setChecked(True)
+        self.split_action.setVisible(st.view == "split")
+        self.split_slider.blockSignals(True)
+        self.split_slider.setValue(round(st.split * 100))
+        self.split_slider.blockSignals(False)
         self.undo_action.setEnabled(st.can_undo)
         self.redo_action.setEnabled(st.can_redo)
         self.reset_landmarks_action.setEnabled(st.edited)
@@ -895,7 +912,7 @@ class MainWindow(QMainWindow):
     def project(self) -> Project:
         st = self.state
         return Project(image=st.path, landmarks=st.landmarks, face=st.face_index,
-                       lighting=st.lighting_dict(), view=st.view)
+                       lighting=st.lighting_dict() or {}, view=st.view, split=st.split)
 
     def save_project(self, path) -> Path:
         """Write the project (image path, landmarks, lighting, view) to ``path`` (``.relight.json``).
@@ -958,6 +975,7 @@ class MainWindow(QMainWindow):
         st.pending_face = proj.face
         st.pending_lighting = proj.lighting or None
         st.set_view(proj.view)
+        st.set_split(proj.split)
         self.project_file = Path(path)
         self._last_dir = str(Path(path).parent)
         self.add_recent(path)

@@ -7,7 +7,8 @@ Contents (JSON object)::
      "landmarks": [[x, y], ... 68],         # the edited landmarks the solve used (pixel (x, y), 0-based)
      "face": 0,                             # the picked detected face, -1 for landmarks placed by hand
      "lighting": {...},                     # the lighting (see relight_app.app_state / relight_app.lighting)
-     "view": "relit"}
+     "view": "relit",
+     "split": 0.5}                          # the split view's divider, fraction of the width
 
 The image path is stored absolute and relative to the project's folder; on reading, the relative one is
 tried first (a project moved with its photo still opens). Written atomically
@@ -42,6 +43,7 @@ class Project:
     face: int | None = None
     lighting: dict = field(default_factory=dict)
     view: str = "relit"
+    split: float = 0.5
 
 
 def project_path(path) -> Path:
@@ -71,6 +73,7 @@ def save_project(path, project: Project, *, overwrite: bool = True) -> Path:
         "face": project.face,
         "lighting": project.lighting,
         "view": project.view,
+        "split": float(project.split),
     }
     payload = (json.dumps(obj, indent=1) + "\n").encode("utf-8")
     atomic_write_bytes(path, payload, overwrite=overwrite, error=RelightError)
@@ -118,4 +121,7 @@ def load_project(path) -> Project:
     view = obj.get("view", "relit")
     if view not in VIEWS:
         raise RelightError(f"{path}: unknown view {view!r} (one of {', '.join(VIEWS)})")
-    return Project(image=image, landmarks=landmarks, face=face, lighting=lighting, view=view)
+    split = obj.get("split", 0.5)
+    if isinstance(split, bool) or not isinstance(split, (int, float)) or not 0.0 <= split <= 1.0:
+        raise RelightError(f"{path}: \"split\" must be a number from 0 to 1")
+    return Project(image=image, landmarks=landmarks, face=face, lighting=lighting, view=view, split=float(split))

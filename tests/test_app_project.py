@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 from test_app_support import (  # noqa: F401 - fixtures
-    make_window, open_and_solve, private_settings, show_photo_as, wait_idle, warnings_shown, window, yale,
+    make_window, open_and_solve, pixels, private_settings, show_photo_as, wait_idle, warnings_shown, window, yale,
 )
 
 from relight_app import gui
@@ -29,6 +29,13 @@ def test_project_round_trip(qtbot, window, yale, tmp_path, warnings_shown):
     window.panel.intensity_slider.setValue(130)
     window.panel.ambient_slider.setValue(20)
     window.choose_view("split")
+    window.split_slider.setValue(30)
+    assert st.split == pytest.approx(0.3) and window.split_action.isVisible()
+    shown = pixels(window)
+    photo8 = np.rint(read_image(yale)[0] * 255).astype(np.uint8)
+    cut = round(0.3 * photo8.shape[1])
+    np.testing.assert_array_equal(shown[:, :cut, 0], photo8[:, :cut])          # the photo left of the divider
+    assert np.abs(shown[:, cut:, 0].astype(int) - photo8[:, cut:]).max() > 8    # relit right of it
     assert st.lighting.preset == "left" and st.lighting.intensity == pytest.approx(1.3)
     out = window.save_project(tmp_path / "session")               # the suffix is added
     assert out == tmp_path / f"session{SUFFIX}" and out.is_file()
@@ -43,6 +50,7 @@ def test_project_round_trip(qtbot, window, yale, tmp_path, warnings_shown):
     wait_idle(other)
     s2 = other.state
     assert s2.path == yale and s2.view == "split" and other.view_combo.currentText() == "split"
+    assert s2.split == pytest.approx(0.3) and other.split_slider.value() == 30
     np.testing.assert_allclose(s2.landmarks, st.landmarks, atol=1e-4)
     np.testing.assert_allclose(s2.decomposition.landmarks, s2.landmarks)       # solved with the saved points
     assert s2.face_index == st.face_index == 0
@@ -63,6 +71,7 @@ def test_project_round_trip(qtbot, window, yale, tmp_path, warnings_shown):
     ('{"format": "relight-project", "version": 1, "image": "/nowhere/p.png", "landmarks": null}', "p.png"),
     ('{"format": "relight-project", "version": 1, "image": null, "landmarks": [[1, 2]]}', "68 finite"),
     ('{"format": "relight-project", "version": 1, "image": null, "view": "sideways"}', "unknown view"),
+    ('{"format": "relight-project", "version": 1, "image": null, "split": 2}', "split"),
 ])
 def test_bad_project_file_is_a_one_line_dialog(qtbot, window, tmp_path, warnings_shown, content, message):
     path = tmp_path / f"bad{SUFFIX}"
