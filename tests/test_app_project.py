@@ -59,6 +59,8 @@ def test_project_round_trip(qtbot, window, yale, tmp_path, warnings_shown):
     assert s2.lighting.ambient == pytest.approx(0.2)
     np.testing.assert_allclose(s2.coefficients, st.coefficients, rtol=1e-6, atol=1e-9)
     assert other.panel.intensity_slider.value() == 130
+    shot = tmp_path / "shot.png"                                    # --screenshot of a project
+    assert gui.main([str(out), "--screenshot", str(shot), "--method", "shbmm"]) == 0 and shot.is_file()
     other.reset_landmarks()                                         # reset goes back to the detection
     np.testing.assert_array_equal(s2.landmarks, s2.faces[0].landmarks)
     wait_idle(other)

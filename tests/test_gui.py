@@ -1,4 +1,5 @@
-"""The desktop app's first slice (relight_app.gui): photo + detected landmarks, errors, --screenshot."""
+"""The desktop app (relight_app.gui): photo + detected landmarks, errors, drop, zoom, --screenshot, the
+solve with the Relight dock and its views. More in tests/test_app_*.py."""
 
 from __future__ import annotations
 
