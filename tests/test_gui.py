@@ -14,7 +14,7 @@ from PySide6.QtCore import QMimeData, QPointF, Qt, QUrl
 from PySide6.QtGui import QDropEvent
 
 from relight_app import gui, workers
-from test_app_support import make_window, private_settings, warnings_shown  # noqa: F401 - fixtures
+from test_app_support import make_window, pixels, private_settings, warnings_shown  # noqa: F401 - fixtures
 from solver import __version__
 from solver.io import read_image, write_image
 from solver.landmarks import detect_faces
@@ -222,17 +222,6 @@ def test_detection_failure_warns(qtbot, window, tmp_path, warnings_shown, monkey
 SOLVE_TIMEOUT_MS = 120_000
 
 
-def _pixels(window) -> np.ndarray:
-    """The displayed pixmap (once the newest frame is shown) as an H x W x 3 uint8 array."""
-    from PySide6.QtGui import QImage
-
-    assert window.wait_for_frame()
-    img = window.view.pixmap_item.pixmap().toImage().convertToFormat(QImage.Format.Format_RGB888)
-    h, w, bpl = img.height(), img.width(), img.bytesPerLine()
-    buf = np.frombuffer(img.constBits(), dtype=np.uint8, count=h * bpl).reshape(h, bpl)
-    return buf[:, : w * 3].reshape(h, w, 3).copy()
-
-
 def _photo_u8(path) -> np.ndarray:
     return np.rint(np.clip(read_image(path)[0][..., :3], 0, 1) * 255).astype(np.uint8)
 
@@ -259,7 +248,7 @@ def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
     assert face.sum() > 1000
     # the estimated lighting gives the photo back
     np.testing.assert_array_equal(st.coefficients, d.lighting)
-    start = _pixels(window)
+    start = pixels(window)
     assert start.shape == photo.shape
     assert np.abs(start.astype(int) - photo).max() <= 1
     assert all(not it.isVisible() for it in _landmark_items(window))    # landmarks: original view only
@@ -268,7 +257,7 @@ def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
     assert st.lighting.preset == "left"
     left = np.broadcast_to(match_exposure(d, preset_lighting("left")), (9, 3))
     np.testing.assert_allclose(st.coefficients, left, rtol=1e-12)
-    lit = _pixels(window)
+    lit = pixels(window)
     diff = np.abs(lit.astype(int) - photo).max(axis=2)
     assert np.mean(diff[face] > 8) > 0.2          # the face changed...
     assert diff[~(st.maps.mask > 0)].max() == 0    # ...and nothing outside it
@@ -277,26 +266,26 @@ def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
     panel.intensity_slider.setValue(150)
     assert st.lighting.intensity == pytest.approx(1.5)
     np.testing.assert_allclose(st.coefficients, 1.5 * left, rtol=1e-12)
-    brighter = _pixels(window)
+    brighter = pixels(window)
     assert brighter[face].astype(int).mean() > lit[face].astype(int).mean()
     panel.ambient_slider.setValue(50)
     assert st.lighting.ambient == pytest.approx(0.5)
-    assert not np.array_equal(_pixels(window), brighter)
+    assert not np.array_equal(pixels(window), brighter)
 
     panel.reset_button.click()
     assert st.lighting.preset is None and st.lighting.intensity == 1.0 and st.lighting.ambient == 0.0
     np.testing.assert_array_equal(st.coefficients, d.lighting)
     assert panel.preset_combo.currentText() == gui.ESTIMATED
     assert panel.intensity_slider.value() == 100 and panel.ambient_slider.value() == 0
-    assert np.abs(_pixels(window).astype(int) - photo).max() <= 1
+    assert np.abs(pixels(window).astype(int) - photo).max() <= 1
 
     panel.preset_combo.setCurrentText("top")
     window.view_combo.setCurrentText("original")
     assert st.view == "original"
-    np.testing.assert_array_equal(_pixels(window), photo)
+    np.testing.assert_array_equal(pixels(window), photo)
     assert all(it.isVisible() for it in _landmark_items(window))
     window.view_combo.setCurrentText("mask")
-    mask_px = _pixels(window)
+    mask_px = pixels(window)
     assert mask_px[face].min() >= 127 and mask_px[~(st.maps.mask > 0)].max() == 0
     assert not warnings_shown
 
