@@ -54,7 +54,8 @@ from .app_state import (  # noqa: F401 - re-exported: the app's public names liv
 )
 from .lighting import ESTIMATED, LightingPanel  # noqa: F401
 from .landmark_editor import (  # noqa: F401
-    FACE_ROLE, INDEX_ROLE, LANDMARK_ROLE, ZOOM_STEP, ImageView, dropped_path, to_qimage,
+    FACE_ROLE, INDEX_ROLE, LANDMARK_ROLE, ZOOM_STEP, ImageView, accept_file_drag, dropped_path, take_dropped_file,
+    to_qimage,
 )
 from .project import SUFFIX as PROJECT_SUFFIX, Project, load_project, project_path, save_project
 from .workers import (  # noqa: F401
@@ -858,7 +859,8 @@ class MainWindow(QMainWindow):
             b.face_combo.hide()
             b.show()
         elif len(faces) > 1:
-            who = f"face {st.face_index + 1}" if st.face_index is not None and st.face_index >= 0 else "edited landmarks"
+            picked = st.face_index is not None and st.face_index >= 0
+            who = f"face {st.face_index + 1}" if picked else "edited landmarks"
             b.label.setText(f"{len(faces)} faces found; solving {who}. Click another face's orange landmarks "
                             "(View \u25b8 Original) or pick it here:")
             b.place_button.hide()
@@ -1046,18 +1048,12 @@ class MainWindow(QMainWindow):
     # window drag and drop (drops outside the view, e.g. on the status bar) -----------------------------------
 
     def dragEnterEvent(self, event) -> None:
-        if dropped_path(event.mimeData()):
-            event.acceptProposedAction()
-        else:
-            event.ignore()
+        accept_file_drag(event)
 
     def dropEvent(self, event) -> None:
-        path = dropped_path(event.mimeData())
+        path = take_dropped_file(event)
         if path:
-            event.acceptProposedAction()
             self.open_path(path)
-        else:
-            event.ignore()
 
     def closeEvent(self, event) -> None:
         self._stop_solve()

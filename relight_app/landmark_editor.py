@@ -18,8 +18,8 @@ from PySide6.QtWidgets import (
     QGraphicsEllipseItem, QGraphicsItem, QGraphicsPixmapItem, QGraphicsRectItem, QGraphicsScene, QGraphicsView,
 )
 
-__all__ = ["ImageView", "LandmarkItem", "to_qimage", "dropped_path", "LANDMARK_ROLE", "FACE_ROLE", "INDEX_ROLE",
-           "DOT_RADIUS", "ZOOM_STEP", "MIN_SCALE", "MAX_SCALE"]
+__all__ = ["ImageView", "LandmarkItem", "to_qimage", "dropped_path", "accept_file_drag", "take_dropped_file",
+           "LANDMARK_ROLE", "FACE_ROLE", "INDEX_ROLE", "DOT_RADIUS", "ZOOM_STEP", "MIN_SCALE", "MAX_SCALE"]
 
 #: ``QGraphicsItem.data`` keys on landmark dots: LANDMARK_ROLE -> True, FACE_ROLE -> face index
 #: (0 = the largest face; -1 = placed by hand), INDEX_ROLE -> landmark index 0..67.
@@ -59,6 +59,24 @@ def dropped_path(mime) -> str | None:
         if url.isLocalFile() and url.toLocalFile():
             return url.toLocalFile()
     return None
+
+
+def accept_file_drag(event) -> None:
+    """Accept a drag (enter/move event) that carries a local file, ignore any other."""
+    if dropped_path(event.mimeData()):
+        event.acceptProposedAction()
+    else:
+        event.ignore()
+
+
+def take_dropped_file(event) -> str | None:
+    """The local file a drop event carries (the drop accepted), or None (ignored)."""
+    path = dropped_path(event.mimeData())
+    if path:
+        event.acceptProposedAction()
+    else:
+        event.ignore()
+    return path
 
 
 class LandmarkItem(QGraphicsEllipseItem):
@@ -266,18 +284,12 @@ class ImageView(QGraphicsView):
     # drag and drop (handled here: the scene would otherwise swallow the drop) ---------------------------------
 
     def dragEnterEvent(self, event) -> None:
-        if dropped_path(event.mimeData()):
-            event.acceptProposedAction()
-        else:
-            event.ignore()
+        accept_file_drag(event)
 
     def dragMoveEvent(self, event) -> None:
-        self.dragEnterEvent(event)
+        accept_file_drag(event)
 
     def dropEvent(self, event) -> None:
-        path = dropped_path(event.mimeData())
+        path = take_dropped_file(event)
         if path:
-            event.acceptProposedAction()
             self.fileDropped.emit(path)
-        else:
-            event.ignore()

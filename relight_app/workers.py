@@ -3,10 +3,10 @@
 * :class:`DetectionJob` — :func:`solver.landmarks.detect_faces` on one image.
 * :class:`SolveJob` — :func:`solver.decompose` with given landmarks (the library's default method unless
   one is named; the rasterizer ``relight run --renderer`` would use, :func:`relight_app.cli._rasterizer`,
-  so that the GUI's result is the command line's), then :func:`solver.render_ref.maps_from_decomposition`. Its ``progress`` callback
-  forwards each stage of :data:`solver.decompose.STAGES` to the GUI thread and raises
-  :class:`solver.Cancelled` once :meth:`SolveJob.cancel` was called, which stops the solve at the next
-  stage boundary.
+  so that the GUI's result is the command line's), then :func:`solver.render_ref.maps_from_decomposition`.
+  Its ``progress`` callback forwards each stage of :data:`solver.decompose.STAGES` to the GUI thread
+  and raises :class:`solver.Cancelled` once :meth:`SolveJob.cancel` was called, which stops the solve
+  at the next stage boundary.
 * :class:`FrameJob` — one frame by the numpy reference renderer (used where no GL view exists), so that
   a large photo's frame is not computed on the GUI thread.
 

@@ -115,7 +115,8 @@ def _run_child(display, tmp_path, photo, mode, **extra_env) -> dict:
                                         + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
     r = subprocess.run([sys.executable, __file__, str(photo), str(dst), mode], env=env, cwd=root,
                        capture_output=True, text=True, timeout=CHILD_TIMEOUT)
-    assert r.returncode == 0 and dst.exists(), f"rc {r.returncode}\nstdout: {r.stdout[-3000:]}\nstderr: {r.stderr[-3000:]}"
+    assert r.returncode == 0 and dst.exists(), (
+        f"rc {r.returncode}\nstdout: {r.stdout[-3000:]}\nstderr: {r.stderr[-3000:]}")
     with open(dst, "rb") as f:
         out = pickle.load(f)
     out["stderr"] = r.stderr
