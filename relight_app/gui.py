@@ -840,6 +840,10 @@ class MainWindow(QMainWindow):
     def _refresh_faces(self) -> None:
         st, b = self.state, self.banner
         faces = st.faces or []
+        key = (st.generation, len(faces), st.face_index, st.has_image and st.faces == [])
+        if key == getattr(self, "_faces_key", None):
+            return                      # unchanged (this runs after every frame)
+        self._faces_key = key
         self.face_menu.clear()
         for i in range(len(faces)):
             act = self.face_menu.addAction(f"Face {i + 1}")
