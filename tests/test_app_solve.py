@@ -90,9 +90,9 @@ def test_solver_failure_is_a_dialog_and_the_landmarks_stay_editable(qtbot, windo
 
 
 def test_event_loop_stays_responsive_during_a_solve(qtbot, warnings_shown, data_dir):
-    """A 10 ms timer keeps firing while a real solve (default method, a 320 x 243 photo with background) runs."""
+    """A 10 ms timer keeps firing while a real solve (default method, a 910 x 1137 portrait) runs."""
     window = make_window(qtbot, method=None)
-    path = data_dir / "yalefaces" / "subject01.normal"
+    path = data_dir / "portraits" / "obama.jpg"
     assert window.open_path(str(path))
     assert window.wait_for_detection(60_000)
     ticks = []
