@@ -19,7 +19,9 @@ feathered mask where the normal is finite and non-zero, 0 elsewhere (:func:`sani
 0 the output is the photo exactly (never black or NaN). Non-finite inputs are replaced by 0 first.
 
 Gaussian detail: a separable, normalised Gaussian (two 1-D passes, clamp-to-edge sampling) of
-radius ``r`` and width ``sigma`` from :func:`detail_kernel`; ``ratio = clip((I + 1/255) / (G + 1/255), 0, 4)``.
+radius ``r`` and width ``sigma`` from :func:`detail_kernel`; ``ratio = clip((I + e) / (G + e), 0, 4)`` with
+``e`` = :data:`DETAIL_EPS` = 15/255, the shadow threshold of Algorithms 1-2: in regions darker than the
+threshold (cast shadows) the ratio tends to 1 instead of amplifying the sensor noise there.
 
 All images are H x W x 3 float32 here: a gray photo is replicated into three equal channels (its
 lighting too), so the output of :func:`render` is always H x W x 3.
@@ -40,8 +42,9 @@ __all__ = ["RenderMaps", "MODES", "VIEWS", "DETAIL_EPS", "DETAIL_MAX", "MAX_RADI
 
 MODES = ("ratio", "eq22")
 VIEWS = ("relit", "original", "split", "albedo", "normals", "shading", "mask")
-#: Guard of the Gaussian ratio image ``(I + eps) / (G + eps)`` for dark pixels.
-DETAIL_EPS = 1.0 / 255.0
+#: Guard of the Gaussian ratio image ``(I + eps) / (G + eps)`` for dark pixels: the shadow threshold
+#: (15 on the 0-255 scale) below which Eq. 20 gives pixels no weight.
+DETAIL_EPS = 15.0 / 255.0
 #: Upper clamp of the Gaussian ratio image.
 DETAIL_MAX = 4.0
 #: Largest Gaussian kernel radius (the GL shader's weight array has MAX_RADIUS + 1 entries).
