@@ -21,7 +21,11 @@ over the folds (total errors / total probes), for:
   ``relight(d, frontal)`` (for mrf: Eq. 22 with the Gaussian ratio detail) to the mean mrf lighting of
   the fold's gallery photos; NCC inside the ellipse. Also the MRF delit image (``delight(d)`` = rho)
   NCC inside the ellipse. These rows are measured when ``"mrf"`` is in ``solver.decompose.METHODS``
-  (``--no-mrf`` skips them).
+  (``--no-mrf`` skips them);
+* the relit rows once more with ONE fixed frontal light for every photo and fold instead of the
+  gallery's mean estimate, ``lighting_from_direction((0, 0, 1))`` (:data:`FIXED_FRONTAL`): the
+  estimated lightings trade their constant term against the ``n_z`` term (nearly collinear over a
+  face's normals), so their mean is not one well-defined light for every subject.
 
 The paper's Fig. 9 "Correlation" row (Yale B, 10 subjects) is 0.0 / 23.3 / 73.6 % for subsets
 (1, 2) / 3 / 4, and its MRF relit-image rate 0.0 / 0.0 / 0.1 %; its gamma and delit-image results are
@@ -45,6 +49,7 @@ from benchmarks import common as C  # noqa: E402  (first: it limits BLAS to one 
 import numpy as np  # noqa: E402
 from solver.decompose import METHODS as AVAILABLE, delight, relight  # noqa: E402
 from solver.errors import RelightError  # noqa: E402
+from solver.sh import lighting_from_direction  # noqa: E402
 
 METHODS = {
     "raw_ellipse": "raw photo NCC, face ellipse",
@@ -54,11 +59,15 @@ METHODS = {
     "delit_ellipse": "delit image NCC, face ellipse",
     "delit_coverage": "delit image NCC, pixels both cover",
     "relit_ellipse": "relit to frontal light, NCC, ellipse",
+    "relit_fixed_ellipse": "relit to fixed light (0,0,1), NCC",
 }
 MRF_METHODS = {
     "mrf_delit_ellipse": "MRF delit image (rho) NCC, ellipse",
     "mrf_relit_ellipse": "(d) MRF relit to frontal (Eq. 22), NCC",
+    "mrf_relit_fixed_ellipse": "(d) MRF relit to fixed light (0,0,1)",
 }
+#: The fixed frontal light of the ``*_relit_fixed_ellipse`` rows (a unit light toward the camera).
+FIXED_FRONTAL = lighting_from_direction((0.0, 0.0, 1.0), color=1.0)
 HEADLINE = ("raw_ellipse", "gamma_euclid", "delit_ellipse", "relit_ellipse", "mrf_relit_ellipse")
 #: Paper, Fig. 9 (Yale B): the MRF-based relit-image correlation error rate (%).
 PAPER_FIG9_MRF = {"1,2": 0.0, "3": 0.0, "4": 0.1}
@@ -80,12 +89,15 @@ class Features:
         self.raw_f = C.ncc_rows(self.raw.ravel())
         self.delit_e = C.ncc_rows(self.delit[ellipse])
         self.relit_e = None if self.relit is None else C.ncc_rows(self.relit[ellipse])
-        self.mrf_delit_e = self.mrf_relit_e = None
+        self.relit_fixed_e = C.ncc_rows(np.asarray(relight(d, FIXED_FRONTAL), dtype=np.float64)[ellipse])
+        self.mrf_delit_e = self.mrf_relit_e = self.mrf_relit_fixed_e = None
         if d_mrf is not None:
             self.mrf_delit_e = C.ncc_rows(np.asarray(delight(d_mrf), dtype=np.float64)[ellipse])
             if lighting_mrf is not None:
                 self.mrf_relit_e = C.ncc_rows(
                     np.asarray(relight(d_mrf, lighting_mrf), dtype=np.float64)[ellipse])
+            self.mrf_relit_fixed_e = C.ncc_rows(
+                np.asarray(relight(d_mrf, FIXED_FRONTAL), dtype=np.float64)[ellipse])
 
 
 def predict(probe: Features, gallery: list[Features]) -> dict:
@@ -99,10 +111,13 @@ def predict(probe: Features, gallery: list[Features]) -> dict:
         "delit_coverage": int(np.argmax([C.masked_ncc(g.delit, probe.delit, g.coverage & probe.coverage)
                                          for g in gallery])),
         "relit_ellipse": int(np.argmax([g.relit_e @ probe.relit_e for g in gallery])),
+        "relit_fixed_ellipse": int(np.argmax([g.relit_fixed_e @ probe.relit_fixed_e for g in gallery])),
     }
     if probe.mrf_relit_e is not None:
         out["mrf_delit_ellipse"] = int(np.argmax([g.mrf_delit_e @ probe.mrf_delit_e for g in gallery]))
         out["mrf_relit_ellipse"] = int(np.argmax([g.mrf_relit_e @ probe.mrf_relit_e for g in gallery]))
+        out["mrf_relit_fixed_ellipse"] = int(np.argmax([g.mrf_relit_fixed_e @ probe.mrf_relit_fixed_e
+                                                        for g in gallery]))
     return out
 
 
@@ -252,6 +267,7 @@ def main(argv=None) -> int:
               "error": agg, "fallback_probes_per_subset": fb,
               "paper_fig9_correlation_error_pct": C.PAPER_FIG9_CORRELATION,
               "paper_fig9_mrf_error_pct": PAPER_FIG9_MRF,
+              "fixed_frontal_lighting": FIXED_FRONTAL.ravel().round(5).tolist(),
               "paper_note": "Fig. 9 Correlation row is Yale B (10 subjects); the paper's gamma and "
                             "delit-image recognition (Fig. 5) is on CMU-PIE",
               "folds": results}
