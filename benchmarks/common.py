@@ -277,10 +277,18 @@ def parse_methods(text: str) -> list[str]:
     return methods
 
 
+#: Solver modules a decomposition does not depend on (relighting only; it is recomputed from a stored
+#: decomposition), so editing them keeps the stored decompositions.
+RELIGHT_ONLY = ("render_ref.py", "presets.py", "synthetic.py")
+
+
 def solver_hash() -> str:
-    """sha256 of every ``solver/**/*.py`` and the version: what a decomposition depends on."""
+    """sha256 of the version and every ``solver/**/*.py`` but :data:`RELIGHT_ONLY`: what a
+    decomposition depends on."""
     h = hashlib.sha256(__version__.encode())
     for f in sorted((ROOT / "solver").rglob("*.py")):
+        if f.name in RELIGHT_ONLY and f.parent == ROOT / "solver":
+            continue
         h.update(str(f.relative_to(ROOT)).encode())
         h.update(f.read_bytes())
     return h.hexdigest()
