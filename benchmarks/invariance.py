@@ -153,7 +153,8 @@ def main(argv=None) -> int:
                               methods[0]: round(dec.seconds / max(dec.count, 1), 3),
                               **{m: round(dec.method_seconds[m] / max(dec.method_count[m], 1), 3)
                                  for m in dec.method_seconds}},
-                          "fallback_photos": dec.fallback_tags})
+                          "fallback_photos": dec.fallback_tags,
+                          "decompositions_reused": dec.reused})
         print(f"fold {i}: {len(test)} subjects, {n} photos in {time.perf_counter() - t:.0f} s", flush=True)
     summary = summarize(subjects, methods)
     total_s = time.perf_counter() - t0

@@ -180,6 +180,8 @@ def run_fold(index, test, train, args, ellipse, say, methods):
     return {"fold": index, "test_subjects": test, "train_subjects": train, "model_cached": cached,
             "model_build_seconds": round(build_s, 1), "probes": len(probes), "seconds": round(seconds, 1),
             "decompose_seconds_mean": round(dec.seconds / max(dec.count, 1), 3),
+            "decompositions_computed": dec.count + sum(dec.method_count.values()),
+            "decompositions_reused": dec.reused,
             "mrf_decompose_seconds_mean": round(mrf_s, 3) if use_mrf else None,
             "mrf_iterations_mean": (round(float(np.mean([i for i in mrf_iterations if i is not None])), 2)
                                     if any(i is not None for i in mrf_iterations) else None),

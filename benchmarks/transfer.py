@@ -145,6 +145,8 @@ def run_fold(index, test, train, args, score, say):
     return {"fold": index, "test_subjects": test, "train_subjects": train, "model_cached": cached,
             "model_build_seconds": round(build_s, 1), "seconds": round(seconds, 1),
             "decompose_seconds_mean": round(dec.seconds / max(dec.count, 1), 3),
+            "decompositions_computed": dec.count + sum(dec.method_count.values()),
+            "decompositions_reused": dec.reused,
             "mrf_decompose_seconds_mean": round(mrf_s, 3) if use_mrf else None,
             "fallbacks_per_subset": dec.fallbacks, "fallback_photos": dec.fallback_tags,
             "failures": failures, "records": records}
