@@ -53,7 +53,6 @@ EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_FACE, EXIT_IMAGE, EXIT_MODEL = 0, 1, 2, 
 #: Files a folder IN contributes, by suffix (case-insensitive).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".gif", ".webp", ".pgm", ".ppm")
 #: Output suffixes that can store an alpha channel.
-ALPHA_SUFFIXES = (".png", ".tif", ".tiff", ".webp")
 
 
 class CLIError(Exception):
@@ -370,45 +369,26 @@ def _reference_lighting(args, model):
 
 
 def _write_output(path: Path, image, info, args, protect) -> list[str]:
+    """:func:`relight_app.export.write_output` with the command line's options and exit code."""
+    from relight_app.export import write_output
     from solver.errors import ImageError
-    from solver.io import write_like
 
-    notes = []
-    if image.ndim == 3 and image.shape[2] == 4 and path.suffix.lower() not in ALPHA_SUFFIXES:
-        image = image[..., :3]
-        notes.append(f"warning: {path.suffix} cannot store the alpha channel of {info.path.name}; "
-                     f"dropped it in {path}")
     try:
-        write_like(path, image, info, quality=args.quality, overwrite=args.overwrite, protect=protect)
+        return write_output(path, image, info, quality=args.quality, overwrite=args.overwrite, protect=protect)
     except ImageError as exc:
         raise CLIError(_one_line(exc), EXIT_FAIL) from None
-    return notes
 
 
 def _render_relit(d, L, args):
-    """The relit photo of ``relight run``, rendered by :func:`relight_app.render.renderer.render_image`
-    (``--renderer``: GL when it can, else the numpy reference) in the decomposition's mode
-    (``RenderMaps.mode``): for ``--method mrf`` Eq. 22 with the Gaussian ratio detail, ``rho h(n) . l``
-    with ``--no-detail``; for ``shbmm`` Eq. 16 with detail, the SHBMM rendering ``b . l`` (Eq. 10) with
-    ``--no-detail`` -- ``solver.relight(d, L, detail=...)`` within 1/255. Returned in the input's layout: gray stays gray, the alpha channel is re-attached."""
-    import numpy as np
-
-    from relight_app.render.renderer import render_image
+    """The relit photo of ``relight run``: :func:`relight_app.export.render_relit` for ``--renderer`` and
+    ``--no-detail``."""
+    from relight_app.export import render_relit
     from solver.errors import RelightError
-    from solver.render_ref import maps_from_decomposition
 
     try:
-        maps = maps_from_decomposition(d)
-        rgb = render_image(maps, L, renderer=getattr(args, "renderer", "auto"), mode=maps.mode,
-                           detail=not args.no_detail)
+        return render_relit(d, L, renderer=getattr(args, "renderer", "auto"), detail=not args.no_detail)
     except RelightError as exc:     # --renderer gl without a context, or maps beyond its size limit
         raise CLIError(f"--renderer gl: {_one_line(exc)}", EXIT_FAIL) from None
-    out = rgb[..., 0] if d.channels == 1 else rgb
-    out = np.ascontiguousarray(out, dtype=np.float32).reshape(d.image.shape)
-    if d.alpha is not None:          # RGBA, or gray + alpha, as solver.decompose._composite writes it
-        rgb3 = out if out.ndim == 3 else np.repeat(out[..., None], 3, axis=2)
-        out = np.dstack([rgb3, d.alpha])
-    return out
 
 
 def _process_one(job: _Job, args, model, light, landmarks, protect):
@@ -608,22 +588,14 @@ def _add_decompose_options(p) -> None:
 
 
 def _rasterizer(args):
-    """The rasterizer ``decompose`` should use for ``--renderer`` (None: the numpy reference)."""
-    choice = getattr(args, "renderer", "auto")
-    if choice == "numpy":
-        return None
-    from relight_app.render.gl import gl_available
-
-    if choice == "auto" and not gl_available():
-        return None
-    from relight_app.render.raster_gl import GLRasterizer
+    """The rasterizer ``decompose`` should use for ``--renderer`` (:func:`relight_app.export.make_rasterizer`)."""
+    from relight_app.export import make_rasterizer
+    from solver.errors import RelightError
 
     try:
-        return GLRasterizer()
-    except Exception as exc:        # no EGL/Mesa here
-        if choice == "gl":
-            raise CLIError(f"--renderer gl: no OpenGL context ({exc})", EXIT_FAIL) from None
-        return None
+        return make_rasterizer(getattr(args, "renderer", "auto"))
+    except RelightError as exc:
+        raise CLIError(f"--renderer gl: {_one_line(exc)}", EXIT_FAIL) from None
 
 
 def _add_output_options(p) -> None:

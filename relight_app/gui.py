@@ -33,7 +33,6 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 from PySide6.QtCore import QEvent, QEventLoop, QSettings, Qt, QThreadPool, QTimer, Signal, Slot
@@ -992,9 +991,9 @@ class MainWindow(QMainWindow):
 
     def export_relit(self, path) -> Path:
         """Write the relit photo at full resolution: the pixels ``relight run`` writes for this lighting and
-        these landmarks (:func:`relight_app.cli._render_relit`, the input's layout and bit depth via
-        :func:`solver.io.write_like`). Refuses to overwrite the photo. Raises :class:`RelightError`."""
-        from relight_app import cli
+        these landmarks (:func:`relight_app.export.render_relit`, the input's layout and bit depth via
+        :func:`relight_app.export.write_output`). Refuses to overwrite the photo. Raises :class:`RelightError`."""
+        from relight_app.export import render_relit, write_output
         from solver.io import write_image
 
         st = self.state
@@ -1003,17 +1002,12 @@ class MainWindow(QMainWindow):
         path = Path(path)
         if st.path is not None and same_file(path, st.path):
             raise RelightError(f"cannot write {path}: it is the input image; refusing to overwrite an input")
-        try:
-            image = cli._render_relit(st.decomposition, st.coefficients, SimpleNamespace(renderer="auto",
-                                                                                         no_detail=False))
-            if st.info is not None:
-                for note in cli._write_output(path, image, st.info, SimpleNamespace(quality=95, overwrite=True),
-                                              protect=[st.path]):
-                    self.statusBar().showMessage(note, 6000)
-            else:
-                write_image(path, image, overwrite=True)
-        except cli.CLIError as exc:
-            raise RelightError(str(exc)) from None
+        image = render_relit(st.decomposition, st.coefficients, renderer="auto")
+        if st.info is not None:
+            for note in write_output(path, image, st.info, quality=95, overwrite=True, protect=[st.path]):
+                self.statusBar().showMessage(note, 6000)
+        else:
+            write_image(path, image, overwrite=True)
         return path
 
     def export_maps(self, folder, overwrite: bool = False) -> list[Path]:

@@ -2,7 +2,7 @@
 
 * :class:`DetectionJob` — :func:`solver.landmarks.detect_faces` on one image.
 * :class:`SolveJob` — :func:`solver.decompose` with given landmarks (the library's default method unless
-  one is named; the rasterizer ``relight run --renderer`` would use, :func:`relight_app.cli._rasterizer`,
+  one is named; the rasterizer ``relight run --renderer`` would use, :func:`relight_app.export.make_rasterizer`,
   so that the GUI's result is the command line's), then :func:`solver.render_ref.maps_from_decomposition`.
   Its ``progress`` callback forwards each stage of :data:`solver.decompose.STAGES` to the GUI thread
   and raises :class:`solver.Cancelled` once :meth:`SolveJob.cancel` was called, which stops the solve
@@ -103,12 +103,10 @@ class SolveJob(QRunnable):
         ids = (self.generation, self.solve_id)
         rasterizer = None
         try:
-            from types import SimpleNamespace
-
-            from relight_app.cli import _rasterizer
+            from relight_app.export import make_rasterizer
 
             kw = {} if self.method is None else {"method": self.method}
-            rasterizer = _rasterizer(SimpleNamespace(renderer=self.renderer))
+            rasterizer = make_rasterizer(self.renderer)
             d = decompose(self.image, landmarks=self.landmarks, progress=self._progress, rasterizer=rasterizer,
                           **kw)
             if self._cancel.is_set():

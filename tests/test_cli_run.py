@@ -276,17 +276,16 @@ def export_cases(data_dir, tmp_path_factory):
 
 @pytest.mark.parametrize("case", ["gray", "gray+alpha", "rgba"])
 def test_run_renders_through_the_renderer_like_solver_relight(export_cases, case):
-    from types import SimpleNamespace
 
     import solver
-    from relight_app.cli import _render_relit
+    from relight_app.export import render_relit
 
     d = export_cases[case]
     L = solver.lighting_from_direction([-0.6, 0.2, 0.8], color=(1.0, 0.9, 0.8), ambient=0.2)
     for renderer in ("gl", "numpy", "auto"):
         for no_detail in (False, True):
             want = solver.relight(d, L, detail=not no_detail)
-            got = _render_relit(d, L, SimpleNamespace(renderer=renderer, no_detail=no_detail))
+            got = render_relit(d, L, renderer=renderer, detail=not no_detail)
             assert got.shape == want.shape and got.dtype == np.float32, (case, renderer)
             assert np.abs(got - want).max() <= 1.0 / 255.0, (case, renderer, no_detail)
             if d.alpha is not None:

@@ -1,0 +1,90 @@
+"""Writing results the way ``relight run`` does: one implementation for the command line and the app.
+
+* :func:`render_relit` -- the relit photo at full resolution, in the input's layout;
+* :func:`write_output` -- the input's format, bit depth and metadata (:func:`solver.io.write_like`),
+  atomically, never over a protected input;
+* :func:`make_rasterizer` -- the rasterizer a ``--renderer`` choice gives :func:`solver.decompose`.
+
+Errors are :class:`solver.errors.RelightError` / :class:`solver.errors.ImageError` with one-line
+messages; the command line turns them into its exit codes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from solver.errors import RelightError
+
+__all__ = ["ALPHA_SUFFIXES", "RENDERERS", "render_relit", "write_output", "make_rasterizer"]
+
+#: Output suffixes that can store an alpha channel.
+ALPHA_SUFFIXES = (".png", ".tif", ".tiff", ".webp")
+RENDERERS = ("auto", "gl", "numpy")
+
+
+def render_relit(d, lighting, *, renderer: str = "auto", detail: bool = True) -> np.ndarray:
+    """The relit photo of a :class:`solver.decompose.Decomposition` under ``lighting``.
+
+    Rendered by :func:`relight_app.render.renderer.render_image` (``renderer``: ``"gl"``, ``"numpy"``,
+    or ``"auto"``: GL when it can) in the decomposition's mode (``RenderMaps.mode``): for ``mrf`` Eq. 22
+    with the Gaussian ratio detail (``rho h(n) . l`` without ``detail``); for ``shbmm`` Eq. 16 (the SHBMM
+    rendering ``b . l``, Eq. 10, without ``detail``) -- :func:`solver.relight` within 1/255. Returned in
+    the input's layout: gray stays gray, the alpha channel is re-attached. Raises RelightError (e.g.
+    ``renderer="gl"`` without a GL context).
+    """
+    from relight_app.render.renderer import render_image
+    from solver.render_ref import maps_from_decomposition
+
+    maps = maps_from_decomposition(d)
+    rgb = render_image(maps, lighting, renderer=renderer, mode=maps.mode, detail=detail)
+    out = rgb[..., 0] if d.channels == 1 else rgb
+    out = np.ascontiguousarray(out, dtype=np.float32).reshape(d.image.shape)
+    if d.alpha is not None:          # RGBA, or gray + alpha, as solver.decompose._composite writes it
+        rgb3 = out if out.ndim == 3 else np.repeat(out[..., None], 3, axis=2)
+        out = np.dstack([rgb3, d.alpha])
+    return out
+
+
+def write_output(path, image, info, *, quality: int = 95, overwrite: bool = False, protect=()) -> list[str]:
+    """Write ``image`` like the input described by ``info`` (an :class:`solver.io.ImageInfo`).
+
+    Returns notes for the user (e.g. an alpha channel the output format cannot store was dropped).
+    Raises :class:`solver.errors.ImageError` (one line) when it cannot be written, the file exists
+    without ``overwrite``, or ``path`` is one of ``protect``.
+    """
+    from solver.io import write_like
+
+    path = Path(path)
+    notes = []
+    if image.ndim == 3 and image.shape[2] == 4 and path.suffix.lower() not in ALPHA_SUFFIXES:
+        image = image[..., :3]
+        notes.append(f"warning: {path.suffix} cannot store the alpha channel of {info.path.name}; "
+                     f"dropped it in {path}")
+    write_like(path, image, info, quality=quality, overwrite=overwrite, protect=list(protect))
+    return notes
+
+
+def make_rasterizer(renderer: str = "auto"):
+    """The rasterizer :func:`solver.decompose` should use for a renderer choice (None: numpy).
+
+    ``"auto"`` gives the GL rasterizer when an OpenGL context can be made, else None; ``"gl"`` raises
+    RelightError when it cannot.
+    """
+    if renderer not in RENDERERS:
+        raise RelightError(f"unknown renderer {renderer!r}; available: {', '.join(RENDERERS)}")
+    if renderer == "numpy":
+        return None
+    from relight_app.render.gl import gl_available
+
+    if renderer == "auto" and not gl_available():
+        return None
+    from relight_app.render.raster_gl import GLRasterizer
+
+    try:
+        return GLRasterizer()
+    except Exception as exc:        # no EGL/Mesa here
+        if renderer == "gl":
+            raise RelightError(f"no OpenGL context ({' '.join(str(exc).split()) or type(exc).__name__})") from None
+        return None
