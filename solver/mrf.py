@@ -53,7 +53,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from .errors import Cancelled, RelightError  # noqa: F401  (Cancelled: raised by progress callbacks)
+from .errors import RelightError
 from .raster import CanonicalSampler
 from .sh import sh_basis, sh_basis_jacobian
 from .model.regions import grid_labels, grid_pairs, region_statistics

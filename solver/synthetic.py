@@ -44,10 +44,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .decompose import _Sampler, _triangles
 from .errors import RelightError
 from .fit import Pose, model_landmarks, model_vertices
-from .raster import rasterize
+from .raster import CanonicalSampler, grid_triangles, rasterize
 from .sh import lighting_from_direction, sh_basis
 
 __all__ = ["SyntheticFace", "render_face", "default_pose", "default_lighting", "cast_shadow", "saturate",
@@ -163,11 +162,11 @@ def render_face(model=None, *, albedo=0, normal_coeffs=None, lighting=None, pose
         pose = default_pose(model, (H, W))
     R = pose.rotation
     xy, depth = pose.project(model_vertices(model, alpha))
-    raster = rasterize(xy, depth, _triangles(model), (H, W), model.pixel_coords())
+    raster = rasterize(xy, depth, grid_triangles(model.mask), (H, W), model.pixel_coords())
     fi = np.flatnonzero(raster.coverage)
     if fi.size == 0:
         raise RelightError("the posed face does not cover any pixel of the image")
-    samp = _Sampler(model, raster.attributes.reshape(-1, 2)[fi].astype(np.float64))
+    samp = CanonicalSampler(model, raster.attributes.reshape(-1, 2)[fi].astype(np.float64))
     n_px = samp(nrm @ R.T)                                             # camera-space normals (n, 3)
     n_px /= np.maximum(np.linalg.norm(n_px, axis=1, keepdims=True), 1e-12)
     rho_px = samp(rho)                                                 # (n, C)
