@@ -133,6 +133,29 @@ def region_model(model, region_size: int | None = None):
     return cache[key]
 
 
+def _region_texture(model, region_size):
+    """The texture matrix T (N x QK) of the region model and the exemplars' spread of each region
+    coefficient (QK,) on the 0-255 scale (cached per model and grid size)."""
+    key = ("region_texture", region_size if region_size is not None else default_region_size(model.mask))
+    cache = _cache(model)
+    if key not in cache:
+        labels, comps, _, _ = region_model(model, region_size)
+        T = _texture_matrix(labels, comps, int(labels.max()) + 1)
+        spread = ((model.exemplar_albedo - model.albedo.mean) @ T).std(axis=0) * SCALE
+        cache[key] = (T, spread)
+    return cache[key]
+
+
+def _weights(I255):
+    """W of Eq. 20: 1 inside [15, 240] on the 0-255 scale, 0 for shadowed or saturated samples."""
+    return ((I255 >= LOW * SCALE) & (I255 <= HIGH * SCALE)).astype(np.float64)
+
+
+def _albedo(I255, s, rq, W, w_mm):
+    """The zero of Eq. 24: ``rho = (W I s + W_MM rho^q) / (W s^2 + W_MM)`` (0-255 scale)."""
+    return (W * I255 * s + w_mm * rq) / (W * s ** 2 + w_mm)
+
+
 def _laplacian(pairs, sigma, Q: int, K: int):
     """The coherence term's matrix L (QK x QK): ``beta^T L beta = sum_pairs sum_k (d beta / sigma)^2``."""
     a = 1.0 / np.asarray(sigma, dtype=np.float64) ** 2                       # (P, K)
@@ -180,7 +203,7 @@ class MrfProblem:
         self._comps_t = np.ascontiguousarray(np.moveaxis(self.n_comps, 1, 2))                  # (n, 3, K)
         self._comps_flat = np.ascontiguousarray(np.moveaxis(self.n_comps, 1, 0).reshape(Kn, n * 3))
         self.lam_std = np.maximum(model.normals.std, 1e-9)
-        self.W = ((self.I >= LOW * SCALE) & (self.I <= HIGH * SCALE)).astype(np.float64)
+        self.W = _weights(self.I)
         # the normal prior: one standard deviation of every coefficient costs as much as an error of
         # ``noise`` gray levels on every usable sample
         self.p_lam = float(noise) ** 2 * float(self.W.sum()) / max(Kn, 1)
@@ -192,7 +215,7 @@ class MrfProblem:
         self.Q, self.K = int(labels.max()) + 1, comps.shape[0]
         owner = np.asarray(S.argmax(axis=1)).ravel()                                    # nearest model pixel
         self.region = labels[owner]                                                      # (n,)
-        self.X = comps[:, owner].T * 1.0                                                 # (n, K) t_k^q(p)
+        self.X = np.ascontiguousarray(comps[:, owner].T)                                # (n, K) t_k^q(p)
         cols = (self.region[:, None] * self.K + np.arange(self.K)).ravel()
         self.ST = sp.csr_matrix((self.X.ravel(), (np.repeat(np.arange(n), self.K), cols)),
                                 shape=(n, self.Q * self.K))                              # (n, QK)
@@ -201,8 +224,7 @@ class MrfProblem:
         self.mu = model.albedo.mean[owner] * SCALE                                       # (n,)
         self.L = _laplacian(pairs, sigma * SCALE, self.Q, self.K)
         # weak Gaussian prior on beta (our addition): the exemplars' spread of each region coefficient
-        T = _texture_matrix(labels, comps, self.Q)
-        spread = ((model.exemplar_albedo - model.albedo.mean) @ T).std(axis=0) * SCALE         # (QK,)
+        self.T, spread = _region_texture(model, region_size)
         self.beta_prior = float(noise) ** 2 / np.maximum(spread, 1e-3) ** 2
         # N_sr: the mean number of (these) pixels in a region that has any
         counts = np.bincount(self.region, minlength=self.Q)
@@ -303,9 +325,8 @@ class MrfProblem:
         return rho, beta
 
     def albedo_given(self, s, rq, W=None):
-        """The zero of Eq. 24: ``rho = (W I s + W_MM rho^q) / (W s^2 + W_MM)``."""
-        W = self.W if W is None else W
-        return (W * self.I * s + self.w_mm * rq) / (W * s ** 2 + self.w_mm)
+        """The zero of Eq. 24 at these pixels (:func:`_albedo`)."""
+        return _albedo(self.I, s, rq, self.W if W is None else W, self.w_mm)
 
     def solve_normals(self, rho, lam, l, W=None, steps: int = 3):
         """Levenberg-Marquardt steps on ``lambda`` (data term of Eq. 20 plus the prior); never worse."""
@@ -336,6 +357,14 @@ class MrfProblem:
                 break
         return lam
 
+    def normal_coefficients(self, normals_cam):
+        """Least-squares normal PCA coefficients (Eq. 19) of camera-space normals (n, 3) at these pixels,
+        with a weak prior (normals known to about 0.05 per component)."""
+        A = self._comps_t.reshape(-1, self.lam_std.size)                                     # (3n, K)
+        y = (np.asarray(normals_cam, dtype=np.float64) - self.n_mean).reshape(-1)
+        Pd = 0.05 ** 2 / self.lam_std ** 2
+        return np.linalg.solve(A.T @ A + np.diag(Pd), A.T @ y)
+
     def occluded(self, lam, l, beta, W=None, k: float = OCCLUSION_K):
         """Pixels the regional texture model cannot explain (n,) bool, and the robust scale per channel."""
         W = self.W if W is None else W
@@ -347,19 +376,6 @@ class MrfProblem:
                 scale[c] = max(1.4826 * float(np.median(e[good, c])), 1.0)
         z = (e / scale).mean(axis=1)
         return z > k, scale
-
-
-def _normal_coefficients(model, normals_cam, uv, R):
-    """Least-squares normal PCA coefficients (Eq. 19) of camera-space normals at canonical points."""
-    N = model.n_pixels
-    S = CanonicalSampler(model, uv).matrix(N)
-    Kn = model.normals.components.shape[0]
-    mean = S @ (model.normals.mean.reshape(N, 3) @ R.T)
-    comps = (S @ np.moveaxis(model.normals.components.reshape(Kn, N, 3) @ R.T, 0, 1).reshape(N, Kn * 3))
-    A = comps.reshape(-1, Kn, 3).transpose(0, 2, 1).reshape(-1, Kn)
-    y = (np.asarray(normals_cam, dtype=np.float64) - mean).reshape(-1)
-    Pd = 0.05 ** 2 / np.maximum(model.normals.std, 1e-9) ** 2     # normals known to ~0.05 per component
-    return np.linalg.solve(A.T @ A + np.diag(Pd), A.T @ y)
 
 
 def mrf_refine(I, uv, model, R, lighting, normals, *, sample=None, region_size=None, max_iter: int = 15,
@@ -398,7 +414,7 @@ def mrf_refine(I, uv, model, R, lighting, normals, *, sample=None, region_size=N
     if prob.W.sum() < 20:
         raise RelightError("too few usable face pixels for the MRF refinement: the face is almost entirely "
                            "in shadow or saturated")
-    lam = _normal_coefficients(model, np.asarray(normals)[sample], uv[sample], R)
+    lam = prob.normal_coefficients(np.asarray(normals)[sample])
     # Eq. 21: the initial albedo from the SHBMM lighting and normals (the first normal step uses it)
     s0 = prob.shading(lam, l)
     floor = np.maximum(0.05 * np.percentile(np.abs(s0), 95, axis=0), 1e-6)
@@ -430,17 +446,15 @@ def mrf_refine(I, uv, model, R, lighting, normals, *, sample=None, region_size=N
     Ncan = model.normals.mean.reshape(N, 3) + np.tensordot(lam, model.normals.components.reshape(Kn, N, 3), 1)
     Nv = full(Ncan) @ R.T
     n_all = Nv / np.maximum(np.linalg.norm(Nv, axis=1, keepdims=True), 1e-12)
-    labels, comps, _, _ = region_model(model, region_size)
-    T = _texture_matrix(labels, comps, prob.Q)
-    rq_can = model.albedo.mean[:, None] * SCALE + T @ beta.reshape(prob.Q * prob.K, C)      # (N, C)
+    rq_can = model.albedo.mean[:, None] * SCALE + prob.T @ beta.reshape(prob.Q * prob.K, C)   # (N, C)
     rq = full(rq_can)
     s = sh_basis(n_all) @ l
     Is = I * SCALE
-    W_all = ((Is >= LOW * SCALE) & (Is <= HIGH * SCALE)).astype(np.float64)
+    W_all = _weights(Is)
     if occlusion:
         _, scale = prob.occluded(lam, l, beta, W)
         W_all = W_all * ~((np.abs(Is - s * rq) / scale).mean(axis=1) > OCCLUSION_K)[:, None]
-    rho_all = (W_all * Is * s + w_mm * rq) / (W_all * s ** 2 + w_mm)
+    rho_all = _albedo(Is, s, rq, W_all, w_mm)
     return MrfResult(albedo=(rho_all / SCALE).astype(np.float32), normals=n_all.astype(np.float32),
                      lighting=l, lam=lam, beta=beta, weights=W_all.astype(np.float32), iterations=it,
                      converged=converged, energy=history,
