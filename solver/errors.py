@@ -15,3 +15,13 @@ class ModelError(RelightError):
 
 class Cancelled(Exception):
     """Raised by a progress callback to stop a running :func:`solver.decompose` (not an error)."""
+
+
+class LightingError(RelightError, ValueError):
+    """Lighting coefficients that are not a finite (9,), (9, 1) or (9, 3) array of numbers."""
+
+
+def one_line(exc: BaseException) -> str:
+    """``exc`` as the one-line message a user sees: its text with whitespace runs collapsed, or its
+    class name when it has no text."""
+    return " ".join(str(exc).split()) or type(exc).__name__

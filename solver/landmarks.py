@@ -35,7 +35,7 @@ from .errors import RelightError
 
 __all__ = [
     "Face", "detect_faces", "landmarks_in_box", "read_pts", "write_pts", "normalized_mean_error",
-    "N_LANDMARKS", "PREDICTOR_ENV",
+    "N_LANDMARKS", "PREDICTOR_ENV", "as_landmarks",
 ]
 
 N_LANDMARKS = 68
@@ -51,6 +51,22 @@ PAD_RETRIES = (("constant", 0.3), ("edge", 0.2))
 DETECT_PHASES = 3
 #: The upsampled detection pass is skipped once a face this wide (detection-copy pixels) is found.
 UPSAMPLE_SKIP_SIDE = 160.0
+
+
+def as_landmarks(points, *, name: str = "landmarks") -> np.ndarray:
+    """Validated landmarks: a (68, 2) float64 array of finite ``(x, y)`` numbers, or a one-line
+    :class:`solver.errors.RelightError` naming ``name`` (the one landmark check of the package)."""
+    try:
+        a = np.array(points)
+    except (TypeError, ValueError):
+        raise RelightError(f"{name} must be 68 finite (x, y) points of numbers") from None
+    if a.dtype.kind not in "iuf" or a.shape != (N_LANDMARKS, 2):
+        raise RelightError(f"{name} must be 68 finite (x, y) points of numbers, got shape {a.shape}"
+                           + ("" if a.dtype.kind in "iuf" else f" of {a.dtype.name} values"))
+    a = a.astype(np.float64)
+    if not np.all(np.isfinite(a)):
+        raise RelightError(f"{name} must be 68 finite (x, y) points (they hold NaN or infinity)")
+    return a
 
 
 @dataclass(frozen=True, eq=False)
