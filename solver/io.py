@@ -16,12 +16,13 @@ Array conventions (see :mod:`solver`):
   a PGM/PPM with ``maxval`` m maps to ``v / m``), so 16-bit files keep their full precision.
 
 Reading (:func:`read_image`) handles PNG, JPEG, TIFF, PGM/PPM, BMP, GIF (first frame) and WebP, 8 and 16
-bit, in gray, RGB, RGBA, gray + alpha, palette and CMYK. Pillow decodes everything except 16-bit colour
-files (PNG, TIFF, PPM), which Pillow reduces to 8 bits; those are decoded with OpenCV.
+bit, in gray, RGB, RGBA, gray + alpha, palette and CMYK, and floating-point TIFF (clipped to [0, 1]).
+Pillow reads every header and decodes everything except the samples it would reduce to 8 bits: 16-bit
+colour PNG and PPM are decoded by OpenCV, 16-bit colour / gray + alpha and floating-point TIFF by tifffile.
 
 Writing (:func:`write_image`, :func:`write_like`) handles PNG and TIFF (8/16 bit, gray/RGB/RGBA), PGM/PPM
-(8/16 bit, no alpha), JPEG (8 bit, no alpha), WebP (8 bit, RGB/RGBA) and BMP (8 bit, no alpha). Writes are
-atomic (temporary file in the target folder, fsync, rename) and never overwrite a protected input.
+(8/16 bit, no alpha), JPEG (8 bit, no alpha), WebP (8 bit, RGB/RGBA) and BMP (8 bit, no alpha), with Pillow,
+tifffile (16-bit TIFF) and OpenCV (16-bit colour PNG / PPM). Writes are atomic (temporary file in the target folder, fsync, rename) and never overwrite a protected input.
 
 Every failure raises :class:`solver.errors.ImageError` with a one-line message that names the file.
 """
@@ -30,10 +31,8 @@ from __future__ import annotations
 
 import os
 import stat
-import struct
 import tempfile
 import warnings
-import zlib
 from contextlib import suppress
 from dataclasses import dataclass
 from io import BytesIO
@@ -42,9 +41,10 @@ from typing import Iterable, Union
 
 import cv2
 import numpy as np
-from PIL import Image, UnidentifiedImageError
+import tifffile
+from PIL import ExifTags, Image, ImageOps, PngImagePlugin, UnidentifiedImageError
 
-from .errors import ImageError
+from .errors import ImageError, one_line
 
 __all__ = [
     "MAX_PIXELS",
@@ -81,9 +81,7 @@ WRITE_SUFFIXES = {
 
 _SIXTEEN_BIT_FORMATS = {"PNG", "TIFF", "PGM", "PPM", "PNM"}
 _ALPHA_FORMATS = {"PNG", "TIFF", "WEBP"}
-_GRAY_MODES = {"1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N"}
-_ORIENTATION_TAG = 0x0112
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_GRAY_MODES = {"1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N", "F"}
 
 
 @dataclass(frozen=True)
@@ -99,10 +97,12 @@ class ImageInfo:
         ``"GIF"``, ``"WEBP"`` (camera "MPO" JPEGs are reported as ``"JPEG"``).
     mode : str
         The file's own pixel mode, before conversion: ``"1"``, ``"L"``, ``"LA"``, ``"I;16"``, ``"I"``,
-        ``"P"``, ``"RGB"``, ``"RGBA"``, ``"CMYK"``, ... 16-bit colour files read with OpenCV report
-        ``"RGB"``, ``"RGBA"`` or ``"LA"`` together with ``bit_depth == 16``.
+        ``"P"``, ``"RGB"``, ``"RGBA"``, ``"CMYK"``, ... 16-bit colour files report ``"RGB"``, ``"RGBA"``
+        or ``"LA"`` together with ``bit_depth == 16``; floating-point files ``"F"`` (gray), ``"LA"``,
+        ``"RGB"`` or ``"RGBA"``.
     bit_depth : int
-        8 or 16: bits per sample of the file (1-, 2- and 4-bit files report 8).
+        8 or 16: bits per sample of the file (1-, 2- and 4-bit files report 8; floating-point files 16,
+        the depth :func:`write_like` writes them back at).
     channels : int
         Channels of the *returned* array: 1 (H x W), 3 or 4.
     has_alpha : bool
@@ -133,188 +133,8 @@ class ImageInfo:
 
 # --------------------------------------------------------------------------------------------- reading
 
-@dataclass(frozen=True)
-class _Header:
-    """Size and sample layout parsed from the first bytes of a PNG or PNM file."""
-
-    width: int
-    height: int
-    bit_depth: int
-    mode: str          # "L", "LA", "RGB", "RGBA", "P" (PNG colour type / PNM magic)
-    maxval: int = 0    # PNM only
-
-
-def _sniff_header(head: bytes) -> _Header | None:
-    """Parse PNG IHDR or a PGM/PPM header; None for other formats (Pillow's header is used then)."""
-    if head.startswith(_PNG_SIGNATURE) and head[12:16] == b"IHDR" and len(head) >= 26:
-        width, height, depth, colour_type = struct.unpack(">IIBB", head[16:26])
-        mode = {0: "L", 2: "RGB", 3: "P", 4: "LA", 6: "RGBA"}.get(colour_type, "?")
-        return _Header(width, height, depth, mode)
-    if head[:2] in (b"P2", b"P3", b"P5", b"P6"):
-        tokens: list[bytes] = []
-        for line in head[2:].split(b"\n"):
-            tokens.extend(line.split(b"#", 1)[0].split())
-            if len(tokens) >= 3:
-                break
-        if len(tokens) >= 3 and all(t.isdigit() for t in tokens[:3]):
-            width, height, maxval = (int(t) for t in tokens[:3])
-            mode = "L" if head[:2] in (b"P2", b"P5") else "RGB"
-            return _Header(width, height, 16 if maxval > 255 else 8, mode, maxval)
-    return None
-
-
-def _check_size(path: Path, width: int, height: int) -> None:
-    if width <= 0 or height <= 0:
-        raise ImageError(f"cannot read {path}: the image has zero width or height ({width} x {height})")
-    if width * height > MAX_PIXELS:
-        raise ImageError(f"cannot read {path}: {width} x {height} pixels is more than the limit of "
-                         f"{MAX_PIXELS / 1e6:g} megapixels")
-
-
-def _apply_orientation(array: np.ndarray, orientation: int) -> np.ndarray:
-    """Flip/rotate ``array`` (H x W [x C]) the way Pillow's ``ImageOps.exif_transpose`` does."""
-    if orientation == 2:                       # mirrored horizontally
-        return array[:, ::-1]
-    if orientation == 3:                       # rotated 180
-        return array[::-1, ::-1]
-    if orientation == 4:                       # mirrored vertically
-        return array[::-1, :]
-    if orientation == 5:                       # transpose
-        return array.swapaxes(0, 1)
-    if orientation == 6:                       # displayed after 90 degrees clockwise
-        return np.rot90(array, -1)
-    if orientation == 7:                       # transverse
-        return array[::-1, ::-1].swapaxes(0, 1)
-    if orientation == 8:                       # displayed after 90 degrees counter-clockwise
-        return np.rot90(array, 1)
-    return array
-
-
-def _exif_orientation(im: Image.Image) -> int:
-    """EXIF (or XMP) orientation of a loaded Pillow image; 1 when absent or unreadable."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")            # "Corrupt EXIF data" and friends
-            value = int(im.getexif().get(_ORIENTATION_TAG, 1))
-    except Exception:                                  # a broken EXIF block must not block the pixels
-        return 1
-    return value if 1 <= value <= 8 else 1
-
-
-def _tiff_bits(im: Image.Image) -> tuple[int, int]:
-    """(max bits per sample, samples per pixel) of a TIFF, from its tags."""
-    tags = getattr(im, "tag_v2", {})
-    bits = tags.get(258, (8,))
-    bits = max(bits) if isinstance(bits, tuple) else int(bits)
-    return int(bits), int(tags.get(277, 1))
-
-
-def _pillow_to_array(path: Path, im: Image.Image) -> tuple[np.ndarray, str, int]:
-    """Decode a loaded Pillow image to float32; returns (array, source mode, bit depth)."""
-    mode = im.mode
-    if mode in ("I;16", "I;16B", "I;16L", "I;16N"):
-        return np.asarray(im).astype(np.float32) / np.float32(65535), mode, 16
-    if mode == "I":
-        if im.format == "TIFF" and _tiff_bits(im)[0] > 16:
-            raise ImageError(f"cannot read {path}: 32-bit integer images are not supported")
-        raw = np.asarray(im)
-        if raw.size and (raw.min() < 0 or raw.max() > 65535):
-            raise ImageError(f"cannot read {path}: integer samples outside the 16-bit range")
-        return raw.astype(np.float32) / np.float32(65535), mode, 16
-    if mode == "F":
-        raise ImageError(f"cannot read {path}: floating-point images are not supported")
-    if mode == "1":
-        return np.asarray(im).astype(np.float32), mode, 8
-    if mode == "L" and "transparency" not in im.info:
-        return np.asarray(im).astype(np.float32) / np.float32(255), mode, 8
-    if mode == "LA":
-        la = np.asarray(im)
-        rgba = la[..., [0, 0, 0, 1]]
-        return rgba.astype(np.float32) / np.float32(255), mode, 8
-    if mode in ("RGB", "RGBA") and not (mode == "RGB" and "transparency" in im.info):
-        return np.asarray(im).astype(np.float32) / np.float32(255), mode, 8
-    # Palette, CMYK, YCbCr, RGBX, premultiplied modes, gray/RGB with a transparent colour key ...
-    wants_alpha = "A" in mode or "a" in mode or "transparency" in im.info
-    converted = im.convert("RGBA" if wants_alpha else "RGB")
-    return np.asarray(converted).astype(np.float32) / np.float32(255), mode, 8
-
-
-def _opencv_16bit(path: Path, scale: int) -> np.ndarray:
-    """Decode a 16-bit colour file with OpenCV to float32 RGB(A) (or gray), divided by ``scale``."""
-    data = np.fromfile(str(path), dtype=np.uint8)
-    try:
-        raw = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
-    except cv2.error as exc:
-        raise ImageError(f"cannot read {path}: OpenCV could not decode it ({exc.err})") from None
-    if raw is None:
-        raise ImageError(f"cannot read {path}: the file is corrupt or truncated")
-    if raw.ndim == 3 and raw.shape[2] == 3:
-        raw = raw[..., ::-1]                    # BGR -> RGB
-    elif raw.ndim == 3 and raw.shape[2] == 4:
-        raw = raw[..., [2, 1, 0, 3]]            # BGRA -> RGBA
-    elif raw.ndim != 2:
-        raise ImageError(f"cannot read {path}: unsupported channel layout {raw.shape}")
-    if raw.dtype == np.uint8:
-        scale = 255
-    elif raw.dtype != np.uint16:
-        raise ImageError(f"cannot read {path}: unsupported sample type {raw.dtype}")
-    return raw.astype(np.float32) / np.float32(scale)
-
-
-_SIGNATURES = (b"\x89PNG\r\n\x1a\n", b"\xff\xd8\xff", b"GIF87a", b"GIF89a", b"II*\x00", b"MM\x00*", b"BM",
-               b"P2", b"P3", b"P5", b"P6")
-
-
-def looks_like_image(path: PathLike) -> bool:
-    """Whether a file starts with the signature of a format :func:`read_image` reads (cheap sniff).
-
-    For folders of images without the usual suffix (the Yale Face Database's ``subject01.happy`` are
-    GIFs). It reads 12 bytes; it does not validate the file.
-    """
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(12)
-    except OSError:
-        return False
-    if head[:4] == b"RIFF" and head[8:12] == b"WEBP":
-        return True
-    return any(head.startswith(sig) for sig in _SIGNATURES) and not (head[:2] == b"BM" and len(head) < 12)
-
-
-def read_image(path: PathLike) -> tuple[np.ndarray, ImageInfo]:
-    """Read an image file as a float32 array in [0, 1].
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        PNG, JPEG, TIFF, PGM/PPM, BMP, GIF (first frame) or WebP file, 8 or 16 bits per sample.
-
-    Returns
-    -------
-    image : (H, W), (H, W, 3) or (H, W, 4) float32 ndarray
-        Gray, RGB or RGBA with values in [0, 1]; samples ``v`` of a b-bit file become
-        ``v / (2**b - 1)`` exactly as float32 can hold them (16-bit files keep 16-bit precision).
-        Conversions: palette -> RGB (RGBA when the palette has a transparent entry); gray + alpha ->
-        RGBA with the gray replicated (``info.mode == "LA"``); CMYK / YCbCr -> RGB; a colour-keyed
-        transparent gray/RGB -> RGBA. The EXIF orientation is applied, so row 0 is the displayed top.
-    info : ImageInfo
-        Source format, mode and bit depth (for :func:`write_like`), returned shape, orientation.
-
-    Raises
-    ------
-    ImageError
-        The file is missing, a directory or not a regular file, empty, not an image in a supported
-        format, truncated or corrupt, has zero width or height, or has more than :data:`MAX_PIXELS`
-        pixels. The size limit is checked on the header, before any pixel is decoded.
-
-    Notes
-    -----
-    Truncated files are refused (``ImageFile.LOAD_TRUNCATED_IMAGES`` is left off). An unreadable EXIF
-    block is ignored (the image is returned as stored, ``info.orientation == 1``). Pillow's own
-    decompression-bomb warning (~89 MP) is superseded by :data:`MAX_PIXELS`; its error (~179 MP) is
-    reported as an ImageError like any other oversized image.
-    """
-    path = Path(path)
+def _check_file(path: Path) -> None:
+    """Refuse what is not a non-empty regular file, with the reason."""
     try:
         st = path.stat()
     except FileNotFoundError:
@@ -328,64 +148,299 @@ def read_image(path: PathLike) -> tuple[np.ndarray, ImageInfo]:
     if st.st_size == 0:
         raise ImageError(f"cannot read {path}: the file is empty (0 bytes)")
 
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(4096)
-    except OSError as exc:
-        raise ImageError(f"cannot read {path}: {exc.strerror or exc}") from None
-    header = _sniff_header(head)
-    if header is not None:
-        _check_size(path, header.width, header.height)
 
+def _check_size(path: Path, width: int, height: int) -> None:
+    """The size guard, on the header's size. Pillow's own ``Image.MAX_IMAGE_PIXELS`` is a process-wide
+    setting (and warns at half of where it refuses), so it is left alone and this limit is checked here."""
+    if width <= 0 or height <= 0:
+        raise ImageError(f"cannot read {path}: the image has zero width or height ({width} x {height})")
+    if width * height > MAX_PIXELS:
+        raise ImageError(f"cannot read {path}: {width} x {height} pixels is more than the limit of "
+                         f"{MAX_PIXELS / 1e6:g} megapixels")
+
+
+def _exif_orientation(im: Image.Image) -> int:
+    """EXIF (or XMP) orientation of an opened Pillow image; 1 when absent or unreadable."""
     try:
         with warnings.catch_warnings():
-            # Our MAX_PIXELS check below replaces Pillow's lower warning threshold.
+            warnings.simplefilter("ignore")            # "Corrupt EXIF data" and friends
+            value = int(im.getexif().get(ExifTags.Base.Orientation, 1))
+    except Exception:                                  # a broken EXIF block must not block the pixels
+        return 1
+    return value if 1 <= value <= 8 else 1
+
+
+def _orient(array: np.ndarray, orientation: int) -> np.ndarray:
+    """``ImageOps.exif_transpose`` for samples decoded outside Pillow (OpenCV, tifffile): each channel
+    goes through Pillow as a float32 ("F") image, so every reader shares Pillow's orientation rules."""
+    if orientation == 1:
+        return array
+
+    def one(channel):
+        im = Image.fromarray(np.ascontiguousarray(channel, dtype=np.float32))
+        im.getexif()[ExifTags.Base.Orientation] = orientation
+        return np.asarray(ImageOps.exif_transpose(im))
+
+    if array.ndim == 2:
+        return one(array)
+    return np.stack([one(array[..., c]) for c in range(array.shape[2])], axis=2)
+
+
+def _tiff_layout(im: Image.Image) -> tuple[int, int, int]:
+    """(max bits per sample, samples per pixel, sample format) of a TIFF, from Pillow's tags."""
+    tags = getattr(im, "tag_v2", {})
+
+    def first(tag, default):
+        v = tags.get(tag, default)
+        return max(v) if isinstance(v, tuple) else int(v)
+
+    return first(258, (8,)), first(277, 1), first(339, (1,))
+
+
+def _float_samples(path: Path, raw: np.ndarray) -> np.ndarray:
+    """Floating-point samples (TIFF, PFM) as float32: NaN/infinity refused, the rest clipped to [0, 1]."""
+    if not np.isfinite(raw).all():
+        raise ImageError(f"cannot read {path}: the floating-point samples hold NaN or infinity")
+    return np.clip(raw, 0.0, 1.0).astype(np.float32)
+
+
+def _pillow_to_array(path: Path, im: Image.Image) -> tuple[np.ndarray, str, int]:
+    """Decode a loaded Pillow image to float32; returns (array, source mode, bit depth)."""
+    mode = im.mode
+    if mode in ("I;16", "I;16B", "I;16L", "I;16N"):
+        return np.asarray(im).astype(np.float32) / np.float32(65535), mode, 16
+    if mode == "I":
+        if im.format == "TIFF" and _tiff_layout(im)[0] > 16:
+            raise ImageError(f"cannot read {path}: 32-bit integer images are not supported")
+        raw = np.asarray(im)
+        if raw.size and (raw.min() < 0 or raw.max() > 65535):
+            raise ImageError(f"cannot read {path}: integer samples outside the 16-bit range")
+        return raw.astype(np.float32) / np.float32(65535), mode, 16
+    if mode == "F":                                    # e.g. a PFM file
+        return _float_samples(path, np.asarray(im)), mode, 16
+    if mode == "1":
+        return np.asarray(im).astype(np.float32), mode, 8
+    if mode == "L" and "transparency" not in im.info:
+        return np.asarray(im).astype(np.float32) / np.float32(255), mode, 8
+    if mode == "LA":
+        la = np.asarray(im)
+        return la[..., [0, 0, 0, 1]].astype(np.float32) / np.float32(255), mode, 8
+    if mode in ("RGB", "RGBA") and not (mode == "RGB" and "transparency" in im.info):
+        return np.asarray(im).astype(np.float32) / np.float32(255), mode, 8
+    # Palette, CMYK, YCbCr, RGBX, premultiplied modes, gray/RGB with a transparent colour key ...
+    wants_alpha = "A" in mode or "a" in mode or "transparency" in im.info
+    converted = im.convert("RGBA" if wants_alpha else "RGB")
+    return np.asarray(converted).astype(np.float32) / np.float32(255), mode, 8
+
+
+def _sixteen_bit_colour(im: Image.Image) -> tuple[int, str]:
+    """For a PNG or PPM with more than 8 bits per colour sample (which Pillow reduces to 8 bits): the
+    largest sample value (65535, or the PPM's maxval) and the file's layout ("LA", "RGB", "RGBA");
+    else ``(0, im.mode)``. Read from the decoder Pillow set up from the header (``im.tile``), before
+    anything is decoded."""
+    if not im.tile or im.mode not in ("RGB", "RGBA"):
+        return 0, im.mode
+    args = im.tile[0].args
+    if im.format == "PNG" and str(args).endswith(";16B"):          # raw mode "RGB;16B", "LA;16B", ...
+        return 65535, str(args).split(";")[0]
+    if im.format == "PPM" and isinstance(args, tuple) and len(args) > 1 and int(args[1]) > 255:
+        return int(args[1]), im.mode
+    return 0, im.mode
+
+
+def _opencv_decode(path: Path) -> np.ndarray:
+    """OpenCV's samples of a file (uint8/uint16/float), channels in RGB(A) order (libpng, libtiff, PNM)."""
+    data = np.fromfile(str(path), dtype=np.uint8)
+    try:
+        raw = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:
+        raise ImageError(f"cannot read {path}: OpenCV could not decode it ({exc.err})") from None
+    if raw is None:
+        raise ImageError(f"cannot read {path}: the file is corrupt or truncated")
+    if raw.ndim == 3 and raw.shape[2] in (3, 4):
+        raw = cv2.cvtColor(raw, cv2.COLOR_BGR2RGB if raw.shape[2] == 3 else cv2.COLOR_BGRA2RGBA)
+    return raw
+
+
+def _samples_to_float(path: Path, raw: np.ndarray, scale: int = 0) -> tuple[np.ndarray, str, int]:
+    """(array, mode, bit depth) of samples decoded by OpenCV or tifffile: uint8 / 255, uint16 / ``scale``
+    (default 65535), floating point clipped (reported as 16 bits, the depth :func:`write_like` writes it
+    back at); H x W gray, gray + alpha (-> RGBA with the gray replicated), RGB or RGBA."""
+    if raw.dtype == np.uint8:
+        array, bits = raw.astype(np.float32) / np.float32(255), 8
+    elif raw.dtype == np.uint16:
+        array, bits = raw.astype(np.float32) / np.float32(scale or 65535), 16
+    elif raw.dtype.kind == "f":
+        array, bits = _float_samples(path, raw), 16
+    else:
+        raise ImageError(f"cannot read {path}: {raw.dtype} samples are not supported (8/16-bit unsigned "
+                         f"integers or floating point)")
+    if array.ndim == 2:
+        return array, {np.dtype(np.uint8): "L", np.dtype(np.uint16): "I;16"}.get(raw.dtype, "F"), bits
+    if array.ndim == 3 and array.shape[2] == 2:
+        return array[..., [0, 0, 0, 1]], "LA", bits
+    if array.ndim == 3 and array.shape[2] in (3, 4):
+        return array, "RGB" if array.shape[2] == 3 else "RGBA", bits
+    raise ImageError(f"cannot read {path}: unsupported channel layout {raw.shape}")
+
+
+def _read_tiff(path: Path) -> tuple[np.ndarray, str, int, int]:
+    """A TIFF Pillow cannot decode exactly (16-bit colour, gray + alpha, floating point), with tifffile:
+    (oriented array, mode, bit depth, orientation). The size is checked on the first page's tags before decoding.
+    Compressions tifffile has no built-in codec for (LZW, JPEG without ``imagecodecs``) are decoded by
+    OpenCV's libtiff instead."""
+    with tifffile.TiffFile(path) as tif:
+        page = tif.pages[0]
+        _check_size(path, int(page.imagewidth), int(page.imagelength))
+        tag = page.tags.get(274)                                    # Orientation, same codes as EXIF
+        orientation = int(tag.value) if tag is not None and 1 <= int(tag.value) <= 8 else 1
+        if page.photometric not in (tifffile.PHOTOMETRIC.MINISBLACK, tifffile.PHOTOMETRIC.RGB):
+            raise ImageError(f"cannot read {path}: {page.photometric.name} TIFF with "
+                             f"{page.bitspersample}-bit samples is not supported")
+        premultiplied = tuple(page.extrasamples)[:1] == (tifffile.EXTRASAMPLE.ASSOCALPHA,)
+        try:
+            raw = page.asarray()
+        except ValueError as exc:
+            if "imagecodecs" not in str(exc):
+                raise
+            raw = _opencv_decode(path)
+        else:
+            if page.planarconfig == tifffile.PLANARCONFIG.SEPARATE and raw.ndim == 3:
+                raw = np.moveaxis(raw, 0, -1)
+    array, mode, bits = _samples_to_float(path, raw)
+    if premultiplied and array.ndim == 3 and array.shape[2] == 4:     # associated alpha -> straight
+        alpha = array[..., 3:]
+        colour = array[..., :3] / np.maximum(alpha, 1e-12)
+        array[..., :3] = np.where(alpha > 0, np.minimum(colour, 1), 0)
+    return _orient(array, orientation), mode, bits, orientation
+
+
+def looks_like_image(path: PathLike) -> bool:
+    """Whether Pillow (or, for the TIFFs only it reads, tifffile) recognises the file as an image of a
+    format :func:`read_image` reads, from its header only; nothing is decoded or validated.
+
+    For folders of images without the usual suffix (the Yale Face Database's ``subject01.happy`` are GIFs).
+    """
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with Image.open(path, formats=READ_FORMATS):
+                return True
+    except Image.DecompressionBombError:
+        return True
+    except Exception:                                  # not an image for Pillow; perhaps a deep TIFF
+        pass
+    try:
+        with tifffile.TiffFile(path):
+            return True
+    except Exception:
+        return False
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    """(width, height) from a PNG's IHDR chunk, read by Pillow's PNG chunk reader; (1, 1) when the
+    file does not start with an IHDR (not a PNG)."""
+    try:
+        with open(path, "rb") as fp:
+            fp.read(8)                                  # the signature
+            png = PngImagePlugin.PngStream(fp)
+            cid, pos, length = png.read()
+            if cid != b"IHDR":
+                return 1, 1
+            png.call(cid, pos, length)
+            return tuple(png.im_size)
+    except Exception:
+        return 1, 1
+
+
+def _decode(path: Path) -> tuple[str, np.ndarray, str, int, int]:
+    """(format, oriented float32 samples, source mode, bit depth, orientation) of an image file."""
+    try:
+        im = Image.open(path, formats=READ_FORMATS)
+    except UnidentifiedImageError:
+        try:                                            # a TIFF that only tifffile reads?
+            return ("TIFF", *_read_tiff(path))
+        except tifffile.TiffFileError:
+            pass
+        _check_size(path, *_png_size(path))            # Pillow opens no zero-sized image: say so
+        raise ImageError(f"cannot read {path}: not an image in a supported format "
+                         f"({', '.join(READ_FORMATS)})") from None
+    with im:
+        fmt = "JPEG" if im.format == "MPO" else str(im.format)
+        _check_size(path, *im.size)                     # from the header: nothing is decoded yet
+        mode = im.mode
+        bits, samples, sample_format = _tiff_layout(im) if fmt == "TIFF" else (8, 1, 1)
+        deep_tiff = sample_format == 3 or (bits == 16 and samples >= 2)      # floats, 16-bit colour
+        scale, mode = (0, mode) if deep_tiff else _sixteen_bit_colour(im)
+        orientation = _exif_orientation(im)             # (Pillow may decode a PNG to find its EXIF)
+        if not (deep_tiff or scale):
+            im.load()                                   # decode now: truncation/corruption surfaces here
+            array, mode, bit_depth = _pillow_to_array(
+                path, ImageOps.exif_transpose(im) if orientation != 1 else im)
+            return fmt, array, mode, bit_depth, orientation
+    if deep_tiff:
+        return ("TIFF", *_read_tiff(path))
+    array, _, bit_depth = _samples_to_float(path, _opencv_decode(path), scale)
+    return fmt, _orient(array, orientation), mode, bit_depth, orientation
+
+
+def read_image(path: PathLike) -> tuple[np.ndarray, ImageInfo]:
+    """Read an image file as a float32 array in [0, 1].
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        PNG, JPEG, TIFF, PGM/PPM, BMP, GIF (first frame) or WebP file, 8 or 16 bits per sample
+        (floating-point TIFFs too).
+
+    Returns
+    -------
+    image : (H, W), (H, W, 3) or (H, W, 4) float32 ndarray
+        Gray, RGB or RGBA with values in [0, 1]; samples ``v`` of a b-bit file become
+        ``v / (2**b - 1)`` exactly as float32 can hold them (16-bit files keep 16-bit precision).
+        Conversions: palette -> RGB (RGBA when the palette has a transparent entry); gray + alpha ->
+        RGBA with the gray replicated (``info.mode == "LA"``); CMYK / YCbCr -> RGB; a colour-keyed
+        transparent gray/RGB -> RGBA; floating-point samples clipped to [0, 1] (NaN refused). The EXIF
+        orientation is applied, so row 0 is the displayed top.
+    info : ImageInfo
+        Source format, mode and bit depth (for :func:`write_like`), returned shape, orientation.
+
+    Raises
+    ------
+    ImageError
+        The file is missing, a directory or not a regular file, empty, not an image in a supported
+        format, truncated or corrupt, has zero width or height, or has more than :data:`MAX_PIXELS`
+        pixels. The size limit is checked on the header, before any pixel is decoded.
+
+    Notes
+    -----
+    Pillow opens the file and reads its header (size, mode, EXIF) and decodes it, with
+    ``ImageOps.exif_transpose`` for the orientation; the samples Pillow would reduce to 8 bits come
+    from OpenCV (16-bit colour PNG / PPM) or tifffile (16-bit colour and gray + alpha TIFF, floating-point
+    TIFF, also those Pillow cannot open). Truncated files are refused
+    (``ImageFile.LOAD_TRUNCATED_IMAGES`` is left off). An unreadable EXIF block is ignored (the image is
+    returned as stored, ``info.orientation == 1``). Pillow's own decompression-bomb warning (~89 MP) is
+    superseded by :data:`MAX_PIXELS`; its error (~179 MP) is reported as an ImageError like any other
+    oversized image.
+    """
+    path = Path(path)
+    _check_file(path)
+    try:
+        with warnings.catch_warnings():
+            # Our MAX_PIXELS check replaces Pillow's lower warning threshold.
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            with Image.open(path, formats=READ_FORMATS) as im:
-                fmt = "JPEG" if im.format == "MPO" else str(im.format)
-                _check_size(path, *im.size)
-                cv_scale = 0                          # nonzero: decode with OpenCV, divide by this
-                premultiplied = False                 # TIFF "associated alpha"
-                cv_mode = im.mode
-                if header is not None and fmt == "PNG" and header.bit_depth == 16 \
-                        and header.mode in ("RGB", "LA", "RGBA"):
-                    cv_scale, cv_mode = 65535, header.mode
-                elif header is not None and fmt == "PPM" and header.maxval > 255 and header.mode == "RGB":
-                    cv_scale, cv_mode = header.maxval, "RGB"
-                elif fmt == "TIFF":
-                    bits, samples = _tiff_bits(im)
-                    if bits == 16 and samples >= 2:
-                        cv_scale = 65535
-                        cv_mode = {2: "LA", 3: "RGB"}.get(samples, "RGBA")
-                        extra = im.tag_v2.get(338, ())
-                        premultiplied = (extra if isinstance(extra, tuple) else (extra,))[:1] == (1,)
-                im.load()                             # decode now: truncation/corruption surfaces here
-                orientation = _exif_orientation(im)
-                if cv_scale:
-                    mode, bit_depth = cv_mode, 16
-                else:
-                    array, mode, bit_depth = _pillow_to_array(path, im)
-        if cv_scale:
-            array = _opencv_16bit(path, cv_scale)
-            if premultiplied and array.ndim == 3 and array.shape[2] == 4:
-                alpha = array[..., 3:]
-                colour = array[..., :3] / np.maximum(alpha, 1e-12)
-                array[..., :3] = np.where(alpha > 0, np.minimum(colour, 1), 0)
+            fmt, array, mode, bit_depth, orientation = _decode(path)
     except ImageError:
         raise
     except Image.DecompressionBombError:
         raise ImageError(f"cannot read {path}: more than the limit of {MAX_PIXELS / 1e6:g} megapixels "
                          f"(possible decompression bomb)") from None
-    except UnidentifiedImageError:
-        raise ImageError(f"cannot read {path}: not an image in a supported format "
-                         f"({', '.join(READ_FORMATS)})") from None
     except MemoryError:
         raise ImageError(f"cannot read {path}: not enough memory to decode it") from None
-    except Exception as exc:                          # Pillow/zlib/struct errors from a damaged file
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ImageError(f"cannot read {path}: the file is corrupt or truncated ({reason})") from None
+    except Exception as exc:                          # Pillow/zlib/tifffile errors from a damaged file
+        raise ImageError(f"cannot read {path}: the file is corrupt or truncated ({one_line(exc)})") from None
 
-    array = np.ascontiguousarray(_apply_orientation(array, orientation), dtype=np.float32)
+    array = np.ascontiguousarray(array, dtype=np.float32)
     channels = 1 if array.ndim == 2 else array.shape[2]
     info = ImageInfo(path=path, format=fmt, mode=mode, bit_depth=bit_depth, channels=channels,
                      has_alpha=channels == 4, size=(array.shape[1], array.shape[0]),
@@ -516,63 +571,30 @@ def _new_file_mode(target: Path) -> int:
     return 0o666 & ~umask
 
 
-def _tiff16_bytes(data: np.ndarray, associated_alpha: bool = False) -> bytes:
-    """Baseline little-endian TIFF of H x W x 3 (RGB) or H x W x 4 (RGBA) uint16 samples.
-
-    Deflate-compressed strips with horizontal differencing (predictor 2). Written here rather than by
-    OpenCV because OpenCV leaves out the ExtraSamples tag, so other readers do not know the fourth
-    channel is (unassociated) alpha.
-    """
-    height, width, spp = data.shape
-    row_bytes = width * spp * 2
-    rows_per_strip = max(1, min(height, (1 << 20) // row_bytes))
-    diff = data.astype("<u2")                                    # copy, little-endian
-    diff[:, 1:] -= data[:, :-1].astype("<u2")                     # predictor 2 (wraps modulo 2**16)
-    strips = [zlib.compress(diff[r:r + rows_per_strip].tobytes(), 6)
-              for r in range(0, height, rows_per_strip)]
-
-    SHORT, LONG = 3, 4
-    tags: list[tuple[int, int, list[int]]] = [
-        (256, LONG, [width]), (257, LONG, [height]), (258, SHORT, [16] * spp),
-        (259, SHORT, [8]), (262, SHORT, [2]), (273, LONG, [0] * len(strips)), (277, SHORT, [spp]),
-        (278, LONG, [rows_per_strip]), (279, LONG, [len(b) for b in strips]), (284, SHORT, [1]),
-        (317, SHORT, [2]), (339, SHORT, [1] * spp),
-    ]
-    if spp == 4:
-        tags.append((338, SHORT, [1 if associated_alpha else 2]))
-    tags.sort()
-    ifd_offset = 8
-    ifd_size = 2 + 12 * len(tags) + 4
-    extra_offset = ifd_offset + ifd_size
-    # Values longer than 4 bytes live after the IFD; then come the strips.
-    sizes = [len(v) * (2 if t == SHORT else 4) for _, t, v in tags]
-    data_offset = extra_offset + sum(sz for sz in sizes if sz > 4)
-    offsets, pos = [], data_offset
-    for b in strips:
-        offsets.append(pos)
-        pos += len(b)
-    tags = [(tag, t, offsets if tag == 273 else v) for tag, t, v in tags]
-
-    entries, extra = bytearray(), bytearray()
-    for (tag, t, values), size in zip(tags, sizes):
-        packed = struct.pack(f"<{len(values)}{'H' if t == SHORT else 'I'}", *values)
-        if size <= 4:
-            entries += struct.pack("<HHI", tag, t, len(values)) + packed.ljust(4, b"\0")
-        else:
-            entries += struct.pack("<HHII", tag, t, len(values), extra_offset + len(extra))
-            extra += packed
-    ifd = struct.pack("<H", len(tags)) + bytes(entries) + struct.pack("<I", 0)
-    return b"II*\0" + struct.pack("<I", ifd_offset) + ifd + bytes(extra) + b"".join(strips)
+def _tiff16_bytes(path: Path, data: np.ndarray, layout: str) -> bytes:
+    """16-bit TIFF (gray, RGB or RGBA) by ``tifffile.imwrite``: deflate with the horizontal predictor, a
+    fourth channel tagged as unassociated (straight) alpha in ExtraSamples, which OpenCV's encoder leaves
+    out. 16-bit gray + alpha is written as RGBA (``layout`` "LA"), which every reader opens."""
+    if layout == "LA":
+        data, layout = data[..., [0, 0, 0, 1]], "RGBA"
+    buf = BytesIO()
+    try:
+        tifffile.imwrite(buf, np.ascontiguousarray(data), photometric="minisblack" if layout == "L" else "rgb",
+                         extrasamples=("unassalpha",) if layout == "RGBA" else None, compression="zlib",
+                         predictor=True, metadata=None)
+    except Exception as exc:
+        raise ImageError(f"cannot write {path}: tifffile could not encode it ({one_line(exc)})") from None
+    return buf.getvalue()
 
 
 def _encode(path: Path, fmt: str, data: np.ndarray, layout: str, quality: int) -> bytes:
     """Encode uint8/uint16 samples (layout "L", "LA", "RGB" or "RGBA") to file bytes."""
     sixteen = data.dtype == np.uint16
+    if sixteen and fmt == "TIFF":
+        return _tiff16_bytes(path, data, layout)
     if sixteen and layout != "L":
-        if layout == "LA":                              # no 16-bit gray+alpha encoder: write RGBA
+        if layout == "LA":                              # 16-bit gray + alpha is written as RGBA
             data, layout = data[..., [0, 0, 0, 1]], "RGBA"
-        if fmt == "TIFF":
-            return _tiff16_bytes(data)
         bgr = data[..., ::-1] if layout == "RGB" else data[..., [2, 1, 0, 3]]
         ext = {"PNG": ".png", "PPM": ".ppm", "PNM": ".ppm"}[fmt]
         try:
@@ -738,8 +760,8 @@ def write_image(path: PathLike, image, *, bit_depth: int = 8, quality: int = 95,
 
     Notes
     -----
-    The file is encoded in memory first (Pillow; OpenCV for 16-bit colour PNG/PPM; a small built-in
-    encoder for 16-bit colour TIFF, deflate + predictor, with the alpha marked unassociated), written to a
+    The file is encoded in memory first (Pillow; OpenCV for 16-bit colour PNG/PPM; tifffile for 16-bit
+    TIFF, deflate + horizontal predictor, the alpha marked unassociated), written to a
     temporary file in the target folder, fsync'ed and renamed onto the target, so the target is
     either left as it was or fully replaced; the temporary file is removed on failure. A replaced
     file keeps its permissions; a new one gets the usual ``0o666 & ~umask``.

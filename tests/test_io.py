@@ -18,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import tifffile
 from PIL import Image, ImageOps
 
 import solver.io as sio
@@ -431,7 +432,7 @@ def test_16bit_premultiplied_tiff_is_unpremultiplied(tmp_path):
     premult = straight.copy()
     premult[..., :3] *= premult[..., 3:]
     path = tmp_path / "p.tif"
-    path.write_bytes(sio._tiff16_bytes(from_float_image(premult, 16), associated_alpha=True))
+    tifffile.imwrite(path, from_float_image(premult, 16), photometric="rgb", extrasamples=("assocalpha",))
     img, info = read_image(path)
     assert info.has_alpha and info.bit_depth == 16
     np.testing.assert_allclose(img, straight, atol=5e-4)
@@ -629,3 +630,100 @@ def test_looks_like_image_sniffs_signatures(tmp_path):
     (tmp_path / "Readme.txt").write_text("The Yale Face Database")
     assert not looks_like_image(tmp_path / "Readme.txt")
     assert not looks_like_image(tmp_path / "missing")
+
+
+# ------------------------------------------------------------------------ TIFFs only tifffile decodes
+
+@pytest.mark.parametrize("channels", [1, 3, 4])
+def test_read_float_tiff_clipped_to_unit_range(tmp_path, channels):
+    shape = (H, W) if channels == 1 else (H, W, channels)
+    data = RNG.uniform(-0.2, 1.2, shape).astype(np.float32)
+    path = tmp_path / "f.tif"
+    tifffile.imwrite(path, data, photometric="minisblack" if channels == 1 else "rgb",
+                     extrasamples=("unassalpha",) if channels == 4 else None)
+    img, info = read_image(path)
+    np.testing.assert_array_equal(img, np.clip(data, 0, 1))
+    assert (info.format, info.bit_depth, info.channels) == ("TIFF", 16, channels)
+    assert info.mode == {1: "F", 3: "RGB", 4: "RGBA"}[channels] and info.is_gray == (channels == 1)
+    out = write_like(tmp_path / "back.tif", img, info)                 # written back as 16-bit TIFF
+    back, back_info = read_image(out)
+    assert back_info.bit_depth == 16 and back.shape == img.shape
+    np.testing.assert_allclose(back, img, atol=0.5 / 65535 + 1e-7)
+
+
+def test_read_float64_tiff_and_refuse_nan(tmp_path):
+    data = RNG.random((H, W))
+    path = tmp_path / "f64.tif"
+    tifffile.imwrite(path, data)
+    np.testing.assert_array_equal(read_image(path)[0], data.astype(np.float32))
+    data[2, 3] = np.nan
+    tifffile.imwrite(path, data)
+    with pytest.raises(ImageError, match="NaN") as exc_info:
+        read_image(path)
+    assert_names(exc_info, path)
+
+
+def test_read_16bit_gray_alpha_tiff(tmp_path):
+    la = rand16(H, W, 2)
+    path = tmp_path / "la16.tif"
+    tifffile.imwrite(path, la, photometric="minisblack", planarconfig="contig", extrasamples=("unassalpha",))
+    with pytest.raises(Exception):                          # Pillow has no mode for it
+        Image.open(path)
+    img, info = read_image(path)
+    np.testing.assert_array_equal(img, la[..., [0, 0, 0, 1]].astype(np.float32) / 65535)
+    assert (info.mode, info.bit_depth, info.has_alpha, info.is_gray) == ("LA", 16, True, True)
+
+
+def test_read_16bit_planar_and_lzw_tiff(tmp_path):
+    data = rand16(H, W, 3)
+    planar = tmp_path / "planar.tif"
+    tifffile.imwrite(planar, np.moveaxis(data, -1, 0), photometric="rgb", planarconfig="separate")
+    np.testing.assert_array_equal(read_image(planar)[0], data.astype(np.float32) / 65535)
+    lzw = cv_write(tmp_path / "lzw.tif", data)             # OpenCV writes LZW, which tifffile alone cannot
+    with tifffile.TiffFile(lzw) as tif:
+        assert tif.pages[0].compression == tifffile.COMPRESSION.LZW
+    np.testing.assert_array_equal(read_image(lzw)[0], data.astype(np.float32) / 65535)
+
+
+def test_tiff_orientation_tag_applied_to_16bit_colour(tmp_path):
+    data = rand16(H, W, 3)
+    path = tmp_path / "o.tif"
+    tifffile.imwrite(path, data, photometric="rgb", extratags=[(274, "H", 1, 8, True)])
+    img, info = read_image(path)
+    assert info.orientation == 8 and info.orientation_applied and info.size == (H, W)
+    np.testing.assert_array_equal(img, np.rot90(data, 1).astype(np.float32) / 65535)
+
+
+def test_truncated_16bit_tiff_is_refused(tmp_path):
+    buf = io.BytesIO()
+    tifffile.imwrite(buf, rand16(64, 64, 3), photometric="rgb", compression="zlib")
+    path = tmp_path / "cut.tif"
+    path.write_bytes(buf.getvalue()[: len(buf.getvalue()) // 2])
+    with pytest.raises(ImageError, match="truncated") as exc_info:
+        read_image(path)
+    assert_names(exc_info, path)
+
+
+@pytest.mark.parametrize("dtype", [np.uint16, np.float32])     # opened by Pillow / by tifffile alone
+def test_huge_deep_tiff_refused_from_the_header(tmp_path, monkeypatch, dtype):
+    path = tmp_path / "big.tif"
+    tifffile.imwrite(path, np.zeros((40, 30, 3), dtype), photometric="rgb")
+    assert read_image(path)[0].shape == (40, 30, 3)
+    monkeypatch.setattr(sio, "MAX_PIXELS", 40 * 30 - 1)
+    monkeypatch.setattr(tifffile.TiffPage, "asarray", lambda *a, **k: pytest.fail("decoded"))
+    with pytest.raises(ImageError, match="megapixels"):
+        read_image(path)
+
+
+def test_32bit_integer_tiff_still_refused(tmp_path):
+    path = tmp_path / "i32.tif"
+    tifffile.imwrite(path, RNG.integers(0, 2 ** 31, (H, W), dtype=np.uint32))
+    with pytest.raises(ImageError, match="32-bit"):
+        read_image(path)
+
+
+def test_looks_like_image_knows_tiffs_only_tifffile_reads(tmp_path):
+    from solver.io import looks_like_image
+    path = tmp_path / "float_rgb"
+    tifffile.imwrite(path, RNG.random((H, W, 3)).astype(np.float32), photometric="rgb")
+    assert looks_like_image(path)
