@@ -28,8 +28,8 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
-import scipy.sparse
 
 from .errors import RelightError
 
@@ -194,33 +194,13 @@ def _to_uint8(image) -> np.ndarray:
     return np.ascontiguousarray(out)
 
 
-def _area_matrix(n_in: int, n_out: int):
-    """Sparse (n_out, n_in) area-average weights: output pixel j covers input [j, j + 1) * n_in / n_out."""
-    ratio = n_in / n_out
-    lo = np.arange(n_out) * ratio
-    hi = lo + ratio
-    span = int(np.ceil(ratio)) + 1
-    cols = np.floor(lo).astype(np.int64)[:, None] + np.arange(span)[None, :]
-    w = np.clip(np.minimum(hi[:, None], cols + 1) - np.maximum(lo[:, None], cols), 0.0, None)
-    w[cols >= n_in] = 0.0
-    cols = np.minimum(cols, n_in - 1)
-    w /= w.sum(axis=1, keepdims=True)
-    rows = np.repeat(np.arange(n_out), span)
-    return scipy.sparse.csr_matrix((w.ravel().astype(np.float32), (rows, cols.ravel())), shape=(n_out, n_in))
-
-
 def _downscale(img: np.ndarray, h_out: int, w_out: int) -> np.ndarray:
-    """Area-average resize of a uint8 image to h_out x w_out (both no larger than the input)."""
+    """Area-average resize of a uint8 image to h_out x w_out (both no larger than the input):
+    ``cv2.resize`` with ``INTER_AREA``, each output pixel the mean of the input area it covers."""
     h, w = img.shape[:2]
     if (h_out, w_out) == (h, w):
         return img
-    rest = img.shape[2:]
-    f = img.astype(np.float32).reshape(h, -1)
-    r = np.asarray(_area_matrix(h, h_out) @ f).reshape((h_out, w) + rest)          # rows
-    r = np.swapaxes(r, 0, 1).reshape(w, -1)                                         # (w, h_out * c)
-    r = np.asarray(_area_matrix(w, w_out) @ r).reshape((w_out, h_out) + rest)      # columns
-    r = np.swapaxes(r, 0, 1)
-    return np.ascontiguousarray(np.clip(np.rint(r), 0, 255).astype(np.uint8))
+    return cv2.resize(img, (w_out, h_out), interpolation=cv2.INTER_AREA)
 
 
 def _shape_to_array(shape) -> np.ndarray:

@@ -238,3 +238,48 @@ def test_normalized_mean_error_definition():
     assert lm.normalized_mean_error(gt, gt) == 0.0
     with pytest.raises(RelightError):
         lm.normalized_mean_error(pred[:67], gt)
+
+
+# ------------------------------------------------------------------------------------------------------------
+# the detection copy: cv2.resize(INTER_AREA) against an exact area average
+
+def area_mean(img: np.ndarray, h_out: int, w_out: int) -> np.ndarray:
+    """Reference: each output pixel the exact (float64) mean of the input area it covers (separable
+    overlap weights, as the sparse-matrix average solver.landmarks used before it called cv2.resize)."""
+    def weights(n_in, n_out):
+        edges = np.arange(n_out + 1) * (n_in / n_out)
+        cols = np.arange(n_in)[None, :]
+        w = np.clip(np.minimum(edges[1:, None], cols + 1) - np.maximum(edges[:-1, None], cols), 0, None)
+        return w / w.sum(axis=1, keepdims=True)
+
+    rows = np.tensordot(weights(img.shape[0], h_out), img.astype(np.float64), axes=(1, 0))
+    return np.moveaxis(np.tensordot(weights(img.shape[1], w_out), rows, axes=(1, 1)), 0, 1)
+
+
+def area_average(img: np.ndarray, h_out: int, w_out: int) -> np.ndarray:
+    return np.clip(np.rint(area_mean(img, h_out, w_out)), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("scale", [1.0, 0.9036, 0.8165, 0.5, 0.37])
+def test_detection_copy_is_an_area_average(data_dir, scale):
+    img = lm._to_uint8(load(data_dir / "landmarks" / "lenna.png"))
+    size = (int(round(img.shape[0] * scale)), int(round(img.shape[1] * scale * 0.93)))
+    small = lm._downscale(img, *size)
+    assert small.shape[:2] == size and small.dtype == np.uint8
+    # the exact mean, rounded: only where it is a tie (x.5, up to float32 weights) may the two differ
+    assert np.abs(small - area_mean(img, *size)).max() <= 0.5 + 1e-4
+
+
+def test_detections_unchanged_by_the_area_downscale(data_dir, detections, monkeypatch):
+    """The boxes and landmarks found on cv2's INTER_AREA copy are those found on the exact area average
+    (the annotated photos, and a Yale crop found by the padded retry)."""
+    cases = [detections[name][::2] for name in ANNOTATED]
+    image = yale(data_dir, "yaleB11")
+    cases.append((image, lm.detect_faces(image)))
+    monkeypatch.setattr(lm, "_downscale", area_average)
+    for image, faces in cases:
+        ref = lm.detect_faces(image)
+        assert len(faces) == len(ref) >= 1
+        for f, r in zip(faces, ref):
+            np.testing.assert_allclose(f.box, r.box, atol=1e-9)
+            np.testing.assert_allclose(f.landmarks, r.landmarks, atol=0.5)
