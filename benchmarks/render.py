@@ -9,7 +9,7 @@ new lighting each frame:
 
 * ``gl_ms``: render + ``ctx.finish()``, no read-back (what an on-screen frame costs);
 * ``gl_read_ms``: render + read-back of the H x W x 3 float32 frame;
-* ``numpy_ms``: :func:`solver.render_ref.render` of the same frame (the Gaussian ratio precomputed,
+* ``numpy_ms``: :func:`relight_app.render.reference.render` of the same frame (the Gaussian ratio precomputed,
   as the GL renderer does at upload).
 
 Median over the frames after one warm-up frame; all ratios come from the same run. Goals: GL relit
@@ -31,7 +31,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from solver import render_ref as rr          # noqa: E402
+from solver import relighting as rr          # noqa: E402
+from relight_app.render import reference, views  # noqa: E402
 from solver.sh import sh_basis                # noqa: E402
 
 SIZES = (512, 1024, 2048)
@@ -102,7 +103,7 @@ def main(argv=None):
         for mode in ("ratio", "eq22"):
             gl = _median_ms(lambda k: r.render(lighting(k), mode=mode, read=False), args.frames)
             gl_read = _median_ms(lambda k: r.render(lighting(k), mode=mode), args.frames)
-            npy = _median_ms(lambda k: rr.render(maps, lighting(k), mode=mode, _detail_ratio=detail),
+            npy = _median_ms(lambda k: reference.render(maps, lighting(k), mode=mode, detail_ratio=detail),
                              args.numpy_frames)
             met_time = gl <= GOALS_MS[n]
             met_speed = npy / gl >= SPEEDUP_GOAL

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.errors import RelightError
+from solver.errors import RelightError, one_line
 
 __all__ = ["ALPHA_SUFFIXES", "RENDERERS", "render_relit", "write_output", "make_rasterizer"]
 
@@ -35,16 +35,13 @@ def render_relit(d, lighting, *, renderer: str = "auto", detail: bool = True) ->
     ``renderer="gl"`` without a GL context).
     """
     from relight_app.render.renderer import render_image
-    from solver.render_ref import maps_from_decomposition
+    from solver.decompose import with_alpha
+    from solver.relighting import maps_from_decomposition
 
     maps = maps_from_decomposition(d)
     rgb = render_image(maps, lighting, renderer=renderer, mode=maps.mode, detail=detail)
     out = rgb[..., 0] if d.channels == 1 else rgb
-    out = np.ascontiguousarray(out, dtype=np.float32).reshape(d.image.shape)
-    if d.alpha is not None:          # RGBA, or gray + alpha, as solver.decompose._composite writes it
-        rgb3 = out if out.ndim == 3 else np.repeat(out[..., None], 3, axis=2)
-        out = np.dstack([rgb3, d.alpha])
-    return out
+    return with_alpha(np.ascontiguousarray(out, dtype=np.float32).reshape(d.image.shape), d.alpha)
 
 
 def write_output(path, image, info, *, quality: int = 95, overwrite: bool = False, protect=()) -> list[str]:
@@ -86,5 +83,5 @@ def make_rasterizer(renderer: str = "auto"):
         return GLRasterizer()
     except Exception as exc:        # no EGL/Mesa here
         if renderer == "gl":
-            raise RelightError(f"no OpenGL context ({' '.join(str(exc).split()) or type(exc).__name__})") from None
+            raise RelightError(f"no OpenGL context ({one_line(exc)})") from None
         return None

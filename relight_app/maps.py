@@ -108,15 +108,14 @@ def landmarks_record(decomposition, image_name: str | None = None) -> dict:
 def face_mesh(decomposition, model):
     """Vertices (N, 3) image-aligned, faces (T, 3), UVs (N, 2) of the posed, fitted face (see the module)."""
     from solver.fit import model_vertices
-    from solver.raster import grid_triangles
 
     d = decomposition
     H, W = d.mask.shape
-    verts = model_vertices(model, d.params.get("alpha"))
+    verts = model_vertices(model, d.pose_fit.alpha)
     xy, depth = d.pose.project(verts)
     positions = np.stack([xy[:, 0], -xy[:, 1], depth], axis=1)
     uv = np.stack([(xy[:, 0] + 0.5) / W, 1.0 - (xy[:, 1] + 0.5) / H], axis=1)
-    return positions, grid_triangles(model.mask), np.clip(uv, 0.0, 1.0)
+    return positions, model.grid_triangles, np.clip(uv, 0.0, 1.0)
 
 
 def _full(d, values) -> np.ndarray:

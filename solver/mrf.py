@@ -57,7 +57,7 @@ from .errors import RelightError
 from .raster import CanonicalSampler
 from .sh import sh_basis, sh_basis_jacobian
 from .model.regions import grid_labels, grid_pairs, region_statistics
-from .shbmm import HIGH, LOW
+from .relighting import SATURATION_LEVEL, SHADOW_LEVEL
 
 __all__ = ["W_MM", "W_SM", "REGION_FRACTION", "NOISE", "OCCLUSION_K", "MrfResult", "MrfProblem",
            "region_model", "mrf_refine"]
@@ -92,7 +92,9 @@ class MrfResult:
     Eq. 19, ``lighting`` (9, C) (the scale of ``albedo * h(n) . lighting`` is the photo's), ``lam`` (K,)
     normal PCA coefficients, ``beta`` (Q, K, C) per-region texture coefficients, ``weights`` (n, C) the
     ``W`` used (0: shadow, saturated or occluded), ``iterations``, ``energy`` (F after each iteration),
-    ``converged``.
+    ``converged``, ``regions`` the number of regions Q, ``region_pixels`` N_sr (mean samples a region),
+    ``samples`` the number of samples the iterations ran on, ``occluded_fraction`` the share of the face
+    pixels with W = 0 in every channel.
     """
 
     albedo: np.ndarray
@@ -104,11 +106,10 @@ class MrfResult:
     iterations: int
     converged: bool
     energy: list = field(default_factory=list)
-    info: dict = field(default_factory=dict)
-
-
-def _cache(model) -> dict:
-    return model.__dict__.setdefault("_cache", {})
+    regions: int = 0
+    region_pixels: float = 0.0
+    samples: int = 0
+    occluded_fraction: float = 0.0
 
 
 def region_model(model, region_size: int | None = None):
@@ -123,32 +124,32 @@ def region_model(model, region_size: int | None = None):
     region_size = int(region_size)
     if region_size == model.region_size:
         return model.region_labels, model.region_components, model.region_pairs, model.region_sigma
-    key = ("regions", region_size)
-    cache = _cache(model)
-    if key not in cache:
+
+    def compute():
         labels, cells = grid_labels(model.mask, region_size)
         pairs = grid_pairs(cells)
         comps, sigma, _ = region_statistics(model.exemplar_albedo, labels, pairs)
-        cache[key] = (labels, comps, pairs, sigma)
-    return cache[key]
+        return labels, comps, pairs, sigma
+
+    return model.derived(("regions", region_size), compute)
 
 
 def _region_texture(model, region_size):
     """The texture matrix T (N x QK) of the region model and the exemplars' spread of each region
     coefficient (QK,) on the 0-255 scale (cached per model and grid size)."""
-    key = ("region_texture", region_size if region_size is not None else default_region_size(model.mask))
-    cache = _cache(model)
-    if key not in cache:
+    def compute():
         labels, comps, _, _ = region_model(model, region_size)
         T = _texture_matrix(labels, comps, int(labels.max()) + 1)
         spread = ((model.exemplar_albedo - model.albedo.mean) @ T).std(axis=0) * SCALE
-        cache[key] = (T, spread)
-    return cache[key]
+        return T, spread
+
+    key = ("region_texture", region_size if region_size is not None else default_region_size(model.mask))
+    return model.derived(key, compute)
 
 
 def _weights(I255):
     """W of Eq. 20: 1 inside [15, 240] on the 0-255 scale, 0 for shadowed or saturated samples."""
-    return ((I255 >= LOW * SCALE) & (I255 <= HIGH * SCALE)).astype(np.float64)
+    return ((I255 >= SHADOW_LEVEL * SCALE) & (I255 <= SATURATION_LEVEL * SCALE)).astype(np.float64)
 
 
 def _albedo(I255, s, rq, W, w_mm):
@@ -458,5 +459,5 @@ def mrf_refine(I, uv, model, R, lighting, normals, *, sample=None, region_size=N
     return MrfResult(albedo=(rho_all / SCALE).astype(np.float32), normals=n_all.astype(np.float32),
                      lighting=l, lam=lam, beta=beta, weights=W_all.astype(np.float32), iterations=it,
                      converged=converged, energy=history,
-                     info={"regions": prob.Q, "region_pixels": prob.n_sr, "samples": int(sample.size),
-                           "occluded_fraction": float((W_all.sum(1) == 0).mean())})
+                     regions=prob.Q, region_pixels=float(prob.n_sr), samples=int(sample.size),
+                     occluded_fraction=float((W_all.sum(1) == 0).mean()))

@@ -21,12 +21,18 @@ This module is a leaf: it imports numpy, scipy and :mod:`solver.sh` / :mod:`solv
 from __future__ import annotations
 
 import numbers
+from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from .errors import LightingError
+from .sh import sh_basis
 
-__all__ = ["LUMINANCE", "SHADOW_LEVEL", "SATURATION_LEVEL", "as_lighting", "channel_lighting"]
+__all__ = ["LUMINANCE", "SHADOW_LEVEL", "SATURATION_LEVEL", "MODES", "DETAIL_EPS", "DETAIL_MAX", "MAX_RADIUS",
+           "as_lighting", "channel_lighting", "shading_floor", "detail_kernel", "gaussian_kernel",
+           "gaussian_blur", "gaussian_detail", "face_detail", "relight_ratio", "relight_eq22", "composite",
+           "RenderMaps", "maps_from_decomposition", "sanitize", "target_lighting", "relight_maps"]
 
 #: Luminance weights (Rec. 709) for colour lighting applied to a gray photo.
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
@@ -34,6 +40,16 @@ LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 SHADOW_LEVEL = 15.0 / 255.0
 #: Above this a sample is taken as saturated: W = 0 in Algorithms 1 and 2.
 SATURATION_LEVEL = 240.0 / 255.0
+#: Relighting modes: ``"ratio"`` (Eq. 16, what an SHBMM decomposition relights by) and ``"eq22"`` (Eq. 22
+#: with the Gaussian ratio detail, what an MRF decomposition relights by).
+MODES = ("ratio", "eq22")
+#: Guard of the Gaussian ratio image ``(I + eps) / (G + eps)`` for dark pixels: the shadow threshold,
+#: below which Eq. 20 gives pixels no weight, so former cast shadows are not relit as amplified noise.
+DETAIL_EPS = SHADOW_LEVEL
+#: Upper clamp of the Gaussian ratio image.
+DETAIL_MAX = 4.0
+#: Largest Gaussian kernel radius (the GL shader's weight array has MAX_RADIUS + 1 entries).
+MAX_RADIUS = 32
 
 _SHAPES = "(9,), (9, 1) or (9, 3)"
 
@@ -76,3 +92,240 @@ def channel_lighting(lighting, channels: int, *, name: str = "lighting") -> np.n
     if L.shape[1] != channels:
         raise LightingError(f"{name} has {L.shape[1]} channels but the photo has {channels}")
     return L
+
+
+def shading_floor(shading, fraction: float = 0.05) -> np.ndarray:
+    """``fraction`` of a shading's 95th percentile per channel (1, C), at least 1e-4: keeps the
+    denominators of Eq. 13 and Eq. 16 away from 0."""
+    s = np.asarray(shading)
+    return np.maximum(fraction * np.percentile(s, 95, axis=0), 1e-4)[None, :]
+
+
+# --------------------------------------------------------------------------------------------------------------
+# the Gaussian ratio detail of Sec. 7.1
+
+def detail_kernel(face_width_px: float | None) -> tuple[float, int]:
+    """``(sigma, radius)`` of the detail Gaussian for a face ``face_width_px`` pixels wide.
+
+    The paper uses 11 x 11, sigma = 2 for a 640 x 480 photo, whose face is about 300 px wide; the
+    kernel scales with the face: ``sigma = 2 * face_width / 300`` (at least 0.5), ``radius =
+    ceil(2.5 sigma)`` (5 at sigma = 2, i.e. 11 x 11), at most :data:`MAX_RADIUS`. Unknown width: sigma 2.
+    """
+    if face_width_px is None or not np.isfinite(face_width_px) or face_width_px <= 0:
+        sigma = 2.0
+    else:
+        sigma = max(0.5, 2.0 * float(face_width_px) / 300.0)
+    radius = int(np.ceil(2.5 * sigma))
+    if radius > MAX_RADIUS:
+        radius = MAX_RADIUS
+        sigma = radius / 2.5
+    return float(sigma), radius
+
+
+def gaussian_kernel(sigma: float, radius: int) -> np.ndarray:
+    """Normalised 1-D Gaussian weights for offsets 0 ... radius (float32; symmetric kernel): the weights
+    :func:`gaussian_blur` applies, uploaded as uniforms by the GL blur shader."""
+    k = np.arange(radius + 1, dtype=np.float64)
+    w = np.exp(-0.5 * (k / sigma) ** 2)
+    w /= w[0] + 2.0 * w[1:].sum()
+    return w.astype(np.float32)
+
+
+def gaussian_blur(image, sigma: float, radius: int) -> np.ndarray:
+    """Separable Gaussian blur (rows then columns) truncated at ``radius``, clamp-to-edge
+    (``scipy.ndimage.gaussian_filter1d``, ``mode="nearest"``); float32, the input's shape."""
+    a = np.asarray(image, dtype=np.float32)
+    a = gaussian_filter1d(a, sigma, axis=1, mode="nearest", radius=radius)
+    return gaussian_filter1d(a, sigma, axis=0, mode="nearest", radius=radius)
+
+
+def gaussian_detail(image, sigma: float, radius: int) -> np.ndarray:
+    """The ratio image ``I / G(I)`` of Sec. 7.1: ``clip((I + eps) / (G + eps), 0, DETAIL_MAX)``."""
+    I = np.asarray(image, dtype=np.float32)
+    G = gaussian_blur(I, sigma, radius)
+    return np.clip((I + DETAIL_EPS) / (G + DETAIL_EPS), 0.0, DETAIL_MAX).astype(np.float32)
+
+
+def face_detail(image, face_index) -> np.ndarray:
+    """:func:`gaussian_detail` of ``image`` (H x W or H x W x C) at the face pixels ``face_index`` (flat
+    indices into H x W), (n, C), with the kernel of :func:`detail_kernel` for the face's width.
+
+    Computed on the face's bounding box plus the kernel radius, which gives the values of blurring the
+    whole photo (clamp-to-edge at the photo's borders) at a fraction of the cost.
+    """
+    img = np.asarray(image)
+    H, W = img.shape[:2]
+    rows, cols = np.divmod(np.asarray(face_index), W)
+    sigma, radius = detail_kernel(float(cols.max() - cols.min() + 1))
+    y0, y1 = max(int(rows.min()) - radius, 0), min(int(rows.max()) + radius + 1, H)
+    x0, x1 = max(int(cols.min()) - radius, 0), min(int(cols.max()) + radius + 1, W)
+    crop = img[y0:y1, x0:x1]
+    ratio = gaussian_detail(crop if crop.ndim == 3 else crop[..., None], sigma, radius)
+    return ratio[rows - y0, cols - x0]
+
+
+# --------------------------------------------------------------------------------------------------------------
+# the relight formulas, on arrays of any leading shape (..., C)
+
+def relight_ratio(image, b, target, source, eps) -> np.ndarray:
+    """Eq. 16, the ratio image: ``I (max(b . l_t, 0) + eps) / (max(b . l_s, 0) + eps)``.
+
+    ``image`` (..., C), ``b`` (..., 9) the fitted SH basis values, ``target``/``source`` (9, C) raw
+    per-channel lighting, ``eps`` (C,) or (1, C) the guard (:func:`shading_floor` of the source shading at
+    2 %). ``target == source`` gives the photo back exactly.
+    """
+    t = np.maximum(b @ target, 0.0) + eps
+    s = np.maximum(b @ source, 0.0) + eps
+    return image * t / s
+
+
+def relight_eq22(albedo, normals, lighting, detail=None) -> np.ndarray:
+    """Eq. 22: ``rho sum_i h_i(n) l'_i`` per channel, times the Gaussian ratio ``detail`` (Sec. 7.1) when
+    given. ``albedo`` (..., C), ``normals`` (..., 3), ``lighting`` (9, C); computed in float64."""
+    L = np.asarray(lighting, dtype=np.float64)
+    if L.ndim == 1:
+        L = L[:, None]
+    face = np.asarray(albedo) * (sh_basis(np.asarray(normals, dtype=np.float64)) @ L)
+    return face if detail is None else face * detail
+
+
+def composite(original, face, mask) -> np.ndarray:
+    """``original + mask (face - original)`` clipped to [0, 1]; the original where mask <= 0 or face is not finite."""
+    o = np.asarray(original, dtype=np.float32)
+    f = np.asarray(face, dtype=np.float32)
+    m = np.asarray(mask, dtype=np.float32)
+    if m.ndim == o.ndim - 1:
+        m = m[..., None]
+    use = (m > 0) & np.isfinite(f)
+    blended = np.clip(o + m * (np.where(use, f, o) - o), 0.0, 1.0)
+    return np.where(use, blended, o).astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# full-size per-pixel maps, as the renderers draw them
+
+@dataclass
+class RenderMaps:
+    """Full-size maps a frame is rendered from (all float32, H x W x ...).
+
+    image H x W x 3 (gray replicated), albedo H x W x 3, normals H x W x 3 camera space (0 outside the
+    face), b H x W x 9 (SH basis values of the fitted model, 0 outside), mask H x W (feathered, in
+    [0, 1]), source_lighting (9, 3) the photo's raw per-channel lighting, eps (3,) the ratio's guard,
+    chroma (3,) the face's colour (multiplies a target lighting in the ratio mode), gray whether the
+    photo has one channel, face_width the face's width in pixels (sizes the Gaussian of the detail),
+    mode the relighting mode that matches the decomposition (``"ratio"`` for SHBMM, ``"eq22"`` for MRF:
+    what :func:`solver.relight` computes; pass ``mode=maps.mode`` to render the same pixels).
+    """
+
+    image: np.ndarray
+    albedo: np.ndarray
+    normals: np.ndarray
+    b: np.ndarray
+    mask: np.ndarray
+    source_lighting: np.ndarray
+    eps: np.ndarray
+    chroma: np.ndarray
+    gray: bool = False
+    face_width: float | None = None
+    mode: str = "ratio"
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return int(self.image.shape[0]), int(self.image.shape[1])
+
+
+def _rgb(a) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float32)
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.shape[2] == 1:
+        a = np.repeat(a, 3, axis=2)
+    return np.ascontiguousarray(a[..., :3])
+
+
+def _per_channel(v, n: int = 3) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64).reshape(-1)
+    return np.repeat(v, n) if v.size == 1 else v
+
+
+def maps_from_decomposition(d) -> RenderMaps:
+    """The :class:`RenderMaps` of a :class:`solver.decompose.Decomposition`."""
+    H, W = d.image.shape[:2]
+    C = d.channels
+    b = np.zeros((H * W, 9), dtype=np.float32)
+    b[d.face_index] = d.shb
+    cov = np.zeros(H * W, dtype=bool)
+    cov[d.face_index] = True
+    cov = cov.reshape(H, W)
+    mask = np.where(cov, d.mask, 0.0).astype(np.float32)
+    src = np.asarray(d.raw_lighting, dtype=np.float64)
+    eps = shading_floor(d.shading(), 0.02)[0]
+    chroma = np.asarray(d.chroma, dtype=np.float64)
+    if C == 1:
+        src, eps, chroma = np.repeat(src, 3, axis=1), np.repeat(eps, 3), np.repeat(chroma, 3)
+    cols = np.flatnonzero(cov.any(axis=0))
+    fw = float(cols[-1] - cols[0] + 1) if cols.size else None
+    return RenderMaps(image=_rgb(d.image), albedo=_rgb(d.albedo), normals=_rgb(d.normals),
+                      b=b.reshape(H, W, 9), mask=mask, source_lighting=src, eps=eps, chroma=chroma,
+                      gray=(C == 1), face_width=fw, mode="eq22" if d.method == "mrf" else "ratio")
+
+
+def sanitize(maps: RenderMaps) -> RenderMaps:
+    """Maps with non-finite values set to 0 and the mask set to 0 where the normal is unusable.
+
+    The result's ``mask`` is the effective mask of the compositing (also what the GL renderer uploads).
+    """
+    def clean(a, n):
+        a = np.asarray(a, dtype=np.float32)
+        if a.ndim == 2:
+            a = a[..., None]
+        if a.shape[2] < n:
+            a = np.repeat(a, n, axis=2) if a.shape[2] == 1 else a
+        return np.ascontiguousarray(np.where(np.isfinite(a), a, 0.0).astype(np.float32))
+
+    n_raw = np.asarray(maps.normals, dtype=np.float32)
+    ok = np.all(np.isfinite(n_raw), axis=-1) & (np.sum(np.where(np.isfinite(n_raw), n_raw, 0) ** 2, -1) > 0)
+    b_raw = np.asarray(maps.b, dtype=np.float32)
+    ok &= np.all(np.isfinite(b_raw), axis=-1)
+    m = np.asarray(maps.mask, dtype=np.float32)
+    m = np.where(ok & np.isfinite(m), np.clip(m, 0.0, 1.0), 0.0).astype(np.float32)
+    return replace(maps, image=clean(_rgb(maps.image), 3),
+                   albedo=clean(_rgb(maps.albedo), 3), normals=clean(n_raw, 3), b=clean(b_raw, 9), mask=m,
+                   source_lighting=np.asarray(maps.source_lighting, dtype=np.float64).reshape(9, -1),
+                   eps=_per_channel(maps.eps), chroma=_per_channel(maps.chroma))
+
+
+def target_lighting(maps: RenderMaps, lighting, mode: str = "ratio") -> np.ndarray:
+    """Per-channel target coefficients (9, 3) for ``maps`` as :func:`solver.relight` applies them: one
+    column lights every channel alike, three on a gray photo are mixed by :data:`LUMINANCE`; the ratio
+    mode multiplies by the face's ``chroma`` (Eq. 22 does not: the albedo already carries the colour)."""
+    L = channel_lighting(lighting, 1 if maps.gray else 3)
+    if L.shape[1] == 1:
+        L = np.repeat(L, 3, axis=1)
+    if mode == "ratio":
+        L = L * _per_channel(maps.chroma)[None, :]
+    return L
+
+
+def relight_maps(maps: RenderMaps, target, *, mode: str = "ratio", detail: bool = True, shading: bool = False,
+                 detail_ratio=None) -> np.ndarray:
+    """The relit face over full maps (H x W x 3 float32, before compositing), for a sanitized ``maps``
+    and per-channel ``target`` coefficients (:func:`target_lighting`).
+
+    ``mode="ratio"``: :func:`relight_ratio` (``detail``), or the SHBMM rendering ``b . l_t`` (Eq. 10);
+    ``mode="eq22"``: :func:`relight_eq22` times the Gaussian ratio (``detail``; ``detail_ratio`` a
+    precomputed :func:`gaussian_detail` of the photo). ``shading=True`` gives the shading alone:
+    ``b . l_t`` or ``E(n; l_t)``.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    I = maps.image
+    if mode == "ratio":
+        if shading or not detail:
+            return (maps.b.astype(np.float32) @ target).astype(np.float32)
+        return relight_ratio(I, maps.b, target, maps.source_lighting, maps.eps[None, None, :]).astype(np.float32)
+    if shading:
+        return (sh_basis(maps.normals.astype(np.float64)) @ target).astype(np.float32)
+    if detail and detail_ratio is None:
+        detail_ratio = gaussian_detail(I, *detail_kernel(maps.face_width))
+    return relight_eq22(maps.albedo, maps.normals, target, detail_ratio if detail else None).astype(np.float32)

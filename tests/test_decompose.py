@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 import solver
-from solver.decompose import NoFaceError, _rotated_shb, _Sampler
+from solver.decompose import NoFaceError, rotated_shb
 from solver.errors import RelightError
 from solver.fit import Pose, model_landmarks, model_vertices
-from solver.raster import grid_triangles, rasterize
+from solver.raster import CanonicalSampler, grid_triangles, rasterize
 from solver.sh import lighting_from_direction
 
 
@@ -21,9 +21,9 @@ def render_exemplar(model, gamma, pose, lighting, shape=(420, 400), background=0
     H, W = shape
     xy, z = pose.project(model_vertices(model))
     r = rasterize(xy, z, grid_triangles(model.mask), shape, model.pixel_coords())
-    bm, comps = _rotated_shb(model, pose.rotation)
+    bm, comps = rotated_shb(model, pose.rotation)
     fi = np.flatnonzero(r.coverage)
-    b = _Sampler(model, r.attributes.reshape(-1, 2)[fi].astype(float))(bm + np.tensordot(gamma, comps, 1))
+    b = CanonicalSampler(model, r.attributes.reshape(-1, 2)[fi].astype(float))(bm + np.tensordot(gamma, comps, 1))
     img = np.full((H * W, lighting.shape[1]), background, np.float32)
     img[fi] = b @ lighting
     return np.clip(img.reshape(H, W, -1), 0, 1), fi
@@ -49,7 +49,7 @@ def test_synthetic_round_trip_recovers_lighting_and_relights(synthetic):
     # Algorithm 1 recovers the lighting to 5% (the remaining gamma/lighting trade-off of Eq. 11)
     err = np.linalg.norm(d.raw_lighting - s["L1"]) / np.linalg.norm(s["L1"])
     assert err < 0.05, err
-    assert d.fit["converged"] and d.fit["rms_history"][-1] < 0.005
+    assert d.converged and d.shbmm.result.history[-1] < 0.005 and d.mrf is None
     # relighting to a second lighting matches that lighting's rendering (mean error < 2%)
     ref, _ = render_exemplar(s["model"], s["gamma"], s["pose"], s["L2"])
     out = solver.relight(d, s["L2"])
@@ -72,7 +72,8 @@ def test_decomposition_contract_color(portrait):
     assert d.albedo.shape == (H, W, 3) and d.normals.shape == (H, W, 3)
     assert d.mask.shape == (H, W) and 0 <= d.mask.min() and d.mask.max() <= 1
     assert d.lighting.shape == (9, 3) and d.landmarks.shape == (68, 2)
-    assert d.params["alpha"].shape == (27,) and d.params["gamma"].shape == (27,)
+    assert d.pose_fit.alpha.shape == (27,) and d.shbmm.result.gamma.shape == (27,)
+    assert d.shbmm.fit_pixels <= 8000 and d.shb.shape == (d.face_index.size, 9)
     assert d.method == "shbmm"
     assert {"landmarks", "pose", "rasterize", "shbmm", "composite"} <= set(d.timings)
     n = d.normals[d.coverage]
@@ -112,8 +113,15 @@ def test_delight_and_estimate(portrait, data_dir):
     assert dl.shape == portrait.image.shape
     outside = portrait.mask == 0
     np.testing.assert_array_equal(dl[outside], portrait.image[outside])
-    L = solver.estimate_lighting(data_dir / "portraits" / "obama.jpg", method="shbmm")
-    np.testing.assert_allclose(L, portrait.lighting, rtol=1e-6)
+    inner = portrait.mask > 0.99
+    assert np.abs(dl[inner] - portrait.image[inner]).mean() > 0.01         # the face did change
+    # the lighting estimated from two photos of one subject lit from opposite sides (Yale B azimuth
+    # +-50 degrees) points to opposite sides: h4 is the x (left-right) band-1 coefficient
+    crops = data_dir / "CroppedYale" / "yaleB11"
+    La = solver.estimate_lighting(crops / "yaleB11_P00A+050E+00.pgm", method="shbmm")
+    Lb = solver.estimate_lighting(crops / "yaleB11_P00A-050E+00.pgm", method="shbmm")
+    assert La.shape == Lb.shape == (9, 1)
+    assert La[3, 0] * Lb[3, 0] < 0 and min(abs(La[3, 0]), abs(Lb[3, 0])) > 0.05 * max(La[0, 0], Lb[0, 0])
 
 
 def test_gray_crop_uint8_uint16_and_color_lighting(data_dir):
@@ -126,7 +134,7 @@ def test_gray_crop_uint8_uint16_and_color_lighting(data_dir):
     np.testing.assert_allclose(d8.lighting, d16.lighting, rtol=0.02, atol=1e-3)
     L = lighting_from_direction([0.5, 0.2, 0.8], color=(1.0, 0.5, 0.2))
     out = solver.relight(d8, L)
-    from solver.decompose import LUMINANCE
+    from solver.relighting import LUMINANCE
     lum = L @ LUMINANCE
     np.testing.assert_allclose(out, solver.relight(d8, lum), atol=1e-6)
     assert out.shape == (192, 168)

@@ -8,7 +8,8 @@ import solver
 from solver.fit import Pose, model_landmarks, model_vertices
 from solver.mrf import MrfProblem, mrf_refine, region_model
 from solver.raster import CanonicalSampler, grid_triangles, rasterize
-from solver.render_ref import maps_from_decomposition, render
+from relight_app.render.reference import render
+from solver.relighting import maps_from_decomposition
 from solver.sh import lighting_from_direction, sh_basis
 
 
@@ -129,7 +130,7 @@ def test_mrf_recovers_normals_and_albedo_better_than_shbmm(model, exemplar):
     assert ang_m < 0.6 * ang_s and ang_m < 5.0, (ang_m, ang_s)
     # on an undamaged photo the albedo is about as good (rho leans on the regional texture PCA, Eq. 20)
     assert rmse_m < 1.3 * rmse_s and rmse_m < 20, (rmse_m, rmse_s)
-    assert d_m.fit["iterations"] >= 2 and d_m.fit["energy_history"] == sorted(d_m.fit["energy_history"],
+    assert d_m.mrf.iterations >= 2 and d_m.mrf.energy == sorted(d_m.mrf.energy,
                                                                               reverse=True)
 
 

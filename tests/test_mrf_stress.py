@@ -55,5 +55,5 @@ def test_mrf_recovers_the_albedo_inside_the_damage(cases, damage):
 
 def test_mrf_reports_its_iterations(cases):
     d = cases["shadow", "mrf"][0]
-    assert d.method == "mrf" and d.fit["iterations"] >= 1
+    assert d.method == "mrf" and d.mrf.iterations >= 1
     assert d.albedo.shape == d.image.shape and np.all(d.albedo[~d.coverage] == 0)

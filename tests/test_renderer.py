@@ -1,4 +1,4 @@
-"""The GL renderer (relight_app.render.renderer) against its numpy reference (solver.render_ref).
+"""The GL renderer (relight_app.render.renderer) against its numpy reference (relight_app.render.reference).
 
 Nothing here is skipped: CI installs Mesa's EGL driver, so a missing GL context is a failure.
 """
@@ -11,11 +11,12 @@ import pytest
 from scipy.ndimage import correlate1d
 
 import solver
-from solver import render_ref as rr
+from solver import relighting as rr
+from relight_app.render import reference, views
 from solver.sh import sh_basis
 from relight_app.render.gl import gl_available, load_shader
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+from conftest import DATA  # noqa: E402  (RELIGHT_SHARED or ../shared/data)
 OBAMA = DATA / "portraits" / "obama.jpg"
 YALE = DATA / "CroppedYale" / "yaleB11" / "yaleB11_P00A+000E+00.pgm"
 TOL = 1.0 / 255.0
@@ -102,7 +103,7 @@ def test_reference_reproduces_relight(which, detail, request):
     for L in (solver.lighting_from_direction([0.5, 0.3, 1.0], ambient=0.3), d.lighting,
               random_lighting(5, 3) * 0.5):
         want = solver.relight(d, L, detail=detail)
-        got = rr.render(maps, L, mode=maps.mode, detail=detail)     # eq22 for mrf, ratio for shbmm
+        got = reference.render(maps, L, mode=maps.mode, detail=detail)     # eq22 for mrf, ratio for shbmm
         if want.ndim == 2:
             assert np.all(got[..., 0] == got[..., 1]) and np.all(got[..., 1] == got[..., 2])
             got = got[..., 0]
@@ -124,10 +125,10 @@ def test_gl_matches_reference_random(renderer, shape, gray):
     L = random_lighting(shape[1])
     for mode in rr.MODES:
         for detail in (True, False):
-            for view in rr.VIEWS:
+            for view in views.VIEWS:
                 kw = dict(mode=mode, detail=detail, view=view, split=0.4)
                 got = renderer.render(L, **kw)
-                want = rr.render(maps, L, **kw)
+                want = reference.render(maps, L, **kw)
                 assert got.shape == want.shape == shape + (3,)
                 assert np.isfinite(got).all()
                 assert np.abs(got - want).max() <= TOL, kw
@@ -143,7 +144,7 @@ def test_gl_display_size_and_tiles(renderer):
                {"size": (1, 1)}, {"view": "split", "size": (64, 64), "split": 0.3}):
         for mode in rr.MODES:
             got = renderer.render(L, mode=mode, **kw)
-            want = rr.render(maps, L, mode=mode, **kw)
+            want = reference.render(maps, L, mode=mode, **kw)
             assert got.shape == want.shape
             assert np.abs(got - want).max() <= TOL, kw
     tiled = Renderer(renderer.ctx, max_tile=16)
@@ -167,7 +168,7 @@ def test_gl_matches_reference_on_real_decomposition(renderer, which, request):
             for view in ("relit", "split", "shading", "albedo"):
                 kw = dict(mode=mode, detail=detail, view=view)
                 got = renderer.render(L, **kw)
-                want = rr.render(maps, L, **kw)
+                want = reference.render(maps, L, **kw)
                 assert np.abs(got - want).max() <= TOL, kw
     # the GL frame in the decomposition's mode is solver.decompose.relight
     want = solver.relight(d, L)
@@ -202,16 +203,16 @@ def test_degenerate_inputs_give_the_photo(renderer):
         for detail in (True, False):
             for view in ("relit", "shading", "albedo", "normals"):
                 kw = dict(mode=mode, detail=detail, view=view)
-                for out in (renderer.render(L, **kw), rr.render(maps, L, **kw)):
+                for out in (renderer.render(L, **kw), reference.render(maps, L, **kw)):
                     assert np.isfinite(out).all()
                     assert np.array_equal(out[:30], maps.image[:30]), kw
-                assert np.abs(renderer.render(L, **kw) - rr.render(maps, L, **kw)).max() <= TOL
+                assert np.abs(renderer.render(L, **kw) - reference.render(maps, L, **kw)).max() <= TOL
     # no face at all: the photo, exactly
     maps.mask[:] = 0.0
     renderer.upload(maps)
     for mode in rr.MODES:
         assert np.array_equal(renderer.render(L, mode=mode), maps.image)
-    assert np.array_equal(rr.render(maps, L), maps.image)
+    assert np.array_equal(reference.render(maps, L), maps.image)
 
 
 def _boxed_maps(seed=21):
@@ -235,8 +236,8 @@ def test_gl_face_box_matches_reference(renderer):
     tiled.upload(maps)
     for kw in ({}, {"size": (23, 17)}, {"size": (130, 97)}, {"exposure": 0.5, "gamma": 2.0}):
         for mode in rr.MODES:
-            for view in rr.VIEWS:
-                want = rr.render(maps, L, mode=mode, view=view, split=0.3, **kw)
+            for view in views.VIEWS:
+                want = reference.render(maps, L, mode=mode, view=view, split=0.3, **kw)
                 for r in (renderer, tiled):
                     got = r.render(L, mode=mode, view=view, split=0.3, **kw)
                     assert got.shape == want.shape
@@ -261,7 +262,7 @@ def test_gl_render_to_with_face_box(renderer):
                 with ctx:
                     raw = np.frombuffer(fbo.read(components=3, dtype="f4"), np.float32).reshape(70, 90, 3)
                 got = raw[5:52, 7:68][::-1]                  # framebuffer rows bottom first
-                want = rr.render(maps, L, mode=mode, view=view, size=(61, 47))
+                want = reference.render(maps, L, mode=mode, view=view, size=(61, 47))
                 assert np.abs(got - want).max() <= TOL, (mode, view)
                 outside = raw.copy()
                 outside[5:52, 7:68] = 0.25
@@ -278,11 +279,11 @@ def test_render_image_picks_gl_or_numpy(monkeypatch):
 
     maps = random_maps(30, 44, seed=31)
     L = random_lighting(32)
-    want = rr.render(maps, L, mode="ratio", view="split")
+    want = reference.render(maps, L, mode="ratio", view="split")
     for choice in ("auto", "gl", "numpy"):
         got = rmod.render_image(maps, L, renderer=choice, mode="ratio", view="split")
         assert got.shape == want.shape and np.abs(got - want).max() <= TOL, choice
-    assert np.array_equal(rmod.render_image(maps, L, renderer="numpy"), rr.render(maps, L))
+    assert np.array_equal(rmod.render_image(maps, L, renderer="numpy"), reference.render(maps, L))
     with pytest.raises(ValueError):
         rmod.render_image(maps, L, renderer="vulkan")
     # maps beyond the GL size limit: GL renders them in tiles (auto and gl alike); a resized view of
@@ -291,8 +292,8 @@ def test_render_image_picks_gl_or_numpy(monkeypatch):
     monkeypatch.setattr(r, "_fb_limit", 40)
     assert not r.fits(maps) and r.fits((40, 12))
     calls = []
-    real = rr.render
-    monkeypatch.setattr(rr, "render", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = reference.render
+    monkeypatch.setattr(reference, "render", lambda *a, **k: calls.append(1) or real(*a, **k))
     for choice in ("auto", "gl"):
         assert np.abs(rmod.render_image(maps, L, renderer=choice) - real(maps, L)).max() <= TOL
     assert not calls
@@ -320,7 +321,7 @@ def test_maps_beyond_the_gl_limit_are_rendered_in_tiles(monkeypatch, view):
     monkeypatch.setattr(r, "_fb_limit", 96)
     assert not r.fits(maps.shape)
     got = R.render_image(maps, L, renderer="gl", mode="eq22", detail=True, view=view, split=0.37)
-    want = rr.render(maps, L, mode="eq22", detail=True, view=view, split=0.37)
+    want = reference.render(maps, L, mode="eq22", detail=True, view=view, split=0.37)
     assert got.shape == want.shape
     assert np.abs(got - want).max() <= 1 / 255
 
@@ -331,4 +332,4 @@ def test_8000_px_wide_maps_within_the_gl_limit():
     L = random_lighting(9)
     for mode in ("ratio", "eq22"):
         got = render_image(maps, L, renderer="gl", mode=mode, detail=True)
-        assert np.abs(got - rr.render(maps, L, mode=mode, detail=True)).max() <= TOL
+        assert np.abs(got - reference.render(maps, L, mode=mode, detail=True)).max() <= TOL

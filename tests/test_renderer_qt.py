@@ -159,7 +159,8 @@ def portrait_maps(data_dir):
     from PIL import Image
 
     import solver
-    from solver import render_ref as rr
+    from solver import relighting as rr
+    from relight_app.render import reference, views
 
     im = Image.open(data_dir / "portraits" / "obama.jpg").convert("RGB").crop(CROP).resize(SIZE, Image.BILINEAR)
     d = solver.decompose(np.asarray(im))
@@ -197,7 +198,8 @@ def _to8(x) -> np.ndarray:
 def test_relight_view_matches_offscreen_renderer(xvfb, tmp_path, portrait_maps):
     from relight_app.render.gl import gl_available
     from relight_app.render.renderer import Renderer
-    from solver import render_ref as rr
+    from solver import relighting as rr
+    from relight_app.render import reference, views
 
     maps, d = portrait_maps
     H, W = maps.image.shape[:2]
@@ -230,7 +232,7 @@ def test_relight_view_matches_offscreen_renderer(xvfb, tmp_path, portrait_maps):
         gl = [_to8(r.render(L, **o)) for L, o in expect]
     finally:
         r.release()
-    ref = [_to8(rr.render(maps, L, **o)) for L, o in expect]
+    ref = [_to8(reference.render(maps, L, **o)) for L, o in expect]
 
     for i, (got, (L, o)) in enumerate(zip(frames, expect)):
         for name, want in (("Renderer.render", gl[i]), ("numpy reference", ref[i])):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 from importlib.resources import files
 
-from solver.errors import RelightError
+from solver.errors import RelightError, one_line
 
 _local = threading.local()
 _available: bool | None = None
@@ -38,7 +38,7 @@ def standalone_context():
     try:
         ctx = moderngl.create_standalone_context(require=330, backend="egl")
     except Exception as exc:  # moderngl/glcontext raise plain Exceptions with multi-line text
-        detail = " ".join(str(exc).split()) or type(exc).__name__
+        detail = one_line(exc)
         raise RelightError(
             f"no offscreen OpenGL 3.3 context could be made with EGL ({detail}); "
             "install an EGL driver such as Mesa's (Debian: libegl1 libegl-mesa0 libgl1-mesa-dri)"

@@ -17,6 +17,8 @@ from PySide6.QtCore import Signal
 from PySide6.QtGui import QSurfaceFormat
 from PySide6.QtOpenGLWidgets import QOpenGLWidget
 
+from solver.errors import one_line
+
 #: Render options :meth:`RelightView.set_view` accepts (keyword arguments of ``Renderer.render_to``).
 VIEW_OPTIONS = ("mode", "detail", "view", "split", "exposure", "gamma")
 
@@ -35,7 +37,7 @@ def surface_format() -> QSurfaceFormat:
 class RelightView(QOpenGLWidget):
     """An OpenGL view of the relit photo.
 
-    ``set_maps(maps)`` gives the :class:`solver.render_ref.RenderMaps` to show (uploaded at once when
+    ``set_maps(maps)`` gives the :class:`solver.relighting.RenderMaps` to show (uploaded at once when
     the GL context exists, otherwise in ``initializeGL``); ``set_lighting(L)`` the target SH lighting
     ((9,), (9, 1) or (9, 3)); ``set_view(**options)`` the render options (``mode``, ``detail``, ``view``,
     ``split``, ``exposure``, ``gamma``). Each schedules a repaint. After every frame drawn,
@@ -121,7 +123,7 @@ class RelightView(QOpenGLWidget):
                 self._uploaded = self._maps
             self.gl_error = None
         except Exception as exc:  # noqa: BLE001 - moderngl raises plain Exceptions; keep Qt's loop alive
-            self.gl_error = f"OpenGL initialisation failed: {' '.join(str(exc).split()) or type(exc).__name__}"
+            self.gl_error = f"OpenGL initialisation failed: {one_line(exc)}"
             self.renderer = None
 
     def device_size(self) -> tuple[int, int]:
@@ -145,7 +147,7 @@ class RelightView(QOpenGLWidget):
             self.renderer.render_to(fbo, self._lighting, viewport=(0, 0, w, h), **self._options)
             self.gl_error = None
         except Exception as exc:  # noqa: BLE001 - an exception must not escape Qt's paint event
-            self.gl_error = f"rendering failed: {' '.join(str(exc).split()) or type(exc).__name__}"
+            self.gl_error = f"rendering failed: {one_line(exc)}"
             return
         self.frames += 1
         self.frameRendered.emit()

@@ -1,7 +1,7 @@
-"""Interactive GL renderer of the relit photo; same result as :func:`solver.render_ref.render`.
+"""Interactive GL renderer of the relit photo; same result as :func:`relight_app.render.reference.render`.
 
-The maps (:class:`solver.render_ref.RenderMaps`) are uploaded once (:meth:`Renderer.upload`) into
-RGBA32F textures, sanitised as the reference does (:func:`solver.render_ref.sanitize`):
+The maps (:class:`solver.relighting.RenderMaps`) are uploaded once (:meth:`Renderer.upload`) into
+RGBA32F textures, sanitised as the reference does (:func:`solver.relighting.sanitize`):
 
 * ``image``   rgb photo, a = effective mask;   ``albedo`` rgb albedo, a = b9;
 * ``b0``, ``b1`` SH basis values b1..b4, b5..b8;  ``normals`` rgb;
@@ -35,14 +35,16 @@ import dataclasses
 import numpy as np
 
 from solver.errors import RelightError
-from solver import render_ref as ref
+from solver import relighting as rl
 
+from . import reference
 from .gl import load_shader, standalone_context
+from .views import VIEWS, sample_index, split_column
 
 #: Default largest side of the offscreen framebuffer tile.
 DEFAULT_MAX_TILE = 4096
-_MODES = {m: i for i, m in enumerate(ref.MODES)}
-_VIEWS = {v: i for i, v in enumerate(ref.VIEWS)}
+_MODES = {m: i for i, m in enumerate(rl.MODES)}
+_VIEWS = {v: i for i, v in enumerate(VIEWS)}
 
 
 class Renderer:
@@ -78,7 +80,7 @@ class Renderer:
             self._blur = self.ctx.program(vertex_shader=vert, fragment_shader=load_shader("blur.frag"))
             self._blur_vao = self.ctx.vertex_array(self._blur, [])
         self.upload_count = 0
-        self.maps: ref.RenderMaps | None = None
+        self.maps: rl.RenderMaps | None = None
         self._tex: dict = {}
         self._target = None            # (size, texture, framebuffer) of the offscreen tile
         self._units = {"u_image": 0, "u_albedo": 1, "u_b0": 2, "u_b1": 3, "u_normals": 4, "u_blur": 5,
@@ -155,9 +157,9 @@ class Renderer:
                 o.release()
 
     # ------------------------------------------------------------------ upload
-    def upload(self, maps: ref.RenderMaps) -> None:
+    def upload(self, maps: rl.RenderMaps) -> None:
         """Upload the maps (textures, once) and compute the blurred photo of the detail ratio."""
-        mp = ref.sanitize(maps)
+        mp = rl.sanitize(maps)
         H, W = mp.shape
         if H < 1 or W < 1:
             raise ValueError(f"maps must be at least 1 x 1, got {H} x {W}")
@@ -184,9 +186,9 @@ class Renderer:
                 "u_ratio": self._texture(np.concatenate([K, mp.b[..., 8:9]], axis=2)),
             }
             # Gaussian of the detail ratio: rows into tmp, columns into blur (float textures)
-            sigma, radius = ref.detail_kernel(mp.face_width)
-            w = np.zeros(ref.MAX_RADIUS + 1, np.float32)
-            w[:radius + 1] = ref.gaussian_kernel(sigma, radius)
+            sigma, radius = rl.detail_kernel(mp.face_width)
+            w = np.zeros(rl.MAX_RADIUS + 1, np.float32)
+            w[:radius + 1] = rl.gaussian_kernel(sigma, radius)
             self._write("u_weights", w, self._blur)
             self._set("u_radius", radius, self._blur)
             self._set("u_src", 0, self._blur)
@@ -218,11 +220,8 @@ class Renderer:
     def _prepare(self, lighting, mode, detail, view, split, exposure, gamma, out_size, flip):
         if self.maps is None:
             raise RelightError("no maps uploaded (call Renderer.upload first)")
-        if mode not in _MODES:
-            raise ValueError(f"mode must be one of {ref.MODES}, got {mode!r}")
-        if view not in _VIEWS:
-            raise ValueError(f"view must be one of {ref.VIEWS}, got {view!r}")
-        L = ref.target_lighting(self.maps, lighting, mode)
+        reference.check_options(mode, view)
+        L = rl.target_lighting(self.maps, lighting, mode)
         key = (_MODES[mode], int(bool(detail)), _VIEWS[view])
         # the cheap program of the pixels outside the face's bounding box: the photo (the "original"
         # view, with the same exposure/gamma); every view but "mask" shows the photo there
@@ -241,11 +240,11 @@ class Renderer:
             mp = self.maps
             self._set("u_src_size", (mp.shape[1], mp.shape[0]))
             self._write("u_eps", mp.eps)
-            self._set("u_detail_eps", float(ref.DETAIL_EPS))
-            self._set("u_detail_max", float(ref.DETAIL_MAX))
+            self._set("u_detail_eps", float(rl.DETAIL_EPS))
+            self._set("u_detail_max", float(rl.DETAIL_MAX))
             self._constants[key] = mp
         self._write("u_light", L)                       # the per-frame data: 27 floats
-        self._set("u_split_col", ref.split_column(split, w))
+        self._set("u_split_col", split_column(split, w))
         self._set("u_out_size", (int(w), int(h)))
         self._set("u_flip", int(flip))
         self._set("u_use_exposure", int(exposure != 0))
@@ -262,7 +261,7 @@ class Renderer:
         key = (axis, n_out)
         if key not in self._spans:
             lo, hi = self._face_box[2 * axis:2 * axis + 2]
-            idx = ref.sample_index(n_out, self.maps.shape[axis])
+            idx = sample_index(n_out, self.maps.shape[axis])
             sel = np.flatnonzero((idx >= lo) & (idx < hi))
             self._spans[key] = (int(sel[0]), int(sel[-1]) + 1) if sel.size else None
         return self._spans[key]
@@ -335,7 +334,7 @@ class Renderer:
         """One frame as H x W x 3 float32 (``size = (w, h)`` for another output size).
 
         With ``read=False`` the frame is drawn (and ``ctx.finish()``-ed) without reading it back; returns
-        None (for timing). Arguments as :func:`solver.render_ref.render`.
+        None (for timing). Arguments as :func:`relight_app.render.reference.render`.
         """
         mgl = self._mgl
         if self.maps is None:
@@ -392,36 +391,36 @@ def _thread_renderer() -> Renderer:
     return r
 
 
-def render_image(maps: ref.RenderMaps, lighting, *, renderer: str = "auto", **kw) -> np.ndarray:
+def render_image(maps: rl.RenderMaps, lighting, *, renderer: str = "auto", **kw) -> np.ndarray:
     """One frame of ``maps`` under ``lighting`` (H x W x 3 float32), by GL or by the numpy reference.
 
     ``renderer``: ``"gl"`` (this thread's offscreen context; :class:`~solver.errors.RelightError` when
-    there is none), ``"numpy"`` (:func:`solver.render_ref.render`) or ``"auto"`` (GL when a context
+    there is none), ``"numpy"`` (:func:`relight_app.render.reference.render`) or ``"auto"`` (GL when a context
     exists, else the numpy reference; the two agree within 1/255). Maps larger than the GL size limit
     are rendered in overlapping tiles (:func:`_render_tiled`); a resized view (``size``) of such maps
     is left to the numpy reference under ``"auto"`` and refused under ``"gl"``. ``kw``: as
-    :func:`solver.render_ref.render` (``mode``, ``detail``, ``view``, ...).
+    :func:`relight_app.render.reference.render` (``mode``, ``detail``, ``view``, ...).
     The GL textures are freed afterwards (one-shot use; interactive callers keep a :class:`Renderer`).
     """
     if renderer not in RENDERERS:
         raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}")
     if renderer == "numpy":
-        return ref.render(maps, lighting, **kw)
+        return reference.render(maps, lighting, **kw)
     from .gl import gl_available
 
     if renderer == "auto" and not gl_available():
-        return ref.render(maps, lighting, **kw)
+        return reference.render(maps, lighting, **kw)
     try:
         r = _thread_renderer()
     except RelightError:
         if renderer == "gl":
             raise
-        return ref.render(maps, lighting, **kw)
+        return reference.render(maps, lighting, **kw)
     if not r.fits(maps.shape):
         if kw.get("size") is not None:           # a resized view of huge maps: the numpy reference
             if renderer == "gl":
                 raise RelightError("maps beyond the GL size limit can be rendered by GL only at full size")
-            return ref.render(maps, lighting, **kw)
+            return reference.render(maps, lighting, **kw)
         return _render_tiled(r, maps, lighting, **kw)
     return _render_once(r, maps, lighting, **kw)
 
@@ -436,7 +435,7 @@ def _render_once(r: Renderer, maps, lighting, **kw) -> np.ndarray:
             r.maps = None
 
 
-def _crop(maps: ref.RenderMaps, y0: int, y1: int, x0: int, x1: int) -> ref.RenderMaps:
+def _crop(maps: rl.RenderMaps, y0: int, y1: int, x0: int, x1: int) -> rl.RenderMaps:
     return dataclasses.replace(
         maps, image=maps.image[y0:y1, x0:x1], albedo=maps.albedo[y0:y1, x0:x1],
         normals=maps.normals[y0:y1, x0:x1], b=maps.b[y0:y1, x0:x1], mask=maps.mask[y0:y1, x0:x1],
@@ -448,7 +447,7 @@ def _face_width(mask) -> float | None:
     return float(cols[-1] - cols[0] + 1) if cols.size else None
 
 
-def _render_tiled(r: Renderer, maps: ref.RenderMaps, lighting, *, split: float = 0.5, **kw) -> np.ndarray:
+def _render_tiled(r: Renderer, maps: rl.RenderMaps, lighting, *, split: float = 0.5, **kw) -> np.ndarray:
     """Maps larger than the GL limit: render overlapping tiles and keep each tile's interior.
 
     The tiles overlap by the detail Gaussian's radius (+1), so every kept pixel sees the same blur as
@@ -457,12 +456,12 @@ def _render_tiled(r: Renderer, maps: ref.RenderMaps, lighting, *, split: float =
     """
     H, W = maps.shape
     face_width = maps.face_width if maps.face_width is not None else _face_width(maps.mask)
-    _, radius = ref.detail_kernel(face_width)
+    _, radius = rl.detail_kernel(face_width)
     margin = radius + 1
     step = r._fb_limit - 2 * margin
     if step < 16:
         raise RelightError("the GL size limit is too small to tile these maps")
-    column = ref.split_column(split, W)
+    column = split_column(split, W)
     out = np.empty((H, W, 3), dtype=np.float32)
     for y in range(0, H, step):
         for x in range(0, W, step):

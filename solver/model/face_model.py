@@ -24,6 +24,7 @@ albedo eigenvectors on its pixels; ``region_pairs`` (P, 2) lists 4-neighbouring 
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 from dataclasses import dataclass, field
@@ -59,6 +60,23 @@ class FaceModel:
     region_pairs: np.ndarray            # (P, 2)
     region_sigma: np.ndarray            # (P, K)
     meta: dict = field(default_factory=dict)
+    #: Arrays derived from the model once and kept with it (see :meth:`derived`); not saved.
+    _derived: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def derived(self, key, compute):
+        """The value ``compute()`` derived from this model, computed once per ``key`` and kept with the
+        model (the MRF's region models for a grid size, :mod:`solver.mrf`)."""
+        if key not in self._derived:
+            self._derived[key] = compute()
+        return self._derived[key]
+
+    @functools.cached_property
+    def grid_triangles(self) -> np.ndarray:
+        """(T, 3) triangles of the model's pixel grid: the mesh that is posed and rasterized into a photo
+        (:func:`solver.raster.grid_triangles` of ``mask``; computed once)."""
+        from ..raster import grid_triangles
+
+        return grid_triangles(self.mask)
 
     @property
     def canonical_size(self) -> tuple[int, int]:
