@@ -279,7 +279,7 @@ def parse_methods(text: str) -> list[str]:
 
 #: Solver modules a decomposition does not depend on (relighting only; it is recomputed from a stored
 #: decomposition), so editing them keeps the stored decompositions.
-RELIGHT_ONLY = ("render_ref.py", "presets.py", "synthetic.py")
+RELIGHT_ONLY = ("presets.py", "synthetic.py")
 
 
 def solver_hash() -> str:

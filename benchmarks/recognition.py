@@ -79,7 +79,7 @@ class Features:
 
     def __init__(self, d, std, lighting, ellipse, d_mrf=None, lighting_mrf=None):
         self.raw = np.asarray(d.image, dtype=np.float64)
-        g = np.asarray(d.params["gamma"], dtype=np.float64) / std
+        g = np.asarray(d.shbmm.result.gamma, dtype=np.float64) / std
         self.gamma = g
         self.gamma_unit = g / max(np.linalg.norm(g), 1e-12)
         self.delit = np.asarray(delight(d), dtype=np.float64)
@@ -161,7 +161,7 @@ def run_fold(index, test, train, args, ellipse, say, methods):
         fallback_probes[p.subset] += int(fb)
         f = Features(d, std, L, ellipse, d_mrf, L_mrf)
         if d_mrf is not None:
-            mrf_iterations.append(d_mrf.fit.get("iterations"))
+            mrf_iterations.append(d_mrf.iterations)
         del d, d_mrf
         truth = test.index(p.subject)
         for m, k in predict(f, gallery).items():

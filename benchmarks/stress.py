@@ -32,7 +32,7 @@ less a rim of 0.05 inter-ocular distances (mixed face / background pixels at the
   (same gain), ``||h(n) . l_est / k - h(n) . l|| / ||h(n) . l||``;
 * for mrf, the share of pixels it gave the weight ``W = 0`` of Eq. 20 (thresholded shadow / saturation,
   and its occlusion test) inside the damage and on the undamaged face (``d.weights``);
-* ``iterations`` (``d.fit["iterations"]``: Algorithm 1's for shbmm, Algorithm 2's for mrf) and seconds
+* ``iterations`` (``d.iterations``: Algorithm 1's for shbmm, Algorithm 2's for mrf) and seconds
   (the ``shbmm`` and ``mrf`` stages of ``d.timings``, and the whole decompose).
 
 Means over the subjects per damage and method; ``mrf_wins_inside`` counts the faces where mrf's albedo
@@ -116,9 +116,9 @@ def run_case(face, damage, model, method) -> dict:
         inside, outside = mask & d.coverage, d.coverage & ~changed
         r["w0_inside"] = round(float((w[inside] == 0).mean()), 4) if inside.any() else None
         r["w0_outside"] = round(float((w[outside] == 0).mean()), 4)
-    r.update(iterations=d.fit.get("iterations"), seconds=round(seconds, 3),
+    r.update(iterations=d.iterations, seconds=round(seconds, 3),
              stage_seconds={k: round(float(v), 3) for k, v in d.timings.items() if k in ("shbmm", "mrf")},
-             converged=d.fit.get("converged"))
+             converged=d.converged)
     return r
 
 

@@ -103,7 +103,7 @@ def main(argv=None) -> int:
                     t = time.perf_counter()
                     d = decompose(files[(name, size)], model=model, method=method)
                     walls.append(time.perf_counter() - t)
-                    iters.append(int(d.fit.get("iterations", 0)))
+                    iters.append(int(d.iterations))
                     for k in STAGES:
                         stages[k].append(d.timings.get(k, 0.0))
                 target_light.setdefault((method, name), d.lighting)
@@ -120,7 +120,7 @@ def main(argv=None) -> int:
                 results.setdefault(method, {}).setdefault(size, {})[name] = {
                     "iterations": iters,
                     "shape": [H, W], "megapixels": round(H * W / 1e6, 3),
-                    "face_pixels": int(d.coverage.sum()), "fit_pixels": d.fit.get("fit_pixels"),
+                    "face_pixels": int(d.coverage.sum()), "fit_pixels": d.shbmm.fit_pixels,
                     "decompose_s": round(statistics.median(walls), 4),
                     "stages_s": {k: round(statistics.median(v), 4) for k, v in stages.items()},
                     "relight_s": round(statistics.median(rel), 4),
