@@ -17,6 +17,7 @@ run: $(STAMP)
 	$(VENV)/bin/relight-app $(IMAGE)
 
 test: $(STAMP)
+	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q
 
 # Each benchmark prints its figures and writes benchmarks/results/NAME.json; the leave-subjects-out

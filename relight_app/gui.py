@@ -5,23 +5,22 @@ bundled sample portrait (scikit-image's astronaut) is opened. ``--screenshot`` w
 solve and the first frame, writes the window as a PNG and exits (no dialogs; works with
 ``QT_QPA_PLATFORM=offscreen``).
 
-Layout (state separate from views, as in napari):
+Layout (state apart from Qt, as in napari; each widget subscribes to the state's change events):
 
-* :class:`relight_app.app_state.ViewerState` — plain Python: the image, faces, the landmarks being solved
-  with their undo history, the solve's status and result, the lighting and the view.
-* :class:`relight_app.landmark_editor.ImageView` — the photo with draggable landmark dots; zoom, pan, drop.
-* :class:`relight_app.render.qt_view.RelightView` — the GL view of the relit photo, used when Qt runs on a
-  real windowing platform; under the ``offscreen`` platform (tests, ``--screenshot``) frames are rendered
-  by the numpy reference on a worker thread (:class:`relight_app.workers.FrameJob`) into the ImageView.
-* :class:`MainWindow` — menus, toolbar, the Relight dock, status bar with the solve's progress and a
-  Cancel button, file dialogs, recent files (``QSettings``), project files, export.
+* :class:`relight_app.state.viewer.ViewerState` and :class:`relight_app.state.lighting.LightingState` --
+  plain Python: the image, faces, the landmarks being solved with their undo history, the solve's status
+  and result, the lighting and the view; they emit an event on each change.
+* :class:`relight_app.solve_controller.SolveController` -- detection and the solve in the background
+  (:mod:`relight_app.workers`), the debounce after landmark edits, Cancel, stale results dropped.
+* :class:`relight_app.widgets.frames.FrameView` -- the photo with draggable landmark dots
+  (:class:`relight_app.landmark_editor.ImageView`) and the relit frames: the GL
+  :class:`relight_app.render.qt_view.RelightView` on a real windowing platform, numpy frames rendered on
+  a worker thread otherwise (the ``offscreen`` platform: tests, ``--screenshot``).
+* :class:`relight_app.widgets.lighting_panel.LightingPanel` -- the Relight dock;
+  :mod:`relight_app.widgets.status` -- the banner and the status line.
+* :class:`MainWindow` -- menus, toolbar, file dialogs, recent files (``QSettings``), project files, export.
 
-Background work (:mod:`relight_app.workers`) runs on a one-thread ``QThreadPool``: detection
-(:func:`solver.landmarks.detect_faces`), then the solve of the picked face (:func:`solver.decompose`,
-the library's default method, with a progress callback that raises :class:`solver.Cancelled` when
-the user cancels). Each landmark edit (end of a drag, undo, redo, reset, pick a face, place the
-template) asks for a new solve after :data:`SOLVE_DELAY_MS`; the running one is cancelled and its
-result, if it still arrives, dropped by its solve id. Lighting changes only re-render, never re-solve.
+Lighting changes only re-render, never re-solve.
 
 Exit codes of :func:`main` follow ``relight``: 0 success, 1 anything else, 2 usage error,
 4 unreadable image.
@@ -35,48 +34,40 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import QEvent, QEventLoop, QSettings, Qt, QThreadPool, QTimer, Signal, Slot
-from PySide6.QtGui import QAction, QActionGroup, QColor, QKeySequence, QPalette
+from PySide6.QtCore import QEventLoop, QSettings, Qt, QTimer, Signal, Slot
+from PySide6.QtGui import QAction, QActionGroup, QKeySequence
 from PySide6.QtWidgets import (
-    QApplication, QComboBox, QDockWidget, QFileDialog, QFrame, QHBoxLayout, QLabel, QMainWindow, QMessageBox,
-    QProgressBar, QPushButton, QScrollArea, QSlider, QStackedWidget, QToolBar, QVBoxLayout, QWidget,
+    QApplication, QComboBox, QDockWidget, QFileDialog, QFrame, QLabel, QMainWindow, QMessageBox, QScrollArea,
+    QSlider, QToolBar, QVBoxLayout, QWidget,
 )
 
+from relight_app.render.views import VIEWS
 from solver import __version__, load_model
-from solver.errors import ImageError, RelightError
+from solver.errors import ImageError, RelightError, one_line
 from solver.io import same_file
 from solver.presets import PRESETS
-from solver.render_ref import VIEWS
 
-from .app_state import (  # noqa: F401 - re-exported: the app's public names live here
-    CANCELLED_TEXT, DETECTING_TEXT, NO_FACE_TEXT, SOLVING_TEXT, TEMPLATE_FACE, ViewerState,
-)
-from .lighting import ESTIMATED, LightingPanel  # noqa: F401
-from .landmark_editor import (  # noqa: F401
-    FACE_ROLE, INDEX_ROLE, LANDMARK_ROLE, ZOOM_STEP, ImageView, accept_file_drag, dropped_path, take_dropped_file,
-    to_qimage,
+from .landmark_editor import (  # noqa: F401 - re-exported: the app's public names live here
+    FACE_ROLE, INDEX_ROLE, LANDMARK_ROLE, ZOOM_STEP, ImageView, accept_file_drag, take_dropped_file, to_qimage,
 )
 from .project import SUFFIX as PROJECT_SUFFIX, Project, load_project, project_path, save_project
-from .workers import (  # noqa: F401
-    DetectionJob, DetectionSignals, FrameJob, FrameSignals, SolveJob, SolveSignals, one_line,
-)
+from .solve_controller import SOLVE_DELAY_MS, SolveController
+from .state.lighting import ESTIMATED
+from .state.viewer import CANCELLED_TEXT, DETECTING_TEXT, NO_FACE_TEXT, SOLVING_TEXT, TEMPLATE_FACE, ViewerState
+from .widgets.files import EXPORT_FILTER, FILE_FILTER, IMAGE_SUFFIXES, PROJECT_FILTER
+from .widgets.frames import FrameView
+from .widgets.lighting_panel import LightingPanel
+from .widgets.recent import MAX_RECENT, RecentFiles
+from .widgets.status import Banner, StatusLine
 
 __all__ = [
-    "ViewerState", "ImageView", "MainWindow", "DetectionSignals", "DetectionJob", "to_qimage", "main",
-    "save_screenshot", "IMAGE_SUFFIXES", "FILE_FILTER", "ATTRIBUTIONS", "DEFAULT_SIZE",
-    "LANDMARK_ROLE", "FACE_ROLE", "INDEX_ROLE", "SolveSignals", "SolveJob", "LightingPanel", "ESTIMATED",
-    "SOLVING_TEXT", "VIEWS", "MAX_RECENT", "SOLVE_DELAY_MS", "settings",
+    "ViewerState", "ImageView", "MainWindow", "to_qimage", "main", "save_screenshot", "IMAGE_SUFFIXES",
+    "FILE_FILTER", "ATTRIBUTIONS", "DEFAULT_SIZE", "LANDMARK_ROLE", "FACE_ROLE", "INDEX_ROLE", "LightingPanel",
+    "ESTIMATED", "SOLVING_TEXT", "DETECTING_TEXT", "NO_FACE_TEXT", "CANCELLED_TEXT", "TEMPLATE_FACE", "VIEWS",
+    "MAX_RECENT", "SOLVE_DELAY_MS", "settings",
 ]
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_IMAGE = 0, 1, 2, 4
-
-#: File suffixes the Open dialog offers (everything :func:`solver.io.read_image` reads).
-IMAGE_SUFFIXES = ("png", "jpg", "jpeg", "tif", "tiff", "bmp", "gif", "webp", "pgm", "ppm")
-FILE_FILTER = ("Images and projects (" + " ".join(f"*.{s}" for s in IMAGE_SUFFIXES) + f" *{PROJECT_SUFFIX});;"
-               + "Images (" + " ".join(f"*.{s}" for s in IMAGE_SUFFIXES) + ");;"
-               + f"relight projects (*{PROJECT_SUFFIX});;All files (*)")
-PROJECT_FILTER = f"relight projects (*{PROJECT_SUFFIX})"
-EXPORT_FILTER = "PNG (*.png);;JPEG (*.jpg *.jpeg);;TIFF (*.tif *.tiff);;All files (*)"
 
 ATTRIBUTIONS = (
     "Sample portrait: NASA (public domain) via scikit-image. "
@@ -88,15 +79,6 @@ ATTRIBUTIONS = (
 #: Window size (width, height) on start and in ``--screenshot`` mode.
 DEFAULT_SIZE = (1024, 768)
 SAMPLE_NAME = "sample portrait (astronaut)"
-
-#: Delay between a landmark edit and the solve it asks for (further edits meanwhile restart it).
-SOLVE_DELAY_MS = 300
-#: The GL view's zoom stops where its framebuffer would pass this many device pixels a side; the
-#: smallest zoom is this fraction of the photo's size (or the fitted size, if smaller).
-MAX_GL_VIEW, MIN_ZOOM = 8192, 0.05
-#: Entries in File > Open Recent.
-MAX_RECENT = 8
-RECENT_KEY = "recent_files"
 
 
 def settings() -> QSettings:
@@ -113,128 +95,6 @@ def use_gl_view() -> bool:
 
 
 # --------------------------------------------------------------------------------------------------------------
-# widgets
-
-class ZoomArea(QScrollArea):
-    """Holds the GL view at the photo's aspect ratio: fitted to the area (centred) until zoomed; the wheel
-    or :meth:`zoom` scales it (scroll bars appear), dragging it pans. The framebuffer grows with the zoom,
-    so the zoom stops where the view would pass :data:`MAX_GL_VIEW` device pixels."""
-
-    def __init__(self, child: QWidget, parent=None):
-        super().__init__(parent)
-        self.child = child
-        self.setWidgetResizable(False)
-        self.setAlignment(Qt.AlignmentFlag.AlignCenter)
-        self.setFrameShape(QFrame.Shape.NoFrame)
-        pal = self.palette()
-        pal.setColor(QPalette.ColorRole.Window, QColor(48, 48, 48))
-        self.setPalette(pal)
-        self.setBackgroundRole(QPalette.ColorRole.Window)
-        self.setWidget(child)
-        self._aspect = (4, 3)
-        self._scale: float | None = None      # view pixels per photo pixel; None: fitted
-        self._drag = None
-        child.installEventFilter(self)
-
-    def set_aspect(self, width: int, height: int) -> None:
-        """The photo's size; back to fitted."""
-        self._aspect = (max(1, int(width)), max(1, int(height)))
-        self._scale = None
-        self._place()
-
-    def fit_size(self) -> tuple[int, int]:
-        vp = self.maximumViewportSize()
-        W, H = max(1, vp.width()), max(1, vp.height())
-        aw, ah = self._aspect
-        s = min(W / aw, H / ah)
-        return max(1, int(aw * s)), max(1, int(ah * s))
-
-    def current_scale(self) -> float:
-        return self.child.width() / self._aspect[0]
-
-    def _place(self) -> None:
-        if self._scale is None:
-            w, h = self.fit_size()
-        else:
-            w, h = round(self._aspect[0] * self._scale), round(self._aspect[1] * self._scale)
-        self.child.resize(max(1, w), max(1, h))
-
-    def zoom(self, factor: float) -> None:
-        """Scale the view by ``factor`` about the centre of what is shown."""
-        if factor <= 0:
-            return
-        old = self.current_scale()
-        ratio = self.child.devicePixelRatioF()
-        top = MAX_GL_VIEW / (max(self._aspect) * ratio)
-        fit = self.fit_size()[0] / self._aspect[0]
-        new = min(max(old * factor, min(fit, MIN_ZOOM)), top)
-        hs, vs = self.horizontalScrollBar(), self.verticalScrollBar()
-        cx = (hs.value() + self.viewport().width() / 2) / max(1, self.child.width())
-        cy = (vs.value() + self.viewport().height() / 2) / max(1, self.child.height())
-        self._scale = new
-        self._place()
-        hs.setValue(round(cx * self.child.width() - self.viewport().width() / 2))
-        vs.setValue(round(cy * self.child.height() - self.viewport().height() / 2))
-
-    def fit(self) -> None:
-        self._scale = None
-        self._place()
-
-    def resizeEvent(self, event) -> None:
-        super().resizeEvent(event)
-        if self._scale is None:
-            self._place()
-
-    def eventFilter(self, obj, event) -> bool:
-        if obj is self.child:
-            t = event.type()
-            if t == QEvent.Type.Wheel and event.angleDelta().y():
-                self.zoom(ZOOM_STEP ** (event.angleDelta().y() / 120.0))
-                return True
-            if t == QEvent.Type.MouseButtonPress and event.button() == Qt.MouseButton.LeftButton:
-                self._drag = event.globalPosition()
-                self.child.setCursor(Qt.CursorShape.ClosedHandCursor)
-                return True
-            if t == QEvent.Type.MouseMove and self._drag is not None:
-                d = event.globalPosition() - self._drag
-                self._drag = event.globalPosition()
-                self.horizontalScrollBar().setValue(self.horizontalScrollBar().value() - round(d.x()))
-                self.verticalScrollBar().setValue(self.verticalScrollBar().value() - round(d.y()))
-                return True
-            if t == QEvent.Type.MouseButtonRelease and self._drag is not None:
-                self._drag = None
-                self.child.unsetCursor()
-                return True
-        return super().eventFilter(obj, event)
-
-
-class Banner(QFrame):
-    """A message line above the photo with an action button and the face picker (no modal dialog)."""
-
-    def __init__(self, parent=None):
-        super().__init__(parent)
-        self.setFrameShape(QFrame.Shape.StyledPanel)
-        self.setAutoFillBackground(True)
-        pal = self.palette()
-        pal.setColor(QPalette.ColorRole.Window, QColor(255, 244, 200))
-        pal.setColor(QPalette.ColorRole.WindowText, QColor(40, 30, 0))
-        self.setPalette(pal)
-        self.label = QLabel()
-        self.label.setWordWrap(True)
-        self.place_button = QPushButton("Place landmark template")
-        self.face_combo = QComboBox()
-        lay = QHBoxLayout(self)
-        lay.setContentsMargins(8, 4, 8, 4)
-        lay.addWidget(self.label, 1)
-        lay.addWidget(self.face_combo)
-        lay.addWidget(self.place_button)
-        self.hide()
-
-    def text(self) -> str:
-        return self.label.text() if self.isVisibleTo(self.parentWidget()) else ""
-
-
-# --------------------------------------------------------------------------------------------------------------
 # the window
 
 class MainWindow(QMainWindow):
@@ -242,8 +102,12 @@ class MainWindow(QMainWindow):
 
     Signals: ``detection_done(generation)`` when a detection run for the current image has finished
     (successfully or not); ``solve_done(generation)`` when the current solve request has ended (result,
-    failure, cancel; or right after detection when there is nothing to solve); ``frame_done()`` when a
-    frame rendered off the GUI thread has been shown.
+    failure, cancel; or right after detection when there is nothing to solve); ``frame_done()`` when the
+    newest frame is shown.
+
+    Parts: ``state`` (:class:`ViewerState`), ``solver`` (:class:`SolveController`), ``frames``
+    (:class:`FrameView`: ``view`` the photo view, ``gl_view`` / ``gl_box`` the GL view), ``panel`` (the
+    Relight dock), ``banner``, ``status`` (:class:`StatusLine`), ``recent`` (:class:`RecentFiles`).
     """
 
     detection_done = Signal(int)
@@ -253,86 +117,57 @@ class MainWindow(QMainWindow):
     def __init__(self, state: ViewerState | None = None, *, interactive: bool = True,
                  settings_store: QSettings | None = None, gl: bool | None = None):
         super().__init__()
-        self.state = state if state is not None else ViewerState()
+        self.state = st = state if state is not None else ViewerState()
         self.interactive = interactive
         self.settings = settings_store if settings_store is not None else (settings() if interactive else None)
+        self.recent = RecentFiles(self.settings, self.open_path)
         self.warnings: list[str] = []      # every message shown (or, non-interactive, not shown)
         self.project_file: Path | None = None
         self._last_dir = str(Path.cwd())
-        self._job: SolveJob | None = None
-        self._jobs: list[SolveJob] = []    # submitted solve jobs, kept alive until they have run
 
-        # central area: banner over a stack of the photo view and (on a real display) the GL view
-        self.view = ImageView(self)
+        # background detection and solve
+        self.solver = SolveController(st, self)
+        self.solver.detection_done.connect(self.detection_done)
+        self.solver.solve_done.connect(self.solve_done)
+        self.solver.warning.connect(self.warn)
+
+        # central area: banner over the photo / relit view
+        self.frames = self.stack = FrameView(st, use_gl_view() if gl is None else bool(gl))
+        self.frames.frame_done.connect(self.frame_done)
+        self.frames.warning.connect(self.warn)
+        self.view, self.gl_view, self.gl_box = self.frames.view, self.frames.gl_view, self.frames.gl_box
         self.view.fileDropped.connect(self.open_path)
         self.view.landmarkMoved.connect(self.move_landmark, Qt.ConnectionType.QueuedConnection)
         self.view.faceClicked.connect(self.pick_face, Qt.ConnectionType.QueuedConnection)
-        self.banner = Banner()
+        self._build_dock()
+        self._build_menus()
+        self._build_toolbar()
+        self.banner = Banner(st, self.face_menu)
         self.banner.place_button.clicked.connect(self.place_template)
-        self.banner.face_combo.activated.connect(self.pick_face)
-        self.stack = QStackedWidget()
-        self.stack.addWidget(self.view)
-        self.gl_view = None
-        self._gl_failed = False
-        self.use_gl = use_gl_view() if gl is None else bool(gl)
-        if self.use_gl:
-            from .render.qt_view import RelightView
-
-            self.gl_view = RelightView()
-            self.gl_view.setAcceptDrops(False)
-            self.gl_box = ZoomArea(self.gl_view)
-            self.stack.addWidget(self.gl_box)
+        self.banner.face_picked.connect(self.pick_face)
         central = QWidget()
         lay = QVBoxLayout(central)
         lay.setContentsMargins(0, 0, 0, 0)
         lay.setSpacing(0)
         lay.addWidget(self.banner)
-        lay.addWidget(self.stack, 1)
+        lay.addWidget(self.frames, 1)
         self.setCentralWidget(central)
         self.setAcceptDrops(True)
+        self.status = StatusLine(st, self.statusBar())
+        self.status.cancel_button.clicked.connect(self.solver.cancel)
+        self.faces_label, self.size_label = self.status.faces_label, self.status.size_label
+        self.progress, self.cancel_button = self.status.progress, self.status.cancel_button
 
-        # status bar: what is going on, the solve's stage and Cancel, the image size
-        self.faces_label = QLabel()
-        self.size_label = QLabel()
-        self.progress = QProgressBar()
-        self.progress.setRange(0, 100)
-        self.progress.setMaximumWidth(220)
-        self.progress.setTextVisible(True)
-        self.cancel_button = QPushButton("Cancel")
-        self.cancel_button.setToolTip("Stop the solve (Esc)")
-        self.cancel_button.clicked.connect(self.cancel_solve)
-        self.statusBar().addWidget(self.faces_label, 1)
-        self.statusBar().addPermanentWidget(self.progress)
-        self.statusBar().addPermanentWidget(self.cancel_button)
-        self.statusBar().addPermanentWidget(self.size_label)
+        st.events.connect(self._update_actions)
+        st.lighting.events.connect(self._update_actions)
+        self.resize(*DEFAULT_SIZE)
+        self._update_actions()
 
-        # background work
-        self._signals = DetectionSignals(self)
-        self._signals.finished.connect(self._on_faces)
-        self._signals.failed.connect(self._on_detection_failed)
-        self._solve_signals = SolveSignals(self)
-        self._solve_signals.progress.connect(self._on_progress)
-        self._solve_signals.finished.connect(self._on_solved)
-        self._solve_signals.failed.connect(self._on_solve_failed)
-        self._solve_signals.cancelled.connect(self._on_solve_cancelled)
-        self._frame_signals = FrameSignals(self)
-        self._frame_signals.finished.connect(self._on_frame)
-        self._frame_signals.failed.connect(self._on_frame_failed)
-        self._pool = QThreadPool(self)
-        self._pool.setMaxThreadCount(1)    # detection and solves one at a time; stale results are dropped
-        self._render_pool = QThreadPool(self)
-        self._render_pool.setMaxThreadCount(1)
-        self._frame_wanted = 0             # id of the newest frame asked for
-        self._frame_running: int | None = None
-        self._frame_shown = 0
-        self._solve_timer = QTimer(self)
-        self._solve_timer.setSingleShot(True)
-        self._solve_timer.setInterval(SOLVE_DELAY_MS)
-        self._solve_timer.timeout.connect(self._start_solve)
+    # building ------------------------------------------------------------------------------------------------
 
-        # the Relight dock: the lighting controls of relight_app.lighting over the state's LightingState
+    def _build_dock(self) -> None:
+        """The Relight dock: the lighting controls over the state's LightingState."""
         self.panel = LightingPanel(self.state.lighting)
-        self.panel.changed.connect(self._show_frame)
         self.panel.failed.connect(self.warn)
         scroll = QScrollArea()
         scroll.setWidgetResizable(True)
@@ -344,12 +179,6 @@ class MainWindow(QMainWindow):
                               | QDockWidget.DockWidgetFeature.DockWidgetFloatable)
         self.dock.setWidget(scroll)
         self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.dock)
-
-        self._build_menus()
-        self.resize(*DEFAULT_SIZE)
-        self._refresh()
-
-    # menus ---------------------------------------------------------------------------------------------------
 
     def _action(self, menu, text, slot, shortcut=None) -> QAction:
         act = QAction(text, self)
@@ -372,7 +201,7 @@ class MainWindow(QMainWindow):
         file_menu = bar.addMenu("&File")
         self.open_action = self._action(file_menu, "&Open\u2026", self.open_dialog, K.Open)
         self.recent_menu = file_menu.addMenu("Open &Recent")
-        self.recent_menu.aboutToShow.connect(self._fill_recent_menu)
+        self.recent_menu.aboutToShow.connect(lambda: self.recent.fill(self.recent_menu))
         file_menu.addSeparator()
         self.save_action = self._action(file_menu, "&Save project", self.save_project_now, K.Save)
         self.save_as_action = self._action(file_menu, "Save project &as\u2026", self.save_project_dialog,
@@ -395,8 +224,8 @@ class MainWindow(QMainWindow):
         self.place_action = self._action(edit_menu, "&Place landmark template", self.place_template)
         self.face_menu = edit_menu.addMenu("Pick &face")
         edit_menu.addSeparator()
-        self.solve_action = self._action(edit_menu, "&Solve again", lambda: self.request_solve(0), "Ctrl+R")
-        self.cancel_action = self._action(edit_menu, "&Cancel solve", self.cancel_solve, "Esc")
+        self.solve_action = self._action(edit_menu, "&Solve again", lambda: self.solver.request(0), "Ctrl+R")
+        self.cancel_action = self._action(edit_menu, "&Cancel solve", self.solver.cancel, "Esc")
         self.reset_lighting_action = self._action(edit_menu, "Reset &lighting", self.reset_lighting)
 
         view_menu = bar.addMenu("&View")
@@ -408,12 +237,15 @@ class MainWindow(QMainWindow):
             self.view_group.addAction(act)
             self.view_actions[name] = act
         view_menu.addSeparator()
-        self.zoom_in_action = self._action(view_menu, "Zoom &in", lambda: self.zoom(ZOOM_STEP), K.ZoomIn)
-        self.zoom_out_action = self._action(view_menu, "Zoom &out", lambda: self.zoom(1 / ZOOM_STEP), K.ZoomOut)
-        self.fit_action = self._action(view_menu, "&Fit to window", self.fit, "Ctrl+0")
+        self.zoom_in_action = self._action(view_menu, "Zoom &in", lambda: self.frames.zoom(ZOOM_STEP), K.ZoomIn)
+        self.zoom_out_action = self._action(view_menu, "Zoom &out", lambda: self.frames.zoom(1 / ZOOM_STEP),
+                                           K.ZoomOut)
+        self.fit_action = self._action(view_menu, "&Fit to window", self.frames.fit, "Ctrl+0")
         help_menu = bar.addMenu("&Help")
         self.about_action = self._action(help_menu, "&About relight", self.show_about)
 
+
+    def _build_toolbar(self) -> None:
         tools = QToolBar("View", self)
         tools.setObjectName("view-toolbar")
         tools.setMovable(False)
@@ -427,7 +259,7 @@ class MainWindow(QMainWindow):
         self.split_slider.setValue(50)
         self.split_slider.setMaximumWidth(160)
         self.split_slider.setToolTip("split view: photo on the left, relit on the right of this position")
-        self.split_slider.valueChanged.connect(lambda v: self.set_split(v / 100.0))
+        self.split_slider.valueChanged.connect(lambda v: self.state.set_split(v / 100.0))
         self.split_action = tools.addWidget(self.split_slider)
         tools.addSeparator()
         self.undo_action.setIconText("Undo")
@@ -437,18 +269,6 @@ class MainWindow(QMainWindow):
         tools.addAction(self.redo_action)
         tools.addAction(self.reset_landmarks_action)
         self.addToolBar(tools)
-
-    def zoom(self, factor: float) -> None:
-        """Zoom the view shown (the GL view or the photo view)."""
-        if self.gl_active and self.stack.currentWidget() is self.gl_box:
-            self.gl_box.zoom(factor)
-        else:
-            self.view.zoom(factor)
-
-    def fit(self) -> None:
-        self.view.fit()
-        if self.gl_view is not None:
-            self.gl_box.fit()
 
     def about_text(self) -> str:
         return f"relight {__version__}\n\nRelight a human face from a single photograph.\n\n{ATTRIBUTIONS}"
@@ -470,37 +290,31 @@ class MainWindow(QMainWindow):
         answer = QMessageBox.question(self, "relight", message)
         return answer == QMessageBox.StandardButton.Yes
 
-    # recent files --------------------------------------------------------------------------------------------
+    def _update_actions(self, event=None) -> None:
+        """After any change of the state: the menus' and toolbar's enabled and checked states, the title."""
+        st = self.state
+        title = st.name if self.project_file is None else f"{self.project_file.name} ({st.name})"
+        self.setWindowTitle(f"{title} \u2014 relight" if st.has_image and st.name else "relight")
+        self.cancel_action.setEnabled(st.solving)
+        self.view_combo.blockSignals(True)
+        self.view_combo.setCurrentText(st.view)
+        self.view_combo.blockSignals(False)
+        self.view_actions[st.view].setChecked(True)
+        self.split_action.setVisible(st.view == "split")
+        self.split_slider.blockSignals(True)
+        self.split_slider.setValue(round(st.split * 100))
+        self.split_slider.blockSignals(False)
+        self.undo_action.setEnabled(st.can_undo)
+        self.redo_action.setEnabled(st.can_redo)
+        self.reset_landmarks_action.setEnabled(st.edited)
+        self.place_action.setEnabled(st.has_image and st.faces is not None)
+        for act in (self.solve_action, self.save_action, self.save_as_action):
+            act.setEnabled(st.landmarks is not None)
+        for act in (self.export_action, self.export_maps_action, self.reset_lighting_action):
+            act.setEnabled(st.solved)
 
-    def recent_files(self) -> list[str]:
-        if self.settings is None:
-            return []
-        value = self.settings.value(RECENT_KEY, [])
-        if isinstance(value, str):
-            value = [value]
-        return [str(v) for v in (value or [])][:MAX_RECENT]
-
-    def _set_recent(self, paths: list[str]) -> None:
-        if self.settings is not None:
-            self.settings.setValue(RECENT_KEY, paths[:MAX_RECENT])
-            self.settings.sync()
-
-    def add_recent(self, path) -> None:
-        p = str(Path(path).resolve())
-        self._set_recent([p] + [q for q in self.recent_files() if q != p])
-
-    def _fill_recent_menu(self) -> None:
-        self.recent_menu.clear()
-        paths = self.recent_files()
-        for i, p in enumerate(paths):
-            act = self.recent_menu.addAction(f"&{i + 1} {Path(p).name}")
-            act.setToolTip(p)
-            act.triggered.connect(lambda checked=False, p=p: self.open_path(p))
-        if not paths:
-            self.recent_menu.addAction("(none)").setEnabled(False)
-        else:
-            self.recent_menu.addSeparator()
-            self.recent_menu.addAction("Clear list").triggered.connect(lambda: self._set_recent([]))
+    def status_text(self) -> str:
+        return self.faces_label.text()
 
     # loading -------------------------------------------------------------------------------------------------
 
@@ -512,21 +326,12 @@ class MainWindow(QMainWindow):
         path = Path(path)
         image, info = read_image(path)
         self._last_dir = str(path.parent)
-        self.set_image(image, path, info)
         self.project_file = None
+        self.set_image(image, path, info)
 
     def set_image(self, image: np.ndarray, path=None, info=None, name: str | None = None) -> int:
         """Show an in-memory image (float [0, 1]) and start detecting its faces; returns the generation."""
-        self._stop_solve()
-        gen = self.state.set_image(image, path, info, name)
-        self._frame_wanted += 1            # any frame in flight is for the old image
-        self.view.set_image(image)
-        self.panel.refresh()
-        if self.gl_view is not None:
-            self.gl_box.set_aspect(image.shape[1], image.shape[0])
-        self._show_frame()
-        self._pool.start(DetectionJob(gen, image, self._signals))
-        return gen
+        return self.state.set_image(image, path, info, name)
 
     def load_sample(self) -> int:
         from relight_app.demo import sample_portrait
@@ -548,7 +353,7 @@ class MainWindow(QMainWindow):
         except OSError as exc:   # read_image reports its own failures as ImageError; this is a guard
             self.warn(f"cannot open {path}: {exc}")
             return False
-        self.add_recent(path)
+        self.recent.add(path)
         return True
 
     def open_dialog(self) -> None:
@@ -556,223 +361,39 @@ class MainWindow(QMainWindow):
         if path:
             self.open_path(path)
 
-    # detection -----------------------------------------------------------------------------------------------
-
-    @Slot(int, object)
-    def _on_faces(self, generation: int, faces) -> None:
-        if not self.state.set_faces(generation, faces):
-            return
-        self._draw_landmarks()
-        solving = self.state.landmarks is not None and self.request_solve(0)
-        self._refresh()
-        self.detection_done.emit(generation)
-        if not solving:
-            self.solve_done.emit(generation)     # nothing to solve
-
-    @Slot(int, str)
-    def _on_detection_failed(self, generation: int, message: str) -> None:
-        if not self.state.set_detection_error(generation, message):
-            return
-        self.view.clear_faces()
-        self._refresh()
-        self.warn(f"landmark detection failed: {message}")
-        self.detection_done.emit(generation)
-        self.solve_done.emit(generation)
-
-    # landmark editing ----------------------------------------------------------------------------------------
-
-    def _draw_landmarks(self) -> None:
-        st = self.state
-        self.view.show_landmarks(st.faces, st.face_index, st.landmarks)
-        self.view.set_landmarks_visible(not st.solved or st.view == "original")
-
-    def _edited(self, changed: bool) -> bool:
-        """After a landmark edit: redraw and ask for a new solve (debounced)."""
-        if changed:
-            self._draw_landmarks()
-            self.request_solve()
-        self._refresh()
-        return changed
+    # landmark editing (each edit re-solves: the SolveController subscribes to the state) ---------------------
 
     @Slot(int, float, float)
     def move_landmark(self, index: int, x: float, y: float) -> bool:
         """Landmark ``index`` of the solved set dragged to ``(x, y)`` (image pixels)."""
-        return self._edited(self.state.move_landmark(index, x, y))
+        return self.state.move_landmark(index, x, y)
 
     def undo(self) -> bool:
-        return self._edited(self.state.undo())
+        return self.state.undo()
 
     def redo(self) -> bool:
-        return self._edited(self.state.redo())
+        return self.state.redo()
 
     def reset_landmarks(self) -> bool:
-        return self._edited(self.state.reset_landmarks())
+        return self.state.reset_landmarks()
 
     @Slot(int)
     def pick_face(self, i: int) -> bool:
         """Solve detected face ``i`` (0-based) instead."""
         try:
-            changed = self.state.pick_face(i)
+            return self.state.pick_face(i)
         except RelightError as exc:
             self.warn(str(exc))
             return False
-        return self._edited(changed)
 
     def place_template(self) -> bool:
         """Put the face model's mean landmarks on the photo's centre (40 % of its width) to drag into place."""
         if not self.state.has_image:
             return False
-        changed = self._edited(self.state.place_template(load_model().template))
+        changed = self.state.place_template(load_model().template)
         if changed and self.state.view != "original":
             self.choose_view("original")          # where the landmarks can be dragged
         return changed
-
-    # the solve -----------------------------------------------------------------------------------------------
-
-    def request_solve(self, delay_ms: int | None = None) -> bool:
-        """Solve the current landmarks after ``delay_ms`` (default :data:`SOLVE_DELAY_MS`); a running solve
-        is cancelled. False when there is nothing to solve."""
-        self._stop_solve()
-        if self.state.request_solve() is None:
-            self._refresh()
-            return False
-        self._solve_timer.start(SOLVE_DELAY_MS if delay_ms is None else int(delay_ms))
-        self._refresh()
-        return True
-
-    def _stop_solve(self) -> None:
-        self._solve_timer.stop()
-        if self._job is not None:
-            self._job.cancel()
-            self._job = None
-
-    @Slot()
-    def _start_solve(self) -> None:
-        args = self.state.begin_solve(self.state.solve_id)
-        if args is None:
-            return
-        gen, sid, image, landmarks = args
-        job = SolveJob(gen, sid, image, landmarks, self._solve_signals, method=self.state.method)
-        self._job = job
-        self._jobs = [j for j in self._jobs if not j.done] + [job]
-        self._pool.start(job)
-        self._refresh()
-
-    def cancel_solve(self) -> bool:
-        """Stop the solve (the worker stops at its next stage); the window stays usable."""
-        gen = self.state.generation
-        self._stop_solve()
-        if not self.state.cancel_solve():
-            return False
-        self._refresh()
-        self.solve_done.emit(gen)
-        return True
-
-    @Slot(int, int, str, float)
-    def _on_progress(self, generation: int, solve_id: int, stage: str, fraction: float) -> None:
-        if self.state.set_progress(generation, solve_id, stage, fraction):
-            self._refresh_progress()
-
-    @Slot(int, int, object, object)
-    def _on_solved(self, generation: int, solve_id: int, decomposition, maps) -> None:
-        if not self.state.set_decomposition(generation, solve_id, decomposition, maps):
-            return              # a result for an image or landmarks that were replaced meanwhile
-        self._job = None
-        if self.gl_view is not None:
-            self.gl_view.set_maps(maps)
-        self.panel.refresh()
-        self._show_frame()
-        self.solve_done.emit(generation)
-
-    @Slot(int, int, str)
-    def _on_solve_failed(self, generation: int, solve_id: int, message: str) -> None:
-        if not self.state.set_solve_error(generation, solve_id, message):
-            return
-        self._job = None
-        self._show_frame()
-        self.warn(f"solving failed: {message}")
-        self.solve_done.emit(generation)
-
-    @Slot(int, int)
-    def _on_solve_cancelled(self, generation: int, solve_id: int) -> None:
-        if self.state.set_cancelled(generation, solve_id):
-            self._job = None
-            self._refresh()
-            self.solve_done.emit(generation)
-
-    # frames --------------------------------------------------------------------------------------------------
-
-    def _frame_options(self) -> dict:
-        return {"mode": self.state.maps.mode, "view": self.state.view, "split": self.state.split}
-
-    def _show_frame(self) -> None:
-        """Show the state's view and lighting: in the GL view, or rendered by the numpy reference on the
-        render thread into the photo view (the photo itself before the solve and in the original view)."""
-        st = self.state
-        gl = self.gl_active
-        if gl and st.solved and st.view != "original":
-            self.gl_view.set_lighting(np.asarray(st.coefficients, dtype=np.float32))
-            self.gl_view.set_view(**self._frame_options())
-            if self.stack.currentWidget() is not self.gl_box:
-                self.stack.setCurrentWidget(self.gl_box)
-                QTimer.singleShot(500, self._check_gl)
-        else:
-            self.stack.setCurrentWidget(self.view)
-            if st.has_image and (not st.solved or st.view == "original" or gl):
-                self._frame_wanted += 1
-                self._frame_shown = self._frame_wanted
-                self.view.set_frame(st.image)
-            elif st.solved:
-                self._frame_wanted += 1
-                self._render_next()
-        self.view.set_landmarks_visible(not st.solved or st.view == "original")
-        self._refresh()
-
-    @property
-    def gl_active(self) -> bool:
-        """Whether frames go to the GL view (it exists and has not failed)."""
-        return self.gl_view is not None and not self._gl_failed
-
-    def _check_gl(self) -> None:
-        """After the GL view was shown: if its context or drawing failed, fall back to numpy frames."""
-        if self.gl_view is not None and not self._gl_failed and self.gl_view.gl_error is not None:
-            self._gl_failed = True
-            self.warn(f"{self.gl_view.gl_error}; showing frames rendered without OpenGL")
-            self._show_frame()
-
-    def _render_next(self) -> None:
-        """Start the newest wanted frame unless one is being rendered (then it follows that one)."""
-        st = self.state
-        if self._frame_running is not None or self._frame_shown >= self._frame_wanted or not st.solved:
-            return
-        fid = self._frame_wanted
-        self._frame_running = fid
-        self._render_pool.start(FrameJob(fid, st.maps, st.coefficients, self._frame_options(),
-                                         self._frame_signals))
-
-    @Slot(int, object)
-    def _on_frame(self, frame_id: int, frame) -> None:
-        self._frame_running = None
-        if frame_id == self._frame_wanted:
-            self._frame_shown = frame_id
-            self.view.set_frame(frame)
-            self.frame_done.emit()
-        else:
-            self._render_next()
-
-    @Slot(int, str)
-    def _on_frame_failed(self, frame_id: int, message: str) -> None:
-        self._frame_running = None
-        if frame_id == self._frame_wanted:
-            self._frame_shown = frame_id
-            self.warn(f"rendering failed: {message}")
-            self.frame_done.emit()
-        else:
-            self._render_next()
-
-    @property
-    def frame_pending(self) -> bool:
-        return self._frame_shown < self._frame_wanted
 
     # lighting and view ---------------------------------------------------------------------------------------
 
@@ -780,100 +401,9 @@ class MainWindow(QMainWindow):
         """Back to the lighting estimated from the photo."""
         if self.state.lighting.solved:
             self.state.lighting.reset()
-            self.panel.refresh()
-            self._show_frame()
 
     def choose_view(self, view: str) -> None:
         self.state.set_view(view)
-        self._show_frame()
-
-    def set_split(self, fraction: float) -> None:
-        """Move the split view's divider (fraction of the width showing the photo)."""
-        self.state.set_split(fraction)
-        if self.state.view == "split":
-            self._show_frame()
-
-    # status --------------------------------------------------------------------------------------------------
-
-    def _refresh_progress(self) -> None:
-        st = self.state
-        running = st.solving
-        self.progress.setVisible(running)
-        self.cancel_button.setVisible(running)
-        self.cancel_action.setEnabled(running)
-        if running:
-            stage = st.solve_stage or "waiting"
-            pct = round(100 * st.solve_fraction)
-            self.progress.setValue(pct)
-            self.progress.setFormat(f"{stage} {pct} %")
-
-    def _refresh(self) -> None:
-        st = self.state
-        self.faces_label.setText(st.faces_text())
-        self.size_label.setText(st.size_text())
-        title = st.name if self.project_file is None else f"{self.project_file.name} ({st.name})"
-        self.setWindowTitle(f"{title} \u2014 relight" if st.has_image and st.name else "relight")
-        self.panel.set_enabled_for(st.solved)
-        self._refresh_progress()
-        for w in (self.view_combo,):
-            w.blockSignals(True)
-            w.setCurrentText(st.view)
-            w.blockSignals(False)
-        self.view_actions[st.view].setChecked(True)
-        self.split_action.setVisible(st.view == "split")
-        self.split_slider.blockSignals(True)
-        self.split_slider.setValue(round(st.split * 100))
-        self.split_slider.blockSignals(False)
-        self.undo_action.setEnabled(st.can_undo)
-        self.redo_action.setEnabled(st.can_redo)
-        self.reset_landmarks_action.setEnabled(st.edited)
-        self.place_action.setEnabled(st.has_image and st.faces is not None)
-        self.solve_action.setEnabled(st.landmarks is not None)
-        self.export_action.setEnabled(st.solved)
-        self.export_maps_action.setEnabled(st.solved)
-        self.save_action.setEnabled(st.landmarks is not None)
-        self.save_as_action.setEnabled(st.landmarks is not None)
-        self.reset_lighting_action.setEnabled(st.solved)
-        self._refresh_faces()
-
-    def _refresh_faces(self) -> None:
-        st, b = self.state, self.banner
-        faces = st.faces or []
-        key = (st.generation, len(faces), st.face_index, st.has_image and st.faces == [])
-        if key == getattr(self, "_faces_key", None):
-            return                      # unchanged (this runs after every frame)
-        self._faces_key = key
-        self.face_menu.clear()
-        for i in range(len(faces)):
-            act = self.face_menu.addAction(f"Face {i + 1}")
-            act.setCheckable(True)
-            act.setChecked(i == st.face_index)
-            act.triggered.connect(lambda checked=False, i=i: self.pick_face(i))
-        self.face_menu.setEnabled(len(faces) > 1)
-        b.face_combo.blockSignals(True)
-        b.face_combo.clear()
-        b.face_combo.addItems([f"Face {i + 1}" for i in range(len(faces))])
-        b.face_combo.setCurrentIndex(st.face_index if st.face_index is not None and st.face_index >= 0 else -1)
-        b.face_combo.blockSignals(False)
-        if st.has_image and st.faces == [] and st.face_index is None:
-            b.label.setText(f"No face was found in {st.name or 'this image'}. Place the face model's mean "
-                            "landmarks and drag them onto the face to solve it.")
-            b.place_button.show()
-            b.face_combo.hide()
-            b.show()
-        elif len(faces) > 1:
-            picked = st.face_index is not None and st.face_index >= 0
-            who = f"face {st.face_index + 1}" if picked else "edited landmarks"
-            b.label.setText(f"{len(faces)} faces found; solving {who}. Click another face's orange landmarks "
-                            "(View \u25b8 Original) or pick it here:")
-            b.place_button.hide()
-            b.face_combo.show()
-            b.show()
-        else:
-            b.hide()
-
-    def status_text(self) -> str:
-        return self.faces_label.text()
 
     # waiting (tests, --screenshot) ---------------------------------------------------------------------------
 
@@ -884,12 +414,12 @@ class MainWindow(QMainWindow):
     def wait_until_idle(self, timeout_ms: int = 180_000) -> bool:
         """Run the event loop until detection, the solve and the frame of the current image are done;
         False on timeout."""
-        return self._wait((self.solve_done, self.frame_done), lambda: self.state.busy or self.frame_pending,
+        return self._wait((self.solve_done, self.frame_done), lambda: self.state.busy or self.frames.pending,
                           timeout_ms)
 
     def wait_for_frame(self, timeout_ms: int = 60_000) -> bool:
         """Run the event loop until the newest frame is shown; False on timeout."""
-        return self._wait((self.frame_done,), lambda: self.frame_pending, timeout_ms)
+        return self._wait((self.frame_done,), lambda: self.frames.pending, timeout_ms)
 
     def _wait(self, signals, pending, timeout_ms: int) -> bool:
         """Run the event loop while ``pending()``, waking on any of ``signals``; False if still pending at
@@ -928,8 +458,8 @@ class MainWindow(QMainWindow):
         out = save_project(path, self.project())
         self.project_file = out
         self._last_dir = str(out.parent)
-        self.add_recent(out)
-        self._refresh()
+        self.recent.add(out)
+        self._update_actions()            # the title names the project
         return out
 
     def _attempt(self, action, *args, done: str = "wrote {}") -> bool:
@@ -983,8 +513,8 @@ class MainWindow(QMainWindow):
         st.set_split(proj.split)
         self.project_file = Path(path)
         self._last_dir = str(Path(path).parent)
-        self.add_recent(path)
-        self._show_frame()
+        self.recent.add(path)
+        self._update_actions()
         return True
 
     # export --------------------------------------------------------------------------------------------------
@@ -1054,13 +584,8 @@ class MainWindow(QMainWindow):
             self.open_path(path)
 
     def closeEvent(self, event) -> None:
-        self._stop_solve()
-        self._pool.clear()   # drop queued runs; a running one stops at its next stage, its result ignored
-        self._pool.waitForDone(30_000)   # ...before the signal objects it reports through go away
-        self._render_pool.clear()
-        self._render_pool.waitForDone(30_000)
-        if self.gl_view is not None:
-            self.gl_view.release()
+        self.solver.shutdown()     # a running solve stops at its next stage, its result ignored
+        self.frames.shutdown()
         super().closeEvent(event)
 
 
@@ -1183,7 +708,7 @@ def main(argv=None) -> int:
                 _err("rendering timed out")
                 return EXIT_FAIL
             app.processEvents()
-            window.fit()
+            window.frames.fit()
             app.processEvents()
             try:
                 save_screenshot(window, out)

@@ -27,7 +27,7 @@ import numpy as np
 
 from solver.errors import RelightError
 from solver.io import atomic_write_bytes, same_file
-from solver.render_ref import VIEWS
+from relight_app.render.views import VIEWS
 
 __all__ = ["Project", "SUFFIX", "FORMAT", "VERSION", "save_project", "load_project", "project_path"]
 

@@ -1,93 +1,102 @@
-"""Background jobs of the desktop app (``QRunnable`` on a ``QThreadPool``), reporting through queued signals.
+"""Every background job of the desktop app: a function run on a ``QThreadPool``, reporting through queued
+signals.
 
-* :class:`DetectionJob` — :func:`solver.landmarks.detect_faces` on one image.
-* :class:`SolveJob` — :func:`solver.decompose` with given landmarks (the library's default method unless
-  one is named; the rasterizer ``relight run --renderer`` would use, :func:`relight_app.export.make_rasterizer`,
-  so that the GUI's result is the command line's), then :func:`solver.render_ref.maps_from_decomposition`.
-  Its ``progress`` callback forwards each stage of :data:`solver.decompose.STAGES` to the GUI thread
-  and raises :class:`solver.Cancelled` once :meth:`SolveJob.cancel` was called, which stops the solve
-  at the next stage boundary.
-* :class:`FrameJob` — one frame by the numpy reference renderer (used where no GL view exists), so that
-  a large photo's frame is not computed on the GUI thread.
+:class:`Jobs` is one kind of job (its own signals) on a thread pool, which several kinds may share so
+that they run one at a time (:func:`thread_pool`). :meth:`Jobs.submit` runs ``fn(*args, **kwargs)`` in
+a pool thread; with ``progress=True`` it also passes ``progress=callback``, a ``(stage, fraction)``
+callback that forwards each stage to the GUI thread and raises :class:`solver.Cancelled` once the job's
+:meth:`Job.cancel` was called (so a solve stops at its next stage boundary). Every signal carries the
+``key`` the job was submitted with (the ids it was started for), so that the receiver can drop results
+that are stale. Messages are one line (:func:`solver.errors.one_line`).
 
-Every signal carries the ids the job was started with; the window drops results that are stale.
+The job functions:
+
+* :func:`detect` -- :func:`solver.landmarks.detect_faces` on one image;
+* :func:`solve` -- :func:`solver.decompose` with given landmarks (the library's default method unless one
+  is named; the rasterizer ``relight run --renderer`` would use, :func:`relight_app.export.make_rasterizer`,
+  so that the GUI's result is the command line's), then :func:`solver.relighting.maps_from_decomposition`;
+* :func:`render_frame` -- one frame by the numpy reference renderer (used where no GL view exists), so that
+  a large photo's frame is not computed on the GUI thread;
+* :func:`estimate` -- :func:`solver.estimate_lighting` of another photo ("Match lighting of another photo").
 """
 
 from __future__ import annotations
 
 import threading
 
-import numpy as np
-from PySide6.QtCore import QObject, QRunnable, Signal
+from PySide6.QtCore import QCoreApplication, QDeadlineTimer, QEventLoop, QObject, QRunnable, QThreadPool, Signal
 
 from solver import Cancelled, decompose
-from solver.render_ref import maps_from_decomposition
+from solver.errors import one_line
+from solver.relighting import maps_from_decomposition
 
-__all__ = ["DetectionSignals", "DetectionJob", "SolveSignals", "SolveJob", "FrameSignals", "FrameJob",
-           "one_line"]
-
-
-def one_line(exc: BaseException) -> str:
-    """An exception as a one-line message."""
-    return " ".join(str(exc).split()) or type(exc).__name__
+__all__ = ["Job", "Jobs", "thread_pool", "detect", "solve", "render_frame", "estimate"]
 
 
-class DetectionSignals(QObject):
-    """Signals of the detection worker; lives in the GUI thread, emitted from the pool's thread."""
+def thread_pool(parent: QObject | None = None, threads: int = 1) -> QThreadPool:
+    """A thread pool of ``threads`` threads (one: its jobs run one at a time, in order)."""
+    pool = QThreadPool(parent)
+    pool.setMaxThreadCount(int(threads))
+    return pool
 
-    finished = Signal(int, object)     # generation, list[Face]
-    failed = Signal(int, str)          # generation, one-line message
+
+# --------------------------------------------------------------------------------------------------------------
+# the job functions (plain Python; run in a pool thread)
+
+def detect(image):
+    """The faces of ``image``, largest first (:func:`solver.landmarks.detect_faces`)."""
+    from solver.landmarks import detect_faces
+
+    return detect_faces(image)
 
 
-class DetectionJob(QRunnable):
-    """Runs :func:`solver.landmarks.detect_faces` on one image and reports through ``signals``."""
+def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *, progress=None):
+    """``(Decomposition, RenderMaps)`` of ``image`` with ``landmarks``; ``method=None`` leaves the method to
+    :func:`solver.decompose`'s default. ``progress`` is passed to it (it may raise :class:`Cancelled`)."""
+    from relight_app.export import make_rasterizer
 
-    def __init__(self, generation: int, image: np.ndarray, signals: DetectionSignals):
+    kw = {} if method is None else {"method": method}
+    rasterizer = make_rasterizer(renderer)
+    try:
+        d = decompose(image, landmarks=landmarks, progress=progress, rasterizer=rasterizer, **kw)
+    finally:
+        if rasterizer is not None:
+            rasterizer.release()
+    return d, maps_from_decomposition(d)
+
+
+def render_frame(maps, lighting, **options):
+    """One frame by :func:`relight_app.render.renderer.render_image` with the numpy reference."""
+    from relight_app.render.renderer import render_image
+
+    return render_image(maps, lighting, renderer="numpy", **options)
+
+
+def estimate(path):
+    """The lighting of the photo at ``path`` (:func:`solver.estimate_lighting`, method shbmm)."""
+    from solver import estimate_lighting
+
+    return estimate_lighting(str(path), method="shbmm")
+
+
+# --------------------------------------------------------------------------------------------------------------
+# jobs
+
+class Job(QRunnable):
+    """One submitted function (see the module text); kept by its :class:`Jobs` until it has run."""
+
+    def __init__(self, jobs: "Jobs", key, fn, args, kwargs, progress: bool):
         super().__init__()
-        self.generation = generation
-        self.image = image
-        self.signals = signals
-
-    def run(self) -> None:  # runs in a pool thread
-        try:
-            from solver.landmarks import detect_faces
-
-            faces = detect_faces(self.image)
-        except Exception as exc:  # noqa: BLE001 - any failure goes to the user as a message
-            self.signals.failed.emit(self.generation, one_line(exc))
-        else:
-            self.signals.finished.emit(self.generation, faces)
-
-
-class SolveSignals(QObject):
-    """Signals of the solve worker; lives in the GUI thread, emitted from the pool's thread."""
-
-    progress = Signal(int, int, str, float)       # generation, solve id, stage, fraction of the solve
-    finished = Signal(int, int, object, object)   # generation, solve id, Decomposition, RenderMaps
-    failed = Signal(int, int, str)                # generation, solve id, one-line message
-    cancelled = Signal(int, int)                  # generation, solve id
-
-
-class SolveJob(QRunnable):
-    """Solves one image with given landmarks; reports through ``signals``. ``method=None`` leaves the
-    method to :func:`solver.decompose`'s default."""
-
-    def __init__(self, generation: int, solve_id: int, image: np.ndarray, landmarks, signals: SolveSignals,
-                 method: str | None = None, renderer: str = "auto"):
-        super().__init__()
-        self.setAutoDelete(False)        # the window keeps a reference to cancel it
-        self.generation = generation
-        self.solve_id = solve_id
-        self.image = image
-        self.landmarks = landmarks
-        self.signals = signals
-        self.method = method
-        self.renderer = renderer
-        self.done = False                # set when run() has returned (the window may then drop it)
+        self.setAutoDelete(False)        # Jobs keeps a reference (to cancel it) until it has run
+        self.jobs, self.key = jobs, key
+        self._call = (fn, args, kwargs, progress)
         self._cancel = threading.Event()
+        self.started = False             # set when run() begins
+        self.done = False                # set when run() has returned (or it was cleared unstarted)
 
     def cancel(self) -> None:
-        """Stop at the next stage boundary (thread-safe)."""
+        """Stop at the next progress report (thread-safe); its result, if it still comes, is reported as
+        cancelled."""
         self._cancel.set()
 
     @property
@@ -96,56 +105,79 @@ class SolveJob(QRunnable):
 
     def _progress(self, stage: str, fraction: float) -> None:
         if self._cancel.is_set():
-            raise Cancelled(f"solve cancelled before {stage}")
-        self.signals.progress.emit(self.generation, self.solve_id, stage, float(fraction))
+            raise Cancelled(f"cancelled before {stage}")
+        self.jobs.progress.emit(self.key, stage, float(fraction))
 
     def run(self) -> None:  # runs in a pool thread
-        ids = (self.generation, self.solve_id)
-        rasterizer = None
+        self.started = True
+        fn, args, kwargs, progress = self._call
         try:
-            from relight_app.export import make_rasterizer
-
-            kw = {} if self.method is None else {"method": self.method}
-            rasterizer = make_rasterizer(self.renderer)
-            d = decompose(self.image, landmarks=self.landmarks, progress=self._progress, rasterizer=rasterizer,
-                          **kw)
+            if progress:
+                kwargs = {**kwargs, "progress": self._progress}
+            result = fn(*args, **kwargs)
             if self._cancel.is_set():
-                raise Cancelled("solve cancelled")
-            maps = maps_from_decomposition(d)
+                raise Cancelled("cancelled")
         except Cancelled:
-            self.signals.cancelled.emit(*ids)
-        except Exception as exc:  # noqa: BLE001 - any failure goes to the user as a message
-            self.signals.failed.emit(*ids, one_line(exc))
+            self.jobs.cancelled.emit(self.key)
+        except Exception as exc:  # noqa: BLE001 - any failure goes to the user as a one-line message
+            self.jobs.failed.emit(self.key, one_line(exc))
         else:
-            self.signals.finished.emit(*ids, d, maps)
+            self.jobs.finished.emit(self.key, result)
         finally:
-            if rasterizer is not None:
-                rasterizer.release()
             self.done = True
 
 
-class FrameSignals(QObject):
-    finished = Signal(int, object)      # frame id, H x W x 3 float32
-    failed = Signal(int, str)           # frame id, one-line message
+class Jobs(QObject):
+    """One kind of background job on a thread pool (its own, one thread, unless ``pool`` is given).
 
+    Signals (emitted from the pool's thread, delivered queued to receivers in the GUI thread):
+    ``progress(key, stage, fraction)``, ``finished(key, result)``, ``failed(key, message)``,
+    ``cancelled(key)``.
+    """
 
-class FrameJob(QRunnable):
-    """Renders one frame with :func:`relight_app.render.renderer.render_image` (numpy reference)."""
+    progress = Signal(object, str, float)
+    finished = Signal(object, object)
+    failed = Signal(object, str)
+    cancelled = Signal(object)
 
-    def __init__(self, frame_id: int, maps, lighting, options: dict, signals: FrameSignals):
-        super().__init__()
-        self.frame_id = frame_id
-        self.maps = maps
-        self.lighting = lighting
-        self.options = options
-        self.signals = signals
+    def __init__(self, pool: QThreadPool | None = None, parent: QObject | None = None):
+        super().__init__(parent)
+        self.pool = pool if pool is not None else thread_pool(self)
+        self._jobs: list[Job] = []
 
-    def run(self) -> None:  # runs in a pool thread
-        try:
-            from relight_app.render.renderer import render_image
+    def submit(self, key, fn, *args, progress: bool = False, **kwargs) -> Job:
+        """Run ``fn(*args, **kwargs)`` (plus ``progress=`` when ``progress``) in the pool; returns the job."""
+        job = Job(self, key, fn, args, kwargs, progress)
+        self._jobs = [j for j in self._jobs if not j.done] + [job]
+        self.pool.start(job)
+        return job
 
-            frame = render_image(self.maps, self.lighting, renderer="numpy", **self.options)
-        except Exception as exc:  # noqa: BLE001
-            self.signals.failed.emit(self.frame_id, one_line(exc))
-        else:
-            self.signals.finished.emit(self.frame_id, frame)
+    @property
+    def running(self) -> int:
+        """How many of the submitted jobs have not returned yet."""
+        return sum(not j.done for j in self._jobs)
+
+    def cancel_all(self) -> None:
+        for j in self._jobs:
+            j.cancel()
+
+    def wait(self, timeout_ms: int = 60_000) -> bool:
+        """Block, processing events (so that results are delivered), until every submitted job has run and
+        reported; False on timeout. For closing, scripts and tests."""
+        deadline = QDeadlineTimer(int(timeout_ms))
+        while self.running:
+            if deadline.hasExpired():
+                return False
+            QCoreApplication.processEvents(QEventLoop.ProcessEventsFlag.AllEvents, 20)
+            self.pool.waitForDone(10)
+        QCoreApplication.processEvents()          # the last job's queued report
+        return True
+
+    def shutdown(self, timeout_ms: int = 30_000) -> bool:
+        """Cancel everything and wait for the pool (before the signals' receivers go away)."""
+        self.cancel_all()
+        self.pool.clear()                # queued jobs are dropped: they never run
+        for j in self._jobs:
+            if not j.started:
+                j.done = True
+        return self.pool.waitForDone(int(timeout_ms))

@@ -56,8 +56,8 @@ def _child(image_path: str, dst: str, mode: str) -> int:
         QTimer.singleShot(1500, loop.quit)             # the GL failure is noticed after the first paint
         loop.exec()
         window.wait_for_frame()
-        out["fallback"] = {"failed": window._gl_failed, "photo_page": window.stack.currentWidget() is window.view,
-                           "warnings": list(window.warnings), "frame_pending": window.frame_pending,
+        out["fallback"] = {"failed": window.frames.gl_failed, "photo_page": window.stack.currentWidget() is window.view,
+                           "warnings": list(window.warnings), "frame_pending": window.frames.pending,
                            "gl_error": view.gl_error}
     elif view is not None and not out["errors"]:
         out["page_is_gl"] = window.stack.currentWidget() is window.gl_box

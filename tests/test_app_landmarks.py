@@ -10,7 +10,7 @@ from test_app_support import (  # noqa: F401 - fixtures
 )
 
 from relight_app import gui, workers
-from relight_app.app_state import TEMPLATE_FRACTION, ViewerState, place_template
+from relight_app.state.viewer import TEMPLATE_FRACTION, ViewerState, place_template
 from solver import load_model
 from solver.errors import RelightError
 from solver.landmarks import Face

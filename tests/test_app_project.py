@@ -153,20 +153,20 @@ def test_recent_files_max_8_in_private_settings(qtbot, window, tmp_path, private
         assert window.open_path(str(p))
         wait_idle(window)
         paths.append(str(p.resolve()))
-    recent = window.recent_files()
+    recent = window.recent.files()
     assert recent == paths[::-1][: gui.MAX_RECENT]
     assert window.open_path(paths[3])
     wait_idle(window)
-    assert window.recent_files()[0] == paths[3] and len(window.recent_files()) == gui.MAX_RECENT
+    assert window.recent.files()[0] == paths[3] and len(window.recent.files()) == gui.MAX_RECENT
     ini = list(private_settings.rglob("*.ini"))
     assert ini and paths[3] in "".join(f.read_text() for f in ini)    # stored in the private folder
     assert window.settings.fileName().startswith(str(private_settings))
-    window._fill_recent_menu()
+    window.recent_menu.aboutToShow.emit()                 # File > Open Recent is opened
     acts = [a for a in window.recent_menu.actions() if a.toolTip() in paths]
-    assert [a.toolTip() for a in acts] == window.recent_files()
+    assert [a.toolTip() for a in acts] == window.recent.files()
     acts[1].trigger()                                     # File > Open Recent > 2
     wait_idle(window)
-    assert str(window.state.path.resolve()) == window.recent_files()[0]
+    assert str(window.state.path.resolve()) == window.recent.files()[0]
     gone = tmp_path / "img9.png"
     gone.unlink()
     assert window.open_path(str(gone)) is False and len(warnings_shown) == 1

@@ -24,17 +24,18 @@ MAX_GAP_S = 0.25
 def test_progress_shows_stages_and_cancel_keeps_the_window_usable(qtbot, warnings_shown, yale):
     window = make_window(qtbot, method=None)            # the default method: a solve of a few seconds
     seen, texts = [], []
-    window._solve_signals.progress.connect(lambda g, s, stage, f: seen.append(stage))
+    jobs = window.solver.solves                          # the solve jobs' signals (relight_app.workers.Jobs)
+    jobs.progress.connect(lambda key, stage, f: seen.append(stage))
     outcome = []
-    window._solve_signals.cancelled.connect(lambda g, s: outcome.append("cancelled"))
-    window._solve_signals.finished.connect(lambda g, s, d, m: outcome.append("finished"))
+    jobs.cancelled.connect(lambda key: outcome.append("cancelled"))
+    jobs.finished.connect(lambda key, result: outcome.append("finished"))
 
     def on_progress(*_):
         texts.append((window.progress.isVisible(), window.cancel_button.isVisible(), window.progress.text()))
         if len(texts) == 2:
             window.cancel_button.click()                 # the user cancels as soon as a stage shows
 
-    window._solve_signals.progress.connect(on_progress)
+    jobs.progress.connect(on_progress)
     assert window.open_path(str(yale))
     with qtbot.waitSignal(window.solve_done, timeout=60_000):
         pass
@@ -45,8 +46,7 @@ def test_progress_shows_stages_and_cancel_keeps_the_window_usable(qtbot, warning
     vis, cancel_vis, text = texts[0]
     assert vis and cancel_vis and text.split()[0] in STAGES
     assert seen[0] == STAGES[0] and set(seen) <= set(STAGES) | {"mrf"}
-    window._pool.waitForDone(60_000)                       # the worker stopped at a stage boundary ...
-    qtbot.wait(50)
+    assert window.solver.wait_for_workers(60_000)           # the worker stopped at a stage boundary ...
     assert outcome == ["cancelled"]                        # ... by solver.Cancelled, not by finishing
     assert not st.solved and not warnings_shown
     # the window stays usable: solve again, to the end this time
@@ -114,3 +114,75 @@ def test_event_loop_stays_responsive_during_a_solve(qtbot, warnings_shown, data_
           f"median {np.median(gaps) * 1000:.1f} ms")
     assert ended[0] - t0 > 0.5          # a real solve, long enough to see a freeze
     assert gaps.max() < MAX_GAP_S, f"the event loop stalled for {gaps.max() * 1000:.0f} ms during the solve"
+
+
+# --------------------------------------------------------------------------------------------------------------
+# the solve controller on its own (a ViewerState, no window)
+
+def _controller(qtbot, yale):
+    from relight_app.solve_controller import SolveController
+    from relight_app.state.viewer import ViewerState
+    from solver.io import read_image
+
+    st = ViewerState()
+    st.method = "shbmm"
+    ctl = SolveController(st)
+    with qtbot.waitSignal(ctl.solve_done, timeout=60_000):
+        st.set_image(read_image(yale)[0], yale)          # the image event starts detection, then the solve
+    assert st.solved
+    return st, ctl
+
+
+def test_controller_debounces_edits_into_one_solve(qtbot, yale, monkeypatch):
+    from relight_app.solve_controller import SOLVE_DELAY_MS
+
+    st, ctl = _controller(qtbot, yale)
+    calls = []
+    real = workers.decompose
+    monkeypatch.setattr(workers, "decompose", lambda image, **kw: calls.append(kw["landmarks"]) or real(image, **kw))
+    lm = st.landmarks.copy()
+    t0 = time.perf_counter()
+    for k in range(4):                                      # edits of the state itself: the controller hears them
+        st.move_landmark(k, lm[k, 0] + 1, lm[k, 1])
+        qtbot.wait(SOLVE_DELAY_MS // 3)                     # each before the previous one's delay ran out
+    assert st.solve_status == "queued" and not calls
+    with qtbot.waitSignal(ctl.solve_done, timeout=60_000):
+        pass
+    assert time.perf_counter() - t0 >= 3 * (SOLVE_DELAY_MS // 3) / 1000 + SOLVE_DELAY_MS / 1000 - 0.05
+    assert len(calls) == 1 and st.solve_status == "done"
+    np.testing.assert_array_equal(calls[0], st.landmarks)
+    np.testing.assert_array_equal(st.decomposition.landmarks, st.landmarks)
+    ctl.shutdown()
+
+
+def test_controller_drops_a_stale_result(qtbot, yale, monkeypatch):
+    """A solve that finishes after the landmarks were edited again is dropped by its solve id; the newer
+    solve's result is the one kept."""
+    st, ctl = _controller(qtbot, yale)
+    real = workers.decompose
+    started = []
+
+    def slow(image, **kw):           # the first solve finishes only after the edit below
+        started.append(kw["landmarks"])
+        if len(started) == 1:
+            time.sleep(0.5)
+        return real(image, **kw)
+
+    monkeypatch.setattr(workers, "decompose", slow)
+    finished, kept = [], []
+    ctl.solves.finished.connect(lambda key, result: finished.append(key))
+    st.events.solve.connect(lambda e: e.value == "done" and kept.append(st.solve_id))
+    st.move_landmark(30, float(st.landmarks[30, 0]) + 2, float(st.landmarks[30, 1]))
+    ctl.request(0)
+    qtbot.waitUntil(lambda: bool(started), timeout=30_000)
+    first = ctl.job
+    ctl.job = None                   # let the first run finish instead of stopping at its next stage
+    st.move_landmark(31, float(st.landmarks[31, 0]) + 2, float(st.landmarks[31, 1]))
+    with qtbot.waitSignal(ctl.solve_done, timeout=60_000):
+        pass
+    assert ctl.wait_for_workers(60_000)
+    assert len(finished) == 2 and finished[0] == first.key and finished[0][1] < finished[1][1]
+    assert kept == [finished[1][1]]                                  # only the newer result was taken
+    np.testing.assert_array_equal(st.decomposition.landmarks, st.landmarks)
+    np.testing.assert_array_equal(started[1], st.landmarks)
+    ctl.shutdown()

@@ -121,13 +121,18 @@ def test_zoom_and_fit(qtbot, window, tmp_path, warnings_shown):
     assert view.dragMode() == view.DragMode.ScrollHandDrag
 
 
-def test_about_and_menus(window):
+def test_about_and_menus(window, tmp_path):
     text = window.about_text()
     assert __version__ in text and "Extended Yale Face Database B" in text and "iBUG 300-W" in text
     assert window.open_action.shortcut().toString() == "Ctrl+O"
     assert window.quit_action.shortcut().toString() == "Ctrl+Q"
+    # every suffix the Open dialog offers is a photo the app reads (a small file of each, made by Pillow)
+    rgb = (np.arange(12 * 16 * 3).reshape(12, 16, 3) % 251).astype(np.uint8)
     for suffix in gui.IMAGE_SUFFIXES:
-        assert f"*.{suffix}" in gui.FILE_FILTER
+        path = tmp_path / f"photo.{suffix}"
+        Image.fromarray(rgb[..., 0] if suffix == "pgm" else rgb).save(path)
+        image, _ = read_image(path)
+        assert image.shape[:2] == (12, 16), suffix
 
 
 @pytest.mark.parametrize("shape", [(5, 3), (5, 3, 3), (5, 3, 4), (4, 7, 3)])
@@ -299,8 +304,8 @@ def test_newer_image_drops_older_solve(qtbot, window, obama, tmp_path, warnings_
     with qtbot.waitSignal(window.solve_done, timeout=SOLVE_TIMEOUT_MS) as blocker:
         assert window.open_path(str(flat))
     assert blocker.args == [old_gen + 1]
-    window._pool.waitForDone(SOLVE_TIMEOUT_MS)      # the old solve finishes in the pool...
-    qtbot.wait(50)                                    # ...and its queued result is delivered and dropped
+    assert window.solver.wait_for_workers(SOLVE_TIMEOUT_MS)   # the old solve finishes in the pool, and its
+                                                              # queued result is delivered and dropped
     assert window.state.path == flat and window.state.decomposition is None
     assert not window.panel.controls.isEnabled()
     assert not warnings_shown
@@ -327,7 +332,7 @@ def test_solver_error_warns_and_keeps_running(qtbot, window, obama, warnings_sho
 
 def test_state_without_solve():
     st = gui.ViewerState()
-    assert st.coefficients is None and st.frame() is None and not st.solved
+    assert st.coefficients is None and st.frame_args() is None and not st.solved
     from solver.errors import RelightError
 
     with pytest.raises(RelightError):

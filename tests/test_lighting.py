@@ -1,4 +1,5 @@
-"""The app's lighting editor (relight_app.lighting): LightingState's controls and the LightingPanel widgets."""
+"""The app's lighting editor: LightingState's controls and events (relight_app.state.lighting) and the
+LightingPanel widgets (relight_app.widgets.lighting_panel)."""
 
 from __future__ import annotations
 
@@ -14,8 +15,11 @@ from PySide6.QtGui import QColor
 from PySide6.QtWidgets import QColorDialog, QFileDialog
 
 import solver
-from relight_app import lighting as lt
-from relight_app.lighting import LightingError, LightingPanel, LightingState
+from relight_app.state import lighting as lt
+from relight_app.state.lighting import LightingState
+from relight_app.widgets import lighting_panel as lp
+from relight_app.widgets.lighting_panel import LightingPanel
+from solver.errors import LightingError
 from solver.io import read_image, write_image
 from solver.model.yale import light_direction
 from solver.presets import PRESETS, match_exposure, preset_lighting
@@ -365,9 +369,11 @@ def test_set_source_keep_for_a_re_solve(state, color_decomposition, gray_decompo
     np.testing.assert_array_equal(state.coefficients, color_decomposition.lighting)
 
 
-def test_listeners_hear_every_change(state):
-    calls = []
-    state.add_listener(lambda: calls.append(state.coefficients))
+def test_events_hear_every_change_once(state, color_decomposition):
+    calls, types = [], []
+    state.events.connect(lambda event: calls.append(state.coefficients))
+    seen = []
+    state.events.lighting.connect(lambda event: seen.append(event.value))
     state.set_preset("front")
     state.set_direction((1, 0, 1))
     state.set_intensity(0.5)
@@ -378,11 +384,21 @@ def test_listeners_hear_every_change(state):
     state.reset()
     state.linked = False
     assert len(calls) == 9
+    assert len(seen) == 8                      # the lighting event carries the new target ...
+    np.testing.assert_array_equal(seen[-1], state.estimated)
+    np.testing.assert_array_equal(seen[2], calls[2])     # ... which subscribers also read from the state
     with pytest.raises(LightingError):
         state.set_intensity(-1)
     assert len(calls) == 9                     # a refused change is no change
+    state.linked = False
+    assert len(calls) == 9                     # nor is setting a value it already has
+    sources = []
+    state.events.source.connect(lambda event: sources.append((event.value, state.solved)))
+    state.set_source(None)
+    state.set_source(color_decomposition)
+    assert sources == [(None, False), (color_decomposition, True)] and len(calls) == 11
     with pytest.raises(TypeError):
-        state.add_listener(3)
+        state.events.connect(3)
 
 
 def test_gizmo_disc_mapping():
@@ -472,10 +488,10 @@ def test_gizmo_arrow_keys(qtbot, panel, state):
     panel.refresh()
     with qtbot.waitSignal(panel.changed):
         qtbot.keyClick(panel.gizmo, Qt.Key.Key_Right)
-    assert lt.angles_from_direction(state.direction) == pytest.approx((lt.GIZMO_KEY_STEP, 0.0), abs=1e-9)
+    assert lt.angles_from_direction(state.direction) == pytest.approx((lp.GIZMO_KEY_STEP, 0.0), abs=1e-9)
     qtbot.keyClick(panel.gizmo, Qt.Key.Key_Up)
     qtbot.keyClick(panel.gizmo, Qt.Key.Key_Up)
-    assert lt.angles_from_direction(state.direction) == pytest.approx((5.0, 2 * lt.GIZMO_KEY_STEP), abs=1e-9)
+    assert lt.angles_from_direction(state.direction) == pytest.approx((5.0, 2 * lp.GIZMO_KEY_STEP), abs=1e-9)
 
 
 def test_sh_slider_linked_and_unlinked(qtbot, panel, state):
@@ -504,7 +520,7 @@ def test_sh_slider_linked_and_unlinked(qtbot, panel, state):
     np.testing.assert_allclose(after[mask], before[mask], atol=1e-12)
     # the slider range is scaled to the estimate
     m = max(np.abs(state.estimated).max(), state.scale)
-    assert panel.sh_value(lt.SH_STEPS) == pytest.approx(lt.SH_RANGE_FACTOR * m)
+    assert panel.sh_value(lp.SH_STEPS) == pytest.approx(lp.SH_RANGE_FACTOR * m)
 
 
 def test_preset_combo_applies_presets(qtbot, panel, state, color_decomposition):

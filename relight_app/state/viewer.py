@@ -1,4 +1,4 @@
-"""What the relight desktop app shows and edits, as plain Python (no Qt; the views in gui.py only read it).
+"""What the relight desktop app shows and edits, as plain Python (no Qt): :class:`ViewerState`.
 
 :class:`ViewerState` holds one photo, its detected faces, the 68 landmarks being solved (those of one
 picked face, edited by the user, or the model's mean template placed by hand when no face was found)
@@ -6,6 +6,21 @@ with an undo/redo history, the state of the solve (:func:`solver.decompose`) and
 target lighting and the view. Every result that comes back from a background job carries the
 ``generation`` (one per image) and the ``solve_id`` (one per solve) it was started with; a result for
 an image or a landmark set that was replaced since is recognised and dropped.
+
+**Events** (:mod:`relight_app.state.events`; ``state.events.NAME.connect(callback)``, or
+``state.events.connect`` for all), each emitted once per change and never for a refused or empty one:
+
+* ``image`` -- a new photo (value: its generation);
+* ``faces`` -- a detection result or failure (and the landmarks it gives);
+* ``landmarks`` -- an edit of the landmarks being solved: move, replace, pick a face, place the template,
+  reset, undo, redo (value: the new (68, 2) landmarks);
+* ``solve`` -- the solve's status or result changed (requested, started, cancelled, done, failed);
+* ``progress`` -- a running solve reached a stage (:attr:`solve_stage`, :attr:`solve_fraction`);
+* ``view`` -- the view or the split view's divider changed.
+
+The target lighting is :attr:`ViewerState.lighting`, a :class:`relight_app.state.lighting.LightingState`
+with events of its own. The Qt side subscribes: the window's widgets redraw, and
+:class:`relight_app.solve_controller.SolveController` re-solves after landmark edits.
 
 Landmark coordinates are the package's pixel coordinates: ``(x, y)`` = (column, row), 0-based, the
 centre of the top-left pixel at (0, 0), iBUG 68-point order.
@@ -17,9 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
+from relight_app.render.views import VIEWS
 from solver.errors import RelightError
-from solver.render_ref import VIEWS
+from solver.landmarks import as_landmarks
 
+from .events import Evented
 from .lighting import LightingState
 
 __all__ = ["ViewerState", "place_template", "SOLVE_STATES", "NO_FACE_TEXT", "DETECTING_TEXT",
@@ -51,18 +68,22 @@ def place_template(template, size, fraction: float = TEMPLATE_FRACTION) -> np.nd
     return (t - centre) * scale + np.array([(w - 1) / 2.0, (h - 1) / 2.0])
 
 
-class ViewerState:
+class ViewerState(Evented):
     """One photo, its faces and landmarks, the solve and the lighting (see the module docstring).
 
     ``faces`` is ``None`` while detection runs (or before any), else the list from
     :func:`solver.landmarks.detect_faces` (largest first; possibly empty). ``face_index`` is the picked
     face (:data:`TEMPLATE_FACE` for the placed template), ``landmarks`` the (68, 2) landmarks the solve
     uses (the picked face's, as edited), ``None`` when there are none. ``lighting`` is the
-    :class:`relight_app.lighting.LightingState` (one for the state's life; its source is the current
-    decomposition) and ``coefficients`` its target lighting, what frames are rendered with.
+    :class:`relight_app.state.lighting.LightingState` (one for the state's life; its source is the current
+    decomposition) and ``coefficients`` its target lighting, what frames are rendered with. Events: see
+    the module text.
     """
 
+    EVENTS = ("image", "faces", "landmarks", "solve", "progress", "view")
+
     def __init__(self) -> None:
+        super().__init__()
         self.image: np.ndarray | None = None
         self.info = None
         self.path: Path | None = None
@@ -126,6 +147,7 @@ class ViewerState:
         self._clear_landmarks()
         self._clear_solve()
         self.lighting.set_source(None)
+        self.events.image.emit(self.generation)
         return self.generation
 
     def set_faces(self, generation: int, faces: list) -> bool:
@@ -148,6 +170,7 @@ class ViewerState:
             self._reset_to = self.landmarks.copy()
         else:
             self.face_index = self.landmarks = self._reset_to = None
+        self.events.faces.emit(self.faces)
         return True
 
     def set_detection_error(self, generation: int, message: str) -> bool:
@@ -155,6 +178,7 @@ class ViewerState:
             return False
         self.faces = None
         self.detection_error = message
+        self.events.faces.emit(None)
         return True
 
     def _detected(self, i: int) -> np.ndarray:
@@ -168,11 +192,10 @@ class ViewerState:
 
     def _restore(self, snap) -> None:
         self.face_index, self.landmarks, self._reset_to = snap
+        self.events.landmarks.emit(self.landmarks)
 
     def _edit(self, face_index, landmarks, reset_to=None) -> bool:
-        new = np.array(landmarks, dtype=np.float64)
-        if new.shape != (68, 2) or not np.all(np.isfinite(new)):
-            raise RelightError(f"expected 68 finite (x, y) landmarks, got shape {new.shape}")
+        new = as_landmarks(landmarks)
         if (face_index == self.face_index and self.landmarks is not None
                 and np.array_equal(new, self.landmarks) and reset_to is None):
             return False
@@ -181,6 +204,7 @@ class ViewerState:
         self.face_index, self.landmarks = face_index, new
         if reset_to is not None:
             self._reset_to = np.array(reset_to, dtype=np.float64)
+        self.events.landmarks.emit(self.landmarks)
         return True
 
     def move_landmark(self, index: int, x: float, y: float) -> bool:
@@ -269,10 +293,13 @@ class ViewerState:
         result will be dropped. Returns the new solve id, None when there are no landmarks."""
         self.solve_id += 1
         if self.landmarks is None:
-            self.solve_status = "idle"
+            if self.solve_status != "idle":
+                self.solve_status = "idle"
+                self.events.solve.emit(self.solve_status)
             return None
         self.solve_status = "queued"
         self.solve_error = None
+        self.events.solve.emit(self.solve_status)
         return self.solve_id
 
     def begin_solve(self, solve_id: int):
@@ -281,6 +308,7 @@ class ViewerState:
         if solve_id != self.solve_id or self.solve_status != "queued" or self.landmarks is None:
             return None
         self.solve_status, self.solve_stage, self.solve_fraction = "solving", "", 0.0
+        self.events.solve.emit(self.solve_status)
         return self.generation, self.solve_id, self.image, self.landmarks.copy()
 
     def _current(self, generation: int, solve_id: int) -> bool:
@@ -290,6 +318,7 @@ class ViewerState:
         if not self._current(generation, solve_id):
             return False
         self.solve_stage, self.solve_fraction = stage, float(fraction)
+        self.events.progress.emit((stage, self.solve_fraction))
         return True
 
     def cancel_solve(self) -> bool:
@@ -298,6 +327,7 @@ class ViewerState:
             return False
         self.solve_id += 1
         self.solve_status = "cancelled"
+        self.events.solve.emit(self.solve_status)
         return True
 
     def set_decomposition(self, generation: int, solve_id: int, decomposition, maps) -> bool:
@@ -313,6 +343,7 @@ class ViewerState:
         if self.pending_lighting is not None:
             saved, self.pending_lighting = self.pending_lighting, None
             self.lighting.from_dict(saved)
+        self.events.solve.emit(self.solve_status)
         return True
 
     def set_solve_error(self, generation: int, solve_id: int, message: str) -> bool:
@@ -321,6 +352,7 @@ class ViewerState:
         self.decomposition = self.maps = None
         self.solve_error = message
         self.solve_status = "failed"
+        self.events.solve.emit(self.solve_status)
         return True
 
     def set_cancelled(self, generation: int, solve_id: int) -> bool:
@@ -328,6 +360,7 @@ class ViewerState:
         if not self._current(generation, solve_id):
             return False
         self.solve_status = "cancelled"
+        self.events.solve.emit(self.solve_status)
         return True
 
     # lighting ----------------------------------------------------------------------------------------------
@@ -346,20 +379,30 @@ class ViewerState:
     def set_view(self, view: str) -> None:
         if view not in VIEWS:
             raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
-        self.view = view
+        if view != self.view:
+            self.view = view
+            self.events.view.emit(view)
 
     def set_split(self, fraction: float) -> None:
         """Where the split view changes from the photo (left) to the relit photo, 0..1 of the width."""
-        self.split = float(np.clip(float(fraction), 0.0, 1.0))
+        split = float(np.clip(float(fraction), 0.0, 1.0))
+        if split != self.split:
+            self.split = split
+            self.events.view.emit(self.view)
 
-    def frame(self, renderer: str = "auto", size=None) -> np.ndarray | None:
-        """The current view rendered (H x W x 3 float32, or ``size = (w, h)``), or None before the solve."""
+    @property
+    def landmarks_shown(self) -> bool:
+        """Whether the photo view draws the landmarks: before the solve, and in the original view."""
+        return not self.solved or self.view == "original"
+
+    def frame_args(self) -> dict | None:
+        """What the current view's frame is rendered from: ``maps``, ``lighting`` (the target
+        coefficients) and the render options ``mode``, ``view``, ``split`` (keyword arguments of
+        :func:`relight_app.render.renderer.render_image`); None before the solve."""
         if self.maps is None:
             return None
-        from relight_app.render.renderer import render_image
-
-        return render_image(self.maps, self.coefficients, renderer=renderer, mode=self.maps.mode,
-                            view=self.view, split=self.split, size=size)
+        return {"maps": self.maps, "lighting": self.coefficients, "mode": self.maps.mode, "view": self.view,
+                "split": self.split}
 
     def size_text(self) -> str:
         if self.image is None:

@@ -1,0 +1,154 @@
+"""The desktop app's background detection and solve, as a controller over a
+:class:`relight_app.state.viewer.ViewerState` (Qt side).
+
+:class:`SolveController` subscribes to the state's events and owns what the window used to do itself:
+
+* a new photo (``image`` event) cancels the running solve and starts detection
+  (:func:`relight_app.workers.detect`);
+* the detection result goes to :meth:`ViewerState.set_faces`, and its landmarks are solved at once;
+* every landmark edit (``landmarks`` event: a drag, undo, redo, reset, pick a face, place the template)
+  asks for a new solve after :data:`SOLVE_DELAY_MS` (the debounce: further edits meanwhile restart the
+  delay, so quick edits give one solve); the running solve is cancelled;
+* the solve (:func:`relight_app.workers.solve`, the library's default method unless ``state.method``
+  names one) reports its stages to :meth:`ViewerState.set_progress`; :meth:`cancel` stops it at the next
+  stage boundary (its progress callback raises :class:`solver.Cancelled`);
+* results carry the ``(generation, solve_id)`` they were started with; one for a replaced photo or landmark
+  set is dropped (the state refuses it).
+
+Detection and solves share one thread of a pool (:func:`relight_app.workers.thread_pool`), so they run one
+at a time. Signals: ``detection_done(generation)`` when the current photo's detection has ended;
+``solve_done(generation)`` when the current solve request has ended (result, failure, cancel; or right
+after detection when there is nothing to solve); ``warning(message)`` with a one-line message for the
+user (detection or solve failed).
+"""
+
+from __future__ import annotations
+
+from PySide6.QtCore import QObject, QTimer, Signal
+
+from relight_app import workers
+from relight_app.state.viewer import ViewerState
+
+__all__ = ["SolveController", "SOLVE_DELAY_MS"]
+
+#: Delay between a landmark edit and the solve it asks for (further edits meanwhile restart it).
+SOLVE_DELAY_MS = 300
+
+
+class SolveController(QObject):
+    """Detection and the solve of ``state``'s photo in the background (see the module text)."""
+
+    detection_done = Signal(int)
+    solve_done = Signal(int)
+    warning = Signal(str)
+
+    def __init__(self, state: ViewerState, parent: QObject | None = None, *, renderer: str = "auto"):
+        super().__init__(parent)
+        self.state = state
+        self.renderer = renderer
+        self.pool = workers.thread_pool(self)           # detection and solves, one at a time
+        self.detections = workers.Jobs(self.pool, self)
+        self.solves = workers.Jobs(self.pool, self)
+        self.job: workers.Job | None = None             # the solve being waited for
+        self.timer = QTimer(self)
+        self.timer.setSingleShot(True)
+        self.timer.setInterval(SOLVE_DELAY_MS)
+        self.timer.timeout.connect(self._start)
+        self.detections.finished.connect(self._on_faces)
+        self.detections.failed.connect(self._on_detection_failed)
+        self.solves.progress.connect(self._on_progress)
+        self.solves.finished.connect(self._on_solved)
+        self.solves.failed.connect(self._on_failed)
+        self.solves.cancelled.connect(self._on_cancelled)
+        state.events.image.connect(self._on_image)
+        state.events.landmarks.connect(lambda event: self.request())
+
+    # requests ------------------------------------------------------------------------------------------------
+
+    def request(self, delay_ms: int | None = None) -> bool:
+        """Solve the current landmarks after ``delay_ms`` (default :data:`SOLVE_DELAY_MS`); a running solve
+        is cancelled. False when there is nothing to solve."""
+        self._stop()
+        if self.state.request_solve() is None:
+            return False
+        self.timer.start(SOLVE_DELAY_MS if delay_ms is None else int(delay_ms))
+        return True
+
+    def cancel(self) -> bool:
+        """Stop the solve (the worker stops at its next stage); False when none was wanted."""
+        gen = self.state.generation
+        self._stop()
+        if not self.state.cancel_solve():
+            return False
+        self.solve_done.emit(gen)
+        return True
+
+    def _stop(self) -> None:
+        self.timer.stop()
+        if self.job is not None:
+            self.job.cancel()
+            self.job = None
+
+    def _start(self) -> None:
+        st = self.state
+        args = st.begin_solve(st.solve_id)
+        if args is None:
+            return
+        gen, sid, image, landmarks = args
+        self.job = self.solves.submit((gen, sid), workers.solve, image, landmarks, st.method, self.renderer,
+                                      progress=True)
+
+    def _on_image(self, event) -> None:
+        self._stop()
+        self.detections.submit(event.value, workers.detect, self.state.image)
+
+    # results -------------------------------------------------------------------------------------------------
+
+    def _on_faces(self, generation: int, faces) -> None:
+        if not self.state.set_faces(generation, faces):
+            return
+        solving = self.state.landmarks is not None and self.request(0)
+        self.detection_done.emit(generation)
+        if not solving:
+            self.solve_done.emit(generation)     # nothing to solve
+
+    def _on_detection_failed(self, generation: int, message: str) -> None:
+        if not self.state.set_detection_error(generation, message):
+            return
+        self.warning.emit(f"landmark detection failed: {message}")
+        self.detection_done.emit(generation)
+        self.solve_done.emit(generation)
+
+    def _on_progress(self, key, stage: str, fraction: float) -> None:
+        self.state.set_progress(*key, stage, fraction)
+
+    def _on_solved(self, key, result) -> None:
+        decomposition, maps = result
+        if self.state.set_decomposition(*key, decomposition, maps):    # False: stale, dropped
+            self.job = None
+            self.solve_done.emit(key[0])
+
+    def _on_failed(self, key, message: str) -> None:
+        if self.state.set_solve_error(*key, message):
+            self.job = None
+            self.warning.emit(f"solving failed: {message}")
+            self.solve_done.emit(key[0])
+
+    def _on_cancelled(self, key) -> None:
+        if self.state.set_cancelled(*key):
+            self.job = None
+            self.solve_done.emit(key[0])
+
+    # waiting and closing -------------------------------------------------------------------------------------
+
+    def wait_for_workers(self, timeout_ms: int = 120_000) -> bool:
+        """Block (processing events) until every detection and solve submitted has run and its result was
+        handled; False on timeout."""
+        return self.detections.wait(timeout_ms) and self.solves.wait(timeout_ms)
+
+    def shutdown(self, timeout_ms: int = 30_000) -> None:
+        """Stop: queued runs are dropped, a running one stops at its next stage and its result is ignored;
+        waits for the pool (before the objects it reports through go away)."""
+        self._stop()
+        self.detections.shutdown(timeout_ms)
+        self.solves.shutdown(timeout_ms)

@@ -1,0 +1,15 @@
+"""The desktop app's state as plain Python, apart from Qt: what is shown and edited, with change events.
+
+* :mod:`relight_app.state.events` -- named change events (``state.events.NAME.connect(callback)``);
+* :mod:`relight_app.state.lighting` -- :class:`LightingState`, the target lighting and its controls;
+* :mod:`relight_app.state.viewer` -- :class:`ViewerState`, the photo, faces, landmarks, solve and view.
+
+These modules import numpy and :mod:`solver` only (never PySide6 or moderngl; the import-linter contracts
+in ``pyproject.toml`` check it), so they can be used and tested without a display.
+"""
+
+from .events import Event, EventEmitter, EmitterGroup, Evented
+from .lighting import LightingState
+from .viewer import ViewerState
+
+__all__ = ["Event", "EventEmitter", "EmitterGroup", "Evented", "LightingState", "ViewerState"]
