@@ -21,6 +21,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .errors import RelightError
+from .landmarks import as_landmarks
+from .model.warp import similarity_fit
 
 #: Landmarks used by the fit: brows, nose, eyes, mouth. The jaw line (0-16) is left out: the model is
 #: built from tight Yale B crops whose jaw lies at or beyond the crop border, so the model's jaw points
@@ -116,9 +118,7 @@ def fit_pose(landmarks, model, *, n_components: int | None = None, prior_weight:
     Works for frontal and turned faces (tested to +-30 degrees of yaw). Raises :class:`RelightError`
     for landmark arrays of the wrong shape or degenerate (collapsed) landmark sets.
     """
-    obs = np.asarray(landmarks, dtype=np.float64)
-    if obs.shape != (68, 2) or not np.all(np.isfinite(obs)):
-        raise RelightError(f"landmarks must be 68 finite (x, y) points, got shape {obs.shape}")
+    obs = as_landmarks(landmarks)
     use = np.asarray(use)
     iod = np.linalg.norm(obs[36] - obs[45])
     if not iod > 1.0:
@@ -131,19 +131,12 @@ def fit_pose(landmarks, model, *, n_components: int | None = None, prior_weight:
     sigma_px = landmark_sigma * iod
     target = obs[use]
 
-    # start: the 2D similarity between the mean landmarks (y flipped) and the photo's landmarks
-    src = mean[:, :2] * [1.0, -1.0]
-    ms, mt = src.mean(0), target.mean(0)
-    a, b = src - ms, target - mt
-    U, S, Vt = np.linalg.svd(b.T @ a)
-    d = np.sign(np.linalg.det(U @ Vt))
-    Rm = U @ np.diag([1.0, d]) @ Vt
-    f0 = float((S * [1.0, d]).sum() / (a ** 2).sum())
+    # start: the 2D similarity (Umeyama) between the mean landmarks (y flipped) and the photo's landmarks
+    f0, Rm, _ = similarity_fit(mean[:, :2] * [1.0, -1.0], target)
     roll0 = -np.arctan2(Rm[1, 0], Rm[0, 0])           # image rotation -> camera roll (y flipped)
-    x0 = _pack(f0, [0.0, 0.0, roll0], mt - f0 * (Rm @ ms), np.zeros(K))
     # translation so that the start projects the mean exactly like the similarity
     R0 = rotation_matrix(0.0, 0.0, roll0)
-    x0[4:6] = mt - (f0 * (mean @ R0.T) @ _FLIP.T).mean(0)
+    x0 = _pack(f0, [0.0, 0.0, roll0], target.mean(0) - (f0 * (mean @ R0.T) @ _FLIP.T).mean(0), np.zeros(K))
     w_prior = np.sqrt(prior_weight)
 
     def residuals(x):

@@ -37,6 +37,12 @@ def test_fit_pose_refuses_bad_landmarks(model):
         fit_pose(np.zeros((10, 2)), model)
     with pytest.raises(RelightError):
         fit_pose(np.zeros((68, 2)), model)
+    bad = np.zeros((68, 2))
+    bad[5, 1] = np.nan
+    with pytest.raises(RelightError, match="NaN"):                    # solver.landmarks.as_landmarks
+        fit_pose(bad, model)
+    with pytest.raises(RelightError, match="68 finite"):
+        fit_pose([["a", "b"]] * 68, model)
 
 
 def test_rotation_and_projection_conventions():

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from skimage.transform import SimilarityTransform
 
 from solver.model.depth import depth_from_normals
 from solver.model.pca import pca
@@ -91,6 +92,24 @@ def test_similarity_and_piecewise_affine():
     assert not ins[0] and np.isnan(far).all()
     mean, aligned = generalized_procrustes(np.stack([src, dst]))
     np.testing.assert_allclose(aligned[0], aligned[1], atol=1e-6)
+
+
+@pytest.mark.parametrize("mirror", [False, True])
+def test_similarity_fit_is_skimages_estimate(mirror):
+    """The one Umeyama fit equals scikit-image's SimilarityTransform estimate (noisy points, and targets
+    mirrored, where the best proper rotation needs the determinant correction)."""
+    rng = np.random.default_rng(7)
+    for n in (3, 17, 68):
+        src = rng.uniform(0, 200, (n, 2))
+        dst = src @ rng.normal(size=(2, 2)) + rng.normal(0, 30, 2) + rng.normal(0, 2, (n, 2))
+        dst = dst * [-1, 1] if mirror else dst
+        s, R, t = similarity_fit(src, dst)
+        ref = SimilarityTransform.from_estimate(src, dst)
+        assert abs(s - ref.scale) <= 1e-9 * ref.scale
+        np.testing.assert_allclose(R, ref.params[:2, :2] / ref.scale, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(t, ref.params[:2, 2], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(R @ R.T, np.eye(2), atol=1e-12)
+        assert np.linalg.det(R) > 0
 
 
 def test_pca_is_deterministic_and_orthonormal():

@@ -14,7 +14,15 @@ from scipy.spatial import Delaunay
 
 
 def similarity_fit(src, dst):
-    """Least-squares similarity ``dst ~ s R src + t`` (Umeyama 1991). Returns (s, R (2x2), t (2,))."""
+    """Least-squares similarity ``dst ~ s R src + t`` of two (P, 2) point sets (Umeyama 1991, the
+    closed form by one SVD). Returns (s, R (2x2), t (2,)).
+
+    The one similarity fit of the package (the model builder's registration and the start of
+    :func:`solver.fit.fit_pose`). It equals ``skimage.transform.SimilarityTransform.from_estimate`` to
+    ~1e-15 (tested), but is kept in this arithmetic: the pose fit stops at its tolerance, so a start
+    that differs in the last bits moves the pose by ~1e-4 degrees, and the MRF's discrete weights can
+    turn that into visible changes (20/255 on one test photo when skimage's estimate was used).
+    """
     src = np.asarray(src, dtype=np.float64)
     dst = np.asarray(dst, dtype=np.float64)
     ms, md = src.mean(0), dst.mean(0)
