@@ -22,9 +22,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import RelightError
+from .relighting import SATURATION_LEVEL, SHADOW_LEVEL
 
-LOW = 15.0 / 255.0
-HIGH = 240.0 / 255.0
+#: Aliases of the thresholds for callers that import them from here.
+LOW, HIGH = SHADOW_LEVEL, SATURATION_LEVEL
 
 
 @dataclass
@@ -36,7 +37,7 @@ class ShbmmResult:
     history: list = field(default_factory=list)   # RMS residual after each step 4
 
 
-def fit_weights(image_values, low: float = LOW, high: float = HIGH) -> np.ndarray:
+def fit_weights(image_values, low: float = SHADOW_LEVEL, high: float = SATURATION_LEVEL) -> np.ndarray:
     """Per-pixel, per-channel weights: 1 inside ``[low, high]``, 0 for shadowed or saturated samples."""
     v = np.asarray(image_values)
     return ((v >= low) & (v <= high)).astype(np.float64)

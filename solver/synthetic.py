@@ -43,18 +43,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import binary_erosion, generate_binary_structure
 
 from .errors import RelightError
 from .fit import Pose, model_landmarks, model_vertices
+from .landmarks import as_landmarks
 from .raster import CanonicalSampler, grid_triangles, rasterize
+from .relighting import SATURATION_LEVEL, SHADOW_LEVEL, as_lighting  # the paper's 15/255 and 240/255
 from .sh import lighting_from_direction, sh_basis
 
 __all__ = ["SyntheticFace", "render_face", "default_pose", "default_lighting", "cast_shadow", "saturate",
            "occlude", "albedo_scale", "evaluate", "SHADOW_LEVEL", "SATURATION_LEVEL"]
 
-#: The paper's segmentation thresholds on the 0-255 scale (Sec. 6.2): below is shadow, above saturated.
-SHADOW_LEVEL = 15.0 / 255.0
-SATURATION_LEVEL = 240.0 / 255.0
 
 
 @dataclass
@@ -138,10 +138,7 @@ def render_face(model=None, *, albedo=0, normal_coeffs=None, lighting=None, pose
         if rho.shape[0] != N or rho.ndim not in (1, 2):
             raise RelightError(f"albedo must have shape ({N},) or ({N}, C), got {rho.shape}")
     rho = rho.reshape(N, -1)
-    L = default_lighting(rho.shape[1]) if lighting is None else np.asarray(lighting, dtype=np.float64)
-    if L.ndim not in (1, 2) or L.shape[0] != 9 or not np.all(np.isfinite(L)):
-        raise RelightError(f"lighting must have shape (9,) or (9, C), got {np.shape(lighting)}")
-    L = L.reshape(9, -1)
+    L = default_lighting(rho.shape[1]) if lighting is None else as_lighting(lighting)
     C = max(L.shape[1], rho.shape[1])
     if {L.shape[1], rho.shape[1]} - {1, C}:
         raise RelightError(f"lighting has {L.shape[1]} channels but the albedo has {rho.shape[1]}")
@@ -208,9 +205,7 @@ def _background(background, H, W, C) -> np.ndarray:
 # damage
 
 def _iod(landmarks) -> float:
-    lm = np.asarray(landmarks, dtype=np.float64)
-    if lm.shape != (68, 2):
-        raise RelightError(f"landmarks must be 68 (x, y) points, got shape {lm.shape}")
+    lm = as_landmarks(landmarks)
     return float(np.linalg.norm(lm[36] - lm[45]))
 
 
@@ -388,12 +383,12 @@ def occlude(image, landmarks=None, *, box=None, where: str = "mouth", value=0.5,
 # scoring a decomposition against the truth
 
 def _erode(mask, steps: int) -> np.ndarray:
-    """``mask`` eroded ``steps`` times by the 4-neighbourhood (pixels off the image count as outside)."""
-    m = np.asarray(mask, dtype=bool).copy()
-    for _ in range(max(0, int(steps))):
-        p = np.pad(m, 1, constant_values=False)
-        m = m & p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
-    return m
+    """``mask`` eroded ``steps`` times by the 4-neighbourhood (pixels off the image count as outside):
+    ``scipy.ndimage.binary_erosion`` (whose ``iterations=0`` would mean "until nothing changes")."""
+    m = np.asarray(mask, dtype=bool)
+    if int(steps) <= 0:
+        return m.copy()
+    return binary_erosion(m, structure=generate_binary_structure(2, 1), iterations=int(steps), border_value=0)
 
 
 def albedo_scale(estimate, truth, region) -> np.ndarray:

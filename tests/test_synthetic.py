@@ -185,3 +185,24 @@ def test_evaluate_scores_against_the_truth(face, model):
     r = S.evaluate(d, f)
     assert r["inside"]["pixels"] == 0 and r["outside"]["albedo_rmse"] < 30
     assert r["outside"]["normal_deg"] < 20 and r["lighting_rel_error"] < 0.1
+
+
+def test_erode_is_the_four_neighbour_erosion():
+    """_erode (scipy.ndimage.binary_erosion) gives the masks of the repeated 4-neighbour AND it replaced."""
+    def reference(mask, steps):
+        m = mask.copy()
+        for _ in range(steps):
+            p = np.pad(m, 1, constant_values=False)
+            m = m & p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
+        return m
+
+    rng = np.random.default_rng(3)
+    yy, xx = np.mgrid[:60, :50]
+    masks = [rng.random((40, 30)) < 0.8, ((yy - 30) / 25.0) ** 2 + ((xx - 20) / 30.0) ** 2 < 1.0,
+             np.ones((12, 9), bool)]
+    for mask in masks:
+        for steps in range(6):
+            out = S._erode(mask, steps)
+            assert out.dtype == bool and out is not mask
+            np.testing.assert_array_equal(out, reference(mask, steps))
+    assert S.SHADOW_LEVEL == 15 / 255 and S.SATURATION_LEVEL == 240 / 255

@@ -15,8 +15,10 @@ import warnings
 import numpy as np
 from scipy.ndimage import shift as nd_shift
 
-LOW = 15.0 / 255.0
-HIGH = 240.0 / 255.0
+from ..relighting import SATURATION_LEVEL, SHADOW_LEVEL
+
+#: The paper's thresholds (solver.relighting), under the names the model builder uses.
+LOW, HIGH = SHADOW_LEVEL, SATURATION_LEVEL
 
 
 def _solve3(M: np.ndarray, r: np.ndarray, ok: np.ndarray) -> np.ndarray:
