@@ -48,11 +48,12 @@ import time
 import warnings
 from pathlib import Path
 
+from solver.errors import one_line
+
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_FACE, EXIT_IMAGE, EXIT_MODEL = 0, 1, 2, 3, 4, 5
 
 #: Files a folder IN contributes, by suffix (case-insensitive).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".gif", ".webp", ".pgm", ".ppm")
-#: Output suffixes that can store an alpha channel.
 
 
 class CLIError(Exception):
@@ -108,7 +109,7 @@ def _cmd_model_build(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    """The headless job behind ``make run`` until the desktop app exists."""
+    """``relight demo``: the headless run on the bundled sample portrait (:func:`relight_app.demo.run_demo`)."""
     from relight_app.demo import existing_outputs, run_demo
 
     found = existing_outputs(Path(args.output))
@@ -120,10 +121,6 @@ def _cmd_demo(args) -> int:
 
 
 # ------------------------------------------------------------------------------ run / delight / estimate
-
-def _one_line(exc) -> str:
-    return " ".join(str(exc).split()) or exc.__class__.__name__
-
 
 def exit_code(exc: BaseException) -> int:
     """The exit code for an exception (see the module docstring)."""
@@ -167,8 +164,12 @@ def _read_json(path: Path, what: str):
 
 
 def read_lighting_file(path):
-    """Lighting coefficients (9,), (9, 1) or (9, 3) from ``{"coefficients": ...}`` or a bare JSON array."""
-    import numpy as np
+    """Lighting coefficients as a (9, C) array (:func:`solver.relighting.as_lighting`: 9 rows of 1 or 3
+    finite numbers, or a plain 9-vector) from ``{"coefficients": ...}`` or a bare JSON array.
+
+    Any problem with the file is a :class:`CLIError` (exit code 2) whose one line names the file."""
+    from solver.errors import LightingError
+    from solver.relighting import as_lighting
 
     path = Path(path)
     obj = _read_json(path, "lighting")
@@ -177,43 +178,37 @@ def read_lighting_file(path):
             raise CLIError(f"{path}: no \"coefficients\" in the lighting file", EXIT_USAGE)
         obj = obj["coefficients"]
     try:
-        L = np.asarray(obj, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise CLIError(f"{path}: the coefficients are not a 9 x C array of numbers", EXIT_USAGE) from None
-    if L.shape not in ((9,), (9, 1), (9, 3)) or not np.all(np.isfinite(L)):
-        raise CLIError(f"{path}: lighting coefficients must have shape (9,), (9, 1) or (9, 3) and be "
-                       f"finite, got shape {L.shape}", EXIT_USAGE)
-    return L
+        return as_lighting(obj, name="the lighting coefficients")
+    except LightingError as exc:
+        raise CLIError(f"{path}: {one_line(exc)}", EXIT_USAGE) from None
 
 
 def read_landmarks_file(path):
-    """68 x 2 landmarks from ``{"landmarks": [[x, y], ...]}``, a bare JSON array, or an iBUG .pts file."""
-    import numpy as np
+    """68 x 2 landmarks (:func:`solver.landmarks.as_landmarks`) from ``{"landmarks": [[x, y], ...]}``, a
+    bare JSON array, or an iBUG .pts file (1-based on disk, 0-based here).
+
+    Any problem with the file is a :class:`CLIError` (exit code 2) whose one line names the file."""
+    from solver.errors import RelightError
+    from solver.landmarks import as_landmarks, read_pts
 
     path = Path(path)
     if path.suffix.lower() == ".pts":
-        from solver.errors import RelightError
-        from solver.landmarks import read_pts
-
         if not path.is_file():
             raise CLIError(f"landmarks file not found: {path}", EXIT_USAGE)
         try:
-            lm = read_pts(path)                                  # 1-based on disk, 0-based here
+            points = read_pts(path)
         except RelightError as exc:
-            raise CLIError(str(exc), EXIT_USAGE) from None
+            raise CLIError(one_line(exc), EXIT_USAGE) from None
     else:
-        obj = _read_json(path, "landmarks")
-        if isinstance(obj, dict):
-            if "landmarks" not in obj:
+        points = _read_json(path, "landmarks")
+        if isinstance(points, dict):
+            if "landmarks" not in points:
                 raise CLIError(f"{path}: no \"landmarks\" in the landmarks file", EXIT_USAGE)
-            obj = obj["landmarks"]
-        try:
-            lm = np.asarray(obj, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise CLIError(f"{path}: the landmarks are not 68 [x, y] pairs of numbers", EXIT_USAGE) from None
-    if lm.shape != (68, 2) or not np.all(np.isfinite(lm)):
-        raise CLIError(f"{path}: expected 68 finite [x, y] landmarks, got shape {lm.shape}", EXIT_USAGE)
-    return lm
+            points = points["landmarks"]
+    try:
+        return as_landmarks(points, name="the landmarks")
+    except RelightError as exc:
+        raise CLIError(f"{path}: {one_line(exc)}", EXIT_USAGE) from None
 
 
 class _Progress:
@@ -376,7 +371,7 @@ def _write_output(path: Path, image, info, args, protect) -> list[str]:
     try:
         return write_output(path, image, info, quality=args.quality, overwrite=args.overwrite, protect=protect)
     except ImageError as exc:
-        raise CLIError(_one_line(exc), EXIT_FAIL) from None
+        raise CLIError(one_line(exc), EXIT_FAIL) from None
 
 
 def _render_relit(d, L, args):
@@ -388,7 +383,7 @@ def _render_relit(d, L, args):
     try:
         return render_relit(d, L, renderer=getattr(args, "renderer", "auto"), detail=not args.no_detail)
     except RelightError as exc:     # --renderer gl without a context, or maps beyond its size limit
-        raise CLIError(f"--renderer gl: {_one_line(exc)}", EXIT_FAIL) from None
+        raise CLIError(f"--renderer gl: {one_line(exc)}", EXIT_FAIL) from None
 
 
 def _process_one(job: _Job, args, model, light, landmarks, protect):
@@ -411,13 +406,13 @@ def _process_one(job: _Job, args, model, light, landmarks, protect):
         try:
             save_maps(d, model, job.maps, overwrite=args.overwrite, image_name=job.src.name, protect=protect)
         except (ImageError, RelightError, OSError) as exc:
-            raise CLIError(_one_line(exc), EXIT_FAIL) from None
+            raise CLIError(one_line(exc), EXIT_FAIL) from None
     return d, notes
 
 
 def _cmd_process(args, light_mode: bool) -> int:
-    import traceback
-
+    """``relight run`` (``light_mode``) or ``relight delight``: every usage check before any work, then
+    one image (:func:`_process_file`) or a folder of them (:func:`_process_folder`)."""
     light = _light_spec(args) if light_mode else None
     _check_method(args)
     landmarks = read_landmarks_file(args.landmarks) if args.landmarks else None
@@ -427,28 +422,36 @@ def _cmd_process(args, light_mode: bool) -> int:
     model = _load_model_arg(args)
     if light is not None and light.lighting is None:
         light.lighting = _reference_lighting(args, model)
-    if is_folder:
-        try:
-            Path(args.output).mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise CLIError(f"cannot create the output folder {args.output}: {exc.strerror or exc}") from None
     what = "relit" if light_mode else "delit"
     if not is_folder:
-        job = jobs[0]
-        try:
-            d, notes = _process_one(job, args, model, light, landmarks, inputs)
-        except Exception as exc:
-            if not args.debug and exit_code(exc) == EXIT_NO_FACE:
-                raise CLIError(f"{job.src}: {_one_line(exc)}", EXIT_NO_FACE) from None
-            raise
-        for n in notes:
-            print(n, file=sys.stderr)
-        how = f" with {light.label}" + (" (exposure matched)" if light.match else "") if light else ""
-        print(f"{what} {job.src}{how} in {sum(d.timings.values()):.2f} s -> {job.out}")
-        if job.maps is not None:
-            print(f"wrote the maps to {job.maps}/")
-        return EXIT_OK
+        return _process_file(jobs[0], args, model, light, landmarks, inputs, what)
+    return _process_folder(jobs, args, model, light, inputs, what)
 
+
+def _process_file(job: _Job, args, model, light, landmarks, inputs, what: str) -> int:
+    try:
+        d, notes = _process_one(job, args, model, light, landmarks, inputs)
+    except Exception as exc:
+        if not args.debug and exit_code(exc) == EXIT_NO_FACE:
+            raise CLIError(f"{job.src}: {one_line(exc)}", EXIT_NO_FACE) from None
+        raise
+    for n in notes:
+        print(n, file=sys.stderr)
+    how = f" with {light.label}" + (" (exposure matched)" if light.match else "") if light else ""
+    print(f"{what} {job.src}{how} in {sum(d.timings.values()):.2f} s -> {job.out}")
+    if job.maps is not None:
+        print(f"wrote the maps to {job.maps}/")
+    return EXIT_OK
+
+
+def _process_folder(jobs: list[_Job], args, model, light, inputs, what: str) -> int:
+    """Every image of a folder IN; a failing one is reported as ``name: message`` and the rest go on."""
+    import traceback
+
+    try:
+        Path(args.output).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CLIError(f"cannot create the output folder {args.output}: {exc.strerror or exc}") from None
     progress = _Progress(len(jobs))
     failures: list[tuple[str, int]] = []
     for i, job in enumerate(jobs, 1):
@@ -462,7 +465,7 @@ def _cmd_process(args, light_mode: bool) -> int:
             progress.clear()
             if args.debug:
                 traceback.print_exc()
-            print(f"{job.src.name}: {_one_line(exc)}", file=sys.stderr)
+            print(f"{job.src.name}: {one_line(exc)}", file=sys.stderr)
             failures.append((job.src.name, exit_code(exc)))
             continue
         progress.clear()
@@ -505,7 +508,7 @@ def _cmd_estimate(args) -> int:
                       rasterizer=_rasterizer(args))
     except Exception as exc:
         if not args.debug and exit_code(exc) == EXIT_NO_FACE:
-            raise CLIError(f"{src}: {_one_line(exc)}", EXIT_NO_FACE) from None
+            raise CLIError(f"{src}: {one_line(exc)}", EXIT_NO_FACE) from None
         raise
     timings = {k: round(float(v), 4) for k, v in d.timings.items()}
     timings["total"] = round(sum(timings.values()), 4)
@@ -595,7 +598,7 @@ def _rasterizer(args):
     try:
         return make_rasterizer(getattr(args, "renderer", "auto"))
     except RelightError as exc:
-        raise CLIError(f"--renderer gl: {_one_line(exc)}", EXIT_FAIL) from None
+        raise CLIError(f"--renderer gl: {one_line(exc)}", EXIT_FAIL) from None
 
 
 def _add_output_options(p) -> None:
@@ -676,7 +679,8 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--json", metavar="FILE", help="also write the metadata and figures as JSON")
     pb.set_defaults(func=_cmd_model_build)
 
-    pd = sub.add_parser("demo", help="headless job on the bundled sample portrait (make run)")
+    pd = sub.add_parser("demo", help="headless run on the bundled sample portrait: landmarks, delit and "
+                        "relit photos, the model's mean maps")
     pd.add_argument("-o", "--output", default="out/demo", help="output folder (default out/demo)")
     pd.add_argument("--overwrite", action="store_true", help="replace files of an earlier run")
     pd.set_defaults(func=_cmd_demo)
@@ -685,18 +689,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run ``relight ARGV`` (default: ``sys.argv[1:]``) and return its exit code (module docstring).
+
+    Callable in-process: argparse's own exits (``--help``, ``--version``, usage errors) are returned as
+    codes, not raised. Errors print one ``relight: error:`` line on stderr; with ``--debug`` the
+    exception propagates instead (the ``relight`` console script then prints its traceback, exit 1).
+    """
     parser = build_parser()
-    args = parser.parse_args(argv)
-    func = getattr(args, "func", None)
-    if func is None:
-        if args.command == "model":
-            parser.parse_args(["model", "--help"])
-        parser.print_help(sys.stderr)
-        return EXIT_USAGE
+    try:
+        args = parser.parse_args(argv)
+        if getattr(args, "func", None) is None:
+            if args.command == "model":
+                parser.parse_args(["model", "--help"])      # prints the model actions and exits 0
+            parser.print_help(sys.stderr)
+            return EXIT_USAGE
+    except SystemExit as exc:
+        return EXIT_OK if exc.code is None else int(exc.code)
     from solver.errors import ImageError, ModelError, RelightError
 
     try:
-        return func(args)
+        return args.func(args)
     except CLIError as exc:
         if args.debug:
             raise
@@ -705,7 +717,7 @@ def main(argv=None) -> int:
     except (ImageError, ModelError, RelightError, OSError) as exc:
         if args.debug:
             raise
-        print(f"relight: error: {_one_line(exc)}", file=sys.stderr)
+        print(f"relight: error: {one_line(exc)}", file=sys.stderr)
         return exit_code(exc)
     except KeyboardInterrupt:
         print("relight: interrupted", file=sys.stderr)

@@ -1,10 +1,10 @@
-"""The headless job on the bundled sample portrait (``relight demo``, run by ``make run``).
+"""``relight demo``: a headless run on the bundled sample portrait (``make run`` opens the desktop app).
 
-Until the desktop app exists this is what ``make run`` shows: it takes scikit-image's astronaut
-portrait (Eileen Collins, NASA, public domain), detects the face and its 68 landmarks, decomposes it
-(SHBMM, Algorithm 1) and writes into the output folder the photo, the landmarks and an overlay, the
-delit photo (Eq. 13), the photo relit under a few presets (Eq. 16, exposure matched), and the shipped
-face model's mean albedo, normals and depth maps.
+It takes scikit-image's astronaut portrait (Eileen Collins, NASA, public domain), detects the face and
+its 68 landmarks, decomposes it with the library's default method (the MRF refinement of Algorithm 2)
+and writes into the output folder the photo, the landmarks and an overlay, the delit photo (the MRF
+albedo, Eq. 20), the photo relit under a few presets (Eq. 22 with the Gaussian ratio detail of Sec. 7.1,
+exposure matched), and the shipped face model's mean albedo, normals and depth maps.
 """
 
 from __future__ import annotations
@@ -23,15 +23,12 @@ def sample_portrait() -> np.ndarray:
 
 
 def draw_landmarks(image: np.ndarray, landmarks: np.ndarray, radius: int = 2) -> np.ndarray:
-    """A copy of an RGB image with the landmarks drawn as small green discs."""
+    """A copy of an RGB image with the landmarks drawn as small green discs (OpenCV's filled circles)."""
+    import cv2
+
     out = np.array(image[..., :3], dtype=np.float32, copy=True)
-    H, W = out.shape[:2]
-    yy, xx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
-    disc = xx ** 2 + yy ** 2 <= radius ** 2
     for x, y in np.rint(landmarks).astype(int):
-        ys, xs = y + yy[disc], x + xx[disc]
-        ok = (ys >= 0) & (ys < H) & (xs >= 0) & (xs < W)
-        out[ys[ok], xs[ok]] = (0.1, 1.0, 0.2)
+        cv2.circle(out, (int(x), int(y)), radius, (0.1, 1.0, 0.2), thickness=-1)
     return out
 
 
@@ -89,7 +86,7 @@ def run_demo(out_dir: Path, *, overwrite: bool = False) -> list[str]:
     write_image(out_dir / "model_mean_depth.png", np.clip(zn, 0, 1), overwrite=overwrite)
     lines.append(f"face model: {shipped_model_path()} ({len(model.subjects)} subjects)")
     lines.append(f"wrote results to {out_dir.resolve()}/")
-    lines.append("(this is the headless job; the desktop app, relight-app, shows photos and landmarks so far)")
+    lines.append("(the desktop app, relight-app, does this interactively: edit landmarks, relight, export)")
     return lines
 
 

@@ -1,11 +1,39 @@
-"""Helpers shared by the command-line tests."""
+"""Helpers shared by the command-line tests: the ``relight`` command in this process or in a subprocess."""
 
+from __future__ import annotations
+
+import contextlib
 import subprocess
 import sys
+from dataclasses import dataclass
 
 
-def run_cli(*args, cwd=None):
-    """Run ``relight ARGS`` in a subprocess (this interpreter); returns the CompletedProcess."""
+@dataclass(frozen=True)
+class CliResult:
+    """What a ``relight`` run left: its exit code and what it printed (``subprocess.CompletedProcess``'s
+    attribute names, so a test reads both alike)."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def call_cli(capsys, *args, cwd=None) -> CliResult:
+    """Run ``relight ARGS`` in this process through :func:`relight_app.cli.main`, reading what it prints
+    with pytest's ``capsys`` (anything printed before the call is dropped); ``cwd``: the working folder
+    for the call."""
+    from relight_app.cli import main
+
+    capsys.readouterr()
+    with contextlib.chdir(cwd) if cwd is not None else contextlib.nullcontext():
+        code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return CliResult(code, out, err)
+
+
+def run_cli(*args, cwd=None) -> subprocess.CompletedProcess:
+    """Run ``python -m relight_app.cli ARGS`` in a subprocess (this interpreter), for the end-to-end tests
+    (the module's ``__main__`` entry, ``--debug`` tracebacks, a whole run on a real photo)."""
     return subprocess.run([sys.executable, "-m", "relight_app.cli", *map(str, args)], cwd=cwd,
                           capture_output=True, text=True)
 

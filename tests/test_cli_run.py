@@ -1,20 +1,18 @@
-"""`relight run / delight / estimate / presets`: outputs, maps, lighting files, folders, exit codes."""
+"""`relight run / delight / estimate / presets`: outputs, maps, lighting files, folders, exit codes.
+
+The commands run in this process (the ``cli`` fixture) except the ``obama`` fixture's, a whole
+``relight run`` with every map on a real photo in a subprocess (end to end).
+"""
 
 import json
 
 import numpy as np
+import pytest
 
 from helpers import one_line_error, run_cli
-import pytest
 
 from solver.errors import RelightError
 from solver.io import read_image, write_image
-
-YALE = "CroppedYale/yaleB11/yaleB11_P00A+000E+00.pgm"
-YALE_SIDE = "CroppedYale/yaleB12/yaleB12_P00A+035E+15.pgm"     # lit from the picture's left
-
-
-relight = run_cli
 
 
 def halves(image, mask, landmarks):
@@ -27,27 +25,26 @@ def halves(image, mask, landmarks):
 
 
 @pytest.fixture(scope="module")
-def obama(data_dir, tmp_path_factory):
-    """One preset run with every map (shared by the tests below)."""
+def obama(obama_photo, tmp_path_factory):
+    """One preset run with every map, end to end in a subprocess (shared by the tests below)."""
     tmp = tmp_path_factory.mktemp("obama")
-    src = data_dir / "portraits" / "obama.jpg"
+    src = obama_photo
     out, maps = tmp / "relit.png", tmp / "maps"
-    r = relight("run", src, "-o", out, "--light", "rembrandt-left", "--save-maps", maps)
+    r = run_cli("run", src, "-o", out, "--light", "rembrandt-left", "--save-maps", maps)
     assert r.returncode == 0, r.stderr
     return src, out, maps, r
 
 
 @pytest.fixture(scope="module")
-def gray16(data_dir, tmp_path_factory):
+def gray16(yale_frontal, tmp_path_factory):
     """A 16-bit gray PNG made from a Yale crop."""
-    img, _ = read_image(data_dir / YALE)
+    img, _ = read_image(yale_frontal)
     path = tmp_path_factory.mktemp("gray16") / "yale16.png"
     write_image(path, img, bit_depth=16)
     return path
 
 
-def test_run_writes_output_like_the_input_and_every_map(obama):
-    from solver.model import load_model
+def test_run_writes_output_like_the_input_and_every_map(obama, shipped_model):
     from solver.raster import grid_triangles
     from solver.sh import sh_basis
 
@@ -86,7 +83,7 @@ def test_run_writes_output_like_the_input_and_every_map(obama):
     assert np.array(lm["landmarks"]).shape == (68, 2)
 
     trimesh = pytest.importorskip("trimesh")
-    model = load_model()
+    model = shipped_model
     mesh = trimesh.load(maps / "face.obj", process=False)
     assert mesh.vertices.shape == (model.n_pixels, 3)
     assert len(mesh.faces) == len(grid_triangles(model.mask))
@@ -114,42 +111,43 @@ def test_run_changes_the_face_only(obama):
     assert left / right > 1.3 * p_left / p_right             # rembrandt-left lights the picture's left
 
 
-def test_estimate_json_round_trip_on_16bit_gray(gray16, tmp_path):
-    from solver.fit import Pose
-
-    r = relight("estimate", gray16, "--json", "--method", "shbmm")
+def test_estimate_json_round_trip_on_16bit_gray(cli, gray16, tmp_path):
+    r = cli("estimate", gray16, "--json", "--method", "shbmm")
     assert r.returncode == 0, r.stderr
     est = json.loads(r.stdout)
     assert np.array(est["coefficients"]).shape == (9, 1) and est["channels"] == 1
     assert np.array(est["landmarks"]).shape == (68, 2)
-    assert set(est["pose"]) == set(Pose(1.0, 0.0, 0.0, 0.0, (0.0, 0.0)).as_dict())
+    pose = est["pose"]
+    assert set(pose) == {"scale", "pitch_deg", "yaw_deg", "roll_deg", "translation"}
+    assert pose["scale"] > 0 and len(pose["translation"]) == 2
+    assert all(abs(pose[k]) < 30 for k in ("pitch_deg", "yaw_deg", "roll_deg"))   # a frontal crop
     assert est["timings_s"]["total"] > 0
     light = tmp_path / "light.json"
     light.write_text(r.stdout)
     out = tmp_path / "out.png"
-    r = relight("run", gray16, "-o", out, "--light", light, "--method", "shbmm")
+    r = cli("run", gray16, "-o", out, "--light", light, "--method", "shbmm")
     assert r.returncode == 0, r.stderr
     img, info = read_image(out)
     src, sinfo = read_image(gray16)
     assert (info.bit_depth, info.channels, info.is_gray, info.size) == (16, 1, True, sinfo.size)
     assert np.abs(img - src).max() < 1e-3                   # Eq. 16: the photo's own lighting gives it back
     # the default method (mrf, Eq. 22 with Gaussian detail) under its own estimated lighting stays close
-    r = relight("estimate", gray16, "--json")
+    r = cli("estimate", gray16, "--json")
     light.write_text(r.stdout)
     assert json.loads(r.stdout)["method"] == "mrf"
-    r = relight("run", gray16, "-o", out, "--light", light, "--overwrite")
+    r = cli("run", gray16, "-o", out, "--light", light, "--overwrite")
     assert r.returncode == 0, r.stderr
     img, _ = read_image(out)
     assert np.abs(img - src).mean() * 255 < 10
 
-    r = relight("estimate", gray16)
+    r = cli("estimate", gray16)
     assert r.returncode == 0, r.stderr
     assert "h1" in r.stdout and "h9" in r.stdout and "pose:" in r.stdout and "z toward the viewer" in r.stdout
 
 
-def test_light_from_another_photo(gray16, data_dir, tmp_path):
+def test_light_from_another_photo(cli, gray16, yale_side, tmp_path):
     out, maps = tmp_path / "out.png", tmp_path / "maps"
-    r = relight("run", gray16, "-o", out, "--light-from", data_dir / YALE_SIDE, "--save-maps", maps)
+    r = cli("run", gray16, "-o", out, "--light-from", yale_side, "--save-maps", maps)
     assert r.returncode == 0, r.stderr
     img, info = read_image(out)
     src, _ = read_image(gray16)
@@ -160,15 +158,15 @@ def test_light_from_another_photo(gray16, data_dir, tmp_path):
     assert left / right > 1.2 * s_left / s_right             # the reference is lit from the picture's left
 
 
-def test_rgba_input_keeps_its_alpha(data_dir, tmp_path):
-    photo, _ = read_image(data_dir / "portraits" / "obama.jpg")
+def test_rgba_input_keeps_its_alpha(cli, obama_photo, tmp_path):
+    photo, _ = read_image(obama_photo)
     small = photo[::2, ::2]
     H, W = small.shape[:2]
     alpha = np.tile(np.linspace(0.2, 1.0, W, dtype=np.float32), (H, 1))
     src = tmp_path / "rgba.png"
     write_image(src, np.dstack([small, alpha]))
     out = tmp_path / "out.png"
-    r = relight("run", src, "-o", out, "--light", "split-right", "--no-detail")
+    r = cli("run", src, "-o", out, "--light", "split-right", "--no-detail")
     assert r.returncode == 0, r.stderr
     img, info = read_image(out)
     sin, _ = read_image(src)
@@ -177,14 +175,14 @@ def test_rgba_input_keeps_its_alpha(data_dir, tmp_path):
     assert not np.array_equal(img[..., :3], sin[..., :3])
 
 
-def test_folder_input_reports_failures_and_goes_on(data_dir, tmp_path):
+def test_folder_input_reports_failures_and_goes_on(cli, yale_frontal, tmp_path):
     fin, fout = tmp_path / "in", tmp_path / "out"
     fin.mkdir()
-    (fin / "a_yale.pgm").write_bytes((data_dir / YALE).read_bytes())
+    (fin / "a_yale.pgm").write_bytes(yale_frontal.read_bytes())
     (fin / "b_bad.png").write_text("this is not an image\n")
     write_image(fin / "c_flat.png", np.full((160, 160), 0.5, np.float32))
     (fin / "notes.txt").write_text("skipped: not an image suffix\n")
-    r = relight("run", fin, "-o", fout, "--light", "top", "--save-maps", tmp_path / "maps")
+    r = cli("run", fin, "-o", fout, "--light", "top", "--save-maps", tmp_path / "maps")
     assert r.returncode == 4, r.stderr                       # the first failure (b_bad.png) is unreadable
     assert sorted(p.name for p in fout.iterdir()) == ["a_yale.pgm"]
     assert read_image(fout / "a_yale.pgm")[1].size == (168, 192)
@@ -193,43 +191,43 @@ def test_folder_input_reports_failures_and_goes_on(data_dir, tmp_path):
     assert any(line.startswith("b_bad.png: ") and "cannot read" in line for line in err)
     assert any(line.startswith("c_flat.png: ") and "no face" in line for line in err)
     assert "Traceback" not in r.stderr and "1 of 3" in r.stdout
-    r = relight("delight", fin, "-o", fout)                  # existing outputs: refused up front
+    r = cli("delight", fin, "-o", fout)                  # existing outputs: refused up front
     assert r.returncode == 2 and one_line_error(r)
 
 
-def test_exit_codes_and_one_line_errors(data_dir, gray16, tmp_path):
+def test_exit_codes_and_one_line_errors(cli, gray16, tmp_path):
     src = gray16
     before = src.read_bytes()
-    r = relight("run", src, "-o", tmp_path / "x.png", "--light", "moonlight")
+    r = cli("run", src, "-o", tmp_path / "x.png", "--light", "moonlight")
     assert r.returncode == 2 and one_line_error(r) and "rembrandt-left" in r.stderr
     existing = tmp_path / "exists.png"
     existing.write_bytes(b"keep")
-    r = relight("run", src, "-o", existing)
+    r = cli("run", src, "-o", existing)
     assert r.returncode == 2 and one_line_error(r) and "--overwrite" in r.stderr
     assert existing.read_bytes() == b"keep"
-    r = relight("run", src, "-o", src, "--overwrite")
+    r = cli("run", src, "-o", src, "--overwrite")
     assert r.returncode == 2 and one_line_error(r) and "input" in r.stderr
     assert src.read_bytes() == before
-    r = relight("delight", tmp_path / "missing.png", "-o", tmp_path / "y.png")
+    r = cli("delight", tmp_path / "missing.png", "-o", tmp_path / "y.png")
     assert r.returncode == 4 and one_line_error(r)
     corrupt = tmp_path / "corrupt.png"
     corrupt.write_bytes(before[:200])
-    r = relight("run", corrupt, "-o", tmp_path / "y.png")
+    r = cli("run", corrupt, "-o", tmp_path / "y.png")
     assert r.returncode == 4 and one_line_error(r) and "corrupt.png" in r.stderr
     flat = tmp_path / "flat.png"
     write_image(flat, np.full((160, 160, 3), 0.5, np.float32))
-    r = relight("run", flat, "-o", tmp_path / "y.png")
+    r = cli("run", flat, "-o", tmp_path / "y.png")
     assert r.returncode == 3 and one_line_error(r) and "no face" in r.stderr
     assert not (tmp_path / "y.png").exists()
 
 
-def test_presets_listed_and_lighting_api(data_dir):
+def test_presets_listed_and_lighting_api(cli, yale_frontal):
     from solver.decompose import decompose
     from solver.presets import PRESETS, match_exposure, preset_lighting
 
     names = ["front", "left", "right", "top", "bottom", "rembrandt-left", "rembrandt-right", "split-left",
              "split-right", "butterfly", "loop-left", "loop-right"]
-    r = relight("presets")
+    r = cli("presets")
     assert r.returncode == 0, r.stderr
     listed = {line.split()[0] for line in r.stdout.splitlines() if line.strip()}
     assert set(names) <= listed and set(names) <= set(PRESETS) and "exposure" in r.stdout
@@ -239,7 +237,7 @@ def test_presets_listed_and_lighting_api(data_dir):
         assert preset_lighting(name).shape == (9, 1)
     with pytest.raises(RelightError, match="butterfly"):
         preset_lighting("nope")
-    d = decompose(data_dir / YALE)
+    d = decompose(yale_frontal)
     w = d.mask.ravel()[d.face_index]
     L = match_exposure(d, preset_lighting("split-left"))
     assert np.average(d.shading(L).mean(1), weights=w) == pytest.approx(
@@ -248,9 +246,9 @@ def test_presets_listed_and_lighting_api(data_dir):
     assert np.allclose(L, P * (L[0, 0] / P[0, 0]))          # one scale factor: the light keeps its shape
 
 
-def test_delight(gray16, tmp_path):
+def test_delight(cli, gray16, tmp_path):
     out = tmp_path / "delit.tif"
-    r = relight("delight", gray16, "-o", out)
+    r = cli("delight", gray16, "-o", out)
     assert r.returncode == 0, r.stderr
     img, info = read_image(out)
     src, sinfo = read_image(gray16)
@@ -259,19 +257,19 @@ def test_delight(gray16, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def export_cases(data_dir, tmp_path_factory):
+def export_cases(yale_frontal, obama_photo, tmp_path_factory):
     """Decompositions of a gray, a gray + alpha and an RGBA photo (for the renderer export)."""
     from solver.decompose import decompose
 
     tmp = tmp_path_factory.mktemp("export")
-    gray, _ = read_image(data_dir / YALE)
-    photo, _ = read_image(data_dir / "portraits" / "obama.jpg")
+    gray, _ = read_image(yale_frontal)
+    photo, _ = read_image(obama_photo)
     small = photo[::2, ::2]
     la, rgba = tmp / "la.png", tmp / "rgba.png"
     write_image(la, np.dstack([np.repeat(gray[..., None], 3, 2), np.full(gray.shape, 0.6, np.float32)]))
     write_image(rgba, np.dstack([small, np.tile(np.linspace(0.2, 1.0, small.shape[1], dtype=np.float32),
                                                 (small.shape[0], 1))]))
-    return {"gray": decompose(data_dir / YALE), "gray+alpha": decompose(la), "rgba": decompose(rgba)}
+    return {"gray": decompose(yale_frontal), "gray+alpha": decompose(la), "rgba": decompose(rgba)}
 
 
 @pytest.mark.parametrize("case", ["gray", "gray+alpha", "rgba"])
@@ -292,13 +290,13 @@ def test_run_renders_through_the_renderer_like_solver_relight(export_cases, case
                 assert np.array_equal(got[..., 3], want[..., 3])
 
 
-def test_run_renderer_choice_keeps_size_channels_and_depth(gray16, tmp_path):
+def test_run_renderer_choice_keeps_size_channels_and_depth(cli, gray16, tmp_path):
     src, sinfo = read_image(gray16)
     outs = {}
     for renderer in ("gl", "numpy"):
         for extra in ((), ("--no-detail",)):
             out = tmp_path / f"{renderer}{'-nd' if extra else ''}.png"
-            r = relight("run", gray16, "-o", out, "--light", "top", "--renderer", renderer, *extra)
+            r = cli("run", gray16, "-o", out, "--light", "top", "--renderer", renderer, *extra)
             assert r.returncode == 0, r.stderr
             img, info = read_image(out)
             assert img.shape == src.shape and (info.mode, info.bit_depth) == (sinfo.mode, sinfo.bit_depth)
