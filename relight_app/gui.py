@@ -632,6 +632,59 @@ def _err(message: str) -> None:
     print(f"relight-app: error: {message}", file=sys.stderr)
 
 
+def _screenshot(app, args, out: Path) -> int:
+    """``--screenshot``: open, wait for detection, the solve (and ``--preset``) and the frame, write the window."""
+    window = MainWindow(interactive=False)
+    window.state.method = args.method
+    try:
+        if args.image is not None and args.image.lower().endswith(PROJECT_SUFFIX):
+            if not window.open_project(args.image):
+                _err(window.warnings[-1])
+                return EXIT_IMAGE
+        elif args.image is not None:
+            try:
+                window.load(args.image)
+            except ImageError as exc:
+                _err(str(exc))
+                return EXIT_IMAGE
+        else:
+            window.load_sample()
+        window.show()
+        if not window.wait_for_detection():
+            _err("landmark detection timed out")
+            return EXIT_FAIL
+        if window.state.detection_error is not None:
+            _err(f"landmark detection failed: {window.state.detection_error}")
+            return EXIT_FAIL
+        if not window.wait_until_idle():
+            _err("solving timed out")
+            return EXIT_FAIL
+        if window.state.solve_error is not None:
+            _err(f"solving failed: {window.state.solve_error}")
+            return EXIT_FAIL
+        if args.preset is not None:
+            window.panel.preset_combo.setCurrentText(args.preset)     # the user's way: the panel
+            if window.state.lighting.preset != args.preset:
+                _err(f"could not apply the preset {args.preset}")
+                return EXIT_FAIL
+        if not window.wait_until_idle():
+            _err("rendering timed out")
+            return EXIT_FAIL
+        app.processEvents()
+        window.frames.fit()
+        app.processEvents()
+        try:
+            save_screenshot(window, out)
+        except (ImageError, OSError) as exc:
+            _err(str(exc))
+            return EXIT_FAIL
+        print(f"wrote {out} ({window.state.faces_text()})")
+        return EXIT_OK
+    finally:
+        window.close()
+        window.deleteLater()
+
+
 def main(argv=None) -> int:
     try:
         args = _parser().parse_args(argv)
@@ -671,55 +724,7 @@ def main(argv=None) -> int:
         app.setApplicationVersion(__version__)
 
     if out is not None:
-        window = MainWindow(interactive=False)
-        window.state.method = args.method
-        try:
-            if args.image is not None and args.image.lower().endswith(PROJECT_SUFFIX):
-                if not window.open_project(args.image):
-                    _err(window.warnings[-1])
-                    return EXIT_IMAGE
-            elif args.image is not None:
-                try:
-                    window.load(args.image)
-                except ImageError as exc:
-                    _err(str(exc))
-                    return EXIT_IMAGE
-            else:
-                window.load_sample()
-            window.show()
-            if not window.wait_for_detection():
-                _err("landmark detection timed out")
-                return EXIT_FAIL
-            if window.state.detection_error is not None:
-                _err(f"landmark detection failed: {window.state.detection_error}")
-                return EXIT_FAIL
-            if not window.wait_until_idle():
-                _err("solving timed out")
-                return EXIT_FAIL
-            if window.state.solve_error is not None:
-                _err(f"solving failed: {window.state.solve_error}")
-                return EXIT_FAIL
-            if args.preset is not None:
-                window.panel.preset_combo.setCurrentText(args.preset)     # the user's way: the panel
-                if window.state.lighting.preset != args.preset:
-                    _err(f"could not apply the preset {args.preset}")
-                    return EXIT_FAIL
-            if not window.wait_until_idle():
-                _err("rendering timed out")
-                return EXIT_FAIL
-            app.processEvents()
-            window.frames.fit()
-            app.processEvents()
-            try:
-                save_screenshot(window, out)
-            except (ImageError, OSError) as exc:
-                _err(str(exc))
-                return EXIT_FAIL
-            print(f"wrote {out} ({window.state.faces_text()})")
-            return EXIT_OK
-        finally:
-            window.close()
-            window.deleteLater()
+        return _screenshot(app, args, out)
 
     window = MainWindow(interactive=True)
     window.state.method = args.method

@@ -5,8 +5,8 @@ pixel (col, row)'s centre is at scene point (col, row), and a landmark (x, y) is
 The landmarks being solved (the picked face's, or the placed template) are movable; when a drag ends
 the view emits ``landmarkMoved(index, x, y)`` (image pixels) once. The other detected faces' landmarks
 are drawn in another colour; clicking one emits ``faceClicked(face)``. The view holds no state of its
-own beyond what it draws: the window applies the edit to :class:`relight_app.app_state.ViewerState`
-and redraws.
+own beyond what it draws: the window applies the edit to :class:`relight_app.state.viewer.ViewerState`,
+whose ``landmarks`` event makes the frame view redraw.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ Contents (JSON object)::
      "image": "/abs/path/photo.jpg",        # null: the bundled sample portrait
      "landmarks": [[x, y], ... 68],         # the edited landmarks the solve used (pixel (x, y), 0-based)
      "face": 0,                             # the picked detected face, -1 for landmarks placed by hand
-     "lighting": {...},                     # the lighting (see relight_app.app_state / relight_app.lighting)
+     "lighting": {...},                     # the lighting (LightingState.to_dict, relight_app.state.lighting)
      "view": "relit",
      "split": 0.5}                          # the split view's divider, fraction of the width
 
