@@ -494,7 +494,7 @@ def _cmd_delight(args) -> int:
 def _cmd_estimate(args) -> int:
     import numpy as np
 
-    from relight_app.maps import LANDMARK_CONVENTION, SH_BASIS_FORMULAS, lighting_record
+    from relight_app.maps import LANDMARK_CONVENTION, lighting_record
     from solver.decompose import decompose
 
     _check_method(args)
@@ -524,6 +524,14 @@ def _cmd_estimate(args) -> int:
                     "timings_s": timings, "fit": fit})
         print(json.dumps(rec, indent=2))
         return EXIT_OK
+    _print_estimate(src, d, pose, fit, timings)
+    return EXIT_OK
+
+
+def _print_estimate(src: Path, d, pose: dict, fit: dict, timings: dict) -> None:
+    """``relight estimate`` without ``--json``: the lighting table, chroma, pose, landmarks, fit, timings."""
+    from relight_app.maps import LANDMARK_CONVENTION, SH_BASIS_FORMULAS
+
     H, W = d.mask.shape
     C = d.channels
     names = ["gray"] if C == 1 else ["R", "G", "B"]
@@ -546,7 +554,6 @@ def _cmd_estimate(args) -> int:
     print(f"fit: {fit['iterations']} iterations, converged {fit['converged']}, {fit['fit_pixels']} pixels, "
           f"landmark rms {fit['landmark_rms_px']:.2f} px")
     print("timings: " + ", ".join(f"{k} {v:.3f} s" for k, v in timings.items()))
-    return EXIT_OK
 
 
 def _cmd_presets(args) -> int:

@@ -28,6 +28,12 @@ def yale_crop(subject: str = "yaleB11", light: str = "A+000E+00") -> Path:
 
 
 @pytest.fixture(scope="session")
+def project_root() -> Path:
+    """The repository's root folder (pyproject.toml, resources/, shaders/)."""
+    return ROOT
+
+
+@pytest.fixture(scope="session")
 def data_dir() -> Path:
     if not DATA.is_dir():
         pytest.fail(f"test data not found at {DATA} (set RELIGHT_SHARED, or lay it at ../shared/data "

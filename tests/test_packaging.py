@@ -9,14 +9,12 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="module")
-def wheel(tmp_path_factory):
+def wheel(project_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("dist")
     subprocess.run([sys.executable, "-m", "build", "--wheel", "--no-isolation", "--outdir", str(out),
-                    str(ROOT)], check=True, capture_output=True, text=True)
+                    str(project_root)], check=True, capture_output=True, text=True)
     wheels = list(out.glob("relight-*.whl"))
     assert len(wheels) == 1
     return wheels[0]
@@ -33,7 +31,7 @@ def test_wheel_contains_packages_model_and_shaders(wheel):
     assert "relight = relight_app.cli:main" in text and "relight-app = relight_app.gui:main" in text
 
 
-def test_wheel_in_fresh_venv_runs_cli(wheel, tmp_path):
+def test_wheel_in_fresh_venv_runs_cli(wheel, project_root, tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     py = venv / "bin" / "python"
@@ -55,4 +53,4 @@ def test_wheel_in_fresh_venv_runs_cli(wheel, tmp_path):
     where = subprocess.run([str(py), "-c", "import solver, relight_app.shaders as s; "
                             "print(solver.__file__); print(s.__file__)"],
                            cwd=tmp_path, env=env, capture_output=True, text=True, check=True).stdout
-    assert str(ROOT) not in where and where.count(str(venv)) == 2
+    assert str(project_root) not in where and where.count(str(venv)) == 2
