@@ -512,9 +512,9 @@ def _cmd_estimate(args) -> int:
         raise
     timings = {k: round(float(v), 4) for k, v in d.timings.items()}
     timings["total"] = round(sum(timings.values()), 4)
-    fit = {"iterations": int(d.fit.get("iterations", 0)), "converged": bool(d.fit.get("converged", False)),
-           "fit_pixels": int(d.fit.get("fit_pixels", 0)),
-           "landmark_rms_px": round(float(d.fit.get("landmark_rms_px", float("nan"))), 4)}
+    fit = {"iterations": int(d.iterations), "converged": bool(d.converged),
+           "fit_pixels": int(d.shbmm.fit_pixels),
+           "landmark_rms_px": round(float(d.pose_fit.info.get("rms_px", float("nan"))), 4)}
     pose = {k: (round(float(v), 6) if not isinstance(v, list) else [round(float(x), 4) for x in v])
             for k, v in d.pose.as_dict().items()}
     if args.json:
