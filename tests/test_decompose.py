@@ -12,8 +12,8 @@ from solver.sh import lighting_from_direction
 
 
 @pytest.fixture(scope="module")
-def model():
-    return solver.load_model()
+def model(shipped_model):
+    return shipped_model
 
 
 def render_exemplar(model, gamma, pose, lighting, shape=(420, 400), background=0.3):
@@ -61,8 +61,8 @@ def test_synthetic_round_trip_recovers_lighting_and_relights(synthetic):
 
 
 @pytest.fixture(scope="module")
-def portrait(data_dir):
-    return solver.decompose(data_dir / "portraits" / "obama.jpg", method="shbmm")
+def portrait(obama_photo):
+    return solver.decompose(obama_photo, method="shbmm")
 
 
 def test_decomposition_contract_color(portrait):

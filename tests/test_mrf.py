@@ -14,8 +14,8 @@ from solver.sh import lighting_from_direction, sh_basis
 
 
 @pytest.fixture(scope="module")
-def model():
-    return solver.load_model()
+def model(shipped_model):
+    return shipped_model
 
 
 def exemplar_photo(model, *, exemplar=3, lam_scale=0.6, seed=0, pose=None, lighting=None, shape=(400, 360)):
@@ -160,8 +160,8 @@ def test_shadowed_region_gets_albedo_from_neighbours(model, exemplar):
 
 
 @pytest.fixture(scope="module")
-def portrait_mrf(data_dir):
-    return solver.decompose(data_dir / "portraits" / "obama.jpg", method="mrf")
+def portrait_mrf(obama_photo):
+    return solver.decompose(obama_photo, method="mrf")
 
 
 def test_color_photo_contract_and_eq22_relight(portrait_mrf):

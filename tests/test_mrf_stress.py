@@ -24,8 +24,8 @@ DAMAGES = ("shadow", "saturation", "occluder", "occluder_black")
 
 
 @pytest.fixture(scope="module")
-def cases():
-    model = solver.load_model()
+def cases(shipped_model):
+    model = shipped_model
     lam = np.random.default_rng(7).normal(size=model.normals.std.size) * model.normals.std * 0.5
     L = lighting_from_direction([0.45, 0.25, 0.85], color=1.0, intensity=0.75, ambient=0.25)
     face = S.render_face(model, albedo=model.subjects.index("yaleB22"), normal_coeffs=lam, lighting=L,

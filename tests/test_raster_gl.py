@@ -19,7 +19,6 @@ from relight_app.render import GLRasterizer, gl_available, load_shader, standalo
 from relight_app.render import gl as gl_module
 from solver.errors import RelightError
 from solver.fit import Pose, model_vertices
-from solver.model.face_model import load_model
 from solver.raster import grid_triangles, rasterize
 
 #: A pixel centre this close to a triangle edge may fall on either side of it in GL (Mesa snaps
@@ -38,8 +37,8 @@ CASES = [
 
 
 @pytest.fixture(scope="module")
-def mesh():
-    model = load_model()
+def mesh(shipped_model):
+    model = shipped_model
     vertices = model_vertices(model)
     triangles = grid_triangles(model.mask)
     normals = model.normals.mean.reshape(-1, 3)

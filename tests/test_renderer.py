@@ -16,9 +16,9 @@ from relight_app.render import reference, views
 from solver.sh import sh_basis
 from relight_app.render.gl import gl_available, load_shader
 
-from conftest import DATA  # noqa: E402  (RELIGHT_SHARED or ../shared/data)
-OBAMA = DATA / "portraits" / "obama.jpg"
-YALE = DATA / "CroppedYale" / "yaleB11" / "yaleB11_P00A+000E+00.pgm"
+from conftest import PORTRAITS, yale_crop  # noqa: E402  (RELIGHT_SHARED or ../shared/data)
+OBAMA = PORTRAITS / "obama.jpg"
+YALE = yale_crop()
 TOL = 1.0 / 255.0
 
 
