@@ -30,14 +30,10 @@ class Event:
     value: Any = None
 
 
-class EventEmitter:
-    """One named event: callbacks connected with :meth:`connect` are called, in the order connected,
-    with an :class:`Event` on each :meth:`emit`."""
+class _Callbacks:
+    """Connected callbacks and a blocking counter: what an event and a group of events share."""
 
-    def __init__(self, source, name: str, group: "EmitterGroup | None" = None):
-        self.source = source
-        self.name = name
-        self._group = group
+    def __init__(self) -> None:
         self._callbacks: list[Callable[[Event], Any]] = []
         self._blocked = 0
 
@@ -63,12 +59,23 @@ class EventEmitter:
 
     @contextlib.contextmanager
     def blocker(self):
-        """Inside the ``with`` block this event is not emitted (nothing is queued for later)."""
+        """Inside the ``with`` block nothing is emitted (nothing is queued for later)."""
         self._blocked += 1
         try:
             yield self
         finally:
             self._blocked -= 1
+
+
+class EventEmitter(_Callbacks):
+    """One named event: callbacks connected with :meth:`connect` are called, in the order connected,
+    with an :class:`Event` on each :meth:`emit`."""
+
+    def __init__(self, source, name: str, group: "EmitterGroup | None" = None):
+        super().__init__()
+        self.source = source
+        self.name = name
+        self._group = group
 
     def emit(self, value: Any = None) -> Event | None:
         """Tell every callback (then the group's) that the event happened; returns the :class:`Event`, or
@@ -84,17 +91,17 @@ class EventEmitter:
         return event
 
 
-class EmitterGroup:
+class EmitterGroup(_Callbacks):
     """The named events of one object: ``group.NAME`` is that event's :class:`EventEmitter`;
-    :meth:`connect` on the group hears all of them."""
+    :meth:`connect` on the group hears all of them (after the event's own callbacks); blocking the group
+    blocks every event of it."""
 
     def __init__(self, source, names):
         clash = [n for n in names if n.startswith("_") or hasattr(EmitterGroup, n)]
         if clash:
             raise ValueError(f"event names {clash} are taken by EmitterGroup's own attributes")
+        super().__init__()
         self._source = source
-        self._callbacks: list[Callable[[Event], Any]] = []
-        self._blocked = 0
         self._emitters = {name: EventEmitter(source, name, self) for name in names}
 
     def __getattr__(self, name: str) -> EventEmitter:
@@ -108,31 +115,11 @@ class EmitterGroup:
     def names(self) -> tuple[str, ...]:
         return tuple(self._emitters)
 
-    def connect(self, callback: Callable[[Event], Any]) -> Callable[[Event], Any]:
-        """Call ``callback(event)`` after every event of the group (after the event's own callbacks)."""
-        if not callable(callback):
-            raise TypeError(f"event callback must be callable, got {callback!r}")
-        if callback not in self._callbacks:
-            self._callbacks.append(callback)
-        return callback
-
     def disconnect(self, callback: Callable[[Event], Any] | None = None) -> None:
         """Disconnect ``callback`` from the group and from every event (everything when None)."""
-        if callback is None:
-            self._callbacks.clear()
-        elif callback in self._callbacks:
-            self._callbacks.remove(callback)
+        super().disconnect(callback)
         for em in self._emitters.values():
             em.disconnect(callback)
-
-    @contextlib.contextmanager
-    def blocker(self):
-        """Inside the ``with`` block no event of the group is emitted."""
-        self._blocked += 1
-        try:
-            yield self
-        finally:
-            self._blocked -= 1
 
 
 class Evented:
