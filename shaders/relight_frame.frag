@@ -1,17 +1,20 @@
 #version 330 core
-// One displayed frame of the relit photo; reference: solver.render_ref.render (same math, same order).
+// One displayed frame of the relit photo; reference: relight_app.render.reference.render, on the formulas
+// of solver.relighting (same math, same order).
 //
 // Textures (RGBA32F, row 0 = the photo's top row, addressed with texelFetch, no filtering):
 //   u_image   rgb = photo (gray replicated), a = effective mask (0 where the normal is unusable)
 //   u_albedo  rgb = albedo, a = b9 (the ninth SH basis value)
 //   u_b0      b1..b4, u_b1 b5..b8 (per-pixel fitted SH basis values b of Eq. 16, 0 outside the face)
-//   u_normals rgb = camera-space normal
+//   u_normals rgb = camera-space normal, a = ratio weight k (1: relit by the shading ratio on the normals)
 //   u_blur    rgb = G(I), the Gaussian-blurred photo (computed once at upload by blur.frag)
 //   u_ratio   rgb = K = I / (max(b.l_s, 0) + eps) (the source-lighting part of Eq. 16, constant per
 //             upload, computed at upload), a = b9
 // Modes: 0 = ratio (Eq. 16: I (max(b.l_t,0) + eps) / (max(b.l_s,0) + eps) = K (max(b.l_t,0) + eps);
 //                   b.l_t without detail),
 //        1 = eq22  (rho sum_i h_i(n) l_i, times clip((I + e) / (G + e), 0, max) with detail).
+// With detail, the face is then mixed toward the shading ratio on the normals by k:
+//   I (max(E(n; l_t) * tscale, 0) + neps) / (max(E(n; l_s), 0) + neps)   (tscale = chroma in eq22 mode).
 // Views: 0 relit, 1 original, 2 split, 3 albedo, 4 normals, 5 shading, 6 mask.
 
 uniform sampler2D u_image;
@@ -24,6 +27,9 @@ uniform sampler2D u_ratio;
 
 uniform vec3 u_light[9];     // target lighting, per channel (the only per-frame data)
 uniform vec3 u_eps;          // the ratio's guard (ratio mode)
+uniform vec3 u_source[9];    // the photo's raw per-channel lighting (the shading ratio on the normals)
+uniform vec3 u_neps;         // that ratio's guard
+uniform vec3 u_tscale;       // per-channel scale of the target irradiance in that ratio (chroma in eq22)
 uniform float u_detail_eps;
 uniform float u_detail_max;
 
@@ -58,12 +64,14 @@ const float C20 = PI / 4.0 * 0.31539156525252005;      // (pi / 4) (1/2) sqrt(5 
 const float C21 = PI / 4.0 * 1.0925484305920792;       // (pi / 4) sqrt(15 / (4 pi))
 const float C22 = PI / 4.0 * 0.5462742152960396;       // (pi / 4) (1/2) sqrt(15 / (4 pi))
 
-vec3 irradiance(vec3 n) {
+vec3 irradiance_of(vec3 n, vec3 L[9]) {
     float x = n.x, y = n.y, z = n.z;
-    return C0 * u_light[0] + C1 * z * u_light[1] + C1 * y * u_light[2] + C1 * x * u_light[3]
-         + C20 * (3.0 * z * z - 1.0) * u_light[4] + C21 * y * z * u_light[5]
-         + C21 * x * z * u_light[6] + C21 * x * y * u_light[7] + C22 * (x * x - y * y) * u_light[8];
+    return C0 * L[0] + C1 * z * L[1] + C1 * y * L[2] + C1 * x * L[3]
+         + C20 * (3.0 * z * z - 1.0) * L[4] + C21 * y * z * L[5]
+         + C21 * x * z * L[6] + C21 * x * y * L[7] + C22 * (x * x - y * y) * L[8];
 }
+
+vec3 irradiance(vec3 n) { return irradiance_of(n, u_light); }
 
 vec3 shade(vec4 b0, vec4 b1, float b8) {
     return b0.x * u_light[0] + b0.y * u_light[1] + b0.z * u_light[2] + b0.w * u_light[3]
@@ -123,6 +131,14 @@ void main() {
                     vec3 G = texelFetch(u_blur, p, 0).rgb;
                     face *= clamp((I + u_detail_eps) / (G + u_detail_eps), 0.0, u_detail_max);
                 }
+            }
+        }
+        if (DETAIL == 1 && view != 5) {
+            vec4 nk = texelFetch(u_normals, p, 0);
+            if (nk.a > 0.0) {
+                vec3 Et = irradiance(nk.rgb) * u_tscale;
+                vec3 Es = irradiance_of(nk.rgb, u_source);
+                face = mix(face, I * (max(Et, 0.0) + u_neps) / (max(Es, 0.0) + u_neps), nk.a);
             }
         }
         outc = composite(I, face, m);

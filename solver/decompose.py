@@ -44,7 +44,8 @@ from .errors import RelightError
 from .fit import Pose, PoseFit, fit_pose, model_vertices
 from .mrf import MrfResult, mrf_refine
 from .raster import CanonicalSampler, Raster, rasterize
-from .relighting import channel_lighting, composite, face_detail, relight_eq22, relight_ratio, shading_floor
+from .relighting import (blend_ratio, channel_lighting, composite, face_detail, relight_eq22, relight_normal_ratio,
+                         relight_ratio, shading_floor)
 from .sh import sh_basis, sh_rotation
 from .shbmm import ShbmmResult, fit_weights, shbmm_fit
 
@@ -118,7 +119,10 @@ class Decomposition:
     aside), ``albedo`` (same shape as ``image``: the MRF's ``rho`` of Eq. 20 or the delit face of Eq. 13,
     white-balanced, 0 outside the face), ``normals`` H x W x 3 camera-space unit normals (0 outside),
     ``lighting`` (9, C) white-balanced lighting, ``chroma`` (C,), ``shb`` the fitted SH basis values
-    (n, 9) at the face pixels, ``timings`` seconds per stage, ``source`` the ImageInfo of a file input.
+    (n, 9) at the face pixels, ``timings`` seconds per stage, ``source`` the ImageInfo of a file input,
+    ``ratio_weight`` (n,) in [0, 1] or None: where the face is relit by the shading ratio on its normals
+    (:func:`solver.relighting.relight_normal_ratio`: the photo's own texture under the new shading, for
+    parts without a statistical albedo) instead of the method's formula.
     """
 
     image: np.ndarray
@@ -136,6 +140,7 @@ class Decomposition:
     timings: dict = field(default_factory=dict)
     alpha: np.ndarray | None = None
     source: object = None
+    ratio_weight: np.ndarray | None = None
 
     @property
     def pose(self) -> Pose:
@@ -193,6 +198,12 @@ class Decomposition:
         if self.mrf is not None:
             return relight_eq22(self.mrf.albedo, self.normals.reshape(-1, 3)[self.face_index], L)
         return self.shb @ L
+
+    def normal_ratio_eps(self) -> np.ndarray:
+        """(C,) guard of the shading ratio on the normals: 2 % of the 95th percentile of the source
+        irradiance ``E(n; l_s)`` over the face (the rule of Eq. 16's guard)."""
+        n = self.normals.reshape(-1, 3)[self.face_index]
+        return shading_floor(sh_basis(n) @ self.raw_lighting, 0.02)[0]
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -450,7 +461,9 @@ def relight(decomposition: Decomposition, lighting, *, detail: bool = True) -> n
     (b . l_s)``, which keeps every detail of the photo; without it, the SHBMM rendering ``b . l_t``
     (Eq. 10) itself. Both shadings get ``eps`` = 2% of the source shading's 95th percentile added,
     ``(b . l_t + eps) / (b . l_s + eps)``, so deep shadows are not amplified into noise and the
-    photo's own lighting gives the photo back exactly. The formulas are those of :mod:`solver.relighting`.
+    photo's own lighting gives the photo back exactly. With ``detail``, pixels with a ``ratio_weight``
+    are blended toward the shading ratio on the normals (their own texture, newly shaded). The formulas
+    are those of :mod:`solver.relighting`.
     """
     d = decomposition
     target = d.target(lighting)
@@ -462,6 +475,11 @@ def relight(decomposition: Decomposition, lighting, *, detail: bool = True) -> n
         face = relight_ratio(I, d.shb, target, d.raw_lighting, shading_floor(d.shading(), 0.02))
     else:                                    # Eq. 10
         face = d.shb @ target
+    if detail and d.ratio_weight is not None and np.any(d.ratio_weight > 0):
+        I = d.image.reshape(-1, d.channels)[d.face_index]
+        n = d.normals.reshape(-1, 3)[d.face_index]
+        face = blend_ratio(face, relight_normal_ratio(I, n, target, d.raw_lighting, d.normal_ratio_eps()),
+                           d.ratio_weight)
     return _composite(d, face.astype(np.float32))
 
 

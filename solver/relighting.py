@@ -31,7 +31,8 @@ from .sh import sh_basis
 
 __all__ = ["LUMINANCE", "SHADOW_LEVEL", "SATURATION_LEVEL", "MODES", "DETAIL_EPS", "DETAIL_MAX", "MAX_RADIUS",
            "as_lighting", "channel_lighting", "shading_floor", "detail_kernel", "gaussian_kernel",
-           "gaussian_blur", "gaussian_detail", "face_detail", "relight_ratio", "relight_eq22", "composite",
+           "gaussian_blur", "gaussian_detail", "face_detail", "relight_ratio", "relight_eq22",
+           "relight_normal_ratio", "blend_ratio", "composite",
            "RenderMaps", "maps_from_decomposition", "sanitize", "target_lighting", "relight_maps"]
 
 #: Luminance weights (Rec. 709) for colour lighting applied to a gray photo.
@@ -189,6 +190,23 @@ def relight_eq22(albedo, normals, lighting, detail=None) -> np.ndarray:
     return face if detail is None else face * detail
 
 
+def relight_normal_ratio(image, normals, target, source, eps) -> np.ndarray:
+    """The shading ratio on the recovered geometry: ``I (max(E(n; l_t), 0) + eps) / (max(E(n; l_s), 0) + eps)``
+    with ``E(n; l) = sum_i h_i(n) l_i`` (Eq. 4). ``image`` (..., C), ``normals`` (..., 3), ``target`` and
+    ``source`` (9, C) raw per-channel lighting, ``eps`` (C,) the guard. It keeps the photo's own texture
+    and changes only its shading, which is how parts without a statistical albedo (eyes, teeth, the inner
+    mouth) are relit; the photo's own lighting gives the photo back exactly."""
+    h = sh_basis(np.asarray(normals, dtype=np.float64))
+    return image * (np.maximum(h @ target, 0.0) + eps) / (np.maximum(h @ source, 0.0) + eps)
+
+
+def blend_ratio(face, ratio, weight) -> np.ndarray:
+    """``face (1 - w) + ratio w`` (GLSL ``mix``): the shading ratio :func:`relight_normal_ratio` where
+    the per-pixel ``weight`` (..., in [0, 1]) is 1, the mode's formula where it is 0."""
+    w = np.asarray(weight)[..., None]
+    return face * (1.0 - w) + ratio * w
+
+
 def composite(original, face, mask) -> np.ndarray:
     """``original + mask (face - original)`` clipped to [0, 1]; the original where mask <= 0 or face is not finite."""
     o = np.asarray(original, dtype=np.float32)
@@ -214,7 +232,9 @@ class RenderMaps:
     chroma (3,) the face's colour (multiplies a target lighting in the ratio mode), gray whether the
     photo has one channel, face_width the face's width in pixels (sizes the Gaussian of the detail),
     mode the relighting mode that matches the decomposition (``"ratio"`` for SHBMM, ``"eq22"`` for MRF:
-    what :func:`solver.relight` computes; pass ``mode=maps.mode`` to render the same pixels).
+    what :func:`solver.relight` computes; pass ``mode=maps.mode`` to render the same pixels),
+    ratio_weight H x W in [0, 1] (or None: 0) where the face is relit by the shading ratio on the normals
+    (:func:`relight_normal_ratio`) instead of the mode's formula, normal_eps (3,) that ratio's guard.
     """
 
     image: np.ndarray
@@ -228,6 +248,8 @@ class RenderMaps:
     gray: bool = False
     face_width: float | None = None
     mode: str = "ratio"
+    ratio_weight: np.ndarray | None = None
+    normal_eps: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -265,9 +287,18 @@ def maps_from_decomposition(d) -> RenderMaps:
         src, eps, chroma = np.repeat(src, 3, axis=1), np.repeat(eps, 3), np.repeat(chroma, 3)
     cols = np.flatnonzero(cov.any(axis=0))
     fw = float(cols[-1] - cols[0] + 1) if cols.size else None
+    weight = neps = None
+    if getattr(d, "ratio_weight", None) is not None:
+        weight = np.zeros(H * W, dtype=np.float32)
+        weight[d.face_index] = d.ratio_weight
+        weight = weight.reshape(H, W)
+        neps = d.normal_ratio_eps()
+        if C == 1:
+            neps = np.repeat(neps, 3)
     return RenderMaps(image=_rgb(d.image), albedo=_rgb(d.albedo), normals=_rgb(d.normals),
                       b=b.reshape(H, W, 9), mask=mask, source_lighting=src, eps=eps, chroma=chroma,
-                      gray=(C == 1), face_width=fw, mode="eq22" if d.method == "mrf" else "ratio")
+                      gray=(C == 1), face_width=fw, mode="eq22" if d.method == "mrf" else "ratio",
+                      ratio_weight=weight, normal_eps=neps)
 
 
 def sanitize(maps: RenderMaps) -> RenderMaps:
@@ -289,7 +320,10 @@ def sanitize(maps: RenderMaps) -> RenderMaps:
     ok &= np.all(np.isfinite(b_raw), axis=-1)
     m = np.asarray(maps.mask, dtype=np.float32)
     m = np.where(ok & np.isfinite(m), np.clip(m, 0.0, 1.0), 0.0).astype(np.float32)
-    return replace(maps, image=clean(_rgb(maps.image), 3),
+    k = np.zeros_like(m) if maps.ratio_weight is None else np.asarray(maps.ratio_weight, dtype=np.float32)
+    k = np.where(np.isfinite(k), np.clip(k, 0.0, 1.0), 0.0).astype(np.float32)
+    return replace(maps, image=clean(_rgb(maps.image), 3), ratio_weight=k,
+                   normal_eps=_per_channel(maps.eps if maps.normal_eps is None else maps.normal_eps),
                    albedo=clean(_rgb(maps.albedo), 3), normals=clean(n_raw, 3), b=clean(b_raw, 9), mask=m,
                    source_lighting=np.asarray(maps.source_lighting, dtype=np.float64).reshape(9, -1),
                    eps=_per_channel(maps.eps), chroma=_per_channel(maps.chroma))
@@ -315,7 +349,8 @@ def relight_maps(maps: RenderMaps, target, *, mode: str = "ratio", detail: bool 
     ``mode="ratio"``: :func:`relight_ratio` (``detail``), or the SHBMM rendering ``b . l_t`` (Eq. 10);
     ``mode="eq22"``: :func:`relight_eq22` times the Gaussian ratio (``detail``; ``detail_ratio`` a
     precomputed :func:`gaussian_detail` of the photo). ``shading=True`` gives the shading alone:
-    ``b . l_t`` or ``E(n; l_t)``.
+    ``b . l_t`` or ``E(n; l_t)``. Then, with ``detail``, where ``maps.ratio_weight`` > 0 the face is blended
+    toward the shading ratio on the normals (:func:`blend_ratio`, :func:`relight_normal_ratio`).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -323,9 +358,17 @@ def relight_maps(maps: RenderMaps, target, *, mode: str = "ratio", detail: bool 
     if mode == "ratio":
         if shading or not detail:
             return (maps.b.astype(np.float32) @ target).astype(np.float32)
-        return relight_ratio(I, maps.b, target, maps.source_lighting, maps.eps[None, None, :]).astype(np.float32)
-    if shading:
-        return (sh_basis(maps.normals.astype(np.float64)) @ target).astype(np.float32)
-    if detail and detail_ratio is None:
-        detail_ratio = gaussian_detail(I, *detail_kernel(maps.face_width))
-    return relight_eq22(maps.albedo, maps.normals, target, detail_ratio if detail else None).astype(np.float32)
+        face = relight_ratio(I, maps.b, target, maps.source_lighting, maps.eps[None, None, :])
+        raw = target
+    else:
+        if shading:
+            return (sh_basis(maps.normals.astype(np.float64)) @ target).astype(np.float32)
+        if detail and detail_ratio is None:
+            detail_ratio = gaussian_detail(I, *detail_kernel(maps.face_width))
+        face = relight_eq22(maps.albedo, maps.normals, target, detail_ratio if detail else None)
+        raw = target * _per_channel(maps.chroma)[None, :]
+    k = maps.ratio_weight
+    if detail and k is not None and np.any(k > 0):
+        face = blend_ratio(face, relight_normal_ratio(I, maps.normals, raw, maps.source_lighting,
+                                                      maps.normal_eps[None, None, :]), k)
+    return face.astype(np.float32)

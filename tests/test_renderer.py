@@ -34,7 +34,7 @@ def renderer():
     return Renderer()
 
 
-def random_maps(H, W, *, gray=False, seed=0):
+def random_maps(H, W, *, gray=False, seed=0, ratio_weight=False):
     rng = np.random.default_rng(seed)
     n = rng.normal(size=(H, W, 3))
     n[..., 2] = np.abs(n[..., 2])
@@ -51,7 +51,9 @@ def random_maps(H, W, *, gray=False, seed=0):
                          albedo=np.repeat(rho, 3, 2).astype(np.float32), normals=n.astype(np.float32), b=b,
                          mask=mask, source_lighting=src, eps=np.full(3, 0.01),
                          chroma=np.ones(3) if gray else np.array([1.1, 1.0, 0.9]), gray=gray,
-                         face_width=0.6 * W)
+                         face_width=0.6 * W,
+                         ratio_weight=np.clip(rng.uniform(-1, 2, (H, W)), 0, 1) if ratio_weight else None,
+                         normal_eps=np.full(3, 0.02) if ratio_weight else None)
 
 
 def random_lighting(seed=1, C=3):
@@ -119,8 +121,9 @@ def test_shaders_load_by_name():
 
 @pytest.mark.parametrize("shape", [(1, 1), (37, 53), (333, 517)])
 @pytest.mark.parametrize("gray", [False, True])
-def test_gl_matches_reference_random(renderer, shape, gray):
-    maps = random_maps(*shape, gray=gray, seed=shape[0])
+@pytest.mark.parametrize("ratio_weight", [False, True])
+def test_gl_matches_reference_random(renderer, shape, gray, ratio_weight):
+    maps = random_maps(*shape, gray=gray, seed=shape[0], ratio_weight=ratio_weight)
     renderer.upload(maps)
     L = random_lighting(shape[1])
     for mode in rr.MODES:
@@ -175,6 +178,41 @@ def test_gl_matches_reference_on_real_decomposition(renderer, which, request):
     got = renderer.render(L, mode=maps.mode)
     got = got[..., 0] if want.ndim == 2 else got
     assert np.abs(got - want).max() <= TOL
+
+
+@pytest.mark.parametrize("which", ["obama", "obama_shbmm"])
+def test_ratio_weight_relights_by_the_shading_ratio_on_the_normals(renderer, which, request):
+    """Pixels with ratio_weight 1 (parts without a statistical albedo: eyes, teeth) keep the photo's
+    texture: relit / photo is the smooth shading ratio there, the photo's own lighting gives the photo
+    back, and solver.relight = the numpy reference = GL."""
+    d0 = request.getfixturevalue(which)
+    lm = d0.landmarks
+    H, W = d0.image.shape[:2]
+    rows, cols = np.divmod(d0.face_index, W)
+    (x0, y0), (x1, y1) = lm[36:48].min(0) - 3, lm[36:48].max(0) + 3         # the eyes' box
+    eyes = (cols >= x0) & (cols <= x1) & (rows >= y0) & (rows <= y1)
+    d = dataclasses.replace(d0, ratio_weight=eyes.astype(np.float32))
+    same = solver.relight(d, d.lighting)
+    np.testing.assert_allclose(same.reshape(-1, 3)[d.face_index[eyes]],
+                               d.image.reshape(-1, 3)[d.face_index[eyes]], atol=2e-6)
+    L = solver.lighting_from_direction([-0.7, 0.2, 0.7], ambient=0.15)
+    out = solver.relight(d, L)
+    I = d.image.reshape(-1, 3)[d.face_index[eyes]]
+    ratio = out.reshape(-1, 3)[d.face_index[eyes]] / np.maximum(I, 1e-3)
+    n = d.normals.reshape(-1, 3)[d.face_index[eyes]]
+    E = lambda lt: np.maximum(solver.sh_basis(n) @ lt, 0.0)          # noqa: E731
+    want = (E(d.target(L)) + d.normal_ratio_eps()) / (E(d.raw_lighting) + d.normal_ratio_eps())
+    bright = (I > 0.1).all(1) & (out.reshape(-1, 3)[d.face_index[eyes]] < 0.99).all(1)
+    m = d.mask.ravel()[d.face_index[eyes]][:, None]
+    np.testing.assert_allclose((ratio[bright] - 1) / m[bright] + 1, want[bright], rtol=2e-3)
+    # outside the weight the method's formula is unchanged
+    np.testing.assert_array_equal(out.reshape(-1, 3)[d.face_index[~eyes]],
+                                  solver.relight(d0, L).reshape(-1, 3)[d.face_index[~eyes]])
+    maps = rr.maps_from_decomposition(d)
+    ref = reference.render(maps, L, mode=maps.mode)
+    assert np.abs(ref - out).max() <= 1e-5
+    renderer.upload(maps)
+    assert np.abs(renderer.render(L, mode=maps.mode) - ref).max() <= TOL
 
 
 def test_changing_only_lighting_does_not_reupload(renderer):

@@ -168,7 +168,6 @@ class Renderer:
                                f"({self._fb_limit} px a side); render it with the numpy reference "
                                "(render_image(..., renderer='auto' or 'numpy'))")
         mgl = self._mgl
-        z = np.zeros((H, W, 1), np.float32)
         # the source-lighting part of Eq. 16, constant per upload: K = I / (max(b.l_s, 0) + eps)
         source = mp.b.reshape(-1, 9) @ mp.source_lighting
         K = (mp.image.reshape(-1, 3) / (np.maximum(source, 0.0) + mp.eps[None, :])).astype(np.float32)
@@ -182,7 +181,7 @@ class Renderer:
                 "u_albedo": self._texture(np.concatenate([mp.albedo, mp.b[..., 8:9]], axis=2)),
                 "u_b0": self._texture(mp.b[..., 0:4]),
                 "u_b1": self._texture(mp.b[..., 4:8]),
-                "u_normals": self._texture(np.concatenate([mp.normals, z], axis=2)),
+                "u_normals": self._texture(np.concatenate([mp.normals, mp.ratio_weight[..., None]], axis=2)),
                 "u_ratio": self._texture(np.concatenate([K, mp.b[..., 8:9]], axis=2)),
             }
             # Gaussian of the detail ratio: rows into tmp, columns into blur (float textures)
@@ -240,6 +239,9 @@ class Renderer:
             mp = self.maps
             self._set("u_src_size", (mp.shape[1], mp.shape[0]))
             self._write("u_eps", mp.eps)
+            self._write("u_neps", mp.normal_eps)
+            self._write("u_source", mp.source_lighting)
+            self._write("u_tscale", mp.chroma if key[0] == _MODES["eq22"] else np.ones(3))
             self._set("u_detail_eps", float(rl.DETAIL_EPS))
             self._set("u_detail_max", float(rl.DETAIL_MAX))
             self._constants[key] = mp
@@ -439,6 +441,7 @@ def _crop(maps: rl.RenderMaps, y0: int, y1: int, x0: int, x1: int) -> rl.RenderM
     return dataclasses.replace(
         maps, image=maps.image[y0:y1, x0:x1], albedo=maps.albedo[y0:y1, x0:x1],
         normals=maps.normals[y0:y1, x0:x1], b=maps.b[y0:y1, x0:x1], mask=maps.mask[y0:y1, x0:x1],
+        ratio_weight=None if maps.ratio_weight is None else maps.ratio_weight[y0:y1, x0:x1],
         face_width=maps.face_width if maps.face_width is not None else _face_width(maps.mask))
 
 
