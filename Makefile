@@ -28,6 +28,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/landmarks.py
 	$(PY) benchmarks/timing.py
 	$(PY) benchmarks/photos.py
+	$(PY) benchmarks/portraits.py
 	$(PY) benchmarks/render.py
 	$(PY) benchmarks/recognition.py
 	$(PY) benchmarks/transfer.py
