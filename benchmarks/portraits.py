@@ -252,6 +252,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     photos = portraits(args.data)
+    load_start = os.getloadavg()[0]
     t = time.perf_counter()
     solver.decompose(photos[0][0], method=args.method)            # warm: model, dlib models, caches
     warm_s = time.perf_counter() - t
@@ -280,6 +281,8 @@ def main(argv=None) -> int:
         "benchmark": "portraits", "command": C.command(), "machine": C.machine(), "provenance": C.provenance(),
         "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "method": args.method, "runs": args.runs,
         "first_decompose_s": round(warm_s, 4),
+        "load_average_1min": {"start": round(load_start, 2), "end": round(os.getloadavg()[0], 2),
+                              "note": "the machine is shared; above its core count the times are inflated"},
         "mask": "skin mask >= 128 at 256 px, upsampled to the photo by nearest neighbour (cv2.INTER_NEAREST)",
         "relit_region": "Decomposition.mask > 0.5",
         "goals": {"coverage": COVERAGE_GOAL, "self_psnr_db": PSNR_GOAL_DB},
