@@ -31,6 +31,8 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import traceback
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -76,6 +78,8 @@ ATTRIBUTIONS = (
     "Landmarks: dlib (Kazemi & Sullivan 2014), iBUG 300-W 68-point model."
 )
 
+#: While waiting (:meth:`MainWindow.wait_until_idle` ...), how often the condition is checked besides the signals.
+WAIT_POLL_MS = 50
 #: Window size (width, height) on start and in ``--screenshot`` mode.
 DEFAULT_SIZE = (1024, 768)
 SAMPLE_NAME = "sample portrait (astronaut)"
@@ -122,6 +126,7 @@ class MainWindow(QMainWindow):
         self.settings = settings_store if settings_store is not None else (settings() if interactive else None)
         self.recent = RecentFiles(self.settings, self.open_path)
         self.warnings: list[str] = []      # every message shown (or, non-interactive, not shown)
+        self.errors: list[str] = []        # unexpected exceptions raised in slots (:func:`_slot_errors`)
         self.project_file: Path | None = None
         self._last_dir = str(Path.cwd())
 
@@ -283,6 +288,14 @@ class MainWindow(QMainWindow):
         if self.interactive:
             QMessageBox.warning(self, "relight", message)
 
+    def unexpected(self, exc: BaseException) -> None:
+        """An exception no handler took (raised in a Qt slot, :func:`_slot_errors`): recorded in ``errors``
+        and shown once as a one-line dialog."""
+        message = f"unexpected error: {one_line(exc)}"
+        self.errors.append(message)
+        if message not in self.warnings:          # a slot failing on every paint: one dialog
+            self.warn(message)
+
     def confirm(self, message: str) -> bool:
         """Ask a yes/no question (interactive only; otherwise no)."""
         if not self.interactive:
@@ -315,6 +328,16 @@ class MainWindow(QMainWindow):
 
     def status_text(self) -> str:
         return self.faces_label.text()
+
+    def inputs(self) -> list[Path]:
+        """The files the window has read: the photo and the project file (what no output may replace)."""
+        return [p for p in (self.state.path, self.project_file) if p is not None]
+
+    def refuse_input(self, path) -> None:
+        """Raise :class:`RelightError` (one line) when ``path`` is one of :meth:`inputs`."""
+        for p in self.inputs():
+            if same_file(path, p):
+                raise RelightError(f"cannot write {path}: it is the input {p}; refusing to overwrite an input")
 
     # loading -------------------------------------------------------------------------------------------------
 
@@ -423,7 +446,8 @@ class MainWindow(QMainWindow):
 
     def _wait(self, signals, pending, timeout_ms: int) -> bool:
         """Run the event loop while ``pending()``, waking on any of ``signals``; False if still pending at
-        the timeout."""
+        the timeout. ``pending()`` is also polled every :data:`WAIT_POLL_MS`: a signal that never comes (a
+        slot that raised before emitting it) cannot keep the wait going once nothing is pending."""
         if not pending():
             return True
         loop = QEventLoop()
@@ -433,6 +457,9 @@ class MainWindow(QMainWindow):
         timer.setSingleShot(True)
         timer.timeout.connect(loop.quit)
         timer.start(timeout_ms)
+        poll = QTimer()
+        poll.timeout.connect(lambda: pending() or loop.quit())
+        poll.start(WAIT_POLL_MS)
         try:
             while pending() and timer.isActive():
                 loop.exec()
@@ -440,6 +467,7 @@ class MainWindow(QMainWindow):
             for s in signals:
                 s.disconnect(loop.quit)
             timer.stop()
+            poll.stop()
         return not pending()
 
     # project files -------------------------------------------------------------------------------------------
@@ -491,19 +519,24 @@ class MainWindow(QMainWindow):
         """Open a ``.relight.json`` project: its image, landmarks (solved without waiting for an edit),
         lighting (applied after the solve) and view. A bad file: a one-line warning, nothing changes."""
         try:
-            proj = load_project(path)
-            if proj.image is None:
-                from relight_app.demo import sample_portrait
-
-                image, info, name = sample_portrait(), None, SAMPLE_NAME
-            else:
-                from solver.io import read_image
-
-                image, info = read_image(proj.image)
-                name = None
+            self.show_project(load_project(path), path)
         except (RelightError, ImageError, OSError) as exc:
             self.warn(one_line(exc))
             return False
+        return True
+
+    def show_project(self, proj: Project, path) -> None:
+        """Show a project read from ``path`` (:func:`relight_app.project.load_project`): read its photo
+        (:class:`ImageError` when it cannot be, and nothing changes), then landmarks, lighting and view."""
+        if proj.image is None:
+            from relight_app.demo import sample_portrait
+
+            image, info, name = sample_portrait(), None, SAMPLE_NAME
+        else:
+            from solver.io import read_image
+
+            image, info = read_image(proj.image)
+            name = None
         self.set_image(image, proj.image, info, name)
         st = self.state
         st.pending_landmarks = proj.landmarks
@@ -515,14 +548,14 @@ class MainWindow(QMainWindow):
         self._last_dir = str(Path(path).parent)
         self.recent.add(path)
         self._update_actions()
-        return True
 
     # export --------------------------------------------------------------------------------------------------
 
     def export_relit(self, path) -> Path:
         """Write the relit photo at full resolution: the pixels ``relight run`` writes for this lighting and
         these landmarks (:func:`relight_app.export.render_relit`, the input's layout and bit depth via
-        :func:`relight_app.export.write_output`). Refuses to overwrite the photo. Raises :class:`RelightError`."""
+        :func:`relight_app.export.write_output`). Refuses to overwrite the photo or the project file
+        (:meth:`inputs`). Raises :class:`RelightError`."""
         from relight_app.export import render_relit, write_output
         from solver.io import write_image
 
@@ -530,27 +563,26 @@ class MainWindow(QMainWindow):
         if not st.solved:
             raise RelightError("nothing to export: no face has been solved yet")
         path = Path(path)
-        if st.path is not None and same_file(path, st.path):
-            raise RelightError(f"cannot write {path}: it is the input image; refusing to overwrite an input")
+        self.refuse_input(path)
         image = render_relit(st.decomposition, st.coefficients, renderer="auto")
         if st.info is not None:
-            for note in write_output(path, image, st.info, quality=95, overwrite=True, protect=[st.path]):
+            for note in write_output(path, image, st.info, quality=95, overwrite=True, protect=self.inputs()):
                 self.statusBar().showMessage(note, 6000)
         else:
-            write_image(path, image, overwrite=True)
+            write_image(path, image, overwrite=True, protect=self.inputs())
         return path
 
     def export_maps(self, folder, overwrite: bool = False) -> list[Path]:
-        """Write what ``relight run --save-maps`` writes (:func:`relight_app.maps.save_maps`) into ``folder``."""
+        """Write what ``relight run --save-maps`` writes (:func:`relight_app.maps.save_maps`) into ``folder``;
+        never over the photo or the project file (:meth:`inputs`)."""
         from relight_app.maps import save_maps
 
         st = self.state
         if not st.solved:
             raise RelightError("nothing to export: no face has been solved yet")
         name = st.path.name if st.path is not None else "sample.png"
-        protect = [st.path] if st.path is not None else []
         return save_maps(st.decomposition, load_model(), Path(folder), overwrite=overwrite, image_name=name,
-                         protect=protect)
+                         protect=self.inputs())
 
     def export_relit_dialog(self) -> bool:
         st = self.state
@@ -593,12 +625,14 @@ class MainWindow(QMainWindow):
 # screenshot and entry point
 
 def save_screenshot(window: MainWindow, out) -> Path:
-    """Render ``window`` and write it as PNG to ``out`` atomically (:func:`solver.io.atomic_write_bytes`)."""
+    """Render ``window`` and write it as PNG to ``out`` atomically (:func:`solver.io.atomic_write_bytes`).
+    Raises :class:`RelightError` (nothing written) when ``out`` is one of the window's inputs."""
     from PySide6.QtCore import QBuffer, QByteArray, QIODevice
 
     from solver.io import atomic_write_bytes
 
     out = Path(out)
+    window.refuse_input(out)
     pixmap = window.grab()
     if pixmap.isNull():
         raise ImageError(f"cannot render the window for {out}")
@@ -632,57 +666,111 @@ def _err(message: str) -> None:
     print(f"relight-app: error: {message}", file=sys.stderr)
 
 
+@contextmanager
+def _slot_errors(window: MainWindow):
+    """While the app runs, ``sys.excepthook`` takes the exceptions raised in Qt slots (PySide6 hands them
+    to it and carries on): the traceback goes to stderr and :meth:`MainWindow.unexpected` records the
+    error and shows it as a one-line dialog (``--screenshot`` exits 1 with it)."""
+    previous = sys.excepthook
+
+    def hook(kind, exc, tb):
+        traceback.print_exception(kind, exc, tb)
+        window.unexpected(exc)
+
+    sys.excepthook = hook
+    try:
+        yield
+    finally:
+        sys.excepthook = previous
+
+
 def _screenshot(app, args, out: Path) -> int:
-    """``--screenshot``: open, wait for detection, the solve (and ``--preset``) and the frame, write the window."""
+    """``--screenshot``: open, wait for detection, the solve (and ``--preset``) and the frame, write the window.
+    A bad project file or an output that is one of the inputs (the photo, the project, the project's
+    photo) is a usage error (2), an unreadable photo 4, before anything is solved."""
     window = MainWindow(interactive=False)
     window.state.method = args.method
     try:
-        if args.image is not None and args.image.lower().endswith(PROJECT_SUFFIX):
-            if not window.open_project(args.image):
-                _err(window.warnings[-1])
-                return EXIT_IMAGE
-        elif args.image is not None:
-            try:
-                window.load(args.image)
-            except ImageError as exc:
-                _err(str(exc))
-                return EXIT_IMAGE
-        else:
-            window.load_sample()
-        window.show()
-        if not window.wait_for_detection():
-            _err("landmark detection timed out")
-            return EXIT_FAIL
-        if window.state.detection_error is not None:
-            _err(f"landmark detection failed: {window.state.detection_error}")
-            return EXIT_FAIL
-        if not window.wait_until_idle():
-            _err("solving timed out")
-            return EXIT_FAIL
-        if window.state.solve_error is not None:
-            _err(f"solving failed: {window.state.solve_error}")
-            return EXIT_FAIL
-        if args.preset is not None:
-            window.panel.preset_combo.setCurrentText(args.preset)     # the user's way: the panel
-            if window.state.lighting.preset != args.preset:
-                _err(f"could not apply the preset {args.preset}")
-                return EXIT_FAIL
-        if not window.wait_until_idle():
-            _err("rendering timed out")
-            return EXIT_FAIL
-        app.processEvents()
-        window.frames.fit()
-        app.processEvents()
-        try:
-            save_screenshot(window, out)
-        except (ImageError, OSError) as exc:
-            _err(str(exc))
-            return EXIT_FAIL
-        print(f"wrote {out} ({window.state.faces_text()})")
-        return EXIT_OK
+        with _slot_errors(window):
+            code = _open_for_screenshot(window, args, out)
+            if code is None:
+                code = _wait_and_save(app, window, args, out)
+        if code == EXIT_OK and window.errors:
+            _err(window.errors[0])
+            code = EXIT_FAIL
+        return code
     finally:
         window.close()
         window.deleteLater()
+
+
+def _open_for_screenshot(window: MainWindow, args, out: Path) -> int | None:
+    """Open ``args.image`` (a photo, a project, or the sample) in ``window``; an exit code on failure."""
+    image = args.image
+    if image is not None and image.lower().endswith(PROJECT_SUFFIX):
+        try:
+            proj = load_project(image)
+        except RelightError as exc:
+            _err(one_line(exc))
+            return EXIT_USAGE
+        if proj.image is not None and same_file(out, proj.image):
+            _err(f"refusing to overwrite the project's photo {proj.image} with the screenshot")
+            return EXIT_USAGE
+        try:
+            window.show_project(proj, image)
+        except (ImageError, OSError) as exc:
+            _err(one_line(exc))
+            return EXIT_IMAGE
+    elif image is not None:
+        try:
+            window.load(image)
+        except ImageError as exc:
+            _err(str(exc))
+            return EXIT_IMAGE
+    else:
+        window.load_sample()
+    return None
+
+
+def _wait_and_save(app, window: MainWindow, args, out: Path) -> int:
+    """Wait for detection, the solve, ``--preset`` and the frame; write the screenshot."""
+    window.show()
+    if not window.wait_for_detection():
+        _err("landmark detection timed out")
+        return EXIT_FAIL
+    if window.state.detection_error is not None:
+        _err(f"landmark detection failed: {window.state.detection_error}")
+        return EXIT_FAIL
+    if not window.wait_until_idle():
+        _err("solving timed out")
+        return EXIT_FAIL
+    if window.state.solve_error is not None:
+        _err(f"solving failed: {window.state.solve_error}")
+        return EXIT_FAIL
+    if args.preset is not None:
+        window.panel.preset_combo.setCurrentText(args.preset)     # the user's way: the panel
+        if window.state.lighting.preset != args.preset:
+            _err(f"could not apply the preset {args.preset}")
+            return EXIT_FAIL
+    if not window.wait_until_idle():
+        _err("rendering timed out")
+        return EXIT_FAIL
+    if window.errors:
+        _err(window.errors[0])
+        return EXIT_FAIL
+    app.processEvents()
+    window.frames.fit()
+    app.processEvents()
+    try:
+        save_screenshot(window, out)
+    except (ImageError, OSError) as exc:
+        _err(one_line(exc))
+        return EXIT_FAIL
+    except RelightError as exc:      # one of the inputs (refuse_input)
+        _err(one_line(exc))
+        return EXIT_USAGE
+    print(f"wrote {out} ({window.state.faces_text()})")
+    return EXIT_OK
 
 
 def main(argv=None) -> int:
@@ -734,7 +822,8 @@ def main(argv=None) -> int:
         QTimer.singleShot(0, lambda: window.open_path(image_arg))
     else:
         window.load_sample()
-    return int(app.exec())
+    with _slot_errors(window):
+        return int(app.exec())
 
 
 if __name__ == "__main__":  # pragma: no cover

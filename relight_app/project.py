@@ -12,8 +12,9 @@ Contents (JSON object)::
 
 The image path is stored absolute and relative to the project's folder; on reading, the relative one is
 tried first (a project moved with its photo still opens). Written atomically
-(:func:`solver.io.atomic_write_bytes`); a file that is not a valid project raises
-:class:`solver.errors.RelightError` with a one-line message.
+(:func:`solver.io.atomic_write_bytes`); a file that is not a valid project (its ``lighting`` checked by
+:func:`relight_app.state.lighting.read_record` too) raises :class:`solver.errors.RelightError` with a
+one-line message.
 """
 
 from __future__ import annotations
@@ -25,9 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.errors import RelightError
+from solver.errors import LightingError, RelightError
 from solver.io import atomic_write_bytes, same_file
 from relight_app.render.views import VIEWS
+from relight_app.state.lighting import read_record
 
 __all__ = ["Project", "SUFFIX", "FORMAT", "VERSION", "save_project", "load_project", "project_path"]
 
@@ -118,6 +120,11 @@ def load_project(path) -> Project:
     lighting = obj.get("lighting") or {}
     if not isinstance(lighting, dict):
         raise RelightError(f"{path}: \"lighting\" must be an object")
+    if lighting:                  # checked now, not after the solve (where it would fail in a Qt slot)
+        try:
+            read_record(lighting)
+        except LightingError as exc:
+            raise RelightError(f"{path}: \"lighting\": {exc}") from None
     view = obj.get("view", "relit")
     if view not in VIEWS:
         raise RelightError(f"{path}: unknown view {view!r} (one of {', '.join(VIEWS)})")

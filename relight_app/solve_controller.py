@@ -19,7 +19,9 @@ Detection and solves share one thread of a pool (:func:`relight_app.workers.thre
 at a time. Signals: ``detection_done(generation)`` when the current photo's detection has ended;
 ``solve_done(generation)`` when the current solve request has ended (result, failure, cancel; or right
 after detection when there is nothing to solve); ``warning(message)`` with a one-line message for the
-user (detection or solve failed).
+user (detection or solve failed). A result the state cannot take (an exception in the result's slot, e.g.
+a project's lighting that cannot be applied) ends the detection or the solve as failed, with that
+warning, so nothing waits for it.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from PySide6.QtCore import QObject, QTimer, Signal
 
 from relight_app import workers
 from relight_app.state.viewer import ViewerState
+from solver.errors import one_line
 
 __all__ = ["SolveController", "SOLVE_DELAY_MS"]
 
@@ -105,7 +108,11 @@ class SolveController(QObject):
     # results -------------------------------------------------------------------------------------------------
 
     def _on_faces(self, generation: int, faces) -> None:
-        if not self.state.set_faces(generation, faces):
+        try:
+            if not self.state.set_faces(generation, faces):
+                return
+        except Exception as exc:  # noqa: BLE001 - a result that cannot be taken ends the detection as failed
+            self._on_detection_failed(generation, one_line(exc))
             return
         solving = self.state.landmarks is not None and self.request(0)
         self.detection_done.emit(generation)
@@ -123,8 +130,13 @@ class SolveController(QObject):
         self.state.set_progress(*key, stage, fraction)
 
     def _on_solved(self, key, result) -> None:
-        decomposition, maps = result
-        if self.state.set_decomposition(*key, decomposition, maps):    # False: stale, dropped
+        try:
+            decomposition, maps = result
+            taken = self.state.set_decomposition(*key, decomposition, maps)    # False: stale, dropped
+        except Exception as exc:  # noqa: BLE001 - a result that cannot be taken ends the solve as failed
+            self._on_failed(key, one_line(exc))      # (the state is still "solving": set_decomposition)
+            return
+        if taken:
             self.job = None
             self.solve_done.emit(key[0])
 

@@ -217,3 +217,81 @@ def test_file_dialog_paths(qtbot, window, yale, tmp_path, warnings_shown, monkey
     answers["save"] = str(yale)                                   # never over the photo: a dialog
     window.export_action.trigger()
     assert len(warnings_shown) == 1 and "refusing to overwrite an input" in warnings_shown[0][2]
+
+
+def _project(path, photo, lighting=None):
+    """A project file at ``path`` naming ``photo`` (relative, from another folder too) with ``lighting``."""
+    path.write_text(json.dumps({"format": "relight-project", "version": 1, "image": str(photo),
+                                "image_relative": None, "landmarks": None, "lighting": lighting or {}}))
+    return path
+
+
+def test_screenshot_never_writes_over_the_projects_photo(qapp, tmp_path, yale, capsys):
+    """Issue 13.1: ``relight-app P.relight.json --screenshot PHOTO`` used to replace the photo the project
+    names (only the argument itself was protected)."""
+    photo = tmp_path / "photos" / "face.png"
+    photo.parent.mkdir()
+    write_image(photo, read_image(yale)[0])
+    before = photo.read_bytes()
+    proj = _project(tmp_path / f"p{SUFFIX}", photo)
+    capsys.readouterr()
+    for out in (photo, tmp_path / "photos" / ".." / "photos" / "face.png"):
+        assert gui.main([str(proj), "--screenshot", str(out), "--method", "shbmm"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "refusing to overwrite" in err and "face.png" in err, err
+        assert photo.read_bytes() == before
+    assert sorted(p.name for p in photo.parent.iterdir()) == ["face.png"]      # no temporary left
+
+
+def test_outputs_refuse_every_input_of_the_window(qtbot, window, yale, tmp_path, warnings_shown):
+    """The screenshot and the exports refuse the photo and the project file the window has read."""
+    photo = tmp_path / "face.png"
+    write_image(photo, read_image(yale)[0])
+    proj = _project(tmp_path / f"p{SUFFIX}", photo)
+    assert window.open_path(str(proj))
+    wait_idle(window)
+    assert window.state.solved
+    saved = {p: p.read_bytes() for p in (photo, proj)}
+    for target in (photo, proj):
+        with pytest.raises(RelightError, match="refusing to overwrite an input"):
+            gui.save_screenshot(window, target)
+        with pytest.raises(RelightError, match="refusing to overwrite an input"):
+            window.export_relit(target)
+    maps = tmp_path / "maps"
+    maps.mkdir()
+    (maps / "albedo.png").symlink_to(photo)             # a map name that is the photo
+    with pytest.raises(RelightError, match="input"):
+        window.export_maps(maps, overwrite=True)
+    assert {p: p.read_bytes() for p in (photo, proj)} == saved
+    assert window.inputs() == [photo.resolve(), proj]
+    assert not warnings_shown
+
+
+BAD_LIGHTING = [
+    ({"coefficients": "abc"}, "coefficients"),
+    ({"coefficients": [[float("nan")] * 3] * 9}, "coefficients"),
+    ({"base": [[0.1] * 3] * 9, "intensity": -1}, "intensity must be >= 0"),
+]
+
+
+@pytest.mark.parametrize("lighting, message", BAD_LIGHTING)
+def test_project_with_bad_lighting_is_refused_when_opened(qtbot, window, yale, tmp_path, warnings_shown,
+                                                          capsys, lighting, message):
+    """Issue 13.2: a project's invalid lighting used to raise inside the solved slot, after the solve: the
+    solve never ended (``--screenshot`` waited, then exited 0 with the estimated lighting)."""
+    import time
+
+    proj = _project(tmp_path / f"p{SUFFIX}", yale, lighting)
+    with pytest.raises(RelightError, match=message):
+        load_project(proj)
+    shot = tmp_path / "shot.png"
+    capsys.readouterr()
+    t0 = time.monotonic()
+    assert gui.main([str(proj), "--screenshot", str(shot), "--method", "shbmm"]) == 2
+    assert time.monotonic() - t0 < 30
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and '"lighting"' in err and message in err, err
+    assert not shot.exists()
+    assert window.open_path(str(proj)) is False                          # the app: a one-line dialog
+    assert len(warnings_shown) == 1 and message in warnings_shown[0][2] and "\n" not in warnings_shown[0][2]
+    assert not window.state.has_image

@@ -186,3 +186,32 @@ def test_controller_drops_a_stale_result(qtbot, yale, monkeypatch):
     np.testing.assert_array_equal(st.decomposition.landmarks, st.landmarks)
     np.testing.assert_array_equal(started[1], st.landmarks)
     ctl.shutdown()
+
+
+def test_a_result_the_state_cannot_take_ends_the_solve_as_failed(qtbot, window, yale, warnings_shown,
+                                                                 monkeypatch):
+    """Issue 13.2: an exception while the solve's result is taken (the lighting's ``set_source`` /
+    ``from_dict`` inside the solved slot) used to leave the solve "done" without ``solve_done``; now it
+    ends as failed with a one-line dialog and the waits return."""
+    from relight_app.state.lighting import LightingState
+
+    real = LightingState.set_source
+
+    def broken(self, decomposition, keep=False):
+        if decomposition is None:                  # a new photo clears the lighting: fine
+            return real(self, decomposition, keep=keep)
+        raise ValueError("cannot take this result\n(second line)")
+
+    monkeypatch.setattr(LightingState, "set_source", broken)
+    ended = []
+    window.solve_done.connect(ended.append)
+    t0 = time.monotonic()
+    assert window.open_path(str(yale))
+    assert window.wait_until_idle(30_000), window.status_text()
+    assert time.monotonic() - t0 < 30
+    st = window.state
+    assert st.solve_status == "failed" and not st.solved and ended == [st.generation]
+    assert len(warnings_shown) == 1
+    text = warnings_shown[0][2]
+    assert text.startswith("solving failed:") and "cannot take this result" in text and "\n" not in text
+    assert window.status_text() == "1 face found \u2014 solving failed"

@@ -375,3 +375,34 @@ def test_interactive_bad_image_shows_dialog_and_keeps_running(tmp_path):
     call = out["calls"][0]
     assert call["window"] and call["visible"] and not call["has_image"] and "missing.jpg" in call["text"]
     assert "\n" not in call["text"]
+
+
+def test_an_exception_in_a_frame_slot_ends_the_wait_with_one_line(qapp, qtbot, tmp_path, capsys, monkeypatch,
+                                                                   data_dir):
+    """Issue 13.2: an exception raised in a Qt slot (here the frame slot, given a frame it cannot show) used
+    to leave ``--screenshot`` waiting for a signal that never came (180 s) and then exit 0. Now the wait
+    ends once nothing is pending, the error is a one-line message (a dialog in the app), exit 1."""
+    import time
+
+    monkeypatch.setattr(workers, "render_frame", lambda maps, lighting, **options: "not a frame")
+    yale = data_dir / "CroppedYale" / "yaleB11" / "yaleB11_P00A+000E+00.pgm"
+    out = tmp_path / "shot.png"
+    capsys.readouterr()
+    t0 = time.monotonic()
+    assert gui.main([str(yale), "--screenshot", str(out), *FAST]) == 1
+    assert time.monotonic() - t0 < 30
+    err = capsys.readouterr().err
+    line = [ln for ln in err.splitlines() if ln.startswith("relight-app: error:")]
+    assert len(line) == 1 and "unexpected error" in line[0], err
+    assert "Traceback" in err                          # the traceback too, on stderr
+    assert not out.exists()
+
+    shown = []                                         # the app: one dialog, however often the slot fails
+    monkeypatch.setattr(gui.QMessageBox, "warning", lambda *a, **k: shown.append(a[2]))
+    window = make_window(qtbot)
+    with gui._slot_errors(window):
+        assert window.open_path(str(yale))
+        assert window.wait_until_idle(30_000)
+        window.state.lighting.set_intensity(0.5)       # another frame, failing the same way
+        assert window.wait_until_idle(30_000)
+    assert window.errors and len(shown) == 1 and shown[0].startswith("unexpected error:") and "\n" not in shown[0]

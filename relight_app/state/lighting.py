@@ -72,7 +72,7 @@ from .events import Evented
 __all__ = [
     "LightingError", "LightingState", "ESTIMATED", "CUSTOM", "FORMAT", "CHANNEL_NAMES", "GIZMO_RIM",
     "dominant_direction", "rotation_between", "angles_from_direction", "direction_from_disc",
-    "disc_from_direction",
+    "disc_from_direction", "read_record",
 ]
 
 #: The preset combo's first entry and :attr:`LightingState.label` of the photo's own lighting.
@@ -526,41 +526,55 @@ class LightingState(Evented):
     def from_dict(self, d) -> None:
         """Restore :meth:`to_dict`'s output (after :meth:`set_source` of the photo). A dict with only
         ``coefficients`` (a ``relight estimate --json`` / ``lighting.json`` record) is applied with
-        :meth:`set_coefficients`. Everything is checked before anything changes."""
+        :meth:`set_coefficients`. Everything is checked (:func:`read_record`) before anything changes."""
         self._require()
-        if not isinstance(d, dict):
-            raise LightingError("lighting settings must be a JSON object")
-        if "base" not in d:
-            if "coefficients" not in d:
-                raise LightingError("lighting settings have neither \"base\" nor \"coefficients\"")
-            L = _three(d["coefficients"], "coefficients")
-            linked = d.get("linked", self._linked)
-            if not isinstance(linked, bool):
-                raise LightingError(f"linked must be true or false, got {linked!r}")
-            self._linked = linked
-            self.set_coefficients(L)
+        r = read_record(d, linked=self._linked)
+        if r["base"] is None:
+            self._linked = r["linked"]
+            self.set_coefficients(r["coefficients"])
             return
-        if d.get("format", FORMAT) != FORMAT:
-            raise LightingError(f"not a relight lighting record (format {d.get('format')!r})")
-        base = _three(d["base"], "base")
-        R = _as_rotation(d.get("rotation", np.eye(3).tolist()))
-        intensity = _nonnegative(d.get("intensity", 1.0), "intensity")
-        ambient = _nonnegative(d.get("ambient", 0.0), "ambient")
-        color = _as_color(d.get("color", (1.0, 1.0, 1.0)))
-        kind = d.get("kind", CUSTOM)
-        preset = d.get("preset")
-        if kind not in (ESTIMATED, CUSTOM, "preset"):
-            raise LightingError(f"unknown lighting kind {kind!r}")
-        if kind == "preset":
-            if preset not in PRESETS:
-                raise LightingError(f"unknown lighting preset {preset!r}; known presets: {', '.join(PRESETS)}")
-        else:
-            preset = None
-        linked = d.get("linked", self._linked)
-        if not isinstance(linked, bool):
-            raise LightingError(f"linked must be true or false, got {linked!r}")
-        self._set_base(base, kind, preset)
-        self._rotation, self._D = R, sh_rotation(R)
-        self._intensity, self._color, self._ambient = intensity, color, ambient
-        self._linked = linked
+        self._set_base(r["base"], r["kind"], r["preset"])
+        self._rotation, self._D = r["rotation"], sh_rotation(r["rotation"])
+        self._intensity, self._color, self._ambient = r["intensity"], r["color"], r["ambient"]
+        self._linked = r["linked"]
         self._changed()
+
+
+def read_record(d, *, linked: bool = True) -> dict:
+    """Check a lighting record (:meth:`LightingState.to_dict`'s output, or a dict with only
+    ``coefficients``) without a solved face: the validated values ``coefficients`` ((9, 3) or None),
+    ``base`` ((9, 3), None for a coefficients-only record), ``rotation``, ``intensity``, ``color``,
+    ``ambient``, ``kind``, ``preset``, ``linked`` (default ``linked`` when the record has none).
+
+    A project file's lighting is checked with it when the project is opened
+    (:func:`relight_app.project.load_project`), so a bad record is refused there, not after the solve.
+    Raises :class:`LightingError` with a one-line message."""
+    if not isinstance(d, dict):
+        raise LightingError("lighting settings must be a JSON object")
+    if "base" not in d and "coefficients" not in d:
+        raise LightingError("lighting settings have neither \"base\" nor \"coefficients\"")
+    out = {"coefficients": None, "base": None, "rotation": np.eye(3), "intensity": 1.0, "color": np.ones(3),
+           "ambient": 0.0, "kind": CUSTOM, "preset": None}
+    if "coefficients" in d:       # the target: what a coefficients-only record applies; checked in any record
+        out["coefficients"] = _three(d["coefficients"], "coefficients")
+    out["linked"] = d.get("linked", linked)
+    if not isinstance(out["linked"], bool):
+        raise LightingError(f"linked must be true or false, got {out['linked']!r}")
+    if "base" not in d:
+        return out
+    if d.get("format", FORMAT) != FORMAT:
+        raise LightingError(f"not a relight lighting record (format {d.get('format')!r})")
+    out["base"] = _three(d["base"], "base")
+    out["rotation"] = _as_rotation(d.get("rotation", np.eye(3).tolist()))
+    out["intensity"] = _nonnegative(d.get("intensity", 1.0), "intensity")
+    out["ambient"] = _nonnegative(d.get("ambient", 0.0), "ambient")
+    out["color"] = _as_color(d.get("color", (1.0, 1.0, 1.0)))
+    kind = out["kind"] = d.get("kind", CUSTOM)
+    if kind not in (ESTIMATED, CUSTOM, "preset"):
+        raise LightingError(f"unknown lighting kind {kind!r}")
+    if kind == "preset":
+        preset = d.get("preset")
+        if preset not in PRESETS:
+            raise LightingError(f"unknown lighting preset {preset!r}; known presets: {', '.join(PRESETS)}")
+        out["preset"] = preset
+    return out

@@ -333,16 +333,19 @@ class ViewerState(Evented):
     def set_decomposition(self, generation: int, solve_id: int, decomposition, maps) -> bool:
         """Record a solve result. The lighting's source becomes it: the first solve of a photo starts from
         the estimate (or a project's saved lighting), a re-solve keeps the lighting being edited
-        (``LightingState.set_source(keep=True)``). False when the result is stale."""
+        (``LightingState.set_source(keep=True)``). False when the result is stale.
+
+        The solve stays "solving" until the lighting has taken the result: if that raises, the caller can
+        still end this solve as failed (:meth:`set_solve_error`), so nothing is left waiting for it."""
         if not self._current(generation, solve_id):
             return False
         self.decomposition, self.maps = decomposition, maps
         self.solve_error = None
-        self.solve_status = "done"
         self.lighting.set_source(decomposition, keep=self.lighting.solved)
         if self.pending_lighting is not None:
             saved, self.pending_lighting = self.pending_lighting, None
             self.lighting.from_dict(saved)
+        self.solve_status = "done"
         self.events.solve.emit(self.solve_status)
         return True
 
