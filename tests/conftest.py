@@ -78,3 +78,134 @@ def cli(capsys):
     """``cli(*args, cwd=None)`` runs ``relight ARGS`` in this process (:func:`relight_app.cli.main`) and
     returns an object with ``returncode``, ``stdout`` and ``stderr``, like ``subprocess.run``'s."""
     return lambda *args, cwd=None: call_cli(capsys, *args, cwd=cwd)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# system parts a fresh machine may lack: Xvfb and Qt's xcb platform (the on-screen GL tests), an EGL OpenGL
+# context (the offscreen renderer and rasterizer). Where one is missing its tests SKIP with one line naming
+# the Debian packages; with RELIGHT_REQUIRE_DISPLAY=1 (.ci/run sets it, after installing them) they FAIL.
+
+#: Whether the display and GL tests are mandatory (fail instead of skip when a system part is missing).
+REQUIRE_DISPLAY = os.environ.get("RELIGHT_REQUIRE_DISPLAY", "").strip() not in ("", "0")
+#: Debian packages for a private Xvfb and Qt's xcb platform plugin (Qt >= 6.5 also needs libxcb-cursor0).
+XVFB_DEBS = ("xvfb", "xauth", "libxcb-cursor0", "libxcb-icccm4", "libxcb-keysyms1", "libxcb-image0",
+             "libxcb-render-util0", "libxcb-randr0", "libxcb-shape0", "libxcb-sync1", "libxcb-xfixes0",
+             "libxcb-xinerama0", "libxcb-xkb1", "libxkbcommon-x11-0", "libgl1-mesa-dri")
+#: Debian packages for an offscreen OpenGL 3.3 context through EGL (Mesa).
+EGL_DEBS = ("libegl1", "libegl-mesa0", "libgl1", "libgl1-mesa-dri")
+#: Debian packages PySide6's QtGui / QtWidgets load even on the ``offscreen`` platform. Without them Qt
+#: cannot be imported and pytest-qt stops the whole run (no skip is possible): .ci/run installs them.
+QT_DEBS = ("libegl1", "libgl1", "libglib2.0-0", "libfontconfig1", "libfreetype6", "libdbus-1-3", "libxkbcommon0",
+           "libx11-6", "libx11-xcb1")
+_MISSING_PREFIX = "missing system part: "
+
+
+def missing_system_part(what: str, debs) -> None:
+    """Skip the test (one line: what is missing and the Debian packages to install), or fail it when
+    ``RELIGHT_REQUIRE_DISPLAY=1``."""
+    line = f"{_MISSING_PREFIX}{what}; install the Debian packages: {' '.join(debs)}"
+    if REQUIRE_DISPLAY:
+        pytest.fail(f"{line} (RELIGHT_REQUIRE_DISPLAY=1 makes this test mandatory)", pytrace=False)
+    pytest.skip(line)
+
+
+@pytest.fixture(scope="session")
+def egl():
+    """An offscreen OpenGL context can be made (moderngl through EGL); else skip or fail
+    (:func:`missing_system_part`)."""
+    from relight_app.render.gl import standalone_context
+
+    try:
+        standalone_context()          # cached per thread, as the renderer and rasterizer use it
+    except Exception:  # noqa: BLE001 - RelightError, or a library's own error: the same missing part
+        missing_system_part("no offscreen OpenGL 3.3 context through EGL (moderngl)", EGL_DEBS)
+
+
+def _free_display() -> int:
+    for n in range(87, 400):
+        if not os.path.exists(f"/tmp/.X11-unix/X{n}") and not os.path.exists(f"/tmp/.X{n}-lock"):
+            return n
+    pytest.fail("no free X display number in :87..:399")
+
+
+def _start_xvfb(exe: str):
+    """Start ``Xvfb`` on a free display: ``(process, ":N")``, or ``(None, its output)``."""
+    import subprocess
+    import time
+
+    last = ""
+    for _attempt in range(3):                 # a display number taken meanwhile: try the next one
+        n = _free_display()
+        proc = subprocess.Popen([exe, f":{n}", "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        sock = Path(f"/tmp/.X11-unix/X{n}")
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline and proc.poll() is None and not sock.exists():
+            time.sleep(0.05)
+        if proc.poll() is None and sock.exists():
+            return proc, f":{n}"
+        if proc.poll() is None:
+            proc.kill()
+        try:
+            last = proc.communicate(timeout=5)[1].decode(errors="replace").strip()
+        except subprocess.TimeoutExpired:
+            pass
+    return None, last
+
+
+def _xcb_starts(display: str) -> str | None:
+    """None when a Qt application starts on ``display`` with the xcb platform, else the first line of
+    Qt's complaint (e.g. a missing libxcb-cursor0)."""
+    import subprocess
+    import sys
+
+    env = dict(os.environ, DISPLAY=display, QT_QPA_PLATFORM="xcb")
+    env.pop("WAYLAND_DISPLAY", None)
+    r = subprocess.run([sys.executable, "-c", "from PySide6.QtGui import QGuiApplication; QGuiApplication([])"],
+                       env=env, capture_output=True, text=True, timeout=60)
+    if r.returncode == 0:
+        return None
+    lines = [ln.strip() for ln in (r.stderr + r.stdout).splitlines() if ln.strip()]
+    return lines[0] if lines else f"exit status {r.returncode}"
+
+
+@pytest.fixture(scope="session")
+def xvfb():
+    """A private Xvfb server on which Qt's xcb platform starts; yields its DISPLAY (":NN") and kills it at
+    the end of the session. Without Xvfb, or when Qt cannot start on it: skip or fail
+    (:func:`missing_system_part`)."""
+    import shutil
+    import subprocess
+
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        missing_system_part("Xvfb not found (the on-screen GL tests run on a private X server)", XVFB_DEBS)
+    proc, display = _start_xvfb(exe)
+    if proc is None:
+        missing_system_part(f"Xvfb did not start ({' '.join(display.split())[-300:]})", XVFB_DEBS)
+    try:
+        problem = _xcb_starts(display)
+        if problem is not None:
+            missing_system_part(f"Qt's xcb platform does not start on Xvfb ({problem})", XVFB_DEBS)
+        yield display
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Each missing system part once, with how many tests it skipped (``pytest -q`` lists no skip reasons)."""
+    counts: dict[str, int] = {}
+    for rep in terminalreporter.stats.get("skipped", []):
+        reason = rep.longrepr[2] if isinstance(rep.longrepr, tuple) else str(rep.longrepr)
+        reason = reason.removeprefix("Skipped: ")
+        if reason.startswith(_MISSING_PREFIX):
+            counts[reason] = counts.get(reason, 0) + 1
+    for reason, n in counts.items():
+        terminalreporter.write_line(f"relight: {n} skipped, {reason} "
+                                    f"(.ci/run installs them; RELIGHT_REQUIRE_DISPLAY=1 makes them mandatory)")
+

@@ -4,7 +4,9 @@ dragging an SH coefficient slider changes the face's pixels (without a new solve
 enlarges the view inside its scroll area.
 
 The Qt part runs in a subprocess (this file run as a script), as in tests/test_renderer_qt.py, whose
-private-Xvfb fixture is reused here. Nothing is skipped: CI installs Xvfb, Mesa and the xcb libraries.
+private Xvfb (the ``xvfb`` fixture of tests/conftest.py) is used here too: where Xvfb or Qt's xcb libraries
+are missing the tests skip with one line naming the Debian packages; CI installs them (.ci/run) and sets
+``RELIGHT_REQUIRE_DISPLAY=1``, under which a missing part is a failure.
 """
 
 from __future__ import annotations
@@ -102,9 +104,6 @@ if __name__ == "__main__":
 
 
 # ------------------------------------------------------------------ test
-from test_renderer_qt import xvfb  # noqa: E402,F401 - the private Xvfb server fixture
-
-
 def _run_child(display, tmp_path, photo, mode, **extra_env) -> dict:
     dst = tmp_path / f"{mode}.pkl"
     env = dict(os.environ, DISPLAY=display, QT_QPA_PLATFORM="xcb", QT_ENABLE_HIGHDPI_SCALING="0",
@@ -123,7 +122,7 @@ def _run_child(display, tmp_path, photo, mode, **extra_env) -> dict:
     return out
 
 
-def test_main_window_gl_view_matches_the_offscreen_renderer(xvfb, tmp_path, data_dir):  # noqa: F811
+def test_main_window_gl_view_matches_the_offscreen_renderer(xvfb, tmp_path, data_dir):
     from relight_app.render.renderer import render_image
 
     photo = data_dir / "yalefaces" / "subject01.normal"
@@ -155,7 +154,7 @@ def test_main_window_gl_view_matches_the_offscreen_renderer(xvfb, tmp_path, data
     assert np.mean(changed[mask[..., 0] == 0] > 0) < 0.001  # ... and not the rest of the photo
 
 
-def test_main_window_falls_back_to_numpy_frames_without_gl_33(xvfb, tmp_path, data_dir):  # noqa: F811
+def test_main_window_falls_back_to_numpy_frames_without_gl_33(xvfb, tmp_path, data_dir):
     """A GL context below 3.3 (Mesa told to offer 3.0): one warning, frames in the photo view instead."""
     photo = data_dir / "CroppedYale" / "yaleB11" / "yaleB11_P00A+000E+00.pgm"
     out = _run_child(xvfb, tmp_path, photo, "fallback", MESA_GL_VERSION_OVERRIDE="3.0",

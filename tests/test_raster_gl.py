@@ -1,6 +1,8 @@
 """The GL rasterizer (relight_app.render.raster_gl) against the numpy reference and against pyrender.
 
-Nothing here is skipped: CI installs Mesa's EGL driver, so a missing GL context is a failure.
+The GL tests take the ``egl`` fixture (tests/conftest.py): without an EGL OpenGL context they skip with
+one line naming the Debian packages; CI installs Mesa (.ci/run) and sets ``RELIGHT_REQUIRE_DISPLAY=1``,
+under which a missing context is a failure.
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ def mesh(shipped_model):
 
 
 @pytest.fixture(scope="module")
-def gl():
+def gl(egl):
     return GLRasterizer()
 
 
@@ -104,7 +106,7 @@ def _check_raster_types(r, H, W, A):
 
 # ---------------------------------------------------------------------------------------- context
 
-def test_egl_context_is_available():
+def test_egl_context_is_available(egl):
     assert gl_available(), "no EGL OpenGL context (CI installs Mesa: libegl1 libegl-mesa0 libgl1-mesa-dri)"
     ctx = standalone_context()
     assert ctx.version_code >= 330
@@ -217,7 +219,7 @@ def test_tiled_rendering_matches_untiled(mesh, gl):
     assert f["iou"] >= 0.995 and f["mismatch_edge_px"] <= EDGE_PX and f["attr_err"] <= 1e-3, f
 
 
-def test_tiles_cut_large_triangles_correctly():
+def test_tiles_cut_large_triangles_correctly(egl):
     xy = np.array([[-30.5, -20.25], [90.75, 10.5], [20.3, 100.1], [65.2, 2.4]])
     depth = np.array([1.0, 5.0, 3.0, -2.0])
     tris = np.array([[0, 1, 2], [1, 3, 2]])
@@ -361,7 +363,7 @@ def test_bad_input_is_rejected(gl):
         gl(xy, np.zeros(3), np.array([[0, 1, 2]]), (4, 4), np.zeros((2, 1)))
 
 
-def test_decompose_with_gl_rasterizer_matches_numpy(data_dir):
+def test_decompose_with_gl_rasterizer_matches_numpy(data_dir, egl):
     """The whole fit through the GL rasterizer gives the numpy reference's result."""
     import solver
     from relight_app.render.raster_gl import GLRasterizer

@@ -1,6 +1,8 @@
 """The GL renderer (relight_app.render.renderer) against its numpy reference (relight_app.render.reference).
 
-Nothing here is skipped: CI installs Mesa's EGL driver, so a missing GL context is a failure.
+The GL tests take the ``egl`` fixture (tests/conftest.py): without an EGL OpenGL context they skip with
+one line naming the Debian packages; CI installs Mesa (.ci/run) and sets ``RELIGHT_REQUIRE_DISPLAY=1``,
+under which a missing context is a failure.
 """
 
 import dataclasses
@@ -22,15 +24,14 @@ YALE = yale_crop()
 TOL = 1.0 / 255.0
 
 
-def test_egl_context_available():
+def test_egl_context_available(egl):
     assert gl_available(), "no EGL OpenGL context (CI installs Mesa: libegl1 libegl-mesa0 libgl1-mesa-dri)"
 
 
 @pytest.fixture(scope="module")
-def renderer():
+def renderer(egl):
     from relight_app.render.renderer import Renderer
 
-    assert gl_available(), "no EGL OpenGL context"
     return Renderer()
 
 
@@ -311,7 +312,7 @@ def test_gl_render_to_with_face_box(renderer):
             tex.release()
 
 
-def test_render_image_picks_gl_or_numpy(monkeypatch):
+def test_render_image_picks_gl_or_numpy(monkeypatch, egl):
     from relight_app.render import renderer as rmod
     from solver.errors import RelightError
 
@@ -348,7 +349,7 @@ def test_render_image_picks_gl_or_numpy(monkeypatch):
 
 
 @pytest.mark.parametrize("view", ["relit", "split", "albedo"])
-def test_maps_beyond_the_gl_limit_are_rendered_in_tiles(monkeypatch, view):
+def test_maps_beyond_the_gl_limit_are_rendered_in_tiles(monkeypatch, view, egl):
     """Maps larger than the GL size limit: overlapping tiles give the full-size result (here the limit is
     lowered to 96 px so that 150 x 230 maps need 2 x 3 tiles)."""
     from relight_app.render import renderer as R
@@ -364,7 +365,7 @@ def test_maps_beyond_the_gl_limit_are_rendered_in_tiles(monkeypatch, view):
     assert np.abs(got - want).max() <= 1 / 255
 
 
-def test_8000_px_wide_maps_within_the_gl_limit():
+def test_8000_px_wide_maps_within_the_gl_limit(egl):
     from relight_app.render.renderer import render_image
     maps = random_maps(40, 8000, seed=8)
     L = random_lighting(9)

@@ -2,23 +2,22 @@
 
 QOpenGLWidget needs a real windowing platform (not ``offscreen``, which test_gui.py sets for this
 pytest process), so the Qt part runs in a subprocess (this file run as a script) with
-``QT_QPA_PLATFORM=xcb`` on a private Xvfb server started by a session fixture. The subprocess shows a
+``QT_QPA_PLATFORM=xcb`` on a private Xvfb server (the ``xvfb`` fixture of tests/conftest.py). The subprocess shows a
 view of exactly the image size, grabs its framebuffer after a frame and after a change of one SH
 coefficient, and writes both to a file; the comparison with the offscreen renderer and the numpy
 reference is done here.
 
-Nothing is skipped: CI installs Xvfb and the xcb libraries (.ci/run), so a missing X server or GL
-context under it is a failure.
+Where Xvfb, Qt's xcb libraries or EGL are missing the test skips with one line naming the Debian packages
+(the ``xvfb`` and ``egl`` fixtures of tests/conftest.py); CI installs them (.ci/run) and sets
+``RELIGHT_REQUIRE_DISPLAY=1``, under which a missing part is a failure.
 """
 
 from __future__ import annotations
 
 import os
 import pickle
-import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -107,53 +106,6 @@ if __name__ == "__main__":
 import pytest  # the child above needs no pytest
 
 
-def _free_display() -> int:
-    for n in range(87, 400):
-        if not os.path.exists(f"/tmp/.X11-unix/X{n}") and not os.path.exists(f"/tmp/.X{n}-lock"):
-            return n
-    pytest.fail("no free X display number in :87..:399")
-
-
-@pytest.fixture(scope="session")
-def xvfb():
-    """A private Xvfb server; yields its DISPLAY (":NN"); killed at the end of the session."""
-    exe = shutil.which("Xvfb")
-    if exe is None:
-        pytest.fail("Xvfb not found (CI installs it: Debian packages xvfb xauth libxcb-icccm4 libxcb-keysyms1 "
-                    "libxcb-image0 libxcb-render-util0 libxcb-xinerama0 libxcb-xkb1)")
-    proc = None
-    for _attempt in range(3):                 # a display number taken meanwhile: try the next one
-        n = _free_display()
-        proc = subprocess.Popen([exe, f":{n}", "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        sock = Path(f"/tmp/.X11-unix/X{n}")
-        deadline = time.monotonic() + 15.0
-        while time.monotonic() < deadline and proc.poll() is None and not sock.exists():
-            time.sleep(0.05)
-        if proc.poll() is None and sock.exists():
-            break
-        err = b""
-        if proc.poll() is None:
-            proc.kill()
-        try:
-            _, err = proc.communicate(timeout=5)
-        except subprocess.TimeoutExpired:
-            pass
-        proc = None
-        last = err.decode(errors="replace").strip()[-2000:]
-    if proc is None:
-        pytest.fail(f"Xvfb did not start (no socket /tmp/.X11-unix/X{n}); its output: {last}")
-    try:
-        yield f":{n}"
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
 @pytest.fixture(scope="module")
 def portrait_maps(data_dir):
     from PIL import Image
@@ -195,8 +147,7 @@ def _to8(x) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ test
-def test_relight_view_matches_offscreen_renderer(xvfb, tmp_path, portrait_maps):
-    from relight_app.render.gl import gl_available
+def test_relight_view_matches_offscreen_renderer(xvfb, egl, tmp_path, portrait_maps):
     from relight_app.render.renderer import Renderer
     from solver import relighting as rr
     from relight_app.render import reference, views
@@ -225,7 +176,6 @@ def test_relight_view_matches_offscreen_renderer(xvfb, tmp_path, portrait_maps):
     assert all(f.shape == (H, W, 3) for f in frames)
 
     # the offscreen GL renderer (EGL, float framebuffer) and the numpy reference, same options
-    assert gl_available(), "no EGL OpenGL context (CI installs Mesa: libegl1 libegl-mesa0 libgl1-mesa-dri)"
     r = Renderer()
     try:
         r.upload(maps)
@@ -253,3 +203,17 @@ def test_relight_view_matches_offscreen_renderer(xvfb, tmp_path, portrait_maps):
     assert changed[outside].max() == 0, f"{np.count_nonzero(changed[outside])} pixels outside the face changed"
     assert np.mean(changed[inside] > 2) > 0.5, (
         f"only {np.mean(changed[inside] > 2):.1%} of the face pixels changed by more than 2/255")
+
+
+def test_ci_installs_every_package_a_skip_names(project_root):
+    """The Debian packages tests/conftest.py names when it skips are the ones .ci/run installs, and
+    .ci/run makes these tests mandatory (RELIGHT_REQUIRE_DISPLAY=1)."""
+    import re
+
+    import conftest
+
+    text = (project_root / ".ci" / "run").read_text()
+    installed = set(re.search(r"debs=\(([^)]*)\)", text).group(1).split())
+    named = set(conftest.XVFB_DEBS) | set(conftest.EGL_DEBS) | set(conftest.QT_DEBS)
+    assert named <= installed, sorted(named - installed)
+    assert re.search(r"^export RELIGHT_REQUIRE_DISPLAY=1$", text, re.M)
