@@ -1,0 +1,917 @@
+"""Face model v2 (issue 11): ICT-FaceKit geometry with Extended Yale B photometric-stereo appearance in UV.
+
+Pipeline (:func:`build_model_v2`):
+
+1. per Yale subject, :func:`solver.model.build.scan_subject`: robust photometric stereo on the registered
+   single-light photos (albedo, camera-space normals, valid pixels) and 68 landmarks in the 192 x 168 crop;
+2. :func:`fit_scan`: the ICT model (identity modes, a few neutral-face expressions) and a weak-perspective
+   pose fitted in 3D to the subject's inner landmarks *and* its photometric-stereo depth and normals
+   (energy in its docstring);
+3. :func:`carry_scan`: every face texel of the UV frame (:mod:`solver.model.uv`) is a point on the fitted
+   mesh; projected into the crop it samples the measured albedo and normals (normals rotated into the
+   model frame) where it lands inside the crop, on a valid photometric-stereo pixel, facing the camera and
+   not hidden (z-buffer of the posed mesh). That product of soft weights is the texel's ``observed``
+   weight. Elsewhere the normals are the fitted mesh's and the albedo is completed by a screened membrane
+   fill in UV from the observed texels (:func:`membrane_fill`);
+4. PCA blocks over the texels (Eq. 1, 7-9, 17-19): albedo, normals, normal detail (measured minus
+   fitted-mesh normals), SH basis ``b = rho H(n)``, region statistics (Eq. 17-18) on a texel grid; the
+   ICT shape (neutral, identity modes, expression blendshapes) and mesh are stored with them
+   (:class:`FaceModelV2`, :func:`save_model_v2`, :func:`load_model_v2`).
+
+Normal model. ``normals`` is the PCA of the exemplars' absolute unit normals in the model frame, as in
+v1 (Eq. 19) and what the SH basis images are computed from. ``normal_detail`` is the PCA of
+``d = observed * (n_measured - n_mesh)``, the measured normal minus the subject's fitted-mesh normal: on
+a photo, the mesh fitted to its landmarks (identity and expression: an open mouth, a smile) gives the
+base normals ``n_mesh`` and the detail PCA adds what the ICT shape does not model, ``n = normalize(n_mesh
++ d)``. Both are measured leave-one-subject-out (:func:`leave_one_out_v2`).
+
+Everything is deterministic: the same photos and ICT files give the same model, bit for bit.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.ndimage import binary_erosion, distance_transform_edt, gaussian_filter, map_coordinates
+from scipy.optimize import least_squares
+
+from .._version import __version__
+from ..errors import ModelError
+from ..fit import Pose, rotation_matrix
+from ..io import atomic_write_bytes
+from ..raster import rasterize
+from ..sh import sh_basis
+from . import yale
+from .build import SubjectScan, control_points, scan_subject
+from .depth import depth_from_normals
+from .ict import FACE_VERTICES, PART_NAMES, IctMesh, load_ict
+from .pca import PCA, pca
+from .regions import grid_labels, grid_pairs, region_statistics
+from .uv import (DEFAULT_RESOLUTION, MODEL_PARTS, REGION_NAMES, TexelFrame, landmark_uv, region_labels,
+                 render_mesh, texel_frame, uv_to_texel, vertex_normals)
+from .warp import similarity_fit
+
+__all__ = ["FIT_EXPRESSIONS", "ScanFit", "fit_scan", "TexelExemplar", "carry_scan", "membrane_fill",
+           "leave_one_out_v2", "FaceModelV2", "build_model_v2", "save_model_v2", "load_model_v2",
+           "FORMAT_V2", "FORMAT_VERSION_V2", "DEFAULT_MODEL_V2_NAME"]
+
+FORMAT_V2 = "relight-face-model"
+FORMAT_VERSION_V2 = 2
+DEFAULT_MODEL_V2_NAME = "face_model_v2.npz"
+#: Landmarks of the 3D fit: brows, nose, eyes, mouth (the crop cuts the jaw; its points are extrapolated).
+INNER = np.arange(17, 68)
+#: Expressions fitted to the (neutral) Yale faces: how far the eyes, brows, lips and jaw are open or
+#: raised in the scan, relative to the ICT neutral.
+FIT_EXPRESSIONS = ("browDown_L", "browDown_R", "browInnerUp_L", "browInnerUp_R", "eyeBlink_L", "eyeBlink_R",
+                   "eyeWide_L", "eyeWide_R", "jawOpen", "mouthClose", "mouthSmile_L", "mouthSmile_R",
+                   "mouthPress_L", "mouthPress_R")
+#: ICT identity modes kept in the model (the photo fit's statistical shape model): 60 modes hold 99.2 %
+#: of the ICT identity variance (40: 97.9 %, 100: all).
+KEPT_IDENTITY = 60
+#: The last vertex of the kept parts (:data:`solver.model.uv.MODEL_PARTS`), inclusive.
+LAST_MODEL_VERTEX = 24590
+#: Vertices of the "narrow face area" ([0:6705], upstream README): the dense terms of the scan fit.
+NARROW_FACE = 6705
+
+
+# ----------------------------------------------------------------------------------------------- fit
+
+@dataclass
+class ScanFit:
+    """The ICT model fitted to one Yale scan: ``pose`` (crop pixels), ``identity`` (K,) weights (N(0, 1)),
+    ``expression`` (53,) weights in [0, 1] (zero but for :data:`FIT_EXPRESSIONS`), the depth map's scale
+    and offset (``f z_cam ~ a D + c``), and the fit's residual figures in ``info``."""
+
+    pose: Pose
+    identity: np.ndarray
+    expression: np.ndarray
+    depth_scale: float
+    depth_offset: float
+    info: dict = field(default_factory=dict)
+
+    def vertices(self, mesh) -> np.ndarray:
+        return mesh.vertices(self.identity, self.expression)
+
+
+def _rotations(ang) -> np.ndarray:
+    """(B, 3, 3) ``Rz(roll) Ry(yaw) Rx(pitch)`` for (B, 3) angles in radians (:func:`solver.fit.rotation_matrix`
+    batched)."""
+    cx, sx = np.cos(ang[:, 0]), np.sin(ang[:, 0])
+    cy, sy = np.cos(ang[:, 1]), np.sin(ang[:, 1])
+    cz, sz = np.cos(ang[:, 2]), np.sin(ang[:, 2])
+    o, z = np.ones_like(cx), np.zeros_like(cx)
+    Rx = np.stack([o, z, z, z, cx, -sx, z, sx, cx], axis=1).reshape(-1, 3, 3)
+    Ry = np.stack([cy, z, sy, z, o, z, -sy, z, cy], axis=1).reshape(-1, 3, 3)
+    Rz = np.stack([cz, -sz, z, sz, cz, z, z, z, o], axis=1).reshape(-1, 3, 3)
+    return Rz @ Ry @ Rx
+
+
+def _pseudo_huber(r):
+    """The soft-L1 map ``sign(r) sqrt(2 (sqrt(1 + r^2) - 1))``: its square is scipy's soft_l1 loss of r.
+    Applied to every data residual in units of its own sigma (so each term has its own robust scale) and
+    differentiated with the rest by the finite-difference Jacobian."""
+    return np.sign(r) * np.sqrt(2.0 * (np.sqrt(1.0 + r * r) - 1.0))
+
+
+@dataclass
+class _ScanData:
+    """What the fit samples from one scan: depth (pixels), normals and their validity, stacked."""
+
+    maps: np.ndarray        # (4, H, W): depth, n_x, n_y, n_z
+    depth_mask: np.ndarray  # (H, W) bool
+    valid: np.ndarray       # (H, W) bool: PS normals valid (eroded)
+    iod: float
+
+
+def _fill_nearest(values, valid):
+    if valid.all():
+        return values
+    idx = distance_transform_edt(~valid, return_distances=False, return_indices=True)
+    return values[tuple(idx)]
+
+
+def _face_hull(scan: SubjectScan) -> np.ndarray:
+    """(H, W) bool: the convex hull of the scan's 68 landmarks and v1's ten forehead points
+    (:func:`solver.model.build.control_points`), clipped to the crop: where the crop shows the face."""
+    import cv2
+
+    H, W = scan.albedo.shape
+    hull = cv2.convexHull(np.round(control_points(scan.landmarks) * 16).astype(np.int32))
+    face = np.zeros((H, W), np.uint8)
+    cv2.fillConvexPoly(face, hull, 1, shift=4)
+    return face.astype(bool)
+
+
+def scan_maps(scan: SubjectScan) -> _ScanData:
+    """Depth (by :func:`solver.model.depth.depth_from_normals`, crop pixel units) over the face hull (the
+    landmarks and the forehead points of v1, clipped to the crop), and the PS normals (nearest-filled where
+    invalid)."""
+    normals = _fill_nearest(scan.normals.astype(np.float64), scan.valid)
+    dmask = _face_hull(scan)
+    depth = _fill_nearest(depth_from_normals(normals, dmask), dmask)
+    valid = binary_erosion(scan.valid, iterations=1)
+    maps = np.concatenate([depth[None], np.moveaxis(normals, -1, 0)]).astype(np.float64)
+    iod = float(np.linalg.norm(scan.landmarks[36] - scan.landmarks[45]))
+    return _ScanData(maps, binary_erosion(dmask, iterations=2), valid, iod)
+
+
+class _FitProblem:
+    """The batched residuals of :func:`fit_scan` (parameters ``x = [log f, pitch, yaw, roll, tx, ty,
+    w (K), e (E), a, c]``) and their forward-difference Jacobian, evaluated on all perturbed parameter
+    vectors at once (the vertex offsets of the linear parameters are added directly)."""
+
+    def __init__(self, mesh, data: _ScanData, targets, K, expr_ids, samples, *, sigma_lm, sigma_depth,
+                 sigma_normal, dense_weight, prior_a):
+        self.K, self.E = K, len(expr_ids)
+        self.data, self.targets = data, targets
+        tri = mesh.triangles[samples] if samples is not None else np.zeros((0, 3), np.int64)
+        verts = np.concatenate([mesh.landmarks[INNER], tri.ravel()])
+        self.n_lm, self.S = INNER.size, tri.shape[0]
+        self.base = mesh.neutral[verts]                                          # (n, 3)
+        self.modes = np.concatenate([mesh.identity[:K, verts], mesh.expression[expr_ids][:, verts]])  # (K+E, n, 3)
+        self.sigma_lm, self.sigma_d, self.sigma_n = sigma_lm, sigma_depth, sigma_normal
+        self.dense = np.sqrt(dense_weight * self.n_lm / max(self.S, 1))
+        self.prior_a = prior_a
+        self.n_params = 6 + K + self.E + 2
+        self.steps = np.concatenate([[1e-5, 1e-5, 1e-5, 1e-5, 1e-3, 1e-3], np.full(K + self.E, 1e-3),
+                                     [1e-5, 1e-3]])
+
+    def _vertices(self, X):
+        lin = X[:, 6:6 + self.K + self.E]
+        return self.base[None] + np.tensordot(lin, self.modes, axes=1)
+
+    def residuals_of(self, X, verts):
+        """Residuals (B, M) of parameter vectors X (B, P) with their model points ``verts`` (B, n, 3)."""
+        B = X.shape[0]
+        R = _rotations(X[:, 1:4])
+        cam = np.exp(X[:, 0])[:, None, None] * np.einsum("bij,bnj->bni", R, verts)
+        xy = np.stack([cam[..., 0] + X[:, 4:5], -cam[..., 1] + X[:, 5:6]], axis=-1)
+        out = [(_pseudo_huber((xy[:, :self.n_lm] - self.targets) / self.sigma_lm)).reshape(B, -1)]
+        if self.S:
+            c3 = cam[:, self.n_lm:].reshape(B, self.S, 3, 3)
+            pts = xy[:, self.n_lm:].reshape(B, self.S, 3, 2).mean(axis=2)
+            z = c3[..., 2].mean(axis=2)
+            n = np.cross(c3[:, :, 1] - c3[:, :, 0], c3[:, :, 2] - c3[:, :, 0])
+            n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+            coords = [pts[..., 1].ravel(), pts[..., 0].ravel()]
+            smp = np.stack([map_coordinates(m, coords, order=1, mode="nearest") for m in self.data.maps],
+                           axis=-1).reshape(B, self.S, 4)
+            a, c = X[:, -2:-1], X[:, -1:]
+            rd = _pseudo_huber((z - a * smp[..., 0] - c) / self.sigma_d) * self.dense
+            rn = _pseudo_huber((n - smp[..., 1:]) / self.sigma_n) * self.dense
+            out += [rd, rn.reshape(B, -1)]
+        out += [X[:, 6:6 + self.K], X[:, 6 + self.K:6 + self.K + self.E] / 0.5,
+                (X[:, -2:-1] - 1.0) / self.prior_a]
+        return np.concatenate(out, axis=1)
+
+    def fun(self, x):
+        X = x[None]
+        return self.residuals_of(X, self._vertices(X))[0]
+
+    def jac(self, x):
+        P = self.n_params
+        X = np.repeat(x[None], P + 1, axis=0)
+        X[1:] += np.diag(self.steps)
+        base = self._vertices(x[None])[0]
+        verts = np.repeat(base[None], P + 1, axis=0)
+        lin = np.arange(6, 6 + self.K + self.E)
+        verts[1 + lin] += self.steps[lin, None, None] * self.modes
+        r = self.residuals_of(X, verts)
+        return ((r[1:] - r[0]) / self.steps[:, None]).T
+
+
+def _start(mesh, landmarks) -> np.ndarray:
+    """Pose start: the 2D similarity (Umeyama, :func:`solver.model.warp.similarity_fit`) of the ICT neutral's
+    inner landmarks (y flipped) onto the scan's, as :func:`solver.fit.fit_pose` starts."""
+    lm3 = mesh.neutral[mesh.landmarks[INNER]]
+    f0, Rm, _ = similarity_fit(lm3[:, :2] * [1.0, -1.0], landmarks[INNER])
+    roll0 = -np.arctan2(Rm[1, 0], Rm[0, 0])
+    R0 = rotation_matrix(0.0, 0.0, roll0)
+    proj = f0 * (lm3 @ R0.T)
+    t0 = landmarks[INNER].mean(0) - np.stack([proj[:, 0], -proj[:, 1]], axis=1).mean(0)
+    return np.array([np.log(f0), 0.0, 0.0, roll0, t0[0], t0[1]])
+
+
+def _select_samples(mesh, candidates, pose, verts, data: _ScanData) -> np.ndarray:
+    """The candidate triangles whose centroid projects inside the crop onto a valid PS pixel of the depth
+    region, that face the camera (n_z > 0.3) and are not hidden by the posed face (z-buffer, 1 px)."""
+    H, W = data.valid.shape
+    xy, z = pose.project(verts)
+    ras = rasterize(xy, z, mesh.triangles[mesh.part_mask("face")], (H, W))
+    tri = mesh.triangles[candidates]
+    c = xy[tri].mean(axis=1)
+    zc = z[tri].mean(axis=1)
+    cam = pose.scale * (verts[tri] @ pose.rotation.T)
+    n = np.cross(cam[:, 1] - cam[:, 0], cam[:, 2] - cam[:, 0])
+    nz = n[:, 2] / np.maximum(np.linalg.norm(n, axis=1), 1e-12)
+    ci = np.rint(c).astype(int)
+    inside = (ci[:, 0] >= 2) & (ci[:, 0] < W - 2) & (ci[:, 1] >= 2) & (ci[:, 1] < H - 2)
+    ok = inside.copy()
+    r, q = np.clip(ci[:, 1], 0, H - 1), np.clip(ci[:, 0], 0, W - 1)
+    ok &= data.valid[r, q] & data.depth_mask[r, q] & (nz > 0.3) & (zc >= ras.depth[r, q] - 1.0)
+    return candidates[ok]
+
+
+def _depth_offset(pose, verts, tri, data: _ScanData, a) -> float:
+    """The median of ``f z - a D`` over the sample triangles: the depth offset b a dense round starts from
+    (the robust depth term moves a far-off b only slowly)."""
+    xy, z = pose.project(verts)
+    c = xy[tri].mean(axis=1)
+    D = map_coordinates(data.maps[0], [c[:, 1], c[:, 0]], order=1, mode="nearest")
+    return float(np.median(z[tri].mean(axis=1) - a * D)) if len(tri) else 0.0
+
+
+def _pose_of(x) -> Pose:
+    return Pose(float(np.exp(x[0])), *map(float, np.degrees(x[1:4])), (float(x[4]), float(x[5])))
+
+
+def fit_scan(scan: SubjectScan, mesh: IctMesh, *, n_identity: int = KEPT_IDENTITY,
+             expressions=FIT_EXPRESSIONS, landmark_sigma: float = 0.03, sigma_depth: float = 2.0,
+             sigma_normal: float = 0.15, dense_weight: float = 0.5, prior_depth_scale: float = 0.25,
+             n_samples: int = 800, rounds: int = 2, max_nfev: int = 25,
+             data: _ScanData | None = None) -> ScanFit:
+    """Fit pose, identity and a few expressions of the ICT model to a Yale scan, in 3D.
+
+    Energy (minimized by :func:`scipy.optimize.least_squares`, trust-region reflective, with bounds
+    ``e in [0, 1]``, pitch and yaw within +-60 degrees)::
+
+        E = sum_{l in 17..67} rho(|Pi(v_l) - x_l| / s_l)^2                                (landmarks)
+          + (51 / S) sum_{s in S} [ rho((f z_s - a D(Pi(c_s)) - b) / s_d)^2                (depth)
+                                  + sum_xyz rho((R n_s - N(Pi(c_s))) / s_n)^2 ]          (normals)
+          + |w|^2 + |e / 0.5|^2 + ((a - 1) / 0.25)^2                                     (priors)
+
+    with the weak-perspective projection ``Pi(v) = f P R v + t`` (:class:`solver.fit.Pose`), the shape
+    ``v = neutral + sum_k w_k identity_k + sum_j e_j expression_j`` (identity prior N(0, 1)), the 51 inner
+    landmarks ``x_l`` (the crop cuts the jaw), ``S`` sample triangles of the narrow face area (centroid
+    ``c_s``, camera-space depth ``f z_s`` and unit normal ``R n_s``), the photometric-stereo depth ``D``
+    (crop pixels, known up to the scale ``a`` and offset ``b``) and normals ``N`` sampled bilinearly,
+    ``rho`` the soft-L1 map (:func:`_pseudo_huber`) in units of each term's sigma (``s_l = landmark_sigma``
+    x the outer-eye-corner distance, ``s_d = sigma_depth`` px, ``s_n = sigma_normal``). The dense terms are
+    normalized by their sample count so that each weighs ``dense_weight`` times as much as the landmarks
+    (0.5: with equal weights the landmark rms on yaleB11 rose from 3.0 px, landmarks alone, to 4.5 px; at
+    0.5 the dense terms still set the pitch and the shape the landmarks cannot see).
+
+    Rounds: a landmark-only fit, then ``rounds`` fits with the dense terms on the sample triangles that the
+    current fit sees (inside the crop, on valid pixels, facing the camera, not hidden).
+    """
+    data = scan_maps(scan) if data is None else data
+    K = int(min(n_identity, mesh.identity.shape[0]))
+    names = list(mesh.expression_names)
+    expr_ids = np.array([names.index(e) for e in expressions], dtype=np.int64)
+    targets = scan.landmarks[INNER]
+    candidates = np.nonzero(mesh.part_mask("face") & (mesh.triangles.max(axis=1) <= NARROW_FACE))[0]
+    candidates = candidates[::max(1, candidates.size // n_samples)]
+    x = np.concatenate([_start(mesh, scan.landmarks), np.zeros(K + len(expr_ids)), [1.0, 0.0]])
+    lo = np.full(x.size, -np.inf)
+    hi = np.full(x.size, np.inf)
+    lo[1:3], hi[1:3] = -np.radians(60), np.radians(60)
+    lo[6 + K:6 + K + len(expr_ids)], hi[6 + K:6 + K + len(expr_ids)] = 0.0, 1.0
+    lo[-2], hi[-2] = 0.3, 3.0
+    opts = dict(sigma_lm=landmark_sigma * data.iod, sigma_depth=sigma_depth, sigma_normal=sigma_normal,
+                dense_weight=dense_weight, prior_a=prior_depth_scale)
+    nfev, samples = 0, None
+    for rnd in range(rounds + 1):
+        if rnd:
+            expr = np.zeros(len(names))
+            expr[expr_ids] = x[6 + K:6 + K + len(expr_ids)]
+            verts = mesh.vertices(x[6:6 + K], expr)
+            samples = _select_samples(mesh, candidates, _pose_of(x), verts, data)
+            x[-1] = _depth_offset(_pose_of(x), verts, mesh.triangles[samples], data, x[-2])
+        prob = _FitProblem(mesh, data, targets, K, expr_ids, samples, **opts)
+        x = np.clip(x, lo + 1e-12, hi - 1e-12)
+        if rnd == 0:   # no depth in the landmark-only round: a and b stay at their start
+            prob.steps[-2:] = 1e-3
+        sol = least_squares(prob.fun, x, jac=prob.jac, bounds=(lo, hi), method="trf", x_scale="jac",
+                            max_nfev=max_nfev, ftol=1e-5, xtol=1e-6)
+        x, nfev = sol.x, nfev + int(sol.nfev)
+    expression = np.zeros(len(names))
+    expression[expr_ids] = x[6 + K:6 + K + len(expr_ids)]
+    fit = ScanFit(_pose_of(x), x[6:6 + K].copy(), expression, float(x[-2]), float(x[-1]))
+    fit.info = _fit_report(fit, mesh, scan, data, samples, sol, K, nfev)
+    return fit
+
+
+def _fit_report(fit: ScanFit, mesh, scan, data: _ScanData, samples, sol, K, nfev) -> dict:
+    """Landmark rms (px), depth rms (px) and median normal error (deg) on the last samples, and the
+    posterior standard deviation of each identity weight (Gauss-Newton, ``(J^T J)^-1``; 1 = prior only)."""
+    verts = fit.vertices(mesh)
+    xy, z = fit.pose.project(verts)
+    res = np.linalg.norm(xy[mesh.landmarks[INNER]] - scan.landmarks[INNER], axis=1)
+    info = {"landmark_rms_px": float(np.sqrt(np.mean(res ** 2))), "iod_px": data.iod, "nfev": nfev,
+            "samples": int(0 if samples is None else samples.size)}
+    if samples is not None and samples.size:
+        tri = mesh.triangles[samples]
+        c = xy[tri].mean(axis=1)
+        coords = [c[:, 1], c[:, 0]]
+        D = map_coordinates(data.maps[0], coords, order=1, mode="nearest")
+        N = np.stack([map_coordinates(m, coords, order=1, mode="nearest") for m in data.maps[1:]], axis=1)
+        cam = fit.pose.scale * (verts[tri] @ fit.pose.rotation.T)
+        n = np.cross(cam[:, 1] - cam[:, 0], cam[:, 2] - cam[:, 0])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        dz = z[tri].mean(axis=1) - fit.depth_scale * D - fit.depth_offset
+        info["depth_rms_px"] = float(np.sqrt(np.mean(dz ** 2)))
+        info["normal_median_deg"] = float(np.median(np.degrees(np.arccos(np.clip((n * N).sum(1)
+                                          / np.linalg.norm(N, axis=1), -1, 1)))))
+    J = sol.jac
+    try:
+        cov = np.linalg.inv(J.T @ J)
+        info["identity_posterior_std"] = np.sqrt(np.clip(np.diag(cov)[6:6 + K], 0, None)).tolist()
+    except np.linalg.LinAlgError:
+        info["identity_posterior_std"] = [1.0] * K
+    return info
+
+
+# --------------------------------------------------------------------------------- carry into UV
+
+@dataclass
+class TexelExemplar:
+    """One subject in the texel frame: albedo (N,) (measured where observed, membrane-filled elsewhere),
+    unit normals (N, 3) in the model frame, the fitted mesh's normals (N, 3), the detail ``observed *
+    (measured - mesh)`` (N, 3), the ``observed`` weight (N,) and the fit."""
+
+    name: str
+    albedo: np.ndarray
+    normals: np.ndarray
+    mesh_normals: np.ndarray
+    detail: np.ndarray
+    observed: np.ndarray
+    fit: ScanFit
+
+
+def _smoothstep(x, lo, hi):
+    t = np.clip((np.asarray(x, dtype=np.float64) - lo) / (hi - lo), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _sample(img, xy):
+    """Bilinear samples (scipy.ndimage.map_coordinates) of (H, W) or (H, W, C) at (n, 2) points (x, y)."""
+    coords = [xy[:, 1], xy[:, 0]]
+    if img.ndim == 2:
+        return map_coordinates(np.asarray(img, np.float64), coords, order=1, mode="nearest")
+    return np.stack([map_coordinates(np.asarray(img[..., c], np.float64), coords, order=1, mode="nearest")
+                     for c in range(img.shape[-1])], axis=1)
+
+
+def observed_weight(xy, z, cam_nz, zbuffer, valid, *, border_px: float = 4.0, depth_tol: float = 1.5):
+    """The soft weight of texels seen by the crop: ``inside x valid x facing x visible``.
+
+    ``inside`` ramps from 0 at the crop edge to 1 at ``border_px`` inside it; ``valid`` is the bilinear
+    sample of ``valid`` (PS-valid pixels inside the face hull of the landmarks); ``facing`` a smoothstep of
+    the camera-space normal's z from 0.1 to 0.35; ``visible`` whether the texel's depth ``z`` is within
+    ``depth_tol`` px of the posed mesh's z-buffer.
+    """
+    H, W = valid.shape
+    edge = np.minimum.reduce([xy[:, 0] + 0.5, W - 0.5 - xy[:, 0], xy[:, 1] + 0.5, H - 0.5 - xy[:, 1]])
+    inside = np.clip(edge / border_px, 0.0, 1.0)
+    ci = np.clip(np.rint(xy).astype(int), 0, [W - 1, H - 1])
+    visible = (z >= zbuffer[ci[:, 1], ci[:, 0]] - depth_tol).astype(np.float64)
+    return inside * np.clip(_sample(valid.astype(np.float64), xy), 0, 1) * _smoothstep(cam_nz, 0.1, 0.35) * visible
+
+
+def carry_scan(scan: SubjectScan, fit: ScanFit, mesh: IctMesh, frame: TexelFrame, *, fill_mu: float = 100.0,
+               fill_eps: float = 1e-3, skin=None, prefilter: float = 1.0) -> TexelExemplar:
+    """Carry a fitted scan's measured albedo and normals into the texel frame (see the module docstring).
+
+    Texels sample the crop where the fitted mesh projects them (no further 2D warp: a thin-plate-spline
+    correction onto the detected landmarks was measured and did not help, LOSO albedo 16.20 vs 16.25 gray
+    levels, normals 8.19 vs 7.65 degrees). The crop's albedo and normals are low-passed first by a Gaussian
+    of ``prefilter`` crop pixels (scipy.ndimage.gaussian_filter): texels lie about 2 crop pixels apart in
+    the face, and sampling without it aliases (LOSO albedo 18.5 gray levels without, 16.3 with 1 px).
+    ``skin`` (N,) bool selects the texels whose median observed albedo the fill decays to far from the
+    observed region (default: all).
+    """
+    H, W = scan.albedo.shape
+    verts = fit.vertices(mesh)
+    vn = vertex_normals(verts, mesh.triangles[mesh.part_mask("face", "head_neck")])
+    P = frame.evaluate(verts)
+    n_mesh = frame.evaluate(vn)
+    n_mesh /= np.maximum(np.linalg.norm(n_mesh, axis=1, keepdims=True), 1e-12)
+    R = fit.pose.rotation
+    xy, z = fit.pose.project(P)
+    vxy, vz = fit.pose.project(verts)
+    zbuf = rasterize(vxy, vz, mesh.triangles[mesh.part_mask(*MODEL_PARTS)], (H, W)).depth
+    w = observed_weight(xy, z, n_mesh @ R.T[:, 2], zbuf, scan.valid & _face_hull(scan))
+    alb_img = _fill_nearest(scan.albedo.astype(np.float64), scan.valid)
+    nrm_img = _fill_nearest(scan.normals.astype(np.float64), scan.valid)
+    if prefilter > 0:
+        alb_img = gaussian_filter(alb_img, prefilter, mode="nearest")
+        nrm_img = gaussian_filter(nrm_img, (prefilter, prefilter, 0), mode="nearest")
+    albedo = _sample(alb_img, xy)
+    n_cam = _sample(nrm_img, xy)
+    n_obs = n_cam @ R                                   # R^T n: camera -> model frame
+    n_obs /= np.maximum(np.linalg.norm(n_obs, axis=1, keepdims=True), 1e-12)
+    detail = w[:, None] * (n_obs - n_mesh)
+    normals = n_mesh + detail
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    sel = (w > 0.5) & (np.ones(w.size, bool) if skin is None else skin)
+    target = float(np.median(albedo[sel])) if sel.any() else float(np.median(albedo[w > 0.5]))
+    filled = membrane_fill(frame.mask, albedo, w, mu=fill_mu, eps=fill_eps, far_value=target)
+    return TexelExemplar(scan.name, filled, normals, n_mesh, detail, w, fit)
+
+
+def _grid_laplacian(mask) -> sp.csr_matrix:
+    """Graph Laplacian (N, N) of the 4-neighbour pairs of ``mask``'s pixels (row-major order)."""
+    idx = -np.ones(mask.shape, dtype=np.int64)
+    idx[mask] = np.arange(int(mask.sum()))
+    pairs = []
+    for a, b in ((idx[:, :-1], idx[:, 1:]), (idx[:-1, :], idx[1:, :])):
+        ok = (a >= 0) & (b >= 0)
+        pairs.append(np.stack([a[ok], b[ok]], axis=1))
+    e = np.concatenate(pairs)
+    N = int(mask.sum())
+    A = sp.coo_matrix((np.r_[np.ones(len(e)), -np.ones(len(e))],
+                       (np.r_[np.arange(len(e)), np.arange(len(e))], np.r_[e[:, 0], e[:, 1]])),
+                      shape=(len(e), N)).tocsr()
+    return (A.T @ A).tocsr()
+
+
+def membrane_fill(mask, values, weight, *, mu: float = 100.0, eps: float = 1e-3, far_value=None) -> np.ndarray:
+    """Complete ``values`` (N,) on ``mask``'s texels from where ``weight`` (N,) says they were observed.
+
+    A screened membrane (Laplace) fill, one sparse SPD solve (scipy.sparse.linalg.spsolve)::
+
+        min_a  sum_{4-neighbours i~j} (a_i - a_j)^2 + mu sum_i w_i (a_i - o_i)^2 + eps sum_i (a_i - m)^2
+
+    With ``mu`` large the observed texels keep their values (the fill's Dirichlet border), the unobserved
+    ones interpolate harmonically from the observed border, and ``eps`` pulls them toward ``m``
+    (``far_value``, default the weighted mean) beyond about ``1/sqrt(eps)`` texels from any observation,
+    so that a dark border (hair, a brow) does not run across the whole forehead. Hand-written rather than
+    ``cv2.inpaint``: the fill must take the soft weights (texels partly observed at the crop border), and
+    Telea/Navier-Stokes inpainting on holes this large (half the chart) streaks along the border
+    (compared in ``benchmarks/model_build_v2.py``).
+    """
+    w = np.clip(np.asarray(weight, dtype=np.float64), 0.0, 1.0)
+    o = np.asarray(values, dtype=np.float64)
+    m = float((w * o).sum() / max(w.sum(), 1e-12)) if far_value is None else float(far_value)
+    L = _grid_laplacian(np.asarray(mask, dtype=bool))
+    A = (L + sp.diags(mu * w + eps)).tocsc()
+    return spla.spsolve(A, mu * w * o + eps * m)
+
+
+# -------------------------------------------------------------------------------------- LOSO
+
+def _angle_deg(a, b):
+    a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), 1e-12)
+    b = b / np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-12)
+    return np.degrees(np.arccos(np.clip((a * b).sum(-1), -1.0, 1.0)))
+
+
+def leave_one_out_v2(albedo, normals, mesh_normals, detail, observed, *, threshold: float = 0.5) -> dict:
+    """Leave-one-subject-out reconstruction on each held-out subject's observed texels (weight > threshold).
+
+    ``albedo`` (M, N), ``normals``, ``mesh_normals``, ``detail`` (M, N, 3), ``observed`` (M, N). Per subject:
+    the albedo RMSE (gray levels) of its projection on the other subjects' albedo PCA; the normal error
+    (degrees) of the absolute-normal PCA (as v1's figure) and of the detail model (its own fitted mesh
+    normals + the projection of its detail on the others' detail PCA), each next to its mean-face baseline.
+    """
+    M = albedo.shape[0]
+    rows = []
+    for i in range(M):
+        rest = np.delete(np.arange(M), i)
+        sel = observed[i] > threshold
+        pa = pca(albedo[rest])
+        rec_a = pa.reconstruct(pa.project(albedo[i]))
+        pn = pca(normals[rest].reshape(M - 1, -1))
+        rec_n = pn.reconstruct(pn.project(normals[i].ravel())).reshape(-1, 3)
+        pd = pca(detail[rest].reshape(M - 1, -1))
+        rec_d = mesh_normals[i] + pd.reconstruct(pd.project(detail[i].ravel())).reshape(-1, 3)
+        rows.append({
+            "albedo_rmse": float(np.sqrt(np.mean((rec_a - albedo[i])[sel] ** 2)) * 255.0),
+            "albedo_rmse_mean_face": float(np.sqrt(np.mean((pa.mean - albedo[i])[sel] ** 2)) * 255.0),
+            "normal_deg": float(_angle_deg(rec_n, normals[i])[sel].mean()),
+            "normal_mean_face_deg": float(_angle_deg(pn.mean.reshape(-1, 3), normals[i])[sel].mean()),
+            "normal_detail_deg": float(_angle_deg(rec_d, normals[i])[sel].mean()),
+            "normal_mesh_only_deg": float(_angle_deg(mesh_normals[i], normals[i])[sel].mean()),
+            "observed_texels": int(sel.sum()),
+        })
+    keys = rows[0].keys()
+    return {"per_subject": rows, **{k: float(np.mean([r[k] for r in rows])) for k in keys}}
+
+
+# -------------------------------------------------------------------------------------- format
+
+PCA_BLOCKS_V2 = ("shape", "normals", "normal_detail", "albedo", "shb")
+
+
+@dataclass
+class FaceModelV2:
+    """Face model v2: appearance on the ICT face UV texels, the ICT shape and mesh.
+
+    Texel frame: ``mask`` (R, R) (rows from the top, :mod:`solver.model.uv`), per texel (row-major)
+    ``texel_triangle`` (N,) into ``triangles``, ``texel_vertex`` (N, 3), ``texel_bary`` (N, 3),
+    ``texel_region`` (N,) into :data:`solver.model.uv.REGION_NAMES`, ``observed`` (N,) the mean over the
+    subjects of the weight with which the Yale crops saw the texel (0: completed, not measured).
+
+    PCA blocks (:class:`solver.model.pca.PCA`): ``albedo`` (D = N, Eq. 1/17), ``normals`` (absolute unit
+    normals in the model frame, D = 3N, Eq. 19), ``normal_detail`` (measured minus fitted-mesh normals,
+    D = 3N: add to a fitted mesh's normals), ``shb`` (``b = rho H(n)``, D = 9N, Eq. 7-9), ``shape`` (the ICT
+    identity modes kept: mean = ICT neutral (3V, cm), components = the unit modes, std = their norms, so
+    ICT weights ``w = coeffs / std`` are N(0, 1); the modes are orthogonal over ICT's whole head, so over
+    the kept vertices only nearly: |cos| up to about 1e-3). ``expression`` (53, V, 3) blendshapes in [0, 1].
+
+    Mesh: ``triangles`` (T, 3), ``triangle_uv`` (T, 3) into ``uv`` (U, 2), ``triangle_part`` (T,) into
+    :data:`solver.model.ict.PART_NAMES` (the parts of :data:`solver.model.uv.MODEL_PARTS`),
+    ``landmark_vertices`` (68,); ``template`` (68, 2): the ICT neutral's landmarks seen from the front
+    (x right, y down, cm); ``landmark_texels`` (68, 2). Region statistics (Eq. 17-18) as in
+    :class:`solver.model.face_model.FaceModel`, on a ``region_size`` texel grid.
+    """
+
+    mask: np.ndarray
+    texel_triangle: np.ndarray
+    texel_vertex: np.ndarray
+    texel_bary: np.ndarray
+    texel_region: np.ndarray
+    observed: np.ndarray
+    template: np.ndarray
+    landmark_texels: np.ndarray
+    shape: PCA
+    normals: PCA
+    normal_detail: PCA
+    albedo: PCA
+    shb: PCA
+    expression: np.ndarray
+    expression_names: tuple
+    triangles: np.ndarray
+    triangle_uv: np.ndarray
+    uv: np.ndarray
+    triangle_part: np.ndarray
+    landmark_vertices: np.ndarray
+    exemplar_albedo: np.ndarray
+    exemplar_identity: np.ndarray
+    exemplar_expression: np.ndarray
+    region_size: int
+    region_labels: np.ndarray
+    region_components: np.ndarray
+    region_pairs: np.ndarray
+    region_sigma: np.ndarray
+    meta: dict = field(default_factory=dict)
+    _derived: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def derived(self, key, compute):
+        """``compute()`` once per ``key``, kept with the model (as :meth:`FaceModel.derived`)."""
+        if key not in self._derived:
+            self._derived[key] = compute()
+        return self._derived[key]
+
+    @property
+    def resolution(self) -> int:
+        return int(self.mask.shape[0])
+
+    @property
+    def canonical_size(self) -> tuple[int, int]:
+        return tuple(int(v) for v in self.mask.shape)
+
+    @property
+    def n_pixels(self) -> int:
+        """Texels (the name FaceModel gives its frame's samples)."""
+        return int(self.mask.sum())
+
+    n_texels = n_pixels
+
+    @property
+    def subjects(self) -> list[str]:
+        return list(self.meta.get("subjects", []))
+
+    @property
+    def n_identity(self) -> int:
+        return int(self.shape.components.shape[0])
+
+    @property
+    def frame(self) -> TexelFrame:
+        return self.derived("frame", lambda: TexelFrame(self.resolution, self.mask, self.texel_triangle,
+                                                        self.texel_vertex, self.texel_bary))
+
+    def to_image(self, values, fill=0.0) -> np.ndarray:
+        return self.frame.to_image(values, fill)
+
+    def identity_modes(self) -> np.ndarray:
+        """(K, V, 3) ICT identity offsets for weights ~ N(0, 1)."""
+        return (self.shape.components * self.shape.std[:, None]).reshape(self.n_identity, -1, 3)
+
+    def vertices(self, identity=None, expression=None) -> np.ndarray:
+        """(V, 3) vertices: neutral + identity . modes + expression . blendshapes (cm)."""
+        return self.ict_mesh().vertices(identity, expression)
+
+    def ict_mesh(self) -> IctMesh:
+        """The stored shape as an :class:`solver.model.ict.IctMesh` (kept identity modes, all 53
+        expressions, the kept parts' triangles): what :func:`solver.fit.fit_face` takes."""
+        def make():
+            return IctMesh(neutral=self.shape.mean.reshape(-1, 3),
+                           identity=self.identity_modes().astype(np.float32),
+                           expression=self.expression.astype(np.float32),
+                           identity_names=tuple(f"identity{k:03d}" for k in range(self.n_identity)),
+                           expression_names=tuple(self.expression_names), triangles=self.triangles,
+                           triangle_uv=self.triangle_uv, uv=self.uv, triangle_part=self.triangle_part,
+                           landmarks=self.landmark_vertices)
+        return self.derived("ict_mesh", make)
+
+    def render_mesh(self):
+        """:func:`solver.model.uv.render_mesh` of the stored mesh (split at UV seams)."""
+        return self.derived("render_mesh", lambda: render_mesh(self.ict_mesh(), self.resolution))
+
+    def summary(self) -> str:
+        m = self.meta
+        lines = [f"relight face model v{m.get('format_version')} ({m.get('source', '?')})",
+                 f"  built from {len(self.subjects)} subjects: {', '.join(self.subjects)}",
+                 f"  UV frame {self.resolution}x{self.resolution} texels, {self.n_texels} face texels, "
+                 f"{int((self.observed > 0.5).sum())} observed (mean weight > 0.5)",
+                 f"  shape: {self.shape.mean.size // 3} vertices, {self.n_identity} identity modes, "
+                 f"{len(self.expression_names)} expressions, {self.triangles.shape[0]} triangles"]
+        for name in PCA_BLOCKS_V2[1:]:
+            p: PCA = getattr(self, name)
+            lines.append(f"  {name:13s} PCA: D={p.mean.size}, {p.components.shape[0]} components, first 5 "
+                         f"explain {', '.join(f'{100 * e:.1f}%' for e in p.explained[:5])}")
+        for k, v in m.get("figures", {}).items():
+            if not k.startswith("explained_variance_") and not isinstance(v, (list, dict)):
+                lines.append(f"    {k}: {v}")
+        return "\n".join(lines)
+
+
+def _orthonormal_rows(C) -> np.ndarray:
+    """Symmetric (Loewdin) orthonormalization ``(C C^T)^(-1/2) C``: the orthonormal rows closest to C's,
+    which restores the PCA rows after float16 storage."""
+    if C.shape[0] == 0:
+        return C
+    w, U = np.linalg.eigh(C @ C.T)
+    return (U / np.sqrt(np.maximum(w, 1e-30))) @ U.T @ C
+
+
+def save_model_v2(model: FaceModelV2, path, *, overwrite: bool = False) -> Path:
+    """Write ``model`` to ``path`` (``.npz``, compressed) atomically. Large arrays are float16: PCA rows
+    (scaled by sqrt(D)), exemplar albedo, region components, expression blendshapes."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise ModelError(f"model file must end in .npz: {path}")
+    if path.exists() and not overwrite:
+        raise ModelError(f"{path} exists; pass overwrite to replace it")
+    if not path.parent.exists():
+        raise ModelError(f"output folder does not exist: {path.parent}")
+    arrays = {
+        "mask": model.mask, "texel_triangle": model.texel_triangle.astype(np.int32),
+        "texel_vertex": model.texel_vertex.astype(np.int32), "texel_bary": model.texel_bary.astype(np.float32),
+        "texel_region": model.texel_region.astype(np.int8), "observed": model.observed.astype(np.float32),
+        "template": model.template.astype(np.float32), "landmark_texels": model.landmark_texels.astype(np.float32),
+        "expression": model.expression.astype(np.float16),
+        "expression_names": np.array(model.expression_names), "triangles": model.triangles.astype(np.int32),
+        "triangle_uv": model.triangle_uv.astype(np.int32), "uv": model.uv.astype(np.float32),
+        "triangle_part": model.triangle_part.astype(np.int8),
+        "landmark_vertices": model.landmark_vertices.astype(np.int32),
+        "exemplar_albedo": model.exemplar_albedo.astype(np.float16),
+        "exemplar_identity": model.exemplar_identity.astype(np.float32),
+        "exemplar_expression": model.exemplar_expression.astype(np.float32),
+        "region_labels": model.region_labels.astype(np.int32),
+        "region_components": model.region_components.astype(np.float16),
+        "region_pairs": model.region_pairs.astype(np.int32), "region_sigma": model.region_sigma.astype(np.float32),
+    }
+    for name in PCA_BLOCKS_V2:
+        p: PCA = getattr(model, name)
+        arrays[f"{name}_mean"] = p.mean.astype(np.float32)
+        arrays[f"{name}_components"] = (p.components * np.sqrt(p.mean.size)).astype(np.float16)
+        arrays[f"{name}_std"] = p.std.astype(np.float32)
+        arrays[f"{name}_explained"] = p.explained.astype(np.float32)
+    meta = dict(model.meta, format=FORMAT_V2, format_version=FORMAT_VERSION_V2, region_size=model.region_size)
+    arrays["meta_json"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue(), overwrite=overwrite, error=ModelError)
+    return path
+
+
+def load_model_v2(path) -> FaceModelV2:
+    """Load a v2 model file (:func:`save_model_v2`); a one-line :class:`ModelError` otherwise."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f"face model not found: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except Exception as exc:  # zip/npz decoding errors of many kinds
+        raise ModelError(f"not a readable face model file: {path} ({exc.__class__.__name__})") from None
+    try:
+        meta = json.loads(bytes(data["meta_json"]).decode("utf-8"))
+    except (KeyError, UnicodeDecodeError, json.JSONDecodeError):
+        raise ModelError(f"not a relight face model (no metadata): {path}") from None
+    if meta.get("format") != FORMAT_V2 or int(meta.get("format_version", -1)) != FORMAT_VERSION_V2:
+        raise ModelError(f"{path}: not a relight face model of format version {FORMAT_VERSION_V2}")
+    try:
+        blocks = {}
+        for name in PCA_BLOCKS_V2:
+            mean = data[f"{name}_mean"].astype(np.float64)
+            comps = data[f"{name}_components"].astype(np.float64) / np.sqrt(mean.size)
+            if name != "shape":      # the ICT modes are orthogonal over the whole head, not the kept part
+                comps = _orthonormal_rows(comps)
+            blocks[name] = PCA(mean, comps, data[f"{name}_std"].astype(np.float64),
+                               data[f"{name}_explained"].astype(np.float64))
+        f64 = {k: data[k].astype(np.float64) for k in ("texel_bary", "observed", "template", "landmark_texels",
+                                                        "uv", "exemplar_albedo", "exemplar_identity",
+                                                        "exemplar_expression", "region_components",
+                                                        "region_sigma")}
+        i64 = {k: data[k].astype(np.int64) for k in ("texel_triangle", "texel_vertex", "texel_region",
+                                                      "triangles", "triangle_uv", "triangle_part",
+                                                      "landmark_vertices", "region_labels", "region_pairs")}
+        return FaceModelV2(mask=data["mask"].astype(bool), expression=data["expression"].astype(np.float32),
+                           expression_names=tuple(str(s) for s in data["expression_names"]),
+                           region_size=int(meta["region_size"]), meta=meta, **f64, **i64, **blocks)
+    except KeyError as exc:
+        raise ModelError(f"{path}: face model file is missing {exc.args[0]}") from None
+
+
+# -------------------------------------------------------------------------------------- build
+
+def _subject_folders(data_dir, subjects):
+    folders = yale.list_subjects(data_dir)
+    if subjects is None:
+        return folders
+    by_name = {f.name: f for f in folders}
+    missing = [s for s in subjects if s not in by_name]
+    if missing:
+        raise ModelError(f"subjects not found in {data_dir}: {', '.join(missing)}")
+    return [by_name[s] for s in subjects]
+
+
+def _shape_block(mesh: IctMesh, n_identity: int) -> PCA:
+    """The ICT identity modes as a PCA block over the kept vertices (see :class:`FaceModelV2`)."""
+    V = LAST_MODEL_VERTEX + 1
+    modes = mesh.identity[:, :V].reshape(mesh.identity.shape[0], -1).astype(np.float64)
+    norms = np.linalg.norm(modes, axis=1)
+    K = int(min(n_identity, modes.shape[0]))
+    return PCA(mesh.neutral[:V].ravel(), modes[:K] / norms[:K, None], norms[:K],
+               norms[:K] ** 2 / float((norms ** 2).sum()))
+
+
+def _fit_figures(fits: list[ScanFit]) -> dict:
+    post = np.array([f.info["identity_posterior_std"] for f in fits])
+    mean_post = post.mean(axis=0)
+    return {
+        "fit_landmark_rms_px": round(float(np.mean([f.info["landmark_rms_px"] for f in fits])), 2),
+        "fit_depth_rms_px": round(float(np.mean([f.info.get("depth_rms_px", np.nan) for f in fits])), 2),
+        "fit_normal_median_deg": round(float(np.mean([f.info.get("normal_median_deg", np.nan) for f in fits])), 2),
+        "fit_depth_scale": round(float(np.mean([f.depth_scale for f in fits])), 3),
+        # a mode is "supported" when the scans halve its prior variance (posterior std < 1/sqrt(2))
+        "fit_identity_modes_supported": int((mean_post < np.sqrt(0.5)).sum()),
+        "fit_identity_posterior_std": [round(float(v), 3) for v in mean_post],
+    }
+
+
+def build_model_v2(yale_dir, ict_dir=None, subjects=None, *, resolution: int = DEFAULT_RESOLUTION,
+                   n_identity: int = KEPT_IDENTITY, fit_identity: int = KEPT_IDENTITY, region_size: int = 12,
+                   min_photos: int = 12, loso: bool = True, fit_options: dict | None = None,
+                   carry_options: dict | None = None, progress: Callable[[str], None] | None = None) -> FaceModelV2:
+    """Build a :class:`FaceModelV2` from a CroppedYale folder and the ICT-FaceKit folder.
+
+    ``subjects``: the subject folder names (default all); unusable subjects are skipped with a warning and
+    at least two must remain. ``n_identity`` ICT identity modes are kept in the model, ``fit_identity``
+    fitted to each scan. ``meta["figures"]`` holds the figures measured on the way (LOSO on observed
+    texels when ``loso``); ``fit_options`` and ``carry_options`` go to :func:`fit_scan` and
+    :func:`carry_scan`. A missing or corrupt ICT folder raises a one-line :class:`ModelError` first.
+    """
+    t0 = time.perf_counter()
+    say = progress or (lambda msg: None)
+    mesh = load_ict(ict_dir)
+    folders = _subject_folders(yale_dir, subjects)
+    frame = texel_frame(mesh, resolution)
+    labels = region_labels(frame, mesh)
+    say(f"  UV frame {resolution}x{resolution}: {frame.n_texels} face texels")
+    ex: list[TexelExemplar] = []
+    times = {"scan": 0.0, "fit": 0.0, "carry": 0.0}
+    for f in folders:
+        try:
+            t = time.perf_counter()
+            scan = scan_subject(f, min_photos=min_photos)
+        except ModelError as exc:
+            warnings.warn(f"skipping subject {exc}", stacklevel=2)
+            say(f"  skipped: {exc}")
+            continue
+        t1 = time.perf_counter()
+        fit = fit_scan(scan, mesh, n_identity=fit_identity, **(fit_options or {}))
+        t2 = time.perf_counter()
+        ex.append(carry_scan(scan, fit, mesh, frame, skin=labels == 0, **(carry_options or {})))
+        t3 = time.perf_counter()
+        times["scan"] += t1 - t
+        times["fit"] += t2 - t1
+        times["carry"] += t3 - t2
+        say(f"  {f.name}: {len(scan.photos)} photos; scan {t1 - t:.1f} s, fit {t2 - t1:.1f} s (landmark rms "
+            f"{fit.info['landmark_rms_px']:.1f} px), carry {t3 - t2:.1f} s, "
+            f"{int((ex[-1].observed > 0.5).sum())} texels observed")
+    if len(ex) < 2:
+        raise ModelError(f"need at least 2 usable subjects to build a model, found {len(ex)}")
+    model = _assemble(mesh, frame, labels, ex, n_identity=n_identity, region_size=region_size, loso=loso)
+    model.meta["build_seconds"] = round(time.perf_counter() - t0, 2)
+    model.meta["stage_seconds"] = {k: round(v, 2) for k, v in times.items()}
+    return model
+
+
+def _assemble(mesh, frame: TexelFrame, labels, ex: list[TexelExemplar], *, n_identity, region_size,
+              loso) -> FaceModelV2:
+    """PCA blocks, region statistics and figures over the exemplars; the ICT shape and mesh."""
+    M = len(ex)
+    A = np.stack([e.albedo for e in ex])
+    Nn = np.stack([e.normals for e in ex])
+    Dn = np.stack([e.detail for e in ex])
+    W = np.stack([e.observed for e in ex])
+    B = np.stack([(sh_basis(e.normals) * e.albedo[:, None]).ravel() for e in ex])
+    blocks = {"albedo": pca(A), "normals": pca(Nn.reshape(M, -1)), "normal_detail": pca(Dn.reshape(M, -1)),
+              "shb": pca(B), "shape": _shape_block(mesh, n_identity)}
+    grid, cells = grid_labels(frame.mask, region_size)
+    pairs = grid_pairs(cells)
+    rcomp, rsigma, _ = region_statistics(A, grid, pairs)
+    figures = _fit_figures([e.fit for e in ex])
+    figures["face_texels"] = frame.n_texels
+    figures["observed_texels_per_subject"] = int(np.median((W > 0.5).sum(axis=1)))
+    figures["observed_texels_any_subject"] = int((W > 0.5).any(axis=0).sum())
+    figures["observed_texels_mean_weight"] = int((W.mean(axis=0) > 0.5).sum())
+    if loso and M >= 3:
+        lo = leave_one_out_v2(A, Nn, np.stack([e.mesh_normals for e in ex]), Dn, W)
+        for k in ("albedo_rmse", "albedo_rmse_mean_face"):
+            figures[f"loso_{k}_gray_levels"] = round(lo[k], 2)
+        for k in ("normal", "normal_mean_face", "normal_detail", "normal_mesh_only"):
+            figures[f"loso_{k}_error_deg"] = round(lo[f"{k}_deg"], 2)
+    for name in ("albedo", "normals", "normal_detail", "shb"):
+        figures[f"explained_variance_{name}"] = [round(float(v), 4) for v in blocks[name].explained]
+    V = LAST_MODEL_VERTEX + 1
+    keep = mesh.part_mask(*MODEL_PARTS)
+    # the kept parts are the first triangles and vertices, so texel triangles and vertex ids stay valid
+    assert keep[:keep.sum()].all() and mesh.triangles[keep].max() < V
+    lm3 = mesh.neutral[mesh.landmarks]
+    meta = {
+        "format_version": FORMAT_VERSION_V2,
+        "source": "ICT Face Model Light (shape) + Extended Yale Face Database B, cropped (appearance by "
+                  "photometric stereo, fitted in 3D, carried into the ICT UV layout)",
+        "subjects": [e.name for e in ex], "resolution": frame.resolution, "region_names": list(REGION_NAMES),
+        "part_names": list(PART_NAMES), "model_parts": list(MODEL_PARTS),
+        "model_frame": "ICT: x toward the picture's right, y up, z toward the viewer, cm",
+        "texel_frame": "texel (col, row) centre at (u R - 1/2, (1 - v) R - 1/2), rows from the top",
+        "normal_model": "normals: absolute (Eq. 19); normal_detail: observed * (measured - fitted mesh)",
+        "fit_expressions": list(FIT_EXPRESSIONS),
+        "credits": "ICT-FaceKit, USC Institute for Creative Technologies (MIT); Extended Yale Face Database B",
+        "relight_version": __version__, "figures": figures,
+        "fits": [{"subject": e.name, "pose": e.fit.pose.as_dict(), "depth_scale": round(e.fit.depth_scale, 4),
+                  **{k: (round(v, 3) if isinstance(v, float) else v) for k, v in e.fit.info.items()
+                     if k != "identity_posterior_std"}} for e in ex],
+    }
+    return FaceModelV2(
+        mask=frame.mask, texel_triangle=frame.triangle, texel_vertex=frame.vertex, texel_bary=frame.bary,
+        texel_region=labels, observed=W.mean(axis=0), template=np.stack([lm3[:, 0], -lm3[:, 1]], axis=1),
+        landmark_texels=uv_to_texel(landmark_uv(mesh), frame.resolution),
+        expression=mesh.expression[:, :V], expression_names=tuple(mesh.expression_names),
+        triangles=mesh.triangles[keep], triangle_uv=mesh.triangle_uv[keep], uv=mesh.uv,
+        triangle_part=mesh.triangle_part[keep], landmark_vertices=mesh.landmarks,
+        exemplar_albedo=A, exemplar_identity=np.stack([_pad(e.fit.identity, n_identity) for e in ex]),
+        exemplar_expression=np.stack([e.fit.expression for e in ex]), region_size=region_size,
+        region_labels=grid, region_components=rcomp, region_pairs=pairs, region_sigma=rsigma,
+        meta=meta, **blocks)
+
+
+def _pad(w, K):
+    out = np.zeros(K)
+    out[:min(K, w.size)] = w[:K]
+    return out

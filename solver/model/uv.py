@@ -1,0 +1,218 @@
+"""The v2 model's appearance frame: the ICT face UV tile rasterized to texels.
+
+Model v2 (issue 11) keeps albedo, normals and SH basis images (Eq. 1-9, 17-19) on the texels of the ICT
+Face Model Light's UV layout instead of the pixels of a canonical photo: the face part's UVs lie in the
+tile [0, 1]^2 (head and neck in [1, 2] x [0, 1], gums, teeth further right; the eyeballs reuse [0, 1]^2
+for their own texture), so the face's texels are the tile rasterized at ``resolution`` texels a side.
+
+Texel conventions (those of :mod:`solver.raster`, as if the tile were a photo): texel ``(col, row)`` has
+its centre at ``x = u R - 1/2``, ``y = (1 - v) R - 1/2`` (rows from the top, v up), so
+:func:`solver.raster.rasterize` on the face triangles with ``xy = uv_to_texel(uv)`` gives, per texel, the
+triangle it lies in and its barycentric coordinates; any per-vertex quantity (positions of a shape,
+vertex normals) is evaluated at the texels by that barycentric combination (:meth:`TexelFrame.evaluate`,
+or :meth:`TexelFrame.matrix` as a sparse (N, V) map). Texels are listed in row-major mask order, as the
+pixels of :class:`solver.model.face_model.FaceModel`.
+
+Regions (:func:`region_labels`): skin, eyebrows, eye surround (the eyelids) and lips, drawn into the
+texel grid from the 68 landmark vertices' own UVs (polygons built from the iBUG contours, see there).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..raster import rasterize
+
+__all__ = ["DEFAULT_RESOLUTION", "REGION_NAMES", "TexelFrame", "texel_frame", "uv_to_texel",
+           "texel_to_uv", "vertex_normals", "landmark_uv", "region_labels", "RenderMesh", "render_mesh",
+           "MODEL_PARTS"]
+
+#: Texels per side of the face tile. Measured on the ICT face part: 160 -> 24,492 face texels,
+#: 176 -> 29,628, 192 -> 35,257, 256 -> 62,684 (issue 11 asks >= 20,000). 176 keeps the v2 model file
+#: under 40 MB with float16 storage and samples the Yale crops' face (about 110 px between the cheeks)
+#: at about one texel per crop pixel there.
+DEFAULT_RESOLUTION = 176
+#: Region labels of :func:`region_labels`.
+REGION_NAMES = ("skin", "eyebrow", "eye", "lip")
+#: The parts the v2 model keeps (the rest -- lacrimal fluid, eye blend and occlusion meshes, eyelashes --
+#: are render tricks of the upstream rig; they are the last vertices and triangles, so the kept ones are
+#: a prefix of both).
+MODEL_PARTS = ("face", "head_neck", "mouth_socket", "eye_socket_left", "eye_socket_right", "gums_tongue",
+               "teeth", "eyeball_left", "eyeball_right")
+
+
+def uv_to_texel(uv, resolution: int) -> np.ndarray:
+    """(..., 2) UV (v up) -> texel coordinates ``(x, y)`` = (column, row from the top), centres at integers."""
+    uv = np.asarray(uv, dtype=np.float64)
+    return np.stack([uv[..., 0] * resolution - 0.5, (1.0 - uv[..., 1]) * resolution - 0.5], axis=-1)
+
+
+def texel_to_uv(xy, resolution: int) -> np.ndarray:
+    """Inverse of :func:`uv_to_texel`."""
+    xy = np.asarray(xy, dtype=np.float64)
+    return np.stack([(xy[..., 0] + 0.5) / resolution, 1.0 - (xy[..., 1] + 0.5) / resolution], axis=-1)
+
+
+def vertex_normals(vertices, triangles) -> np.ndarray:
+    """(V, 3) unit area-weighted vertex normals (sum of the incident triangles' cross products;
+    counter-clockwise triangles face outward, as the ICT mesh is wound). Vertices of no triangle get
+    (0, 0, 1)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles, dtype=np.int64)
+    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])       # 2 x area, outward
+    n = np.zeros_like(v)
+    for k in range(3):
+        # np.add.at scatters the triangle normals onto their corners (repeated indices accumulate)
+        np.add.at(n, t[:, k], fn)
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    out = np.where(norm > 1e-12, n / np.maximum(norm, 1e-12), [0.0, 0.0, 1.0])
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class TexelFrame:
+    """The face tile's texels: ``mask`` (R, R) and, per texel (row-major), the mesh ``triangle`` it lies
+    in (index into the mesh's triangle list), that triangle's ``vertex`` ids (N, 3) and the texel centre's
+    barycentric coordinates ``bary`` (N, 3)."""
+
+    resolution: int
+    mask: np.ndarray
+    triangle: np.ndarray
+    vertex: np.ndarray
+    bary: np.ndarray
+
+    @property
+    def n_texels(self) -> int:
+        return int(self.triangle.size)
+
+    def texel_xy(self) -> np.ndarray:
+        """(N, 2) texel coordinates (column, row) of the texels, row-major."""
+        r, c = np.nonzero(self.mask)
+        return np.stack([c, r], axis=1).astype(np.float64)
+
+    def evaluate(self, values) -> np.ndarray:
+        """Per-vertex values (V, ...) at the texels (N, ...): the barycentric combination of each texel's
+        triangle corners."""
+        v = np.asarray(values, dtype=np.float64)
+        b = self.bary.reshape(self.bary.shape + (1,) * (v.ndim - 1))
+        return (b * v[self.vertex]).sum(axis=1)
+
+    def matrix(self, n_vertices: int):
+        """:meth:`evaluate` as a scipy.sparse CSR matrix (N, V): ``S @ values == evaluate(values)``."""
+        from scipy.sparse import csr_matrix
+
+        N = self.n_texels
+        return csr_matrix((self.bary.ravel(), (np.repeat(np.arange(N), 3), self.vertex.ravel())),
+                          shape=(N, n_vertices))
+
+    def to_image(self, values, fill=0.0) -> np.ndarray:
+        """Scatter per-texel values (N, ...) into a texel image (R, R, ...)."""
+        v = np.asarray(values)
+        out = np.full(self.mask.shape + v.shape[1:], fill, dtype=v.dtype if v.dtype.kind == "f" else float)
+        out[self.mask] = v
+        return out
+
+
+def texel_frame(mesh, resolution: int = DEFAULT_RESOLUTION, part: str = "face") -> TexelFrame:
+    """Rasterize ``part``'s triangles of an :class:`solver.model.ict.IctMesh` in UV space.
+
+    Each triangle corner is its own raster vertex (so UV seams need no care); the interpolated attributes
+    are the corners' unit vectors, i.e. the barycentric coordinates. The UV chart does not overlap itself,
+    so the (constant) depth plays no part.
+    """
+    R = int(resolution)
+    if R < 8:
+        raise ValueError(f"texel resolution must be at least 8, got {resolution}")
+    tri_ids = np.nonzero(mesh.part_mask(part))[0]
+    T = tri_ids.size
+    corner_uv = mesh.uv[mesh.triangle_uv[tri_ids]].reshape(-1, 2)           # (3T, 2)
+    xy = uv_to_texel(corner_uv, R)
+    # UDIM tiles: shift the part's tile to the origin (the face is already in [0, 1]^2)
+    tile = np.floor(np.median(corner_uv[:, 0]))
+    xy[:, 0] -= tile * R
+    attrs = np.tile(np.eye(3), (T, 1))
+    ras = rasterize(xy, np.zeros(3 * T), np.arange(3 * T).reshape(T, 3), (R, R), attrs)
+    mask = ras.coverage
+    local = ras.triangle[mask].astype(np.int64)
+    bary = ras.attributes[mask].astype(np.float64)
+    bary /= bary.sum(axis=1, keepdims=True)
+    tri = tri_ids[local]
+    return TexelFrame(R, mask, tri, mesh.triangles[tri], bary)
+
+
+def landmark_uv(mesh) -> np.ndarray:
+    """(68, 2) UV of the 68 landmark vertices (the UV of their first corner in the face part; the face
+    landmarks lie on no UV seam)."""
+    face = mesh.part_mask("face")
+    tri = mesh.triangles[face].ravel()
+    tuv = mesh.triangle_uv[face].ravel()
+    first = {}
+    for v, t in zip(tri.tolist(), tuv.tolist()):
+        first.setdefault(v, t)
+    return mesh.uv[[first[int(v)] for v in mesh.landmarks]]
+
+
+def _scaled(points, factor):
+    c = points.mean(axis=0)
+    return c + factor * (points - c)
+
+
+def region_labels(frame: TexelFrame, mesh) -> np.ndarray:
+    """(N,) region label per texel, indices into :data:`REGION_NAMES`.
+
+    Drawn in texel space (``cv2.fillPoly``) from the landmarks' UVs (:func:`landmark_uv`), in this order
+    (later ones win):
+
+    * eye surround: the eye contour (landmarks 36-41, 42-47) scaled by 1.8 about its centre -- the
+      eyelids around the UV hole of the eye;
+    * eyebrow: a band along the brow points (17-21, 22-26), half as high as the brow-to-upper-lid
+      distance (landmarks 37-38, 43-44), centred on the brow line and 10 % longer than it;
+    * lip: the outer lip contour (48-59) scaled by 1.1 (the mouth opening is a hole in the UV chart).
+
+    The rest is skin.
+    """
+    import cv2
+
+    R = frame.resolution
+    lm = uv_to_texel(landmark_uv(mesh), R)
+    img = np.zeros((R, R), dtype=np.uint8)
+
+    def fill(poly, label):
+        cv2.fillPoly(img, [np.round(poly * 16).astype(np.int32)], int(label), lineType=cv2.LINE_8, shift=4)
+
+    for eye in (np.arange(36, 42), np.arange(42, 48)):
+        fill(_scaled(lm[eye], 1.8), REGION_NAMES.index("eye"))
+    for brow, lid in ((np.arange(17, 22), (37, 38)), (np.arange(22, 27), (43, 44))):
+        b = _scaled(lm[brow], 1.1)
+        h = 0.25 * float(np.mean(lm[list(lid), 1]) - np.mean(lm[brow, 1]))
+        fill(np.concatenate([b - [0.0, h], (b + [0.0, h])[::-1]]), REGION_NAMES.index("eyebrow"))
+    fill(_scaled(lm[48:60], 1.1), REGION_NAMES.index("lip"))
+    return img[frame.mask].astype(np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class RenderMesh:
+    """The model mesh split at UV seams for rasterization: render vertex ``k`` is mesh vertex
+    ``vertex[k]`` with texel coordinates ``texel[k]`` (:func:`uv_to_texel` of its UV; only the face part's
+    corners index the face texels, other parts' UVs lie in other tiles or, for the eyeballs, in their own
+    texture); ``triangles`` (T, 3) index render vertices, ``part`` (T,) is the triangle's part index into
+    :data:`solver.model.ict.PART_NAMES`."""
+
+    vertex: np.ndarray
+    texel: np.ndarray
+    triangles: np.ndarray
+    part: np.ndarray
+
+
+def render_mesh(mesh, resolution: int = DEFAULT_RESOLUTION, parts=MODEL_PARTS) -> RenderMesh:
+    """One render vertex per distinct (vertex, UV) corner pair of the triangles of ``parts``."""
+    keep = np.nonzero(mesh.part_mask(*parts))[0]
+    tv = mesh.triangles[keep].ravel()
+    tu = mesh.triangle_uv[keep].ravel()
+    pairs, inverse = np.unique(np.stack([tv, tu], axis=1), axis=0, return_inverse=True)
+    return RenderMesh(vertex=pairs[:, 0].astype(np.int64),
+                      texel=uv_to_texel(mesh.uv[pairs[:, 1]], resolution),
+                      triangles=inverse.reshape(-1, 3).astype(np.int64),
+                      part=mesh.triangle_part[keep].astype(np.int64))
