@@ -34,14 +34,14 @@ from __future__ import annotations
 import functools
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
 from .errors import RelightError
-from .fit import Pose, PoseFit, fit_pose, model_vertices
+from .fit import Pose, PoseFit, fit_face, fit_pose, model_vertices
 from .mrf import MrfResult, mrf_refine
 from .raster import CanonicalSampler, Raster, rasterize
 from .relighting import (blend_ratio, channel_lighting, composite, face_detail, relight_eq22, relight_normal_ratio,
@@ -81,13 +81,24 @@ class FaceRegion:
 
     ``coverage`` H x W bool (pixels the model covers), ``mask`` H x W float32 (feathered: 0 at the
     coverage border, 1 from ``FEATHER`` x the eye-corner distance inside), ``face_index`` (n,) the
-    covered pixels as flat indices into H x W, ``uv`` (n, 2) their canonical model coordinates.
+    covered pixels as flat indices into H x W, ``uv`` (n, 2) their canonical model coordinates (the
+    texel coordinates of a v2 model). v2 models also give ``skin`` (n,) bool, the pixels of the face's
+    skin whose texels carry a statistical albedo (the rest -- eyes, eyebrows, lips, the inner mouth and
+    teeth -- is relit by its shading ratio), and ``mesh_normals`` (n, 3), the posed mesh's camera-space
+    normals; None for v1 (all skin).
     """
 
     coverage: np.ndarray
     mask: np.ndarray
     face_index: np.ndarray
     uv: np.ndarray
+    skin: np.ndarray | None = None
+    mesh_normals: np.ndarray | None = None
+
+    @property
+    def skin_index(self) -> np.ndarray:
+        """Indices into the face pixels of the skin pixels (all of them for v1)."""
+        return np.arange(self.face_index.size) if self.skin is None else np.flatnonzero(self.skin)
 
 
 @dataclass(frozen=True)
@@ -288,10 +299,19 @@ def feather(coverage, width: float) -> np.ndarray:
     return (t * t * (3.0 - 2.0 * t)).astype(np.float32)
 
 
-def rasterize_face(model, pose_fit: PoseFit, landmarks, shape, rasterizer=None) -> FaceRegion:
-    """The posed model mesh (Eq. 1 with the fitted ``alpha``, projected by the fitted pose) rasterized
-    into an image of ``shape`` (H, W) by ``rasterizer`` (default :func:`solver.raster.rasterize`).
-    Raises :class:`NoFaceError` when fewer than 50 pixels are covered."""
+def rasterize_face(model, pose_fit, landmarks, shape, rasterizer=None) -> FaceRegion:
+    """The posed model mesh rasterized into an image of ``shape`` (H, W) by ``rasterizer`` (default
+    :func:`solver.raster.rasterize`). Raises :class:`NoFaceError` when fewer than 50 pixels are covered.
+
+    v1: the canonical grid mesh (Eq. 1 with the fitted ``alpha``). v2 (:func:`is_v2`): the ICT mesh of the
+    fitted identity and expression (:class:`solver.fit.FaceFit`), split at UV seams, its front-facing
+    triangles; the face region is every part but the head and neck (the face skin, eye sockets and
+    eyeballs, the mouth socket, gums and teeth: where the mouth or eyes are open, the z-buffer shows
+    those); ``skin`` is the face part's texels outside the eyebrow, eye and lip regions of
+    :func:`solver.model.uv.region_labels`.
+    """
+    if is_v2(model):
+        return _rasterize_v2(model, pose_fit, landmarks, shape, rasterizer)
     xy, depth = pose_fit.pose.project(model_vertices(model, pose_fit.alpha))
     raster: Raster = (rasterizer or rasterize)(xy, depth, model.grid_triangles, shape, model.pixel_coords())
     coverage = raster.coverage
@@ -301,6 +321,57 @@ def rasterize_face(model, pose_fit: PoseFit, landmarks, shape, rasterizer=None) 
     face_index = np.flatnonzero(coverage)
     uv = raster.attributes.reshape(-1, raster.attributes.shape[-1])[face_index, :2].astype(np.float64)
     return FaceRegion(coverage=coverage, mask=feather(coverage, FEATHER * iod), face_index=face_index, uv=uv)
+
+
+def is_v2(model) -> bool:
+    """Whether ``model`` is a v2 (ICT-topology) face model (:class:`solver.model.build_v2.FaceModelV2`)."""
+    return hasattr(model, "ict_mesh")
+
+
+def _rasterize_v2(model, fit, landmarks, shape, rasterizer) -> FaceRegion:
+    from .model.ict import PART_NAMES
+    from .model.uv import REGION_NAMES, vertex_normals
+
+    mesh, rm = model.ict_mesh(), model.render_mesh()
+    verts = fit.mesh_vertices(mesh)
+    xy, depth = fit.pose.project(verts)
+    R = fit.pose.rotation
+    nrm = vertex_normals(verts, mesh.triangles) @ R.T                    # camera space
+    attrs = np.concatenate([rm.texel, nrm[rm.vertex]], axis=1)
+    # the triangles that can be seen: front-facing (clockwise on screen, y down, for the mesh's outward
+    # winding), not of the head and neck (left to the whole-portrait relight)
+    P = xy[rm.vertex][rm.triangles]
+    cross = ((P[:, 1, 0] - P[:, 0, 0]) * (P[:, 2, 1] - P[:, 0, 1])
+             - (P[:, 1, 1] - P[:, 0, 1]) * (P[:, 2, 0] - P[:, 0, 0]))
+    keep = np.flatnonzero((cross < 0) & (rm.part != PART_NAMES.index("head_neck")))
+    raster: Raster = (rasterizer or rasterize)(xy[rm.vertex], depth[rm.vertex], rm.triangles[keep], shape, attrs)
+    H, W = int(shape[0]), int(shape[1])
+    tri = raster.triangle.ravel()
+    part = np.where(tri >= 0, rm.part[keep[np.maximum(tri, 0)]], -1)
+    coverage = raster.coverage
+    if coverage.sum() < 50:
+        raise NoFaceError("the face is too small or outside the image (fewer than 50 face pixels)")
+    face_index = np.flatnonzero(coverage)
+    a = raster.attributes.reshape(H * W, -1)[face_index].astype(np.float64)
+    uv, mesh_normals = a[:, :2], a[:, 2:5]
+    mesh_normals /= np.maximum(np.linalg.norm(mesh_normals, axis=1, keepdims=True), 1e-12)
+    # skin: the face part, on a texel of the skin region (nearest texel of the texel frame)
+    Rz = model.resolution
+    col = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, Rz - 1)
+    row = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, Rz - 1)
+    texel = model.derived("texel_index", lambda: _texel_index(model.mask))[row, col]
+    region = np.where(texel >= 0, model.texel_region[np.maximum(texel, 0)], -1)
+    skin = (part[face_index] == PART_NAMES.index("face")) & (region == REGION_NAMES.index("skin"))
+    iod = float(np.linalg.norm(landmarks[36] - landmarks[45]))
+    return FaceRegion(coverage=coverage, mask=feather(coverage, FEATHER * iod), face_index=face_index, uv=uv,
+                      skin=skin, mesh_normals=mesh_normals)
+
+
+def _texel_index(mask) -> np.ndarray:
+    """(R, R) index of each texel in the model's row-major texel list, -1 outside the mask."""
+    idx = -np.ones(mask.shape, dtype=np.int64)
+    idx[mask] = np.arange(int(mask.sum()))
+    return idx
 
 
 def rotated_shb(model, R):
@@ -320,7 +391,7 @@ def fit_shbmm(model, face_values, region: FaceRegion, R, width: int, *, prior: f
     head rotation, ``width`` the photo's width (for the subsample grid), ``sampler`` the
     :class:`solver.raster.CanonicalSampler` of ``region.uv`` (made when None)."""
     b_mean, comps = rotated_shb(model, R)
-    inner = np.flatnonzero(region.mask.ravel()[region.face_index] > 0.5)
+    inner = region.skin_index[region.mask.ravel()[region.face_index[region.skin_index]] > 0.5]
     stride = max(1, int(np.ceil(np.sqrt(inner.size / MAX_FIT_PIXELS))))
     rows, cols = np.divmod(region.face_index[inner], width)
     sel = inner[(rows % stride == 0) & (cols % stride == 0)]
@@ -335,27 +406,46 @@ def fit_shbmm(model, face_values, region: FaceRegion, R, width: int, *, prior: f
     return ShbmmFit(result=res, sample=sel, shb=shb, normals=nrm)
 
 
-def assemble(img, landmarks, pose_fit: PoseFit, region: FaceRegion, fit: ShbmmFit, mrf: MrfResult | None,
+def assemble(img, landmarks, pose_fit, region: FaceRegion, fit: ShbmmFit, mrf: MrfResult | None,
              method: str) -> Decomposition:
     """The :class:`Decomposition` of the stage results: white-balanced lighting and the full-size albedo
-    (``rho`` of Eq. 20 for MRF, the delit face of Eq. 13 for SHBMM) and normals maps."""
+    (``rho`` of Eq. 20 for MRF, the delit face of Eq. 13 for SHBMM) and normals maps.
+
+    Pixels outside the skin (v2: eyes, eyebrows, lips, the inner mouth) take the posed mesh's normals,
+    the albedo ``I / E(n; l)`` (the photo under the estimated lighting's shading removed) and a
+    ``ratio_weight`` of 1, feathered over a few pixels into the skin, so they are relit by their shading
+    ratio and keep their own texture; the colour balance ``chroma`` is taken over the skin."""
     H, W = img.shape[:2]
     C = 1 if img.ndim == 2 else img.shape[2]
     face_index = region.face_index
     I = img.reshape(-1, C)[face_index]
+    skin = region.skin_index
     if mrf is None:
-        raw, nrm = fit.result.lighting, fit.normals                 # (9, C)
-        shading = fit.shb @ raw                                     # (n, C)
+        raw, nrm, shb = fit.result.lighting, fit.normals.copy(), fit.shb.copy()          # (9, C)
+        shading = shb @ raw                                                             # (n, C)
     else:
         raw, nrm = mrf.lighting, mrf.normals.astype(np.float64)
-        shading = sh_basis(nrm) @ raw                               # irradiance E(n) (n, C)
-    level = np.maximum(shading, 0.0).mean(axis=0)                   # mean face shading per channel
+        shading = sh_basis(nrm) @ raw                                                   # irradiance E(n) (n, C)
+        shb = fit.shb
+    level = np.maximum(shading[skin], 0.0).mean(axis=0)             # mean skin shading per channel
     chroma = level / level.mean() if np.all(level > 1e-6) else np.ones(C)
     if mrf is None:
-        rho = SQRT_4PI * fit.shb[:, 0]
+        rho = SQRT_4PI * shb[:, 0]
         face_albedo = rho[:, None] * chroma[None, :] * I / np.maximum(shading, shading_floor(shading))  # Eq. 13
     else:
         face_albedo = mrf.albedo * chroma[None, :]                  # rho of Eq. 20, white-balanced
+    ratio_weight = None
+    if region.skin is not None:
+        other = ~region.skin
+        n_other = _smooth_normals(region, (H, W), landmarks)[other]
+        E = sh_basis(n_other) @ raw
+        rho_other = I[other] / np.maximum(E, shading_floor(E))
+        nrm[other] = n_other
+        face_albedo[other] = rho_other * chroma[None, :]
+        if mrf is None:
+            shb[other] = rho_other.mean(axis=1)[:, None] * sh_basis(n_other)
+            shading = shb @ raw
+        ratio_weight = _ratio_weight(region, (H, W), landmarks)
     albedo = np.zeros((H * W, C), dtype=np.float32)
     albedo[face_index] = face_albedo
     normals = np.zeros((H * W, 3), dtype=np.float32)
@@ -364,7 +454,78 @@ def assemble(img, landmarks, pose_fit: PoseFit, region: FaceRegion, fit: ShbmmFi
     return Decomposition(
         image=img, landmarks=landmarks, pose_fit=pose_fit, region=region, shbmm=fit, mrf=mrf, method=method,
         albedo=albedo if img.ndim == 3 else albedo[..., 0], normals=normals.reshape(H, W, 3),
-        lighting=raw / chroma[None, :], chroma=chroma, shb=fit.shb.astype(np.float32))
+        lighting=raw / chroma[None, :], chroma=chroma, shb=shb.astype(np.float32), ratio_weight=ratio_weight)
+
+
+#: Width of the ratio weight's ramp from the non-skin parts into the skin, as a fraction of the
+#: outer-eye-corner distance (a Gaussian of that sigma, kept at 1 on the parts themselves).
+RATIO_FEATHER = 0.08
+#: Smoothing of the mesh normals that shade the non-skin parts (Gaussian sigma, fraction of the
+#: outer-eye-corner distance): the shading ratio of teeth, eyeballs and the inner mouth follows the
+#: low-frequency shape, not each tooth's facets, which the fitted mesh does not place exactly.
+NORMAL_SMOOTHING = 0.08
+
+
+def _smooth_normals(region: FaceRegion, shape, landmarks) -> np.ndarray:
+    """(n, 3) the posed mesh's normals, Gaussian-smoothed in the image (:data:`NORMAL_SMOOTHING`, over the
+    face's pixels only: a normalized convolution) and renormalized."""
+    sigma = NORMAL_SMOOTHING * float(np.linalg.norm(landmarks[36] - landmarks[45]))
+    if sigma <= 0.3:
+        return region.mesh_normals
+    values = np.concatenate([region.mesh_normals, np.ones((region.face_index.size, 1))], axis=1)
+    blur = _face_blur(region, shape, values, sigma)
+    n = blur[:, :3] / np.maximum(blur[:, 3:], 1e-6)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
+def _face_blur(region: FaceRegion, shape, values, sigma: float) -> np.ndarray:
+    """Per face pixel values (n, K) Gaussian-blurred in the image (0 outside the face), back at the face
+    pixels. ``cv2.GaussianBlur`` on the face's bounding box plus 3 sigma (scipy.ndimage is several
+    times slower at these widths)."""
+    import cv2
+
+    H, W = shape
+    rows, cols = np.divmod(region.face_index, W)
+    m = int(np.ceil(3 * sigma))
+    y0, y1 = max(int(rows.min()) - m, 0), min(int(rows.max()) + m + 1, H)
+    x0, x1 = max(int(cols.min()) - m, 0), min(int(cols.max()) + m + 1, W)
+    K = values.shape[1]
+    img = np.zeros((y1 - y0, x1 - x0, K), dtype=np.float32)
+    img[rows - y0, cols - x0] = values
+    k = 2 * m + 1
+    out = np.stack([cv2.GaussianBlur(img[..., j], (k, k), sigma, borderType=cv2.BORDER_CONSTANT)
+                    for j in range(K)], axis=-1)
+    return out[rows - y0, cols - x0].astype(np.float64)
+
+
+def _ratio_weight(region: FaceRegion, shape, landmarks) -> np.ndarray:
+    """(n,) weight of the shading-ratio relight: 1 on the non-skin pixels, a Gaussian ramp into the skin
+    (:data:`RATIO_FEATHER`), so the two relights meet without an edge."""
+    other = (~region.skin).astype(np.float64)
+    sigma = RATIO_FEATHER * float(np.linalg.norm(landmarks[36] - landmarks[45]))
+    if sigma <= 0.3:
+        return other.astype(np.float32)
+    soft = _face_blur(region, shape, other[:, None], sigma)[:, 0]
+    return np.clip(np.maximum(soft, other), 0.0, 1.0).astype(np.float32)
+
+
+def _mrf_on_skin(face_values, region: FaceRegion, model, R, fit: ShbmmFit, *, occlusion, progress):
+    """Algorithm 2 on the skin pixels; the result spans every face pixel (the non-skin ones: W = 0,
+    their values filled in by :func:`assemble`)."""
+    skin = region.skin_index
+    pos = np.searchsorted(skin, fit.sample)            # the fit's samples, as indices into the skin pixels
+    mrf = mrf_refine(face_values[skin], region.uv[skin], model, R, fit.result.lighting, fit.normals[skin],
+                     sample=pos, occlusion=occlusion, sampler=CanonicalSampler(model, region.uv[skin]),
+                     progress=progress)
+    if region.skin is None:
+        return mrf
+    n = region.face_index.size
+
+    def full(a, fill=0.0):
+        out = np.full((n,) + a.shape[1:], fill, dtype=a.dtype)
+        out[skin] = a
+        return out
+    return replace(mrf, albedo=full(mrf.albedo), normals=full(mrf.normals), weights=full(mrf.weights))
 
 
 def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None, rasterizer=None,
@@ -402,7 +563,7 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
     with stage("landmarks"):
         lm = find_landmarks(img) if landmarks is None else as_landmarks(landmarks)
     with stage("pose"):
-        pose_fit = fit_pose(lm, model)
+        pose_fit = fit_face(lm, model.ict_mesh()) if is_v2(model) else fit_pose(lm, model)
     with stage("rasterize"):
         region = rasterize_face(model, pose_fit, lm, img.shape[:2], rasterizer)
     face_values = work.reshape(-1, work.shape[2])[region.face_index]
@@ -413,9 +574,13 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
     mrf = None
     if method == "mrf":
         with stage("mrf"):
-            mrf = mrf_refine(face_values, region.uv, model, R, fit.result.lighting, fit.normals,
-                             sample=fit.sample, occlusion=occlusion, sampler=sampler,
-                             progress=lambda frac: stage.report("mrf", frac))
+            if region.skin is None:
+                mrf = mrf_refine(face_values, region.uv, model, R, fit.result.lighting, fit.normals,
+                                 sample=fit.sample, occlusion=occlusion, sampler=sampler,
+                                 progress=lambda frac: stage.report("mrf", frac))
+            else:
+                mrf = _mrf_on_skin(face_values, region, model, R, fit, occlusion=occlusion,
+                                   progress=lambda frac: stage.report("mrf", frac))
     with stage("composite"):
         d = assemble(img, lm, pose_fit, region, fit, mrf, method)
     d.timings, d.alpha, d.source = stage.timings, alpha, info

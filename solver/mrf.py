@@ -60,7 +60,7 @@ from .model.regions import grid_labels, grid_pairs, region_statistics
 from .relighting import SATURATION_LEVEL, SHADOW_LEVEL
 
 __all__ = ["W_MM", "W_SM", "REGION_FRACTION", "NOISE", "OCCLUSION_K", "MrfResult", "MrfProblem",
-           "region_model", "mrf_refine"]
+           "region_model", "mrf_refine", "texture_weight", "UNOBSERVED_TEXTURE_WEIGHT"]
 
 #: Weights of Eq. 20 (the paper's values, for intensities on the 0-255 scale).
 W_MM = 4.0
@@ -152,6 +152,23 @@ def _weights(I255):
     return ((I255 >= SHADOW_LEVEL * SCALE) & (I255 <= SATURATION_LEVEL * SCALE)).astype(np.float64)
 
 
+#: Share of W_MM kept where no training photo saw the texel (``observed`` = 0; v2 models).
+UNOBSERVED_TEXTURE_WEIGHT = 0.2
+
+
+def texture_weight(model, sample, w_mm: float = W_MM):
+    """W_MM of Eq. 20 at some samples: the scalar ``w_mm`` for a model without an ``observed`` map (v1),
+    else ``w_mm (f + (1 - f) observed)`` per sample (n, 1), with ``sample(values (N,)) -> (n,)`` the
+    samples' interpolation of texel values and ``f`` = :data:`UNOBSERVED_TEXTURE_WEIGHT` (our addition:
+    the paper's model saw every texel)."""
+    observed = getattr(model, "observed", None)
+    if observed is None:
+        return float(w_mm)
+    f = UNOBSERVED_TEXTURE_WEIGHT
+    seen = np.clip(np.asarray(sample(np.asarray(observed, dtype=np.float64))), 0.0, 1.0)
+    return float(w_mm) * (f + (1.0 - f) * seen)[:, None]
+
+
 def _albedo(I255, s, rq, W, w_mm):
     """The zero of Eq. 24: ``rho = (W I s + W_MM rho^q) / (W s^2 + W_MM)`` (0-255 scale)."""
     return (W * I255 * s + w_mm * rq) / (W * s ** 2 + w_mm)
@@ -193,8 +210,11 @@ class MrfProblem:
         n, C = self.I.shape
         self.n, self.C = n, C
         N = model.n_pixels
-        self.w_mm, self.w_sm = float(w_mm), float(w_sm)
+        self.w_sm = float(w_sm)
         S = CanonicalSampler(model, np.asarray(uv, dtype=np.float64)).matrix(N)
+        # W_MM, per sample (n, 1) where the model says how well each texel was observed (v2): the texture
+        # prior of Eq. 17-18 is weaker where the training photos never saw the face, so the photo decides
+        self.w_mm = texture_weight(model, lambda v: S @ v, w_mm)
         # Eq. 19: normal PCA sampled at the pixels, rotated into camera space
         Kn = model.normals.components.shape[0]
         mean_n = model.normals.mean.reshape(N, 3) @ R.T
@@ -254,7 +274,8 @@ class MrfProblem:
         W = self.W if W is None else W
         s = self.shading(lam, l)
         data = float((W * (self.I - rho * s) ** 2).sum())
-        mm = self.w_mm * float(((rho - self.texture(beta)) ** 2).sum())
+        mm = float((self.w_mm * (rho - self.texture(beta)) ** 2).sum()) if np.ndim(self.w_mm) \
+            else self.w_mm * float(((rho - self.texture(beta)) ** 2).sum())
         b = beta.reshape(self.Q * self.K, self.C)
         coh = self.w_sm * self.n_sr * float(np.einsum("ic,ic->", b, self.L @ b))
         prior = self.p_lam * float(((lam / self.lam_std) ** 2).sum())
@@ -289,7 +310,8 @@ class MrfProblem:
         ds, _ = self._ds_dlam(lam, l)
         g_lam = 2.0 * np.einsum("pc,pck->k", r * rho, ds, optimize=True) + 2.0 * self.p_lam * lam / self.lam_std ** 2
         b = beta.reshape(self.Q * self.K, self.C)
-        g_b = (-2.0 * self.w_mm * (self.ST.T @ (rho - self.texture(beta)))
+        g_b = (-2.0 * (self.ST.T @ (self.w_mm * (rho - self.texture(beta))) if np.ndim(self.w_mm)
+                       else self.w_mm * (self.ST.T @ (rho - self.texture(beta))))
                + 2.0 * self.w_sm * self.n_sr * (self.L @ b) + 2.0 * self.beta_prior[:, None] * b)
         return {"l": g_l, "rho": g_rho, "lam": g_lam, "beta": g_b.reshape(self.Q, self.K, self.C)}
 
@@ -314,8 +336,9 @@ class MrfProblem:
         QK = self.Q * self.K
         beta = np.zeros((QK, self.C))
         coh = (self.w_sm * self.n_sr) * self.L + sp.diags(self.beta_prior)
+        w_mm = self.w_mm[:, 0] if np.ndim(self.w_mm) else self.w_mm
         for c in range(self.C):
-            wt = W[:, c] * self.w_mm / (W[:, c] * s[:, c] ** 2 + self.w_mm)
+            wt = W[:, c] * w_mm / (W[:, c] * s[:, c] ** 2 + w_mm)
             a2 = wt * s[:, c] ** 2                                  # A = diag(sqrt(wt) s) ST
             y = wt * s[:, c] * (self.I[:, c] - s[:, c] * self.mu)   # A^T sqrt(wt) (I - s mu) = ST^T y
             blocks = [self.X[r].T @ (a2[r, None] * self.X[r]) for r in self.rows]   # A^T A, per region
@@ -455,7 +478,7 @@ def mrf_refine(I, uv, model, R, lighting, normals, *, sample=None, region_size=N
     if occlusion:
         _, scale = prob.occluded(lam, l, beta, W)
         W_all = W_all * ~((np.abs(Is - s * rq) / scale).mean(axis=1) > OCCLUSION_K)[:, None]
-    rho_all = _albedo(Is, s, rq, W_all, w_mm)
+    rho_all = _albedo(Is, s, rq, W_all, texture_weight(model, full, w_mm))
     return MrfResult(albedo=(rho_all / SCALE).astype(np.float32), normals=n_all.astype(np.float32),
                      lighting=l, lam=lam, beta=beta, weights=W_all.astype(np.float32), iterations=it,
                      converged=converged, energy=history,
