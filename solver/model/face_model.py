@@ -174,8 +174,10 @@ def save_model(model: FaceModel, path, *, overwrite: bool = False) -> Path:
     return path
 
 
-def load_model(path=None) -> FaceModel:
-    """Load a model file; ``path=None`` loads the model shipped with relight."""
+def load_model(path=None):
+    """Load a model file; ``path=None`` loads the model shipped with relight. Version 1 files give a
+    :class:`FaceModel`, version 2 files (the whole-face ICT-topology model) a
+    :class:`solver.model.build_v2.FaceModelV2` (both are what :func:`solver.decompose` takes)."""
     path = shipped_model_path() if path is None else Path(path)
     if not path.is_file():
         raise ModelError(f"face model not found: {path}")
@@ -189,9 +191,15 @@ def load_model(path=None) -> FaceModel:
     meta = json.loads(bytes(data["meta_json"]).decode("utf-8"))
     if meta.get("format") != FORMAT:
         raise ModelError(f"not a relight face model: {path}")
-    if int(meta.get("format_version", -1)) != FORMAT_VERSION:
+    version = int(meta.get("format_version", -1)) if str(meta.get("format_version", "")).isdigit() else -1
+    if version == 2:                    # the whole-face model on the ICT topology (issue 11)
+        from .build_v2 import load_model_v2
+
+        return load_model_v2(path)
+    if version != FORMAT_VERSION:
         raise ModelError(f"{path}: model format version {meta.get('format_version')} is not supported "
-                         f"(this relight reads version {FORMAT_VERSION}); rebuild it with `relight model build`")
+                         f"(this relight reads versions {FORMAT_VERSION} and 2); rebuild it with "
+                         f"`relight model build`")
     try:
         blocks = {name: PCA(data[f"{name}_mean"].astype(np.float64),
                             data[f"{name}_components"].astype(np.float64),
