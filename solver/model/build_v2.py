@@ -8,11 +8,12 @@ Pipeline (:func:`build_model_v2`):
    pose fitted in 3D to the subject's inner landmarks *and* its photometric-stereo depth and normals
    (energy in its docstring);
 3. :func:`carry_scan`: every face texel of the UV frame (:mod:`solver.model.uv`) is a point on the fitted
-   mesh; projected into the crop it samples the measured albedo and normals (normals rotated into the
-   model frame) where it lands inside the crop, on a valid photometric-stereo pixel, facing the camera and
-   not hidden (z-buffer of the posed mesh). That product of soft weights is the texel's ``observed``
-   weight. Elsewhere the normals are the fitted mesh's and the albedo is completed by a screened membrane
-   fill in UV from the observed texels (:func:`membrane_fill`);
+   mesh; projected into the crop it samples the measured albedo and normals (low-passed by a 1 px
+   Gaussian against aliasing; normals rotated into the model frame) where it lands inside the crop, on a
+   valid photometric-stereo pixel inside the landmarks' face hull, facing the camera and not hidden
+   (z-buffer of the posed mesh). That product of soft weights is the texel's ``observed`` weight
+   (:func:`observed_weight`). Elsewhere the normals are the fitted mesh's and the albedo is completed by a
+   screened membrane fill in UV from the observed texels (:func:`membrane_fill`);
 4. PCA blocks over the texels (Eq. 1, 7-9, 17-19): albedo, normals, normal detail (measured minus
    fitted-mesh normals), SH basis ``b = rho H(n)``, region statistics (Eq. 17-18) on a texel grid; the
    ICT shape (neutral, identity modes, expression blendshapes) and mesh are stored with them
@@ -297,8 +298,10 @@ def fit_scan(scan: SubjectScan, mesh: IctMesh, *, n_identity: int = KEPT_IDENTIT
     ``rho`` the soft-L1 map (:func:`_pseudo_huber`) in units of each term's sigma (``s_l = landmark_sigma``
     x the outer-eye-corner distance, ``s_d = sigma_depth`` px, ``s_n = sigma_normal``). The dense terms are
     normalized by their sample count so that each weighs ``dense_weight`` times as much as the landmarks
-    (0.5: with equal weights the landmark rms on yaleB11 rose from 3.0 px, landmarks alone, to 4.5 px; at
-    0.5 the dense terms still set the pitch and the shape the landmarks cannot see).
+    (on yaleB11 the landmark rms is 3.0 px with landmarks alone, 4.5 px at weight 1, 4.1 px at 0.5; the
+    dense terms still set the pitch and the shape the landmarks cannot see: over the 28 subjects the LOSO
+    normal error is 7.65 degrees with them and 8.70 with the landmark-only fit, the albedo 16.25 / 16.60
+    gray levels).
 
     Rounds: a landmark-only fit, then ``rounds`` fits with the dense terms on the sample triangles that the
     current fit sees (inside the crop, on valid pixels, facing the camera, not hidden).
@@ -328,8 +331,6 @@ def fit_scan(scan: SubjectScan, mesh: IctMesh, *, n_identity: int = KEPT_IDENTIT
             x[-1] = _depth_offset(_pose_of(x), verts, mesh.triangles[samples], data, x[-2])
         prob = _FitProblem(mesh, data, targets, K, expr_ids, samples, **opts)
         x = np.clip(x, lo + 1e-12, hi - 1e-12)
-        if rnd == 0:   # no depth in the landmark-only round: a and b stay at their start
-            prob.steps[-2:] = 1e-3
         sol = least_squares(prob.fun, x, jac=prob.jac, bounds=(lo, hi), method="trf", x_scale="jac",
                             max_nfev=max_nfev, ftol=1e-5, xtol=1e-6)
         x, nfev = sol.x, nfev + int(sol.nfev)
@@ -425,7 +426,10 @@ def carry_scan(scan: SubjectScan, fit: ScanFit, mesh: IctMesh, frame: TexelFrame
     correction onto the detected landmarks was measured and did not help, LOSO albedo 16.20 vs 16.25 gray
     levels, normals 8.19 vs 7.65 degrees). The crop's albedo and normals are low-passed first by a Gaussian
     of ``prefilter`` crop pixels (scipy.ndimage.gaussian_filter): texels lie about 2 crop pixels apart in
-    the face, and sampling without it aliases (LOSO albedo 18.5 gray levels without, 16.3 with 1 px).
+    the face, and sampling without it aliases (LOSO albedo 17.45 gray levels without, 16.25 with 1 px;
+    normals 8.09 / 7.65 degrees). The PS validity is cut to the landmarks' face hull (:func:`_face_hull`):
+    without it, neck texels of a too-wide fitted jaw landed on the cheeks at the crop's lower corners
+    (LOSO albedo 18.47 instead of 17.45, both without the prefilter).
     ``skin`` (N,) bool selects the texels whose median observed albedo the fill decays to far from the
     observed region (default: all).
     """
@@ -486,8 +490,9 @@ def membrane_fill(mask, values, weight, *, mu: float = 100.0, eps: float = 1e-3,
     (``far_value``, default the weighted mean) beyond about ``1/sqrt(eps)`` texels from any observation,
     so that a dark border (hair, a brow) does not run across the whole forehead. Hand-written rather than
     ``cv2.inpaint``: the fill must take the soft weights (texels partly observed at the crop border), and
-    Telea/Navier-Stokes inpainting on holes this large (half the chart) streaks along the border
-    (compared in ``benchmarks/model_build_v2.py``).
+    Telea/Navier-Stokes inpainting on holes this large (three quarters of the chart) streaks along the
+    border; on hidden observed forehead texels the membrane fill is the closest of the three
+    (``benchmarks/model_build_v2.py``, ``fill_check``).
     """
     w = np.clip(np.asarray(weight, dtype=np.float64), 0.0, 1.0)
     o = np.asarray(values, dtype=np.float64)
@@ -549,7 +554,8 @@ class FaceModelV2:
     Texel frame: ``mask`` (R, R) (rows from the top, :mod:`solver.model.uv`), per texel (row-major)
     ``texel_triangle`` (N,) into ``triangles``, ``texel_vertex`` (N, 3), ``texel_bary`` (N, 3),
     ``texel_region`` (N,) into :data:`solver.model.uv.REGION_NAMES`, ``observed`` (N,) the mean over the
-    subjects of the weight with which the Yale crops saw the texel (0: completed, not measured).
+    subjects of the weight with which the Yale crops saw the texel (0: completed, not measured);
+    ``exemplar_observed`` (M, N) each subject's (stored to 1/255).
 
     PCA blocks (:class:`solver.model.pca.PCA`): ``albedo`` (D = N, Eq. 1/17), ``normals`` (absolute unit
     normals in the model frame, D = 3N, Eq. 19), ``normal_detail`` (measured minus fitted-mesh normals,
@@ -586,6 +592,7 @@ class FaceModelV2:
     triangle_part: np.ndarray
     landmark_vertices: np.ndarray
     exemplar_albedo: np.ndarray
+    exemplar_observed: np.ndarray
     exemplar_identity: np.ndarray
     exemplar_expression: np.ndarray
     region_size: int
@@ -706,6 +713,7 @@ def save_model_v2(model: FaceModelV2, path, *, overwrite: bool = False) -> Path:
         "triangle_part": model.triangle_part.astype(np.int8),
         "landmark_vertices": model.landmark_vertices.astype(np.int32),
         "exemplar_albedo": model.exemplar_albedo.astype(np.float16),
+        "exemplar_observed": np.round(np.clip(model.exemplar_observed, 0, 1) * 255).astype(np.uint8),
         "exemplar_identity": model.exemplar_identity.astype(np.float32),
         "exemplar_expression": model.exemplar_expression.astype(np.float32),
         "region_labels": model.region_labels.astype(np.int32),
@@ -759,6 +767,7 @@ def load_model_v2(path) -> FaceModelV2:
                                                       "triangles", "triangle_uv", "triangle_part",
                                                       "landmark_vertices", "region_labels", "region_pairs")}
         return FaceModelV2(mask=data["mask"].astype(bool), expression=data["expression"].astype(np.float32),
+                           exemplar_observed=data["exemplar_observed"].astype(np.float64) / 255.0,
                            expression_names=tuple(str(s) for s in data["expression_names"]),
                            region_size=int(meta["region_size"]), meta=meta, **f64, **i64, **blocks)
     except KeyError as exc:
@@ -905,7 +914,8 @@ def _assemble(mesh, frame: TexelFrame, labels, ex: list[TexelExemplar], *, n_ide
         expression=mesh.expression[:, :V], expression_names=tuple(mesh.expression_names),
         triangles=mesh.triangles[keep], triangle_uv=mesh.triangle_uv[keep], uv=mesh.uv,
         triangle_part=mesh.triangle_part[keep], landmark_vertices=mesh.landmarks,
-        exemplar_albedo=A, exemplar_identity=np.stack([_pad(e.fit.identity, n_identity) for e in ex]),
+        exemplar_albedo=A, exemplar_observed=W,
+        exemplar_identity=np.stack([_pad(e.fit.identity, n_identity) for e in ex]),
         exemplar_expression=np.stack([e.fit.expression for e in ex]), region_size=region_size,
         region_labels=grid, region_components=rcomp, region_pairs=pairs, region_sigma=rsigma,
         meta=meta, **blocks)

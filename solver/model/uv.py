@@ -165,8 +165,8 @@ def region_labels(frame: TexelFrame, mesh) -> np.ndarray:
     Drawn in texel space (``cv2.fillPoly``) from the landmarks' UVs (:func:`landmark_uv`), in this order
     (later ones win):
 
-    * eye surround: the eye contour (landmarks 36-41, 42-47) scaled by 1.8 about its centre -- the
-      eyelids around the UV hole of the eye;
+    * eye surround: an ellipse about the eye contour's centre (landmarks 36-41, 42-47), 1.5 eye widths
+      (corner to corner) wide and 0.8 high -- the eyelids around the UV hole of the eye;
     * eyebrow: a band along the brow points (17-21, 22-26), half as high as the brow-to-upper-lid
       distance (landmarks 37-38, 43-44), centred on the brow line and 10 % longer than it;
     * lip: the outer lip contour (48-59) scaled by 1.1 (the mouth opening is a hole in the UV chart).
@@ -183,7 +183,9 @@ def region_labels(frame: TexelFrame, mesh) -> np.ndarray:
         cv2.fillPoly(img, [np.round(poly * 16).astype(np.int32)], int(label), lineType=cv2.LINE_8, shift=4)
 
     for eye in (np.arange(36, 42), np.arange(42, 48)):
-        fill(_scaled(lm[eye], 1.8), REGION_NAMES.index("eye"))
+        c, width = lm[eye].mean(axis=0), float(np.linalg.norm(lm[eye[3]] - lm[eye[0]]))
+        t = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
+        fill(c + np.stack([0.75 * width * np.cos(t), 0.4 * width * np.sin(t)], axis=1), REGION_NAMES.index("eye"))
     for brow, lid in ((np.arange(17, 22), (37, 38)), (np.arange(22, 27), (43, 44))):
         b = _scaled(lm[brow], 1.1)
         h = 0.25 * float(np.mean(lm[list(lid), 1]) - np.mean(lm[brow, 1]))
