@@ -96,12 +96,16 @@ def self_relight(d) -> dict:
             "max_error_255": float(np.abs(diff).max() * 255)}
 
 
+#: The face model measured (``--model``; None: the shipped one).
+MODEL = None
+
+
 def timed_decompose(photo: Path, method: str, runs: int):
     """(last Decomposition, median seconds, all seconds) of ``runs`` warm decompositions."""
     seconds, d = [], None
     for _ in range(max(1, runs)):
         t = time.perf_counter()
-        d = solver.decompose(photo, method=method)
+        d = solver.decompose(photo, method=method, model=MODEL)
         seconds.append(time.perf_counter() - t)
     return d, statistics.median(seconds), seconds
 
@@ -120,7 +124,7 @@ def measure(photo: Path, mask_path: Path, method: str, runs: int) -> tuple[dict,
            "decompose_s": round(median_s, 4), "runs_decompose_s": [round(s, 4) for s in runs_s]}
     if method != "shbmm":
         t = time.perf_counter()
-        s = solver.decompose(photo, method="shbmm", landmarks=d.landmarks)
+        s = solver.decompose(photo, method="shbmm", landmarks=d.landmarks, model=MODEL)
         row["shbmm_decompose_s"] = round(time.perf_counter() - t, 4)
         row["self_relight"]["shbmm"] = self_relight(s)
     return row, d
@@ -249,12 +253,15 @@ def main(argv=None) -> int:
     ap.add_argument("--method", default=DEFAULT_METHOD, choices=METHODS,
                     help=f"decomposition method measured and shown (default {DEFAULT_METHOD})")
     ap.add_argument("--runs", type=int, default=3, help="timed decompositions per photo (median; default 3)")
+    ap.add_argument("--model", type=Path, default=None, help="face model file (default: the shipped model)")
     args = ap.parse_args(argv)
+    global MODEL
+    MODEL = None if args.model is None else solver.load_model(args.model)
 
     photos = portraits(args.data)
     load_start = os.getloadavg()[0]
     t = time.perf_counter()
-    solver.decompose(photos[0][0], method=args.method)            # warm: model, dlib models, caches
+    solver.decompose(photos[0][0], method=args.method, model=MODEL)   # warm: model, dlib models, caches
     warm_s = time.perf_counter() - t
     rows, cells = [], []
     failed = []
@@ -280,6 +287,7 @@ def main(argv=None) -> int:
     C.write_json(args.json, {
         "benchmark": "portraits", "command": C.command(), "machine": C.machine(), "provenance": C.provenance(),
         "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "method": args.method, "runs": args.runs,
+        "model": _shown(args.model) if args.model is not None else "shipped",
         "first_decompose_s": round(warm_s, 4),
         "load_average_1min": {"start": round(load_start, 2), "end": round(os.getloadavg()[0], 2),
                               "note": "the machine is shared; above its core count the times are inflated"},

@@ -20,8 +20,10 @@
     The 68 landmarks used, in the format of the demo (``image``, ``convention``, ``landmarks``);
     ``relight run --landmarks landmarks.json`` reads it back.
 ``face.obj``, ``face.mtl``, ``face_albedo.png``
-    The posed, fitted face mesh (one vertex per canonical model pixel, the triangles of
-    :func:`solver.raster.grid_triangles`), written with trimesh, textured with the delit photo.
+    The posed, fitted face mesh (v1: one vertex per canonical model pixel, the triangles of
+    :func:`solver.raster.grid_triangles`; v2: the face part of the fitted ICT mesh with the ICT UVs and
+    the delit photo laid out in that UV layout, :func:`uv_albedo`), written with trimesh, textured with
+    the delit photo.
     Coordinates are *image-aligned* camera space, in photo pixels: ``x`` = photo column, ``y`` = minus
     the photo row, ``z`` = depth toward the viewer (the camera-space position ``scale * R p`` shifted by
     the pose's 2D translation), so the mesh viewed from +z lies exactly over the photo. UVs are the
@@ -106,16 +108,72 @@ def landmarks_record(decomposition, image_name: str | None = None) -> dict:
 
 
 def face_mesh(decomposition, model):
-    """Vertices (N, 3) image-aligned, faces (T, 3), UVs (N, 2) of the posed, fitted face (see the module)."""
+    """Vertices (N, 3) image-aligned, faces (T, 3), UVs (N, 2) of the posed, fitted face (see the module).
+
+    v2 models: the face part of the fitted ICT mesh, split at its UV seams, with the ICT UVs."""
+    from solver.decompose import is_v2
     from solver.fit import model_vertices
 
     d = decomposition
+    if is_v2(model):
+        return _face_mesh_v2(d, model)
     H, W = d.mask.shape
     verts = model_vertices(model, d.pose_fit.alpha)
     xy, depth = d.pose.project(verts)
     positions = np.stack([xy[:, 0], -xy[:, 1], depth], axis=1)
     uv = np.stack([(xy[:, 0] + 0.5) / W, 1.0 - (xy[:, 1] + 0.5) / H], axis=1)
     return positions, model.grid_triangles, np.clip(uv, 0.0, 1.0)
+
+
+def _face_mesh_v2(d, model):
+    from solver.model.ict import PART_NAMES
+    from solver.model.uv import texel_to_uv
+
+    mesh, rm = model.ict_mesh(), model.render_mesh()
+    xy, depth = d.pose.project(d.pose_fit.mesh_vertices(mesh))
+    tri = rm.triangles[rm.part == PART_NAMES.index("face")]
+    used, faces = np.unique(tri, return_inverse=True)
+    v = rm.vertex[used]
+    positions = np.stack([xy[v, 0], -xy[v, 1], depth[v]], axis=1)
+    return positions, faces.reshape(-1, 3), texel_to_uv(rm.texel[used], model.resolution)
+
+
+#: Size of the UV albedo texture of a v2 model's face mesh (texels a side).
+UV_TEXTURE_SIZE = 1024
+
+
+def uv_albedo(decomposition, model, delit, size: int = UV_TEXTURE_SIZE) -> np.ndarray:
+    """The delit photo carried into the face's UV layout (``size`` x ``size``, v up, row 0 = v = 1) for a
+    v2 model: every texel of the face part is a point of the posed mesh; where that point is what the
+    photo shows (the photo's z-buffer of the face region), it takes the delit photo's value there
+    (bilinear), elsewhere 0."""
+    from scipy.ndimage import map_coordinates
+
+    from solver.raster import rasterize
+
+    d = decomposition
+    positions, faces, uv = _face_mesh_v2(d, model)
+    H, W = d.image.shape[:2]
+    xy = np.stack([positions[:, 0], -positions[:, 1]], axis=1)
+    txy = np.stack([uv[:, 0] * size - 0.5, (1.0 - uv[:, 1]) * size - 0.5], axis=1)
+    r = rasterize(txy, np.zeros(len(txy)), faces, (size, size), np.concatenate([xy, positions[:, 2:3]], axis=1))
+    a = r.attributes.reshape(-1, 3)
+    cov = r.coverage.ravel()
+    # visible: the texel's depth is the photo's depth there (the z-buffer of the same posed mesh)
+    zbuf = np.full((H, W), -np.inf, dtype=np.float64)
+    rp = rasterize(xy, positions[:, 2], faces, (H, W))
+    zbuf[rp.coverage] = rp.depth[rp.coverage]
+    col = np.clip(np.rint(a[:, 0]).astype(np.int64), 0, W - 1)
+    row = np.clip(np.rint(a[:, 1]).astype(np.int64), 0, H - 1)
+    inside = (a[:, 0] >= 0) & (a[:, 0] <= W - 1) & (a[:, 1] >= 0) & (a[:, 1] <= H - 1)
+    tol = 0.02 * float(d.pose.scale) * 10.0
+    seen = cov & inside & (zbuf[row, col] <= a[:, 2] + tol)
+    img = delit if delit.ndim == 3 else delit[..., None]
+    out = np.zeros((size * size, img.shape[2]), dtype=np.float32)
+    for c in range(img.shape[2]):
+        out[seen, c] = map_coordinates(img[..., c], [a[seen, 1], a[seen, 0]], order=1, mode="nearest")
+    out = out.reshape(size, size, -1)
+    return out[..., 0] if delit.ndim == 2 else out
 
 
 def _full(d, values) -> np.ndarray:
@@ -187,10 +245,14 @@ def save_maps(decomposition, model, folder, *, overwrite: bool = False, image_na
     text("lighting.json", _json_bytes(lighting_record(d, image_name)))
     text("landmarks.json", _json_bytes(landmarks_record(d, image_name)))
 
+    from solver.decompose import is_v2
+
     positions, faces, uv = face_mesh(d, model)
     texture = delight(d)
     if texture.ndim == 3 and texture.shape[2] == 4:
         texture = texture[..., :3]
+    if is_v2(model):                 # the fitted ICT face with its own UVs: the albedo laid out in UV
+        texture = uv_albedo(d, model, texture)
     stem = Path(MAP_NAMES[-1]).stem
     # trimesh names the texture after the material and writes its own copy of the image; a 1 x 1
     # placeholder is enough for it to emit ``map_Kd face_albedo.png``: the texture itself is written

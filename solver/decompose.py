@@ -56,8 +56,11 @@ __all__ = ["METHODS", "DEFAULT_METHOD", "STAGES", "NoFaceError", "FaceRegion", "
 #: Decomposition methods: ``"mrf"`` (Algorithm 2, the default) refines the ``"shbmm"`` fit (Algorithm 1).
 METHODS = ("mrf", "shbmm")
 DEFAULT_METHOD = "mrf"
-#: Width of the feathered mask's ramp inside the face, as a fraction of the outer-eye-corner distance.
+#: Width of the feathered mask's ramp inside the face, as a fraction of the outer-eye-corner distance:
+#: v1's patch ends inside the face, where a long ramp hides its edge; v2's region ends at the face's
+#: own edge (hairline, jaw, in front of the ears), so a short ramp keeps the whole face relit.
 FEATHER = 0.2
+FEATHER_V2 = 0.03
 #: Detection scores accepted when the default threshold (0) finds no face: any face, or a crop-filling one.
 WEAK_SCORE = -0.5
 CROP_SCORE = -1.0
@@ -363,7 +366,7 @@ def _rasterize_v2(model, fit, landmarks, shape, rasterizer) -> FaceRegion:
     region = np.where(texel >= 0, model.texel_region[np.maximum(texel, 0)], -1)
     skin = (part[face_index] == PART_NAMES.index("face")) & (region == REGION_NAMES.index("skin"))
     iod = float(np.linalg.norm(landmarks[36] - landmarks[45]))
-    return FaceRegion(coverage=coverage, mask=feather(coverage, FEATHER * iod), face_index=face_index, uv=uv,
+    return FaceRegion(coverage=coverage, mask=feather(coverage, FEATHER_V2 * iod), face_index=face_index, uv=uv,
                       skin=skin, mesh_normals=mesh_normals)
 
 
