@@ -26,7 +26,7 @@ a photo, the mesh fitted to its landmarks (identity and expression: an open mout
 base normals ``n_mesh`` and the detail PCA adds what the ICT shape does not model, ``n = normalize(n_mesh
 + d)``. Both are measured leave-one-subject-out (:func:`leave_one_out_v2`).
 
-Everything is deterministic: the same photos and ICT files give the same model, bit for bit.
+Deterministic: no random numbers (sample triangles are a fixed stride of the narrow face area).
 """
 
 from __future__ import annotations
