@@ -3,7 +3,7 @@
 Commands::
 
     relight run IN -o OUT [--light PRESET | --light FILE.json | --light-from REF] [--method M]
-                [--landmarks FILE] [--save-maps DIR] [--overwrite] [--no-detail] [--quality Q]
+                [--landmarks FILE] [--save-maps DIR] [--overwrite] [--no-detail] [--relight-mode M] [--quality Q]
                 [--match-exposure | --no-match-exposure] [--model FILE.npz]
     relight delight IN -o OUT [--method M] [--landmarks FILE] [--save-maps DIR] [--overwrite]
                 [--quality Q] [--model FILE.npz]
@@ -380,8 +380,14 @@ def _render_relit(d, L, args):
     from relight_app.export import render_relit
     from solver.errors import RelightError
 
+    mode = getattr(args, "relight_mode", None)
     try:
-        return render_relit(d, L, renderer=getattr(args, "renderer", "auto"), detail=not args.no_detail)
+        mode = d.check_mode(mode)
+    except RelightError as exc:     # e.g. --relight-mode hybrid with --method shbmm
+        raise CLIError(f"--relight-mode: {one_line(exc)}", EXIT_USAGE) from None
+    try:
+        return render_relit(d, L, renderer=getattr(args, "renderer", "auto"), detail=not args.no_detail,
+                            mode=mode)
     except RelightError as exc:     # --renderer gl without a context, or maps beyond its size limit
         raise CLIError(f"--renderer gl: {one_line(exc)}", EXIT_FAIL) from None
 
@@ -636,6 +642,10 @@ def _add_commands(sub) -> None:
                     "for presets, off for a lighting file and --light-from)")
     pr.add_argument("--no-detail", action="store_true",
                     help="render the face from the model (Eq. 10) instead of the detail-keeping ratio image")
+    pr.add_argument("--relight-mode", choices=("eq22", "ratio", "hybrid"), default=None,
+                    help="eq22 (the default for mrf: Eq. 22 with the Gaussian ratio detail), ratio (Eq. 16; "
+                    "shbmm's), hybrid (mrf: the shading ratio on the recovered geometry where the photo is "
+                    "reliable, Eq. 22 in cast shadows, saturation and occluders)")
     _add_decompose_options(pr)
     pr.set_defaults(func=_cmd_run)
 

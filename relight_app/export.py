@@ -24,21 +24,22 @@ ALPHA_SUFFIXES = (".png", ".tif", ".tiff", ".webp")
 RENDERERS = ("auto", "gl", "numpy")
 
 
-def render_relit(d, lighting, *, renderer: str = "auto", detail: bool = True) -> np.ndarray:
+def render_relit(d, lighting, *, renderer: str = "auto", detail: bool = True, mode: str | None = None) -> np.ndarray:
     """The relit photo of a :class:`solver.decompose.Decomposition` under ``lighting``.
 
     Rendered by :func:`relight_app.render.renderer.render_image` (``renderer``: ``"gl"``, ``"numpy"``,
     or ``"auto"``: GL when it can) in the decomposition's mode (``RenderMaps.mode``): for ``mrf`` Eq. 22
     with the Gaussian ratio detail (``rho h(n) . l`` without ``detail``); for ``shbmm`` Eq. 16 (the SHBMM
     rendering ``b . l``, Eq. 10, without ``detail``) -- :func:`solver.relight` within 1/255. Returned in
-    the input's layout: gray stays gray, the alpha channel is re-attached. Raises RelightError (e.g.
+    the input's layout: gray stays gray, the alpha channel is re-attached. ``mode``: the relight mode of
+    :func:`solver.relight` (None: the method's own). Raises RelightError (e.g.
     ``renderer="gl"`` without a GL context).
     """
     from relight_app.render.renderer import render_image
     from solver.decompose import with_alpha
     from solver.relighting import maps_from_decomposition
 
-    maps = maps_from_decomposition(d)
+    maps = maps_from_decomposition(d, mode)
     rgb = render_image(maps, lighting, renderer=renderer, mode=maps.mode, detail=detail)
     out = rgb[..., 0] if d.channels == 1 else rgb
     return with_alpha(np.ascontiguousarray(out, dtype=np.float32).reshape(d.image.shape), d.alpha)

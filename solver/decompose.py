@@ -56,6 +56,13 @@ __all__ = ["METHODS", "DEFAULT_METHOD", "STAGES", "NoFaceError", "FaceRegion", "
 #: Decomposition methods: ``"mrf"`` (Algorithm 2, the default) refines the ``"shbmm"`` fit (Algorithm 1).
 METHODS = ("mrf", "shbmm")
 DEFAULT_METHOD = "mrf"
+#: Relight modes (:func:`relight`): ``"eq22"`` (Eq. 22 with the Gaussian ratio detail; the default for
+#: ``"mrf"``), ``"ratio"`` (Eq. 16; the default and only mode for ``"shbmm"``), ``"hybrid"`` (``"mrf"``:
+#: the shading ratio on the recovered geometry where the photo is reliable, Eq. 22 where it is not).
+RELIGHT_MODES = ("eq22", "ratio", "hybrid")
+#: ``"hybrid"``: width of the transition between the shading ratio (W = 1) and Eq. 22 (W = 0), a Gaussian
+#: of this sigma as a fraction of the outer-eye-corner distance.
+HYBRID_FEATHER = 0.02
 #: Width of the feathered mask's ramp inside the face, as a fraction of the outer-eye-corner distance:
 #: v1's patch ends inside the face, where a long ramp hides its edge; v2's region ends at the face's
 #: own edge (hairline, jaw, in front of the ears), so a short ramp keeps the whole face relit.
@@ -212,6 +219,53 @@ class Decomposition:
         if self.mrf is not None:
             return relight_eq22(self.mrf.albedo, self.normals.reshape(-1, 3)[self.face_index], L)
         return self.shb @ L
+
+    @property
+    def relight_mode(self) -> str:
+        """The default relight mode of the decomposition's method (:data:`RELIGHT_MODES`)."""
+        return "eq22" if self.mrf is not None else "ratio"
+
+    def check_mode(self, mode: str | None) -> str:
+        """``mode`` (None: :attr:`relight_mode`) checked against the method; one-line RelightError."""
+        mode = self.relight_mode if mode is None else mode
+        if mode not in RELIGHT_MODES:
+            raise RelightError(f"unknown relight mode {mode!r}; available: {', '.join(RELIGHT_MODES)}")
+        if self.mrf is None and mode != "ratio":
+            raise RelightError(f"relight mode {mode!r} needs an mrf decomposition (shbmm relights by its "
+                               f"ratio, Eq. 16)")
+        return mode
+
+    def relight_weights(self, mode: str | None = None) -> np.ndarray | None:
+        """(n,) in [0, 1]: where a relight in ``mode`` uses the shading ratio on the normals
+        (:func:`solver.relighting.relight_normal_ratio`) instead of the mode's formula, or None for
+        nowhere: the non-skin parts (:attr:`ratio_weight`), and in ``"hybrid"`` also the pixels whose
+        photo is reliable (the MRF's W = 1 in every channel), with a Gaussian transition of
+        :data:`HYBRID_FEATHER` into the unreliable ones (cast shadows, saturation, occluders), which Eq. 22
+        relights."""
+        mode = self.check_mode(mode)
+        if mode != "hybrid":
+            return self.ratio_weight
+        from scipy.ndimage import binary_opening
+
+        H, W = self.image.shape[:2]
+        iod = float(np.linalg.norm(self.landmarks[36] - self.landmarks[45]))
+        # the unreliable pixels, without the specks (a few scattered pixels the occlusion test flags on
+        # undamaged skin are no damage worth re-synthesizing): a binary opening of HYBRID_FEATHER radius
+        bad = np.zeros(H * W, dtype=bool)
+        bad[self.face_index] = ~(self.mrf.weights.min(axis=1) > 0)
+        r = max(1, int(round(HYBRID_FEATHER * iod)))
+        yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+        bad = binary_opening(bad.reshape(H, W), structure=(xx * xx + yy * yy) <= r * r).ravel()
+        reliable = (~bad[self.face_index]).astype(np.float64)
+        sigma = HYBRID_FEATHER * iod
+        if sigma > 0.3:
+            blur = _face_blur(self.region, self.image.shape[:2],
+                              np.stack([reliable, np.ones_like(reliable)], axis=1), sigma)
+            reliable = blur[:, 0] / np.maximum(blur[:, 1], 1e-6)
+        k = np.clip(reliable, 0.0, 1.0)
+        if self.ratio_weight is not None:
+            k = np.maximum(k, self.ratio_weight)
+        return k.astype(np.float32)
 
     def normal_ratio_eps(self) -> np.ndarray:
         """(C,) guard of the shading ratio on the normals: 2 % of the 95th percentile of the source
@@ -619,23 +673,32 @@ def with_alpha(image, alpha) -> np.ndarray:
     return np.dstack([rgb, alpha])
 
 
-def relight(decomposition: Decomposition, lighting, *, detail: bool = True) -> np.ndarray:
+def relight(decomposition: Decomposition, lighting, *, detail: bool = True, mode: str | None = None) -> np.ndarray:
     """The photo relit to ``lighting`` (shape (9,), (9, 1) or (9, 3)), same shape as the input.
 
-    ``"mrf"`` decompositions: Eq. 22, ``rho sum_i h_i(n) l'_i`` with the recovered albedo and normals,
-    times (``detail``) the ratio of the photo to its Gaussian-smoothed self (Sec. 7.1; the kernel scales
-    with the face: :func:`solver.relighting.detail_kernel`), exactly what the renderer's ``eq22`` mode
-    draws. ``"shbmm"``: with ``detail`` the face is the ratio image of Eq. 16, ``I_r = I_s (b . l_t) /
-    (b . l_s)``, which keeps every detail of the photo; without it, the SHBMM rendering ``b . l_t``
-    (Eq. 10) itself. Both shadings get ``eps`` = 2% of the source shading's 95th percentile added,
-    ``(b . l_t + eps) / (b . l_s + eps)``, so deep shadows are not amplified into noise and the
-    photo's own lighting gives the photo back exactly. With ``detail``, pixels with a ``ratio_weight``
-    are blended toward the shading ratio on the normals (their own texture, newly shaded). The formulas
-    are those of :mod:`solver.relighting`.
+    ``mode`` (:data:`RELIGHT_MODES`; None: the method's own):
+
+    * ``"eq22"`` (the default for ``"mrf"``): Eq. 22, ``rho sum_i h_i(n) l'_i`` with the recovered albedo
+      and normals, times (``detail``) the ratio of the photo to its Gaussian-smoothed self (Sec. 7.1; the
+      kernel scales with the face: :func:`solver.relighting.detail_kernel`);
+    * ``"ratio"`` (``"shbmm"``): with ``detail`` the ratio image of Eq. 16, ``I_r = I_s (b . l_t) /
+      (b . l_s)``, which keeps every detail of the photo; without it, the SHBMM rendering ``b . l_t``
+      (Eq. 10). Both shadings get ``eps`` = 2% of the source shading's 95th percentile added, so deep
+      shadows are not amplified into noise and the photo's own lighting gives the photo back exactly;
+    * ``"hybrid"`` (``"mrf"``): where the photo is reliable (the MRF's W = 1) the shading ratio on the
+      recovered geometry, ``I (E(n; l_t) + eps) / (E(n; l_s) + eps)`` with the MRF's normals and lighting,
+      which keeps the photo; where it is not (cast shadows, saturation, occluders) Eq. 22 with the detail,
+      so shadows are still removed; a soft transition between them (:meth:`Decomposition.relight_weights`).
+
+    With ``detail``, pixels with a relight weight (the non-skin parts of a v2 model, and the reliable ones
+    in ``"hybrid"``) are blended toward the shading ratio on the normals. Exactly what the renderer draws
+    for :func:`solver.relighting.maps_from_decomposition` of the same mode; the formulas are those of
+    :mod:`solver.relighting`.
     """
     d = decomposition
+    mode = d.check_mode(mode)
     target = d.target(lighting)
-    if d.mrf is not None:                    # Eq. 22, times the Gaussian ratio image of Sec. 7.1
+    if mode in ("eq22", "hybrid"):           # Eq. 22, times the Gaussian ratio image of Sec. 7.1
         n = d.normals.reshape(-1, 3)[d.face_index]
         face = relight_eq22(d.mrf.albedo, n, target, face_detail(d.image, d.face_index) if detail else None)
     elif detail:                             # Eq. 16
@@ -643,11 +706,11 @@ def relight(decomposition: Decomposition, lighting, *, detail: bool = True) -> n
         face = relight_ratio(I, d.shb, target, d.raw_lighting, shading_floor(d.shading(), 0.02))
     else:                                    # Eq. 10
         face = d.shb @ target
-    if detail and d.ratio_weight is not None and np.any(d.ratio_weight > 0):
+    k = d.relight_weights(mode)
+    if detail and k is not None and np.any(k > 0):
         I = d.image.reshape(-1, d.channels)[d.face_index]
         n = d.normals.reshape(-1, 3)[d.face_index]
-        face = blend_ratio(face, relight_normal_ratio(I, n, target, d.raw_lighting, d.normal_ratio_eps()),
-                           d.ratio_weight)
+        face = blend_ratio(face, relight_normal_ratio(I, n, target, d.raw_lighting, d.normal_ratio_eps()), k)
     return _composite(d, face.astype(np.float32))
 
 

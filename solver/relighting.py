@@ -270,8 +270,11 @@ def _per_channel(v, n: int = 3) -> np.ndarray:
     return np.repeat(v, n) if v.size == 1 else v
 
 
-def maps_from_decomposition(d) -> RenderMaps:
-    """The :class:`RenderMaps` of a :class:`solver.decompose.Decomposition`."""
+def maps_from_decomposition(d, mode: str | None = None) -> RenderMaps:
+    """The :class:`RenderMaps` of a :class:`solver.decompose.Decomposition` for a relight ``mode``
+    (``"eq22"``, ``"ratio"``, ``"hybrid"``; None: the method's own): rendered with ``mode=maps.mode``
+    they give the pixels of ``solver.relight(d, L, mode=mode)``."""
+    mode = d.check_mode(mode)
     H, W = d.image.shape[:2]
     C = d.channels
     b = np.zeros((H * W, 9), dtype=np.float32)
@@ -288,16 +291,17 @@ def maps_from_decomposition(d) -> RenderMaps:
     cols = np.flatnonzero(cov.any(axis=0))
     fw = float(cols[-1] - cols[0] + 1) if cols.size else None
     weight = neps = None
-    if getattr(d, "ratio_weight", None) is not None:
+    k = d.relight_weights(mode)
+    if k is not None:
         weight = np.zeros(H * W, dtype=np.float32)
-        weight[d.face_index] = d.ratio_weight
+        weight[d.face_index] = k
         weight = weight.reshape(H, W)
         neps = d.normal_ratio_eps()
         if C == 1:
             neps = np.repeat(neps, 3)
     return RenderMaps(image=_rgb(d.image), albedo=_rgb(d.albedo), normals=_rgb(d.normals),
                       b=b.reshape(H, W, 9), mask=mask, source_lighting=src, eps=eps, chroma=chroma,
-                      gray=(C == 1), face_width=fw, mode="eq22" if d.method == "mrf" else "ratio",
+                      gray=(C == 1), face_width=fw, mode="ratio" if mode == "ratio" else "eq22",
                       ratio_weight=weight, normal_eps=neps)
 
 

@@ -223,3 +223,37 @@ def test_refusals(model):
                    np.tile([0.0, 0.0, 1.0], (200, 1)))
     with pytest.raises(solver.RelightError, match="shadow or saturated"):
         mrf_refine(np.zeros((200, 1)), uv, model, np.eye(3), np.ones((9, 1)), np.tile([0.0, 0.0, 1.0], (200, 1)))
+
+
+def test_hybrid_relight_keeps_the_photo_and_relights_cast_shadows_by_eq22(model, exemplar):
+    """relight(mode="hybrid"): where W = 1 the shading ratio on the MRF geometry (its own lighting gives
+    the photo back), inside a cast shadow (W = 0) Eq. 22 (the shadow is removed, as with "eq22")."""
+    t = exemplar
+    img = t["img"].copy()
+    H, W = img.shape
+    yy, xx = np.mgrid[:H, :W]
+    dark = t["coverage"] & (xx < 150)
+    img[dark] *= 0.04
+    d = solver.decompose(img, model=model, landmarks=t["landmarks"], method="mrf")
+    k = np.zeros(H * W)
+    k[d.face_index] = d.relight_weights("hybrid")
+    k = k.reshape(H, W)
+    face = t["coverage"] & (d.mask > 0.99)
+    lit = ~dark & face & (k > 0.999)
+    inside = dark & face & (k < 1e-3)
+    # (the occlusion test of the MRF also leaves out a patch of this exemplar's lit cheek)
+    assert lit.sum() > 0.5 * (~dark & face).sum() and inside.sum() > 0.5 * (dark & face).sum()
+    same = solver.relight(d, d.lighting, mode="hybrid")
+    np.testing.assert_allclose(same[lit], img[lit], atol=3e-4)        # k > 0.999: within 0.08/255
+    L = lighting_from_direction([-0.5, 0.2, 0.85], ambient=0.2)
+    hyb = solver.relight(d, L, mode="hybrid")
+    eq22 = solver.relight(d, L, mode="eq22")
+    np.testing.assert_allclose(hyb[inside], eq22[inside], atol=1e-3)            # the shadow: Eq. 22
+    assert hyb[inside].mean() > 5 * img[inside].mean()                          # ... which relights it
+    # the reference renderer draws the same pixels from the hybrid maps
+    maps = maps_from_decomposition(d, "hybrid")
+    assert maps.mode == "eq22" and maps.ratio_weight is not None
+    np.testing.assert_allclose(render(maps, L, mode=maps.mode)[..., 0], hyb, atol=1e-5)
+    with pytest.raises(solver.RelightError, match="relight mode"):
+        solver.relight(solver.decompose(img, model=model, landmarks=t["landmarks"], method="shbmm"), L,
+                       mode="hybrid")
