@@ -89,15 +89,17 @@ def self_relight(d) -> dict:
     ``psnr_db`` (peak 1; None when the two are identical, an infinite PSNR) and ``max_error_255`` (the
     largest absolute difference, in 8-bit gray levels)."""
     region = np.asarray(d.mask) > 0.5
-    diff = (np.asarray(solver.relight(d, d.lighting), np.float64)[region]
+    diff = (np.asarray(solver.relight(d, d.lighting, mode=MODE if d.mrf is not None else None), np.float64)[region]
             - np.asarray(d.image, np.float64)[region])
     mse = float(np.mean(diff ** 2))
     return {"psnr_db": None if mse == 0 else float(10 * np.log10(1.0 / mse)),
             "max_error_255": float(np.abs(diff).max() * 255)}
 
 
-#: The face model measured (``--model``; None: the shipped one).
+#: The face model measured (``--model``; None: the shipped one) and the relight mode (``--relight-mode``;
+#: None: the method's own).
 MODEL = None
+MODE = None
 
 
 def timed_decompose(photo: Path, method: str, runs: int):
@@ -141,7 +143,7 @@ def thumb(image: np.ndarray) -> np.ndarray:
 def sheet_row(d, reference: Path) -> list[np.ndarray]:
     """photo | relit under each of PRESETS (exposure matched) | the reference relit image."""
     cells = [thumb(d.image)]
-    cells += [thumb(solver.relight(d, match_exposure(d, preset_lighting(p)))) for p in PRESETS]
+    cells += [thumb(solver.relight(d, match_exposure(d, preset_lighting(p)), mode=MODE)) for p in PRESETS]
     cells.append(thumb(read_image(reference)[0]) if reference.is_file() else np.zeros((THUMB, THUMB, 3), np.uint8))
     return cells
 
@@ -156,7 +158,7 @@ def _font(size: int):
 def write_sheet(path: Path, rows: list[tuple[str, list[np.ndarray]]], method: str) -> int:
     """The contact sheet: a title bar with the column names, each row labelled with its photo; returns the
     bits per channel it was stored with."""
-    titles = ["photo", *(f"{p} ({method})" for p in PRESETS), "reference (Hou et al. 2022)"]
+    titles = ["photo", *(f"{p} ({method}{', ' + MODE if MODE else ''})" for p in PRESETS), "reference (Hou et al. 2022)"]
     head, label = 28, 20
     W = THUMB * len(titles)
     canvas = Image.new("RGB", (W, head + len(rows) * (THUMB + label)), (255, 255, 255))
@@ -254,9 +256,12 @@ def main(argv=None) -> int:
                     help=f"decomposition method measured and shown (default {DEFAULT_METHOD})")
     ap.add_argument("--runs", type=int, default=3, help="timed decompositions per photo (median; default 3)")
     ap.add_argument("--model", type=Path, default=None, help="face model file (default: the shipped model)")
+    ap.add_argument("--relight-mode", choices=("eq22", "ratio", "hybrid"), default=None,
+                    help="relight mode of the measured method (default: its own)")
     args = ap.parse_args(argv)
-    global MODEL
+    global MODEL, MODE
     MODEL = None if args.model is None else solver.load_model(args.model)
+    MODE = args.relight_mode
 
     photos = portraits(args.data)
     load_start = os.getloadavg()[0]
@@ -287,7 +292,7 @@ def main(argv=None) -> int:
     C.write_json(args.json, {
         "benchmark": "portraits", "command": C.command(), "machine": C.machine(), "provenance": C.provenance(),
         "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "method": args.method, "runs": args.runs,
-        "model": _shown(args.model) if args.model is not None else "shipped",
+        "model": _shown(args.model) if args.model is not None else "shipped", "relight_mode": args.relight_mode,
         "first_decompose_s": round(warm_s, 4),
         "load_average_1min": {"start": round(load_start, 2), "end": round(os.getloadavg()[0], 2),
                               "note": "the machine is shared; above its core count the times are inflated"},

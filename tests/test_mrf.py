@@ -45,6 +45,16 @@ def exemplar_photo(model, *, exemplar=3, lam_scale=0.6, seed=0, pose=None, light
                 albedo=trho.reshape(H, W), coverage=r.coverage, landmarks=lm, lighting=L)
 
 
+def cast_shadow(t):
+    """The exemplar photo with a cast shadow (x 0.04, below 15/255) over the face's left columns; and where."""
+    img = t["img"].copy()
+    H, W = img.shape
+    yy, xx = np.mgrid[:H, :W]
+    dark = t["coverage"] & (xx < 150)
+    img[dark] *= 0.04
+    return img, dark
+
+
 @pytest.fixture(scope="module")
 def problem(model):
     rng = np.random.default_rng(5)
@@ -137,11 +147,8 @@ def test_mrf_recovers_normals_and_albedo_better_than_shbmm(model, exemplar):
 def test_shadowed_region_gets_albedo_from_neighbours(model, exemplar):
     """Fig. 12: a cast shadow (below 15/255) carries no data; its albedo comes from the coherence."""
     t = exemplar
-    img = t["img"].copy()
+    img, dark = cast_shadow(t)
     H, W = img.shape
-    yy, xx = np.mgrid[:H, :W]
-    dark = t["coverage"] & (xx < 150)
-    img[dark] *= 0.04
     d_s = solver.decompose(img, model=model, landmarks=t["landmarks"], method="shbmm")
     d_m = solver.decompose(img, model=model, landmarks=t["landmarks"], method="mrf")
     inside = dark & (d_m.mask > 0.99)
@@ -229,11 +236,8 @@ def test_hybrid_relight_keeps_the_photo_and_relights_cast_shadows_by_eq22(model,
     """relight(mode="hybrid"): where W = 1 the shading ratio on the MRF geometry (its own lighting gives
     the photo back), inside a cast shadow (W = 0) Eq. 22 (the shadow is removed, as with "eq22")."""
     t = exemplar
-    img = t["img"].copy()
+    img, dark = cast_shadow(t)
     H, W = img.shape
-    yy, xx = np.mgrid[:H, :W]
-    dark = t["coverage"] & (xx < 150)
-    img[dark] *= 0.04
     d = solver.decompose(img, model=model, landmarks=t["landmarks"], method="mrf")
     k = np.zeros(H * W)
     k[d.face_index] = d.relight_weights("hybrid")

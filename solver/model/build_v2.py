@@ -54,6 +54,7 @@ from ..sh import sh_basis
 from . import yale
 from .build import SubjectScan, control_points, scan_subject
 from .depth import depth_from_normals
+from .face_model import ModelFrame
 from .ict import FACE_VERTICES, PART_NAMES, IctMesh, load_ict
 from .pca import PCA, pca
 from .regions import grid_labels, grid_pairs, region_statistics
@@ -548,7 +549,7 @@ PCA_BLOCKS_V2 = ("shape", "normals", "normal_detail", "albedo", "shb")
 
 
 @dataclass
-class FaceModelV2:
+class FaceModelV2(ModelFrame):
     """Face model v2: appearance on the ICT face UV texels, the ICT shape and mesh.
 
     Texel frame: ``mask`` (R, R) (rows from the top, :mod:`solver.model.uv`), per texel (row-major)
@@ -603,30 +604,13 @@ class FaceModelV2:
     meta: dict = field(default_factory=dict)
     _derived: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
-    def derived(self, key, compute):
-        """``compute()`` once per ``key``, kept with the model (as :meth:`FaceModel.derived`)."""
-        if key not in self._derived:
-            self._derived[key] = compute()
-        return self._derived[key]
-
     @property
     def resolution(self) -> int:
         return int(self.mask.shape[0])
 
     @property
-    def canonical_size(self) -> tuple[int, int]:
-        return tuple(int(v) for v in self.mask.shape)
-
-    @property
-    def n_pixels(self) -> int:
-        """Texels (the name FaceModel gives its frame's samples)."""
-        return int(self.mask.sum())
-
-    n_texels = n_pixels
-
-    @property
-    def subjects(self) -> list[str]:
-        return list(self.meta.get("subjects", []))
+    def n_texels(self) -> int:
+        return self.n_pixels
 
     @property
     def n_identity(self) -> int:

@@ -43,8 +43,34 @@ DEFAULT_MODEL_NAME = "face_model.npz"
 PCA_BLOCKS = ("shape", "normals", "albedo", "shb")
 
 
+class ModelFrame:
+    """What every face model (v1 :class:`FaceModel`, v2 :class:`solver.model.build_v2.FaceModelV2`) says of
+    its frame: ``mask`` (the canonical pixels or UV texels, row-major), ``meta``, and a ``_derived`` dict
+    field for :meth:`derived` (declared by each dataclass)."""
+
+    def derived(self, key, compute):
+        """The value ``compute()`` derived from this model, computed once per ``key`` and kept with the
+        model (the MRF's region models for a grid size, :mod:`solver.mrf`; a v2 model's meshes)."""
+        if key not in self._derived:
+            self._derived[key] = compute()
+        return self._derived[key]
+
+    @property
+    def canonical_size(self) -> tuple[int, int]:
+        return tuple(int(v) for v in self.mask.shape)
+
+    @property
+    def n_pixels(self) -> int:
+        """The frame's samples: canonical pixels (v1) or face texels (v2)."""
+        return int(self.mask.sum())
+
+    @property
+    def subjects(self) -> list[str]:
+        return list(self.meta.get("subjects", []))
+
+
 @dataclass
-class FaceModel:
+class FaceModel(ModelFrame):
     mask: np.ndarray                    # (H, W) bool
     template: np.ndarray                # (68, 2) canonical pixel coords of the mean landmarks
     control_points: np.ndarray          # (P, 2) landmarks + forehead points used for the warp
@@ -63,13 +89,6 @@ class FaceModel:
     #: Arrays derived from the model once and kept with it (see :meth:`derived`); not saved.
     _derived: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
-    def derived(self, key, compute):
-        """The value ``compute()`` derived from this model, computed once per ``key`` and kept with the
-        model (the MRF's region models for a grid size, :mod:`solver.mrf`)."""
-        if key not in self._derived:
-            self._derived[key] = compute()
-        return self._derived[key]
-
     @functools.cached_property
     def grid_triangles(self) -> np.ndarray:
         """(T, 3) triangles of the model's pixel grid: the mesh that is posed and rasterized into a photo
@@ -77,18 +96,6 @@ class FaceModel:
         from ..raster import grid_triangles
 
         return grid_triangles(self.mask)
-
-    @property
-    def canonical_size(self) -> tuple[int, int]:
-        return tuple(int(v) for v in self.mask.shape)
-
-    @property
-    def n_pixels(self) -> int:
-        return int(self.mask.sum())
-
-    @property
-    def subjects(self) -> list[str]:
-        return list(self.meta.get("subjects", []))
 
     def pixel_coords(self) -> np.ndarray:
         """(N, 2) canonical ``(x, y)`` pixel coordinates of the model's pixels, row-major."""
