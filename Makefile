@@ -25,6 +25,8 @@ test: $(STAMP)
 # the first time: every Yale B photo is decomposed with both methods).
 bench: $(STAMP)
 	$(PY) benchmarks/model_build.py
+	$(PY) benchmarks/model_build_v2.py --out benchmarks/cache/face_model_v2.npz
+	$(PY) benchmarks/fit_synthetic.py
 	$(PY) benchmarks/landmarks.py
 	$(PY) benchmarks/timing.py
 	$(PY) benchmarks/photos.py
