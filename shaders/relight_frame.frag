@@ -13,7 +13,7 @@
 // Modes: 0 = ratio (Eq. 16: I (max(b.l_t,0) + eps) / (max(b.l_s,0) + eps) = K (max(b.l_t,0) + eps);
 //                   b.l_t without detail),
 //        1 = eq22  (rho sum_i h_i(n) l_i, times clip((I + e) / (G + e), 0, max) with detail).
-// With detail, the face is then mixed toward the shading ratio on the normals by k:
+// The face is then mixed toward the shading ratio on the normals by k (with or without detail):
 //   I (max(E(n; l_t) * tscale, 0) + neps) / (max(E(n; l_s), 0) + neps)   (tscale = chroma in eq22 mode).
 // Views: 0 relit, 1 original, 2 split, 3 albedo, 4 normals, 5 shading, 6 mask.
 
@@ -30,6 +30,7 @@ uniform vec3 u_eps;          // the ratio's guard (ratio mode)
 uniform vec3 u_source[9];    // the photo's raw per-channel lighting (the shading ratio on the normals)
 uniform vec3 u_neps;         // that ratio's guard
 uniform vec3 u_tscale;       // per-channel scale of the target irradiance in that ratio (chroma in eq22)
+uniform float u_ratio_max;   // its upper cap (solver.relighting.RATIO_MAX)
 uniform float u_detail_eps;
 uniform float u_detail_max;
 
@@ -133,12 +134,13 @@ void main() {
                 }
             }
         }
-        if (DETAIL == 1 && view != 5) {
+        if (view != 5) {
             vec4 nk = texelFetch(u_normals, p, 0);
             if (nk.a > 0.0) {
                 vec3 Et = irradiance(nk.rgb) * u_tscale;
                 vec3 Es = irradiance_of(nk.rgb, u_source);
-                face = mix(face, I * (max(Et, 0.0) + u_neps) / (max(Es, 0.0) + u_neps), nk.a);
+                face = mix(face, I * min((max(Et, 0.0) + u_neps) / (max(Es, 0.0) + u_neps), vec3(u_ratio_max)),
+                           nk.a);
             }
         }
         outc = composite(I, face, m);

@@ -63,11 +63,17 @@ RELIGHT_MODES = ("eq22", "ratio", "hybrid")
 #: ``"hybrid"``: width of the transition between the shading ratio (W = 1) and Eq. 22 (W = 0), a Gaussian
 #: of this sigma as a fraction of the outer-eye-corner distance.
 HYBRID_FEATHER = 0.02
-#: Width of the feathered mask's ramp inside the face, as a fraction of the outer-eye-corner distance:
-#: v1's patch ends inside the face, where a long ramp hides its edge; v2's region ends at the face's
-#: own edge (hairline, jaw, in front of the ears), so a short ramp keeps the whole face relit.
+#: Width of the feathered mask's ramp inside the face (v1), as a fraction of the outer-eye-corner
+#: distance: v1's patch ends inside the face, where a long ramp hides its edge. v2's region ends at the
+#: face's own edge (hairline, jaw, in front of the ears) and is relit to it; its halo fades out beyond.
 FEATHER = 0.2
-FEATHER_V2 = 0.03
+#: v2: how far beyond the face the change of shading carries on into the hair, ears and neck before it
+#: has faded out, and the width of the Gaussian that extends the face's normals there (fractions of the
+#: outer-eye-corner distance).
+HALO_REACH = 0.35
+HALO_SMOOTHING = 0.15
+#: The halo's working scale: its maps are computed at about this many pixels between the eyes.
+HALO_IOD_PX = 100.0
 #: Detection scores accepted when the default threshold (0) finds no face: any face, or a crop-filling one.
 WEAK_SCORE = -0.5
 CROP_SCORE = -1.0
@@ -94,8 +100,9 @@ class FaceRegion:
     covered pixels as flat indices into H x W, ``uv`` (n, 2) their canonical model coordinates (the
     texel coordinates of a v2 model). v2 models also give ``skin`` (n,) bool, the pixels of the face's
     skin whose texels carry a statistical albedo (the rest -- eyes, eyebrows, lips, the inner mouth and
-    teeth -- is relit by its shading ratio), and ``mesh_normals`` (n, 3), the posed mesh's camera-space
-    normals; None for v1 (all skin).
+    teeth -- is relit by its shading ratio), ``on_face`` (n,) bool, the pixels of the face part (skin,
+    eyebrows, lips, eyelids: the model's normals reach them; the rest -- eyeballs, the inner mouth, teeth --
+    takes the mesh's), and ``mesh_normals`` (n, 3), the posed mesh's camera-space normals; None for v1.
     """
 
     coverage: np.ndarray
@@ -104,11 +111,25 @@ class FaceRegion:
     uv: np.ndarray
     skin: np.ndarray | None = None
     mesh_normals: np.ndarray | None = None
+    on_face: np.ndarray | None = None
 
     @property
     def skin_index(self) -> np.ndarray:
         """Indices into the face pixels of the skin pixels (all of them for v1)."""
         return np.arange(self.face_index.size) if self.skin is None else np.flatnonzero(self.skin)
+
+
+@dataclass(frozen=True)
+class Halo:
+    """v2: the pixels just beyond the face (``index``, flat into H x W) where the new shading fades out:
+    ``normals`` (m, 3) the face's normals carried outward (a normalized Gaussian convolution, then an
+    edge-aware guided filter with the photo as guide), ``weight`` (m,) in (0, 1], 1 at the face's edge
+    falling to 0 at :data:`HALO_REACH`. They are relit by the shading ratio on those normals, so no
+    edge shows where the model ends (:func:`halo_of`)."""
+
+    index: np.ndarray
+    normals: np.ndarray
+    weight: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -162,6 +183,7 @@ class Decomposition:
     alpha: np.ndarray | None = None
     source: object = None
     ratio_weight: np.ndarray | None = None
+    halo: "Halo | None" = None
 
     @property
     def pose(self) -> Pose:
@@ -418,10 +440,13 @@ def _rasterize_v2(model, fit, landmarks, shape, rasterizer) -> FaceRegion:
     row = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, Rz - 1)
     texel = model.derived("texel_index", lambda: _texel_index(model.mask))[row, col]
     region = np.where(texel >= 0, model.texel_region[np.maximum(texel, 0)], -1)
-    skin = (part[face_index] == PART_NAMES.index("face")) & (region == REGION_NAMES.index("skin"))
+    on_face = part[face_index] == PART_NAMES.index("face")
+    skin = on_face & (region == REGION_NAMES.index("skin"))
     iod = float(np.linalg.norm(landmarks[36] - landmarks[45]))
-    return FaceRegion(coverage=coverage, mask=feather(coverage, FEATHER_V2 * iod), face_index=face_index, uv=uv,
-                      skin=skin, mesh_normals=mesh_normals)
+    # no ramp inside: the face is relit to its edge, and the halo (:func:`halo_of`) fades the new shading
+    # out beyond it
+    return FaceRegion(coverage=coverage, mask=coverage.astype(np.float32), face_index=face_index, uv=uv,
+                      skin=skin, mesh_normals=mesh_normals, on_face=on_face)
 
 
 def _texel_index(mask) -> np.ndarray:
@@ -494,15 +519,17 @@ def assemble(img, landmarks, pose_fit, region: FaceRegion, fit: ShbmmFit, mrf: M
     ratio_weight = None
     if region.skin is not None:
         other = ~region.skin
-        n_other = _smooth_normals(region, (H, W), landmarks)[other]
+        inner = ~region.on_face                      # eyeballs, the inner mouth, teeth: the mesh's normals
+        nrm[inner] = _smooth_normals(region, (H, W), landmarks)[inner]
+        n_other = nrm[other]
         E = sh_basis(n_other) @ raw
         rho_other = I[other] / np.maximum(E, shading_floor(E))
-        nrm[other] = n_other
         face_albedo[other] = rho_other * chroma[None, :]
         if mrf is None:
             shb[other] = rho_other.mean(axis=1)[:, None] * sh_basis(n_other)
             shading = shb @ raw
         ratio_weight = _ratio_weight(region, (H, W), landmarks)
+    halo = halo_of(img, region, nrm, landmarks) if region.skin is not None else None
     albedo = np.zeros((H * W, C), dtype=np.float32)
     albedo[face_index] = face_albedo
     normals = np.zeros((H * W, 3), dtype=np.float32)
@@ -511,7 +538,8 @@ def assemble(img, landmarks, pose_fit, region: FaceRegion, fit: ShbmmFit, mrf: M
     return Decomposition(
         image=img, landmarks=landmarks, pose_fit=pose_fit, region=region, shbmm=fit, mrf=mrf, method=method,
         albedo=albedo if img.ndim == 3 else albedo[..., 0], normals=normals.reshape(H, W, 3),
-        lighting=raw / chroma[None, :], chroma=chroma, shb=shb.astype(np.float32), ratio_weight=ratio_weight)
+        lighting=raw / chroma[None, :], chroma=chroma, shb=shb.astype(np.float32), ratio_weight=ratio_weight,
+        halo=halo)
 
 
 #: Width of the ratio weight's ramp from the non-skin parts into the skin, as a fraction of the
@@ -566,13 +594,69 @@ def _ratio_weight(region: FaceRegion, shape, landmarks) -> np.ndarray:
     return np.clip(np.maximum(soft, other), 0.0, 1.0).astype(np.float32)
 
 
+def halo_of(img, region: FaceRegion, normals, landmarks) -> Halo | None:
+    """The :class:`Halo` of a face: the pixels within :data:`HALO_REACH` outside its coverage, the face's
+    ``normals`` (n, 3) extended to them and their fade weight.
+
+    The normals are extended by a normalized Gaussian convolution (:data:`HALO_SMOOTHING`) of the face's
+    normals, then smoothed edge-aware with ``cv2.ximgproc.guidedFilter`` guided by the photo, so the
+    extension follows the hair, ears and neck next to the face rather than crossing into the background
+    evenly; the weight is a smoothstep of the distance from the face, guided the same way. Both are
+    low-frequency, so they are computed on a copy of the face's surroundings scaled to about
+    :data:`HALO_IOD_PX` pixels between the eyes and brought back by bilinear interpolation.
+    """
+    import cv2
+
+    H, W = img.shape[:2]
+    iod = float(np.linalg.norm(landmarks[36] - landmarks[45]))
+    if HALO_REACH * iod < 2:
+        return None
+    rows, cols = np.divmod(region.face_index, W)
+    m = int(np.ceil((HALO_REACH + 3 * HALO_SMOOTHING) * iod))
+    y0, y1 = max(int(rows.min()) - m, 0), min(int(rows.max()) + m + 1, H)
+    x0, x1 = max(int(cols.min()) - m, 0), min(int(cols.max()) + m + 1, W)
+    h, w = y1 - y0, x1 - x0
+    f = min(1.0, HALO_IOD_PX / iod)                           # the working scale
+    hs, ws = max(2, int(round(h * f))), max(2, int(round(w * f)))
+    cov = region.coverage[y0:y1, x0:x1]
+    stack = np.zeros((h, w, 4), dtype=np.float32)
+    stack[rows - y0, cols - x0, :3] = normals
+    stack[rows - y0, cols - x0, 3] = 1.0
+    small = cv2.resize(stack, (ws, hs), interpolation=cv2.INTER_AREA)
+    guide = img[y0:y1, x0:x1]
+    guide = (guide if guide.ndim == 3 else np.repeat(guide[..., None], 3, axis=2)).astype(np.float32)
+    guide = cv2.resize(guide, (ws, hs), interpolation=cv2.INTER_AREA)
+    inside = small[..., 3] > 0.5
+    sigma = HALO_SMOOTHING * iod * f
+    k = 2 * int(np.ceil(3 * sigma)) + 1
+    blur = cv2.GaussianBlur(small, (k, k), sigma, borderType=cv2.BORDER_CONSTANT)
+    ext = blur[..., :3] / np.maximum(blur[..., 3:], 1e-6)
+    t = np.clip(1.0 - distance_transform_edt(~inside) / (HALO_REACH * iod * f), 0.0, 1.0)
+    weight = (t * t * (3.0 - 2.0 * t)).astype(np.float32)
+    radius = max(1, int(round(0.05 * iod * f)))
+    ext = cv2.ximgproc.guidedFilter(guide, ext.astype(np.float32), radius, 1e-3)
+    weight = cv2.ximgproc.guidedFilter(guide, weight, radius, 1e-3)
+    ext = cv2.resize(ext, (w, h), interpolation=cv2.INTER_LINEAR)
+    weight = np.clip(cv2.resize(weight, (w, h), interpolation=cv2.INTER_LINEAR), 0.0, 1.0)
+    weight *= cv2.resize((t > 0).astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)   # within reach
+    weight[cov] = 0.0
+    sel = np.flatnonzero(weight.ravel() > 1e-3)
+    if sel.size == 0:
+        return None
+    n = ext.reshape(-1, 3)[sel].astype(np.float64)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    r, c = np.divmod(sel, w)
+    return Halo(index=(r + y0) * W + (c + x0), normals=n, weight=weight.ravel()[sel].astype(np.float32))
+
+
 def _mrf_on_skin(face_values, region: FaceRegion, model, R, fit: ShbmmFit, *, occlusion, progress):
-    """Algorithm 2 on the skin pixels; the result spans every face pixel (the non-skin ones: W = 0,
-    their values filled in by :func:`assemble`)."""
-    skin = region.skin_index
-    pos = np.searchsorted(skin, fit.sample)            # the fit's samples, as indices into the skin pixels
-    mrf = mrf_refine(face_values[skin], region.uv[skin], model, R, fit.result.lighting, fit.normals[skin],
-                     sample=pos, occlusion=occlusion, sampler=CanonicalSampler(model, region.uv[skin]),
+    """Algorithm 2, its iterations on the skin samples; its normals and closed-form albedo at every pixel of
+    the face part (v2); the result spans every face pixel (off the skin: W = 0, their albedo filled in
+    by :func:`assemble`)."""
+    part = region.skin_index if region.on_face is None else np.flatnonzero(region.on_face)
+    pos = np.searchsorted(part, fit.sample)            # the fit's (skin) samples, as indices into ``part``
+    mrf = mrf_refine(face_values[part], region.uv[part], model, R, fit.result.lighting, fit.normals[part],
+                     sample=pos, occlusion=occlusion, sampler=CanonicalSampler(model, region.uv[part]),
                      progress=progress)
     if region.skin is None:
         return mrf
@@ -580,9 +664,11 @@ def _mrf_on_skin(face_values, region: FaceRegion, model, R, fit: ShbmmFit, *, oc
 
     def full(a, fill=0.0):
         out = np.full((n,) + a.shape[1:], fill, dtype=a.dtype)
-        out[skin] = a
+        out[part] = a
         return out
-    return replace(mrf, albedo=full(mrf.albedo), normals=full(mrf.normals), weights=full(mrf.weights))
+    weights = full(mrf.weights)
+    weights[~region.skin] = 0.0                        # no data term off the skin
+    return replace(mrf, albedo=full(mrf.albedo), normals=full(mrf.normals), weights=weights)
 
 
 def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None, rasterizer=None,
@@ -707,11 +793,19 @@ def relight(decomposition: Decomposition, lighting, *, detail: bool = True, mode
     else:                                    # Eq. 10
         face = d.shb @ target
     k = d.relight_weights(mode)
-    if detail and k is not None and np.any(k > 0):
+    if k is not None and np.any(k > 0):
         I = d.image.reshape(-1, d.channels)[d.face_index]
         n = d.normals.reshape(-1, 3)[d.face_index]
         face = blend_ratio(face, relight_normal_ratio(I, n, target, d.raw_lighting, d.normal_ratio_eps()), k)
-    return _composite(d, face.astype(np.float32))
+    out = _composite(d, face.astype(np.float32))
+    if d.halo is not None:                   # the new shading carried on beyond the face, fading out
+        h = d.halo
+        flat = out.reshape(-1, out.shape[-1]) if out.ndim == 3 else out.reshape(-1, 1)
+        C = d.channels
+        I = d.image.reshape(-1, C)[h.index]
+        ratio = relight_normal_ratio(I, h.normals, target, d.raw_lighting, d.normal_ratio_eps())
+        flat[h.index, :C] = composite(I, ratio.astype(np.float32), h.weight[:, None])
+    return out
 
 
 def delight(decomposition: Decomposition) -> np.ndarray:

@@ -49,6 +49,8 @@ MODES = ("ratio", "eq22")
 DETAIL_EPS = SHADOW_LEVEL
 #: Upper clamp of the Gaussian ratio image.
 DETAIL_MAX = 4.0
+#: Upper cap of the shading ratio on the normals (:func:`relight_normal_ratio`).
+RATIO_MAX = 4.0
 #: Largest Gaussian kernel radius (the GL shader's weight array has MAX_RADIUS + 1 entries).
 MAX_RADIUS = 32
 
@@ -195,9 +197,12 @@ def relight_normal_ratio(image, normals, target, source, eps) -> np.ndarray:
     with ``E(n; l) = sum_i h_i(n) l_i`` (Eq. 4). ``image`` (..., C), ``normals`` (..., 3), ``target`` and
     ``source`` (9, C) raw per-channel lighting, ``eps`` (C,) the guard. It keeps the photo's own texture
     and changes only its shading, which is how parts without a statistical albedo (eyes, teeth, the inner
-    mouth) are relit; the photo's own lighting gives the photo back exactly."""
+    mouth) are relit; the photo's own lighting gives the photo back exactly. The ratio is capped at
+    :data:`RATIO_MAX`: where the recovered geometry faces away from the photo's light (a grazing edge)
+    the source shading is small and would turn sensor noise into specks."""
     h = sh_basis(np.asarray(normals, dtype=np.float64))
-    return image * (np.maximum(h @ target, 0.0) + eps) / (np.maximum(h @ source, 0.0) + eps)
+    ratio = (np.maximum(h @ target, 0.0) + eps) / (np.maximum(h @ source, 0.0) + eps)
+    return image * np.minimum(ratio, RATIO_MAX)
 
 
 def blend_ratio(face, ratio, weight) -> np.ndarray:
@@ -299,7 +304,17 @@ def maps_from_decomposition(d, mode: str | None = None) -> RenderMaps:
         neps = d.normal_ratio_eps()
         if C == 1:
             neps = np.repeat(neps, 3)
-    return RenderMaps(image=_rgb(d.image), albedo=_rgb(d.albedo), normals=_rgb(d.normals),
+    normals = _rgb(d.normals)
+    halo = getattr(d, "halo", None)
+    if halo is not None:                     # beyond the face: the shading ratio on extended normals
+        if weight is None:
+            weight, neps = np.zeros((H, W), dtype=np.float32), d.normal_ratio_eps()
+            neps = np.repeat(neps, 3) if C == 1 else neps
+        mask, weight, normals = mask.copy(), weight.copy(), normals.copy()
+        mask.reshape(-1)[halo.index] = halo.weight
+        weight.reshape(-1)[halo.index] = 1.0
+        normals.reshape(-1, 3)[halo.index] = halo.normals
+    return RenderMaps(image=_rgb(d.image), albedo=_rgb(d.albedo), normals=normals,
                       b=b.reshape(H, W, 9), mask=mask, source_lighting=src, eps=eps, chroma=chroma,
                       gray=(C == 1), face_width=fw, mode="ratio" if mode == "ratio" else "eq22",
                       ratio_weight=weight, normal_eps=neps)
@@ -353,16 +368,18 @@ def relight_maps(maps: RenderMaps, target, *, mode: str = "ratio", detail: bool 
     ``mode="ratio"``: :func:`relight_ratio` (``detail``), or the SHBMM rendering ``b . l_t`` (Eq. 10);
     ``mode="eq22"``: :func:`relight_eq22` times the Gaussian ratio (``detail``; ``detail_ratio`` a
     precomputed :func:`gaussian_detail` of the photo). ``shading=True`` gives the shading alone:
-    ``b . l_t`` or ``E(n; l_t)``. Then, with ``detail``, where ``maps.ratio_weight`` > 0 the face is blended
-    toward the shading ratio on the normals (:func:`blend_ratio`, :func:`relight_normal_ratio`).
+    ``b . l_t`` or ``E(n; l_t)``. Then, where ``maps.ratio_weight`` > 0, the face is blended
+    toward the shading ratio on the normals (:func:`blend_ratio`, :func:`relight_normal_ratio`), with or
+    without the detail (the parts it covers have no model rendering).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     I = maps.image
     if mode == "ratio":
-        if shading or not detail:
+        if shading:
             return (maps.b.astype(np.float32) @ target).astype(np.float32)
-        face = relight_ratio(I, maps.b, target, maps.source_lighting, maps.eps[None, None, :])
+        face = (relight_ratio(I, maps.b, target, maps.source_lighting, maps.eps[None, None, :]) if detail
+                else (maps.b.astype(np.float32) @ target))
         raw = target
     else:
         if shading:
@@ -372,7 +389,7 @@ def relight_maps(maps: RenderMaps, target, *, mode: str = "ratio", detail: bool 
         face = relight_eq22(maps.albedo, maps.normals, target, detail_ratio if detail else None)
         raw = target * _per_channel(maps.chroma)[None, :]
     k = maps.ratio_weight
-    if detail and k is not None and np.any(k > 0):
+    if k is not None and np.any(k > 0):
         face = blend_ratio(face, relight_normal_ratio(I, maps.normals, raw, maps.source_lighting,
                                                       maps.normal_eps[None, None, :]), k)
     return face.astype(np.float32)

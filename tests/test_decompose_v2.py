@@ -12,6 +12,7 @@ import solver
 from solver.fit import Pose, rendered_landmarks
 from solver.model.ict import PART_NAMES
 from solver.raster import CanonicalSampler, rasterize
+from solver.relighting import RATIO_MAX
 from solver.sh import lighting_from_direction
 
 SHAPE = (420, 380)
@@ -98,7 +99,8 @@ def test_open_mouth_and_eyes_are_relit_by_their_shading_ratio(model, open_mouth)
     n = d.normals.reshape(-1, 3)[d.face_index[sel]]
     E = lambda l: np.maximum(solver.sh_basis(n) @ l, 0.0)                          # noqa: E731
     eps = d.normal_ratio_eps()
-    want = img.ravel()[d.face_index[sel]] * (E(d.target(L))[:, 0] + eps) / (E(d.raw_lighting)[:, 0] + eps)
+    want = img.ravel()[d.face_index[sel]] * np.minimum((E(d.target(L))[:, 0] + eps) / (E(d.raw_lighting)[:, 0] + eps),
+                                                       RATIO_MAX)
     np.testing.assert_allclose(out.ravel()[d.face_index[sel]], np.clip(want, 0, 1), atol=2e-5)
     # under its own lighting the photo comes back there
     same = solver.relight(d, d.lighting)
@@ -150,3 +152,32 @@ def test_save_maps_writes_the_fitted_ict_face_with_its_uv_albedo(model, open_mou
     for k in (30, 33, 2, 14):                                        # nose tip, under the nose, cheeks
         c, r = (lm_uv[k] * UV_TEXTURE_SIZE).astype(int)
         assert filled[r - 3:r + 4, c - 3:c + 4].mean() > 0.5, k
+
+
+def test_the_new_shading_fades_out_beyond_the_face(model, open_mouth):
+    """v2: pixels just beyond the face take the new shading (the halo), fading to the photo within
+    HALO_REACH; the renderer's maps carry the same halo (numpy reference = solver.relight)."""
+    from relight_app.render.reference import render
+    from solver.decompose import HALO_REACH
+    from solver.relighting import maps_from_decomposition
+    from scipy.ndimage import distance_transform_edt
+
+    img, lm, face, part, _ = open_mouth
+    d = solver.decompose(img, model=model, landmarks=lm, method="mrf")
+    assert d.halo is not None and np.all(d.coverage.ravel()[d.halo.index] == 0)
+    L = lighting_from_direction([-0.8, 0.1, 0.6], intensity=1.0, ambient=0.1)
+    out = solver.relight(d, L)
+    dist = distance_transform_edt(~d.coverage)
+    iod = float(np.linalg.norm(lm[36] - lm[45]))
+    near = (dist > 0) & (dist < 0.1 * iod)
+    far = dist > 1.05 * HALO_REACH * iod
+    change = np.abs(out - img)
+    assert change[near].mean() > 0.01                       # the light goes on beyond the model's edge
+    assert change[far].max() == 0                           # and has faded out by HALO_REACH
+    # it fades: the change falls with the distance from the face
+    mid = (dist > 0.15 * iod) & (dist < 0.25 * iod)
+    assert change[mid].mean() < change[near].mean()
+    same = solver.relight(d, d.lighting)
+    np.testing.assert_allclose(same.ravel()[d.halo.index], img.ravel()[d.halo.index], atol=2e-5)
+    maps = maps_from_decomposition(d)
+    np.testing.assert_allclose(render(maps, L, mode=maps.mode)[..., 0], out, atol=1e-5)

@@ -240,6 +240,7 @@ class Renderer:
             self._set("u_src_size", (mp.shape[1], mp.shape[0]))
             self._write("u_eps", mp.eps)
             self._write("u_neps", mp.normal_eps)
+            self._set("u_ratio_max", float(rl.RATIO_MAX))
             self._write("u_source", mp.source_lighting)
             self._write("u_tscale", mp.chroma if key[0] == _MODES["eq22"] else np.ones(3))
             self._set("u_detail_eps", float(rl.DETAIL_EPS))
