@@ -304,3 +304,29 @@ def test_run_renderer_choice_keeps_size_channels_and_depth(cli, gray16, tmp_path
     for nd in (False, True):
         assert np.abs(outs["gl", nd] - outs["numpy", nd]).max() <= 1.0 / 255.0
     assert not np.array_equal(outs["gl", False], outs["gl", True])
+
+
+def test_relight_mode_and_the_v2_model(cli, project_root, portraits_dir, tmp_path):
+    """relight run --model (a v2 file) --relight-mode hybrid relights the whole face and --save-maps writes
+    the fitted ICT face with its UVs; a mode the method cannot do is a usage error (exit 2, one line)."""
+    import numpy as np
+    from PIL import Image
+
+    from helpers import one_line_error
+
+    photo = portraits_dir / "ffhq_00104.png"
+    model = project_root / "resources" / "face_model_v2.npz"
+    out, maps = tmp_path / "relit.png", tmp_path / "maps"
+    r = cli("run", photo, "-o", out, "--light", "left", "--model", model, "--relight-mode", "hybrid",
+            "--save-maps", maps)
+    assert r.returncode == 0, r.stderr
+    relit = np.asarray(Image.open(out)).astype(int)
+    src = np.asarray(Image.open(photo).convert("RGB")).astype(int)
+    mask = np.asarray(Image.open(maps / "mask.png")) > 127
+    assert relit.shape == src.shape and mask.mean() > 0.15                 # the whole face, not a patch
+    assert np.abs(relit - src)[mask].mean() > 5
+    obj = (maps / "face.obj").read_text()
+    assert obj.count("\nvt ") > 5000 and obj.count("\nf ") == 18460        # the ICT face part, with UVs
+    bad = cli("run", photo, "-o", tmp_path / "x.png", "--method", "shbmm", "--relight-mode", "hybrid")
+    assert bad.returncode == 2 and one_line_error(bad) and "relight mode" in bad.stderr
+    assert not (tmp_path / "x.png").exists()
