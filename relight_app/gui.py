@@ -69,7 +69,7 @@ __all__ = [
     "MAX_RECENT", "SOLVE_DELAY_MS", "settings",
 ]
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_IMAGE = 0, 1, 2, 4
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_IMAGE, EXIT_MODEL = 0, 1, 2, 4, 5
 
 ATTRIBUTIONS = (
     "Sample portrait: NASA (public domain) via scikit-image. "
@@ -658,6 +658,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="with --screenshot: relight with this lighting preset (relight presets) first")
     p.add_argument("--method", metavar="NAME",
                    help="fitting method of solver.decompose (default: the library's default)")
+    p.add_argument("--model", metavar="FILE.npz",
+                   help="face model (default: the shipped one), e.g. the whole-face resources/face_model_v2.npz")
     p.add_argument("--version", action="version", version=f"relight-app {__version__}")
     return p
 
@@ -689,7 +691,7 @@ def _screenshot(app, args, out: Path) -> int:
     A bad project file or an output that is one of the inputs (the photo, the project, the project's
     photo) is a usage error (2), an unreadable photo 4, before anything is solved."""
     window = MainWindow(interactive=False)
-    window.state.method = args.method
+    window.state.method, window.state.model = args.method, args.model
     try:
         with _slot_errors(window):
             code = _open_for_screenshot(window, args, out)
@@ -786,6 +788,14 @@ def main(argv=None) -> int:
         if args.method not in METHODS:
             _err(f"unknown method {args.method!r}; available: {', '.join(METHODS)}")
             return EXIT_USAGE
+    if args.model is not None:
+        from solver.errors import ModelError
+
+        try:
+            args.model = load_model(args.model)
+        except ModelError as exc:
+            _err(one_line(exc))
+            return EXIT_MODEL
     if args.preset is not None:
         if args.screenshot is None:
             _err("--preset is used with --screenshot")
@@ -815,7 +825,7 @@ def main(argv=None) -> int:
         return _screenshot(app, args, out)
 
     window = MainWindow(interactive=True)
-    window.state.method = args.method
+    window.state.method, window.state.model = args.method, args.model
     window.show()
     if args.image is not None:
         image_arg = args.image

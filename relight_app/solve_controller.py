@@ -99,7 +99,7 @@ class SolveController(QObject):
             return
         gen, sid, image, landmarks = args
         self.job = self.solves.submit((gen, sid), workers.solve, image, landmarks, st.method, self.renderer,
-                                      progress=True)
+                                      progress=True, model=st.model)
 
     def _on_image(self, event) -> None:
         self._stop()

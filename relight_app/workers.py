@@ -50,12 +50,15 @@ def detect(image):
     return detect_faces(image)
 
 
-def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *, progress=None):
+def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *, progress=None, model=None):
     """``(Decomposition, RenderMaps)`` of ``image`` with ``landmarks``; ``method=None`` leaves the method to
-    :func:`solver.decompose`'s default. ``progress`` is passed to it (it may raise :class:`Cancelled`)."""
+    :func:`solver.decompose`'s default, ``model=None`` the model. ``progress`` is passed to it (it may
+    raise :class:`Cancelled`)."""
     from relight_app.export import make_rasterizer
 
     kw = {} if method is None else {"method": method}
+    if model is not None:
+        kw["model"] = model
     rasterizer = make_rasterizer(renderer)
     try:
         d = decompose(image, landmarks=landmarks, progress=progress, rasterizer=rasterizer, **kw)

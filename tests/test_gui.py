@@ -177,6 +177,21 @@ def test_screenshot_with_preset_shows_the_relit_face(qapp, obama, tmp_path, caps
     assert "unknown preset" in capsys.readouterr().err
 
 
+def test_screenshot_with_another_model(qapp, obama, project_root, tmp_path, capsys):
+    """--model: the v2 (whole-face) model solves in the app; a missing model file is exit 5, one line."""
+    plain, v2 = tmp_path / "v1.png", tmp_path / "v2.png"
+    assert gui.main([str(obama), "--screenshot", str(plain), "--preset", "left", *FAST]) == 0
+    assert gui.main([str(obama), "--screenshot", str(v2), "--preset", "left", *FAST,
+                     "--model", str(project_root / "resources" / "face_model_v2.npz")]) == 0
+    a = np.asarray(Image.open(plain).convert("RGB"), dtype=np.int16)
+    b = np.asarray(Image.open(v2).convert("RGB"), dtype=np.int16)
+    assert (np.abs(a - b).max(axis=2) > 8).mean() > 0.005      # another model, another relit face
+    capsys.readouterr()
+    assert gui.main([str(obama), "--screenshot", str(tmp_path / "x.png"), "--model", str(tmp_path / "no.npz")]) == 5
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "face model not found" in err[0] and not (tmp_path / "x.png").exists()
+
+
 def test_screenshot_size_matches_window(qtbot, window, tmp_path, warnings_shown):
     _open_and_wait(qtbot, window, _gray_png(tmp_path / "s.png"))
     window.resize(640, 480)

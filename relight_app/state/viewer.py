@@ -93,6 +93,7 @@ class ViewerState(Evented):
         self.generation = 0
         self.solve_id = 0
         self.method: str | None = None     # None: the library's default method of solver.decompose
+        self.model = None                  # None: the shipped face model
         self.view = "relit"
         self.split = 0.5                   # split view: the fraction of the width showing the photo
         self.lighting = LightingState()
