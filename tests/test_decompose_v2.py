@@ -107,17 +107,18 @@ def test_open_mouth_and_eyes_are_relit_by_their_shading_ratio(model, open_mouth)
     np.testing.assert_allclose(same.ravel()[d.face_index[sel]], img.ravel()[d.face_index[sel]], atol=2e-5)
 
 
-def test_turned_head_and_gl_renderer_agree_with_numpy(model):
-    pytest.importorskip("moderngl")
-    from relight_app.render.gl import gl_available
-
+def test_turned_head(model):
     img, lm, face, part, pose = render(model, yaw=25.0, seed=5)
     ref = solver.decompose(img, model=model, landmarks=lm, method="shbmm")
     assert abs(ref.pose.yaw - 25.0) < 3.0
     assert float((ref.mask[face] > 0.5).mean()) >= 0.95
-    if not gl_available():
-        pytest.skip("no EGL OpenGL context (Debian: libegl1 libegl-mesa0 libgl1-mesa-dri)")
+
+
+def test_gl_rasterizer_agrees_with_numpy(model, egl):
     from relight_app.render.raster_gl import GLRasterizer
+
+    img, lm, face, part, pose = render(model, yaw=25.0, seed=5)
+    ref = solver.decompose(img, model=model, landmarks=lm, method="shbmm")
 
     gl = solver.decompose(img, model=model, landmarks=lm, method="shbmm", rasterizer=GLRasterizer())
     assert abs(int(gl.coverage.sum()) - int(ref.coverage.sum())) < 0.01 * ref.coverage.sum()

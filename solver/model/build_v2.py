@@ -54,7 +54,7 @@ from ..sh import sh_basis
 from . import yale
 from .build import SubjectScan, control_points, scan_subject
 from .depth import depth_from_normals
-from .face_model import ModelFrame
+from .face_model import ModelFrame, model_output_path
 from .ict import FACE_VERTICES, PART_NAMES, IctMesh, load_ict
 from .pca import PCA, pca
 from .regions import grid_labels, grid_pairs, region_statistics
@@ -679,13 +679,7 @@ def _orthonormal_rows(C) -> np.ndarray:
 def save_model_v2(model: FaceModelV2, path, *, overwrite: bool = False) -> Path:
     """Write ``model`` to ``path`` (``.npz``, compressed) atomically. Large arrays are float16: PCA rows
     (scaled by sqrt(D)), exemplar albedo, region components, expression blendshapes."""
-    path = Path(path)
-    if path.suffix != ".npz":
-        raise ModelError(f"model file must end in .npz: {path}")
-    if path.exists() and not overwrite:
-        raise ModelError(f"{path} exists; pass overwrite to replace it")
-    if not path.parent.exists():
-        raise ModelError(f"output folder does not exist: {path.parent}")
+    path = model_output_path(path, overwrite)
     arrays = {
         "mask": model.mask, "texel_triangle": model.texel_triangle.astype(np.int32),
         "texel_vertex": model.texel_vertex.astype(np.int32), "texel_bary": model.texel_bary.astype(np.float32),

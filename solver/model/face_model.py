@@ -150,8 +150,9 @@ def shipped_model_path() -> Path:
     return Path(str(resources.files("solver.resources").joinpath(DEFAULT_MODEL_NAME)))
 
 
-def save_model(model: FaceModel, path, *, overwrite: bool = False) -> Path:
-    """Write ``model`` to ``path`` (``.npz``) atomically: a temporary file in the folder, then rename."""
+def model_output_path(path, overwrite: bool) -> Path:
+    """``path`` as a model file to write: ``.npz``, not an existing file without ``overwrite``, in an
+    existing folder; else a one-line :class:`ModelError` (shared by both model formats)."""
     path = Path(path)
     if path.suffix != ".npz":
         raise ModelError(f"model file must end in .npz: {path}")
@@ -159,6 +160,12 @@ def save_model(model: FaceModel, path, *, overwrite: bool = False) -> Path:
         raise ModelError(f"{path} exists; pass overwrite (CLI: --overwrite) to replace it")
     if not path.parent.exists():
         raise ModelError(f"output folder does not exist: {path.parent}")
+    return path
+
+
+def save_model(model: FaceModel, path, *, overwrite: bool = False) -> Path:
+    """Write ``model`` to ``path`` (``.npz``) atomically: a temporary file in the folder, then rename."""
+    path = model_output_path(path, overwrite)
     arrays = {
         "mask": model.mask, "template": model.template, "control_points": model.control_points,
         "triangles": model.triangles, "exemplar_albedo": model.exemplar_albedo.astype(np.float32),
