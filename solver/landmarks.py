@@ -106,6 +106,10 @@ class Face:
 _lock = threading.Lock()
 _detector = None
 _predictor = None
+#: dlib does not document its detector and shape predictor objects as safe to run from two threads at
+#: once (the app's detection job beside a "match lighting" estimate, or a job a closed window left
+#: running), so every call goes through this lock; the detector runs on one core anyway.
+_run_lock = threading.Lock()
 
 
 def _dlib():
@@ -214,19 +218,24 @@ def _predict(img_u8: np.ndarray, box) -> np.ndarray:
     left, top, right, bottom = (int(round(float(v))) for v in box)
     if right <= left or bottom <= top:
         raise RelightError(f"face box {tuple(box)} is empty")
-    return _shape_to_array(_get_predictor()(img_u8, dlib.rectangle(left, top, right, bottom)))
+    predictor = _get_predictor()
+    with _run_lock:
+        shape = predictor(img_u8, dlib.rectangle(left, top, right, bottom))
+    return _shape_to_array(shape)
 
 
 def _run_detector(img: np.ndarray, scale: float, upsample: int, cache: dict, threshold: float = 0.0):
     """[(box, score)] from the detector on ``img`` resized by ``scale`` (<= 1), boxes in ``img``'s pixels."""
     h, w = img.shape[:2]
     size = (min(h, max(1, int(round(h * scale)))), min(w, max(1, int(round(w * scale)))))
-    if size not in cache:
-        cache[size] = _downscale(img, *size)
+    if size not in cache:                # C-contiguous: dlib reads the buffer as C-ordered
+        cache[size] = np.ascontiguousarray(_downscale(img, *size))
     small = cache[size]
     h_s, w_s = small.shape[:2]
     sx, sy = w / w_s, h / h_s        # original pixels per detection pixel, per axis
-    rects, scores, _ = _get_detector().run(small, int(upsample), float(threshold))
+    detector = _get_detector()
+    with _run_lock:
+        rects, scores, _ = detector.run(small, int(upsample), float(threshold))
     out = []
     for r, sc in zip(rects, scores):
         # pixel centres: x_orig + 0.5 = (x_small + 0.5) * sx

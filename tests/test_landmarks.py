@@ -257,7 +257,8 @@ def area_mean(img: np.ndarray, h_out: int, w_out: int) -> np.ndarray:
 
 
 def area_average(img: np.ndarray, h_out: int, w_out: int) -> np.ndarray:
-    return np.clip(np.rint(area_mean(img, h_out, w_out)), 0, 255).astype(np.uint8)
+    # C-contiguous: dlib reads its input's buffer as C-ordered (the moveaxis above is not)
+    return np.ascontiguousarray(np.clip(np.rint(area_mean(img, h_out, w_out)), 0, 255).astype(np.uint8))
 
 
 @pytest.mark.parametrize("scale", [1.0, 0.9036, 0.8165, 0.5, 0.37])
