@@ -566,7 +566,8 @@ def _smooth_normals(region: FaceRegion, shape, landmarks) -> np.ndarray:
 def _face_blur(region: FaceRegion, shape, values, sigma: float) -> np.ndarray:
     """Per face pixel values (n, K) Gaussian-blurred in the image (0 outside the face), back at the face
     pixels. ``cv2.GaussianBlur`` on the face's bounding box plus 3 sigma (scipy.ndimage is several
-    times slower at these widths)."""
+    times slower at these widths); a wide blur runs on a copy scaled down to about 4 pixels per sigma
+    (``cv2.resize``, area down, bilinear up), which keeps the low frequencies it passes."""
     import cv2
 
     H, W = shape
@@ -575,11 +576,22 @@ def _face_blur(region: FaceRegion, shape, values, sigma: float) -> np.ndarray:
     y0, y1 = max(int(rows.min()) - m, 0), min(int(rows.max()) + m + 1, H)
     x0, x1 = max(int(cols.min()) - m, 0), min(int(cols.max()) + m + 1, W)
     K = values.shape[1]
-    img = np.zeros((y1 - y0, x1 - x0, K), dtype=np.float32)
+    h, w = y1 - y0, x1 - x0
+    img = np.zeros((h, w, K), dtype=np.float32)
     img[rows - y0, cols - x0] = values
-    k = 2 * m + 1
-    out = np.stack([cv2.GaussianBlur(img[..., j], (k, k), sigma, borderType=cv2.BORDER_CONSTANT)
-                    for j in range(K)], axis=-1)
+    f = min(1.0, 4.0 / sigma)
+    if f < 0.5:
+        size = (max(2, int(round(w * f))), max(2, int(round(h * f))))
+        small = cv2.resize(img, size, interpolation=cv2.INTER_AREA).reshape(size[1], size[0], K)
+        s = sigma * small.shape[1] / w
+        k = 2 * int(np.ceil(3 * s)) + 1
+        blur = np.stack([cv2.GaussianBlur(small[..., j], (k, k), s, borderType=cv2.BORDER_CONSTANT)
+                         for j in range(K)], axis=-1)
+        out = cv2.resize(blur, (w, h), interpolation=cv2.INTER_LINEAR).reshape(h, w, K)
+    else:
+        k = 2 * m + 1
+        out = np.stack([cv2.GaussianBlur(img[..., j], (k, k), sigma, borderType=cv2.BORDER_CONSTANT)
+                        for j in range(K)], axis=-1)
     return out[rows - y0, cols - x0].astype(np.float64)
 
 
