@@ -31,7 +31,6 @@ Deterministic: no random numbers (sample triangles are a fixed stride of the nar
 
 from __future__ import annotations
 
-import io
 import json
 import time
 import warnings
@@ -48,13 +47,12 @@ from scipy.optimize import least_squares
 from .._version import __version__
 from ..errors import ModelError
 from ..fit import Pose, rotation_matrix
-from ..io import atomic_write_bytes
 from ..raster import rasterize
 from ..sh import sh_basis
 from . import yale
 from .build import SubjectScan, control_points, scan_subject
 from .depth import depth_from_normals
-from .face_model import ModelFrame, model_output_path
+from .face_model import ModelFrame, model_output_path, write_model_npz
 from .ict import FACE_VERTICES, PART_NAMES, IctMesh, load_ict
 from .pca import PCA, pca
 from .regions import grid_labels, grid_pairs, region_statistics
@@ -705,11 +703,7 @@ def save_model_v2(model: FaceModelV2, path, *, overwrite: bool = False) -> Path:
         arrays[f"{name}_std"] = p.std.astype(np.float32)
         arrays[f"{name}_explained"] = p.explained.astype(np.float32)
     meta = dict(model.meta, format=FORMAT_V2, format_version=FORMAT_VERSION_V2, region_size=model.region_size)
-    arrays["meta_json"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    atomic_write_bytes(path, buf.getvalue(), overwrite=overwrite, error=ModelError)
-    return path
+    return write_model_npz(path, arrays, meta, overwrite=overwrite)
 
 
 def load_model_v2(path) -> FaceModelV2:

@@ -181,7 +181,13 @@ def save_model(model: FaceModel, path, *, overwrite: bool = False) -> Path:
         arrays[f"{name}_std"] = p.std.astype(np.float32)
         arrays[f"{name}_explained"] = p.explained.astype(np.float32)
     meta = dict(model.meta, format=FORMAT, format_version=FORMAT_VERSION, region_size=model.region_size)
-    arrays["meta_json"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+    return write_model_npz(path, arrays, meta, overwrite=overwrite)
+
+
+def write_model_npz(path: Path, arrays: dict, meta: dict, *, overwrite: bool = False) -> Path:
+    """``arrays`` and ``meta`` (as the ``meta_json`` array) in one compressed ``.npz``, written atomically
+    (both model formats)."""
+    arrays = dict(arrays, meta_json=np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8))
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     atomic_write_bytes(path, buf.getvalue(), overwrite=overwrite, error=ModelError)
