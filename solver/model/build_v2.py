@@ -31,7 +31,6 @@ Deterministic: no random numbers (sample triangles are a fixed stride of the nar
 
 from __future__ import annotations
 
-import json
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -52,7 +51,7 @@ from ..sh import sh_basis
 from . import yale
 from .build import SubjectScan, control_points, scan_subject
 from .depth import depth_from_normals
-from .face_model import ModelFrame, model_output_path, write_model_npz
+from .face_model import ModelFrame, model_output_path, read_model_npz, write_model_npz
 from .ict import FACE_VERTICES, PART_NAMES, IctMesh, load_ict
 from .pca import PCA, pca
 from .regions import grid_labels, grid_pairs, region_statistics
@@ -708,19 +707,13 @@ def save_model_v2(model: FaceModelV2, path, *, overwrite: bool = False) -> Path:
 
 def load_model_v2(path) -> FaceModelV2:
     """Load a v2 model file (:func:`save_model_v2`); a one-line :class:`ModelError` otherwise."""
-    path = Path(path)
-    if not path.is_file():
-        raise ModelError(f"face model not found: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except Exception as exc:  # zip/npz decoding errors of many kinds
-        raise ModelError(f"not a readable face model file: {path} ({exc.__class__.__name__})") from None
-    try:
-        meta = json.loads(bytes(data["meta_json"]).decode("utf-8"))
-    except (KeyError, UnicodeDecodeError, json.JSONDecodeError):
-        raise ModelError(f"not a relight face model (no metadata): {path}") from None
-    if meta.get("format") != FORMAT_V2 or int(meta.get("format_version", -1)) != FORMAT_VERSION_V2:
+    data, meta = read_model_npz(path)
+    return model_v2_from_arrays(data, meta, path)
+
+
+def model_v2_from_arrays(data: dict, meta: dict, path) -> FaceModelV2:
+    """The :class:`FaceModelV2` of a model file's arrays and metadata (:func:`read_model_npz`)."""
+    if meta.get("format") != FORMAT_V2 or str(meta.get("format_version")) != str(FORMAT_VERSION_V2):
         raise ModelError(f"{path}: not a relight face model of format version {FORMAT_VERSION_V2}")
     try:
         blocks = {}

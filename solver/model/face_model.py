@@ -194,11 +194,10 @@ def write_model_npz(path: Path, arrays: dict, meta: dict, *, overwrite: bool = F
     return path
 
 
-def load_model(path=None):
-    """Load a model file; ``path=None`` loads the model shipped with relight. Version 1 files give a
-    :class:`FaceModel`, version 2 files (the whole-face ICT-topology model) a
-    :class:`solver.model.build_v2.FaceModelV2` (both are what :func:`solver.decompose` takes)."""
-    path = shipped_model_path() if path is None else Path(path)
+def read_model_npz(path):
+    """``(arrays, meta)`` of a model file (both formats): every array of the ``.npz`` and its decoded
+    ``meta_json``; a one-line :class:`ModelError` when it is missing, unreadable or has no metadata."""
+    path = Path(path)
     if not path.is_file():
         raise ModelError(f"face model not found: {path}")
     try:
@@ -206,16 +205,26 @@ def load_model(path=None):
             data = {k: z[k] for k in z.files}
     except Exception as exc:  # zip/npz decoding errors of many kinds
         raise ModelError(f"not a readable face model file: {path} ({exc.__class__.__name__})") from None
-    if "meta_json" not in data:
-        raise ModelError(f"not a relight face model (no metadata): {path}")
-    meta = json.loads(bytes(data["meta_json"]).decode("utf-8"))
+    try:
+        meta = json.loads(bytes(data["meta_json"]).decode("utf-8"))
+    except (KeyError, UnicodeDecodeError, json.JSONDecodeError):
+        raise ModelError(f"not a relight face model (no metadata): {path}") from None
+    return data, meta
+
+
+def load_model(path=None):
+    """Load a model file; ``path=None`` loads the model shipped with relight. Version 1 files give a
+    :class:`FaceModel`, version 2 files (the whole-face ICT-topology model) a
+    :class:`solver.model.build_v2.FaceModelV2` (both are what :func:`solver.decompose` takes)."""
+    path = shipped_model_path() if path is None else Path(path)
+    data, meta = read_model_npz(path)
     if meta.get("format") != FORMAT:
         raise ModelError(f"not a relight face model: {path}")
     version = int(meta.get("format_version", -1)) if str(meta.get("format_version", "")).isdigit() else -1
     if version == 2:                    # the whole-face model on the ICT topology (issue 11)
-        from .build_v2 import load_model_v2
+        from .build_v2 import model_v2_from_arrays
 
-        return load_model_v2(path)
+        return model_v2_from_arrays(data, meta, path)
     if version != FORMAT_VERSION:
         raise ModelError(f"{path}: model format version {meta.get('format_version')} is not supported "
                          f"(this relight reads versions {FORMAT_VERSION} and 2); rebuild it with "
