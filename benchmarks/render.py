@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from solver import relighting as rr          # noqa: E402
-from relight_app.render import reference, views  # noqa: E402
+from relight_app.render import reference  # noqa: E402
 from solver.sh import sh_basis                # noqa: E402
 
 SIZES = (512, 1024, 2048)

@@ -442,7 +442,6 @@ def _rasterize_v2(model, fit, landmarks, shape, rasterizer) -> FaceRegion:
     region = np.where(texel >= 0, model.texel_region[np.maximum(texel, 0)], -1)
     on_face = part[face_index] == PART_NAMES.index("face")
     skin = on_face & (region == REGION_NAMES.index("skin"))
-    iod = float(np.linalg.norm(landmarks[36] - landmarks[45]))
     # no ramp inside: the face is relit to its edge, and the halo (:func:`halo_of`) fades the new shading
     # out beyond it
     return FaceRegion(coverage=coverage, mask=coverage.astype(np.float32), face_index=face_index, uv=uv,

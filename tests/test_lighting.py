@@ -370,7 +370,7 @@ def test_set_source_keep_for_a_re_solve(state, color_decomposition, gray_decompo
 
 
 def test_events_hear_every_change_once(state, color_decomposition):
-    calls, types = [], []
+    calls = []
     state.events.connect(lambda event: calls.append(state.coefficients))
     seen = []
     state.events.lighting.connect(lambda event: seen.append(event.value))

@@ -6,7 +6,6 @@ under which a missing context is a failure.
 """
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest

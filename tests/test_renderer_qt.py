@@ -112,7 +112,6 @@ def portrait_maps(data_dir):
 
     import solver
     from solver import relighting as rr
-    from relight_app.render import reference, views
 
     im = Image.open(data_dir / "portraits" / "obama.jpg").convert("RGB").crop(CROP).resize(SIZE, Image.BILINEAR)
     d = solver.decompose(np.asarray(im))
@@ -150,7 +149,7 @@ def _to8(x) -> np.ndarray:
 def test_relight_view_matches_offscreen_renderer(xvfb, egl, tmp_path, portrait_maps):
     from relight_app.render.renderer import Renderer
     from solver import relighting as rr
-    from relight_app.render import reference, views
+    from relight_app.render import reference
 
     maps, d = portrait_maps
     H, W = maps.image.shape[:2]

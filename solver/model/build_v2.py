@@ -52,7 +52,7 @@ from . import yale
 from .build import SubjectScan, control_points, scan_subject
 from .depth import depth_from_normals
 from .face_model import ModelFrame, model_output_path, read_model_npz, write_model_npz
-from .ict import FACE_VERTICES, PART_NAMES, IctMesh, load_ict
+from .ict import PART_NAMES, IctMesh, load_ict
 from .pca import PCA, pca
 from .regions import grid_labels, grid_pairs, region_statistics
 from .uv import (DEFAULT_RESOLUTION, MODEL_PARTS, REGION_NAMES, TexelFrame, landmark_uv, region_labels,
