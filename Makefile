@@ -24,8 +24,7 @@ test: $(STAMP)
 # fold models are cached in benchmarks/cache/ (recognition + transfer + invariance take ~30 min or more
 # the first time: every Yale B photo is decomposed with both methods).
 bench: $(STAMP)
-	$(PY) benchmarks/model_build.py
-	$(PY) benchmarks/model_build_v2.py --out benchmarks/cache/face_model_v2.npz
+	$(PY) benchmarks/model_build.py --out benchmarks/cache/face_model.npz
 	$(PY) benchmarks/fit_synthetic.py
 	$(PY) benchmarks/landmarks.py
 	$(PY) benchmarks/timing.py
@@ -37,7 +36,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/stress.py
 	$(PY) benchmarks/invariance.py
 
-# Rebuild the shipped model from ../shared/data/CroppedYale (deterministic).
+# Rebuild the shipped model from ../shared/data/CroppedYale and ../shared/data/ict-facekit (deterministic).
 model: $(STAMP)
 	$(VENV)/bin/relight model build -o resources/face_model.npz --overwrite
 

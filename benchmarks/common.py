@@ -49,7 +49,8 @@ if str(ROOT) not in sys.path:
 from solver._version import __version__  # noqa: E402
 from solver.decompose import NoFaceError, decompose  # noqa: E402
 from solver.model import yale  # noqa: E402
-from solver.model.build import FRONTAL_TAG, build_model  # noqa: E402
+from solver.model.build import build_model  # noqa: E402
+from solver.model.scan import FRONTAL_TAG  # noqa: E402
 from solver.model.face_model import load_model, save_model  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data" / "CroppedYale"

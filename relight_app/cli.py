@@ -94,7 +94,7 @@ def _cmd_model_build(args) -> int:
     print(f"building the face model from {args.data}")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        model = build_model(args.data, subjects=args.subjects, scale=args.scale,
+        model = build_model(args.data, args.ict, subjects=args.subjects, resolution=args.resolution,
                             region_size=args.region_size, loso=not args.no_loso,
                             progress=lambda m: print(m, flush=True))
     for w in caught:
@@ -682,16 +682,19 @@ def build_parser() -> argparse.ArgumentParser:
     pi.add_argument("file", nargs="?", help="model .npz (default: the model shipped with relight)")
     pi.add_argument("--json", action="store_true", help="print the metadata as JSON")
     pi.set_defaults(func=_cmd_model_info)
-    pb = msub.add_parser("build", help="build a model from Extended Yale B crops by photometric stereo")
+    pb = msub.add_parser("build", help="build the model: ICT-FaceKit shape with the appearance of Extended Yale B "
+                         "crops by photometric stereo")
     pb.add_argument("--data", type=Path, default=default_yale_dir(),
                     help="CroppedYale folder (default: $RELIGHT_YALE or ../shared/data/CroppedYale)")
+    pb.add_argument("--ict", type=Path, default=None,
+                    help="ICT-FaceKit folder (default: $RELIGHT_ICT or ../shared/data/ict-facekit)")
     pb.add_argument("--subjects", nargs="+", metavar="NAME", help="only these subjects (e.g. yaleB11)")
     pb.add_argument("-o", "--output", default="face_model.npz",
                     help="model file to write (default: ./face_model.npz)")
     pb.add_argument("--overwrite", action="store_true", help="replace an existing output file")
-    pb.add_argument("--scale", type=float, default=2.0 / 3.0,
-                    help="canonical pixels per crop pixel (default 2/3: 112x128)")
-    pb.add_argument("--region-size", type=int, default=12, help="MRF region grid size in canonical px")
+    pb.add_argument("--resolution", type=int, default=176,
+                    help="texels per side of the face UV frame (default 176: 29,484 face texels)")
+    pb.add_argument("--region-size", type=int, default=12, help="stored MRF region grid size in texels")
     pb.add_argument("--no-loso", action="store_true", help="skip the leave-one-subject-out figures")
     pb.add_argument("--json", metavar="FILE", help="also write the metadata and figures as JSON")
     pb.set_defaults(func=_cmd_model_build)

@@ -76,8 +76,8 @@ def run_demo(out_dir: Path, *, overwrite: bool = False) -> list[str]:
     model = load_model()
     alb = model.to_image(model.albedo.mean)
     nrm = model.to_image(model.normals.mean.reshape(-1, 3))
-    verts, _ = model.mean_shape()
-    z = model.to_image(verts[:, 2])
+    neutral = model.shape.mean.reshape(-1, 3)          # the ICT neutral, each texel a point on it
+    z = model.to_image((neutral[model.texel_vertex, 2] * model.texel_bary).sum(axis=1))
     zn = (z - z[model.mask].min()) / max(np.ptp(z[model.mask]), 1e-9) * model.mask
     write_image(out_dir / "model_mean_albedo.png", np.clip(alb / max(alb.max(), 1e-9), 0, 1),
                 overwrite=overwrite)

@@ -659,7 +659,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--method", metavar="NAME",
                    help="fitting method of solver.decompose (default: the library's default)")
     p.add_argument("--model", metavar="FILE.npz",
-                   help="face model (default: the shipped one), e.g. the whole-face resources/face_model_v2.npz")
+                   help="face model .npz (default: the shipped one, resources/face_model.npz)")
     p.add_argument("--version", action="version", version=f"relight-app {__version__}")
     return p
 

@@ -11,7 +11,7 @@
     The fitted shading ``b . l`` per channel (the raw per-channel lighting, which reproduces the photo),
     divided by its largest value over all channels (so colour ratios are kept), negatives at 0, 16-bit.
 ``mask.png``
-    The feathered face mask through which results are blended into the photo, 8-bit gray.
+    The face mask through which results are blended into the photo, 8-bit gray.
 ``lighting.json``
     :func:`lighting_record`: the white-balanced lighting (``coefficients``, 9 rows of C), ``chroma``,
     ``raw_coefficients`` (= coefficients * chroma), and the SH convention spelled out.
@@ -20,16 +20,13 @@
     The 68 landmarks used, in the format of the demo (``image``, ``convention``, ``landmarks``);
     ``relight run --landmarks landmarks.json`` reads it back.
 ``face.obj``, ``face.mtl``, ``face_albedo.png``
-    The posed, fitted face mesh (v1: one vertex per canonical model pixel, the triangles of
-    :func:`solver.raster.grid_triangles`; v2: the face part of the fitted ICT mesh with the ICT UVs and
-    the delit photo laid out in that UV layout, :func:`uv_albedo`), written with trimesh, textured with
-    the delit photo.
+    The posed, fitted face mesh: the face part of the fitted ICT mesh (identity and expression) with the
+    ICT UVs, written with trimesh, textured with the delit photo laid out in that UV layout
+    (:func:`uv_albedo`, 8-bit, :data:`UV_TEXTURE_SIZE` a side).
     Coordinates are *image-aligned* camera space, in photo pixels: ``x`` = photo column, ``y`` = minus
     the photo row, ``z`` = depth toward the viewer (the camera-space position ``scale * R p`` shifted by
-    the pose's 2D translation), so the mesh viewed from +z lies exactly over the photo. UVs are the
-    vertices' photo positions, ``u = (x + 0.5) / W``, ``v = 1 - (y + 0.5) / H`` (pixel centres at
-    integer ``x, y``), clipped to [0, 1] for vertices that fall outside the photo; the texture
-    ``face_albedo.png`` is the delit photo itself (8-bit). Opens in Blender (File > Import > Wavefront).
+    the pose's 2D translation), so the mesh viewed from +z lies exactly over the photo. Opens in Blender
+    (File > Import > Wavefront).
 
 Every file is written atomically; existing files are refused unless ``overwrite``.
 """
@@ -108,24 +105,8 @@ def landmarks_record(decomposition, image_name: str | None = None) -> dict:
 
 
 def face_mesh(decomposition, model):
-    """Vertices (N, 3) image-aligned, faces (T, 3), UVs (N, 2) of the posed, fitted face (see the module).
-
-    v2 models: the face part of the fitted ICT mesh, split at its UV seams, with the ICT UVs."""
-    from solver.decompose import is_v2
-    from solver.fit import model_vertices
-
-    d = decomposition
-    if is_v2(model):
-        return _face_mesh_v2(d, model)
-    H, W = d.mask.shape
-    verts = model_vertices(model, d.pose_fit.alpha)
-    xy, depth = d.pose.project(verts)
-    positions = np.stack([xy[:, 0], -xy[:, 1], depth], axis=1)
-    uv = np.stack([(xy[:, 0] + 0.5) / W, 1.0 - (xy[:, 1] + 0.5) / H], axis=1)
-    return positions, model.grid_triangles, np.clip(uv, 0.0, 1.0)
-
-
-def _face_mesh_v2(d, model):
+    """Vertices (N, 3) image-aligned, faces (T, 3), UVs (N, 2) of the posed, fitted face (see the module):
+    the face part of the fitted ICT mesh, split at its UV seams, with the ICT UVs."""
     from solver.model.ict import PART_NAMES
     from solver.model.uv import texel_to_uv
 
@@ -138,13 +119,13 @@ def _face_mesh_v2(d, model):
     return positions, faces.reshape(-1, 3), texel_to_uv(rm.texel[used], model.resolution)
 
 
-#: Size of the UV albedo texture of a v2 model's face mesh (texels a side).
+#: Size of the UV albedo texture of the face mesh (texels a side).
 UV_TEXTURE_SIZE = 1024
 
 
 def uv_albedo(decomposition, model, delit, size: int = UV_TEXTURE_SIZE) -> np.ndarray:
-    """The delit photo carried into the face's UV layout (``size`` x ``size``, v up, row 0 = v = 1) for a
-    v2 model: every texel of the face part is a point of the posed mesh; where that point is what the
+    """The delit photo carried into the face's UV layout (``size`` x ``size``, v up, row 0 = v = 1): every
+    texel of the face part is a point of the posed mesh; where that point is what the
     photo shows (the photo's z-buffer of the face region), it takes the delit photo's value there
     (bilinear), elsewhere 0."""
     from scipy.ndimage import map_coordinates
@@ -152,7 +133,7 @@ def uv_albedo(decomposition, model, delit, size: int = UV_TEXTURE_SIZE) -> np.nd
     from solver.raster import rasterize
 
     d = decomposition
-    positions, faces, uv = _face_mesh_v2(d, model)
+    positions, faces, uv = face_mesh(d, model)
     H, W = d.image.shape[:2]
     xy = np.stack([positions[:, 0], -positions[:, 1]], axis=1)
     txy = np.stack([uv[:, 0] * size - 0.5, (1.0 - uv[:, 1]) * size - 0.5], axis=1)
@@ -245,14 +226,11 @@ def save_maps(decomposition, model, folder, *, overwrite: bool = False, image_na
     text("lighting.json", _json_bytes(lighting_record(d, image_name)))
     text("landmarks.json", _json_bytes(landmarks_record(d, image_name)))
 
-    from solver.decompose import is_v2
-
     positions, faces, uv = face_mesh(d, model)
     texture = delight(d)
     if texture.ndim == 3 and texture.shape[2] == 4:
         texture = texture[..., :3]
-    if is_v2(model):                 # the fitted ICT face with its own UVs: the albedo laid out in UV
-        texture = uv_albedo(d, model, texture)
+    texture = uv_albedo(d, model, texture)          # the fitted ICT face with its own UVs: the albedo in UV
     stem = Path(MAP_NAMES[-1]).stem
     # trimesh names the texture after the material and writes its own copy of the image; a 1 x 1
     # placeholder is enough for it to emit ``map_Kd face_albedo.png``: the texture itself is written

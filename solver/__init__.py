@@ -19,7 +19,7 @@ from .sh import (sh_basis, sh_basis_jacobian, irradiance, lighting_from_directio
                  rotate_lighting, sh_rotation)
 from .model import load_model
 from .landmarks import detect_faces
-from .fit import fit_pose
+from .fit import fit_face
 from .shbmm import shbmm_fit
 from .decompose import Decomposition, NoFaceError, decompose, relight, delight, estimate_lighting
 
@@ -28,6 +28,6 @@ __all__ = [
     "RelightError", "ImageError", "ModelError", "NoFaceError", "Cancelled",
     "sh_basis", "sh_basis_jacobian", "irradiance", "lighting_from_direction", "ambient_lighting",
     "rotate_lighting", "sh_rotation",
-    "load_model", "detect_faces", "fit_pose", "shbmm_fit",
+    "load_model", "detect_faces", "fit_face", "shbmm_fit",
     "Decomposition", "decompose", "relight", "delight", "estimate_lighting",
 ]

@@ -4,10 +4,10 @@
 
 1. ``load`` -- :func:`load_image`: the photo as float32 (alpha kept aside);
 2. ``landmarks`` -- :func:`find_landmarks` (:func:`solver.landmarks.detect_faces`), or the given ones;
-3. ``pose`` -- pose and shape by Eq. 3 (:func:`solver.fit.fit_pose`);
+3. ``pose`` -- pose, identity and expression by Eq. 3 extended (:func:`solver.fit.fit_face`);
 4. ``rasterize`` -- :func:`rasterize_face`: the posed model mesh rasterized into the photo
    (:func:`solver.raster.rasterize`, or a GL rasterizer with the same interface), giving each face
-   pixel its canonical coordinates, and the feathered face mask;
+   pixel its texel coordinates, mesh normal and part, and the face mask;
 5. ``shbmm`` -- :func:`fit_shbmm`: the SH basis images ``b_mean`` and components ``B`` rotated into
    camera space with the head (``H(R n) = D(R) H(n)``, :func:`solver.sh.sh_rotation`) and Algorithm 1
    (:func:`solver.shbmm.shbmm_fit`) on a subsample of the face pixels;
@@ -18,7 +18,7 @@
 :class:`Stages` reports each stage to a ``progress`` callback (which may cancel the solve) and times it.
 
 :func:`relight`, :func:`delight` then use the relight formulas of :mod:`solver.relighting`, composited into
-the whole photo through the feathered mask (outside the face the photo is untouched): Eq. 22 with the
+the whole photo through the face mask, the new shading fading out beyond it (:class:`Halo`): Eq. 22 with the
 Gaussian ratio detail for an MRF decomposition, the ratio image of Eq. 16 for an SHBMM one; the albedo
 ``rho`` of Eq. 20 (MRF) or the delit face of Eq. 13 (SHBMM).
 
@@ -41,7 +41,7 @@ import numpy as np
 from scipy.ndimage import distance_transform_edt
 
 from .errors import RelightError
-from .fit import Pose, PoseFit, fit_face, fit_pose, model_vertices
+from .fit import FaceFit, Pose, fit_face
 from .mrf import MrfResult, mrf_refine
 from .raster import CanonicalSampler, Raster, rasterize
 from .relighting import (blend_ratio, channel_lighting, composite, face_detail, relight_eq22, relight_normal_ratio,
@@ -50,7 +50,7 @@ from .sh import sh_basis, sh_rotation
 from .shbmm import ShbmmResult, fit_weights, shbmm_fit
 
 __all__ = ["METHODS", "DEFAULT_METHOD", "STAGES", "NoFaceError", "FaceRegion", "ShbmmFit", "Decomposition",
-           "Stages", "load_image", "find_landmarks", "rasterize_face", "fit_shbmm", "assemble", "decompose",
+           "Stages", "load_image", "find_landmarks", "rasterize_face", "face_region", "fit_shbmm", "assemble", "decompose",
            "relight", "delight", "estimate_lighting"]
 
 #: Decomposition methods: ``"mrf"`` (Algorithm 2, the default) refines the ``"shbmm"`` fit (Algorithm 1).
@@ -63,11 +63,7 @@ RELIGHT_MODES = ("eq22", "ratio", "hybrid")
 #: ``"hybrid"``: width of the transition between the shading ratio (W = 1) and Eq. 22 (W = 0), a Gaussian
 #: of this sigma as a fraction of the outer-eye-corner distance.
 HYBRID_FEATHER = 0.02
-#: Width of the feathered mask's ramp inside the face (v1), as a fraction of the outer-eye-corner
-#: distance: v1's patch ends inside the face, where a long ramp hides its edge. v2's region ends at the
-#: face's own edge (hairline, jaw, in front of the ears) and is relit to it; its halo fades out beyond.
-FEATHER = 0.2
-#: v2: how far beyond the face the change of shading carries on into the hair, ears and neck before it
+#: How far beyond the face the change of shading carries on into the hair, ears and neck before it
 #: has faded out, and the width of the Gaussian that extends the face's normals there (fractions of the
 #: outer-eye-corner distance).
 HALO_REACH = 0.35
@@ -95,33 +91,33 @@ class NoFaceError(RelightError):
 class FaceRegion:
     """Where the posed model covers the photo (the ``rasterize`` stage).
 
-    ``coverage`` H x W bool (pixels the model covers), ``mask`` H x W float32 (feathered: 0 at the
-    coverage border, 1 from ``FEATHER`` x the eye-corner distance inside), ``face_index`` (n,) the
-    covered pixels as flat indices into H x W, ``uv`` (n, 2) their canonical model coordinates (the
-    texel coordinates of a v2 model). v2 models also give ``skin`` (n,) bool, the pixels of the face's
-    skin whose texels carry a statistical albedo (the rest -- eyes, eyebrows, lips, the inner mouth and
-    teeth -- is relit by its shading ratio), ``on_face`` (n,) bool, the pixels of the face part (skin,
-    eyebrows, lips, eyelids: the model's normals reach them; the rest -- eyeballs, the inner mouth, teeth --
-    takes the mesh's), and ``mesh_normals`` (n, 3), the posed mesh's camera-space normals; None for v1.
+    ``coverage`` H x W bool (pixels the model covers), ``mask`` H x W float32 (the relit region: the
+    coverage, relit to its edge; beyond it the :class:`Halo` fades the new shading out), ``face_index``
+    (n,) the covered pixels as flat indices into H x W, ``uv`` (n, 2) their texel coordinates, ``skin``
+    (n,) bool the pixels of the face's skin whose texels carry a statistical albedo (the rest -- eyes,
+    eyebrows, lips, the inner mouth and teeth -- is relit by its shading ratio), ``on_face`` (n,) bool
+    the pixels of the face part (skin, eyebrows, lips, eyelids: the model's normals reach them; the rest
+    -- eyeballs, the inner mouth, teeth -- takes the mesh's), and ``mesh_normals`` (n, 3) the posed
+    mesh's camera-space normals.
     """
 
     coverage: np.ndarray
     mask: np.ndarray
     face_index: np.ndarray
     uv: np.ndarray
-    skin: np.ndarray | None = None
-    mesh_normals: np.ndarray | None = None
-    on_face: np.ndarray | None = None
+    skin: np.ndarray
+    mesh_normals: np.ndarray
+    on_face: np.ndarray
 
     @property
     def skin_index(self) -> np.ndarray:
-        """Indices into the face pixels of the skin pixels (all of them for v1)."""
-        return np.arange(self.face_index.size) if self.skin is None else np.flatnonzero(self.skin)
+        """Indices into the face pixels of the skin pixels."""
+        return np.flatnonzero(self.skin)
 
 
 @dataclass(frozen=True)
 class Halo:
-    """v2: the pixels just beyond the face (``index``, flat into H x W) where the new shading fades out:
+    """The pixels just beyond the face (``index``, flat into H x W) where the new shading fades out:
     ``normals`` (m, 3) the face's normals carried outward (a normalized Gaussian convolution, then an
     edge-aware guided filter with the photo as guide), ``weight`` (m,) in (0, 1], 1 at the face's edge
     falling to 0 at :data:`HALO_REACH`. They are relit by the shading ratio on those normals, so no
@@ -153,8 +149,8 @@ class ShbmmFit:
 class Decomposition:
     """What :func:`decompose` recovers from one photo. Arrays are full-size unless noted.
 
-    The stage results: ``landmarks`` (68, 2), ``pose_fit`` (:class:`solver.fit.PoseFit`: pose, shape
-    parameters ``alpha``, landmark residuals), ``region`` (:class:`FaceRegion`), ``shbmm``
+    The stage results: ``landmarks`` (68, 2), ``pose_fit`` (:class:`solver.fit.FaceFit`: pose, identity
+    and expression weights, landmark residuals), ``region`` (:class:`FaceRegion`), ``shbmm``
     (:class:`ShbmmFit`), ``mrf`` (:class:`solver.mrf.MrfResult`, or None for ``method="shbmm"``).
 
     Assembled from them: ``image`` H x W or H x W x C float32 (colour channels only; ``alpha`` kept
@@ -169,7 +165,7 @@ class Decomposition:
 
     image: np.ndarray
     landmarks: np.ndarray
-    pose_fit: PoseFit
+    pose_fit: FaceFit
     region: FaceRegion
     shbmm: ShbmmFit
     mrf: MrfResult | None
@@ -369,53 +365,34 @@ def find_landmarks(img) -> np.ndarray:
     return faces[0].landmarks
 
 
-def feather(coverage, width: float) -> np.ndarray:
-    """Mask rising smoothly (smoothstep of the distance) from 0 at the coverage border to 1 at ``width``
-    pixels inside."""
-    if width <= 0.5:
-        return coverage.astype(np.float32)
-    t = np.clip(distance_transform_edt(coverage) / width, 0.0, 1.0)
-    return (t * t * (3.0 - 2.0 * t)).astype(np.float32)
-
-
-def rasterize_face(model, pose_fit, landmarks, shape, rasterizer=None) -> FaceRegion:
+def rasterize_face(model, fit: FaceFit, landmarks, shape, rasterizer=None) -> FaceRegion:
     """The posed model mesh rasterized into an image of ``shape`` (H, W) by ``rasterizer`` (default
     :func:`solver.raster.rasterize`). Raises :class:`NoFaceError` when fewer than 50 pixels are covered.
 
-    v1: the canonical grid mesh (Eq. 1 with the fitted ``alpha``). v2 (:func:`is_v2`): the ICT mesh of the
-    fitted identity and expression (:class:`solver.fit.FaceFit`), split at UV seams, its front-facing
-    triangles; the face region is every part but the head and neck (the face skin, eye sockets and
-    eyeballs, the mouth socket, gums and teeth: where the mouth or eyes are open, the z-buffer shows
-    those); ``skin`` is the face part's texels outside the eyebrow, eye and lip regions of
+    The ICT mesh of the fitted identity and expression (:class:`solver.fit.FaceFit`), split at UV seams,
+    its front-facing triangles; the face region is every part but the head and neck (the face skin, eye
+    sockets and eyeballs, the mouth socket, gums and teeth: where the mouth or eyes are open, the z-buffer
+    shows those); ``skin`` is the face part's texels outside the eyebrow, eye and lip regions of
     :func:`solver.model.uv.region_labels`.
     """
-    if is_v2(model):
-        return _rasterize_v2(model, pose_fit, landmarks, shape, rasterizer)
-    xy, depth = pose_fit.pose.project(model_vertices(model, pose_fit.alpha))
-    raster: Raster = (rasterizer or rasterize)(xy, depth, model.grid_triangles, shape, model.pixel_coords())
-    coverage = raster.coverage
-    if coverage.sum() < 50:
+    region = face_region(model, fit.pose, fit.mesh_vertices(model.ict_mesh()), shape, rasterizer)
+    if region.face_index.size < 50:
         raise NoFaceError("the face is too small or outside the image (fewer than 50 face pixels)")
-    iod = float(np.linalg.norm(landmarks[36] - landmarks[45]))
-    face_index = np.flatnonzero(coverage)
-    uv = raster.attributes.reshape(-1, raster.attributes.shape[-1])[face_index, :2].astype(np.float64)
-    return FaceRegion(coverage=coverage, mask=feather(coverage, FEATHER * iod), face_index=face_index, uv=uv)
+    return region
 
 
-def is_v2(model) -> bool:
-    """Whether ``model`` is a v2 (ICT-topology) face model (:class:`solver.model.build_v2.FaceModelV2`)."""
-    return hasattr(model, "ict_mesh")
-
-
-def _rasterize_v2(model, fit, landmarks, shape, rasterizer) -> FaceRegion:
+def face_region(model, pose: Pose, vertices, shape, rasterizer=None) -> FaceRegion:
+    """The :class:`FaceRegion` of the model's mesh with ``vertices`` (V, 3) (model frame) posed by ``pose``
+    in an image of ``shape``: what :func:`rasterize_face` computes for a fit (and
+    :func:`solver.synthetic.render_face` for a known shape). Its front-facing triangles but the head and
+    neck's are rasterized with their texel coordinates and camera-space vertex normals."""
     from .model.ict import PART_NAMES
     from .model.uv import REGION_NAMES, vertex_normals
 
     mesh, rm = model.ict_mesh(), model.render_mesh()
-    verts = fit.mesh_vertices(mesh)
-    xy, depth = fit.pose.project(verts)
-    R = fit.pose.rotation
-    nrm = vertex_normals(verts, mesh.triangles) @ R.T                    # camera space
+    verts = np.asarray(vertices, dtype=np.float64)
+    xy, depth = pose.project(verts)
+    nrm = vertex_normals(verts, mesh.triangles) @ pose.rotation.T        # camera space
     attrs = np.concatenate([rm.texel, nrm[rm.vertex]], axis=1)
     # the triangles that can be seen: front-facing (clockwise on screen, y down, for the mesh's outward
     # winding), not of the head and neck (left to the whole-portrait relight)
@@ -425,12 +402,9 @@ def _rasterize_v2(model, fit, landmarks, shape, rasterizer) -> FaceRegion:
     keep = np.flatnonzero((cross < 0) & (rm.part != PART_NAMES.index("head_neck")))
     raster: Raster = (rasterizer or rasterize)(xy[rm.vertex], depth[rm.vertex], rm.triangles[keep], shape, attrs)
     H, W = int(shape[0]), int(shape[1])
-    tri = raster.triangle.ravel()
-    part = np.where(tri >= 0, rm.part[keep[np.maximum(tri, 0)]], -1)
     coverage = raster.coverage
-    if coverage.sum() < 50:
-        raise NoFaceError("the face is too small or outside the image (fewer than 50 face pixels)")
     face_index = np.flatnonzero(coverage)
+    part = rm.part[keep[raster.triangle.ravel()[face_index]]]
     a = raster.attributes.reshape(H * W, -1)[face_index].astype(np.float64)
     uv, mesh_normals = a[:, :2], a[:, 2:5]
     mesh_normals /= np.maximum(np.linalg.norm(mesh_normals, axis=1, keepdims=True), 1e-12)
@@ -440,10 +414,10 @@ def _rasterize_v2(model, fit, landmarks, shape, rasterizer) -> FaceRegion:
     row = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, Rz - 1)
     texel = model.derived("texel_index", lambda: _texel_index(model.mask))[row, col]
     region = np.where(texel >= 0, model.texel_region[np.maximum(texel, 0)], -1)
-    on_face = part[face_index] == PART_NAMES.index("face")
+    on_face = part == PART_NAMES.index("face")
     skin = on_face & (region == REGION_NAMES.index("skin"))
     # no ramp inside: the face is relit to its edge, and the halo (:func:`halo_of`) fades the new shading
-    # out beyond it
+    # out beyond it (the mask stays a separate map: an edited or imported mask may be soft)
     return FaceRegion(coverage=coverage, mask=coverage.astype(np.float32), face_index=face_index, uv=uv,
                       skin=skin, mesh_normals=mesh_normals, on_face=on_face)
 
@@ -492,7 +466,7 @@ def assemble(img, landmarks, pose_fit, region: FaceRegion, fit: ShbmmFit, mrf: M
     """The :class:`Decomposition` of the stage results: white-balanced lighting and the full-size albedo
     (``rho`` of Eq. 20 for MRF, the delit face of Eq. 13 for SHBMM) and normals maps.
 
-    Pixels outside the skin (v2: eyes, eyebrows, lips, the inner mouth) take the posed mesh's normals,
+    Pixels outside the skin (eyes, eyebrows, lips, the inner mouth) take the posed mesh's normals,
     the albedo ``I / E(n; l)`` (the photo under the estimated lighting's shading removed) and a
     ``ratio_weight`` of 1, feathered over a few pixels into the skin, so they are relit by their shading
     ratio and keep their own texture; the colour balance ``chroma`` is taken over the skin."""
@@ -515,20 +489,17 @@ def assemble(img, landmarks, pose_fit, region: FaceRegion, fit: ShbmmFit, mrf: M
         face_albedo = rho[:, None] * chroma[None, :] * I / np.maximum(shading, shading_floor(shading))  # Eq. 13
     else:
         face_albedo = mrf.albedo * chroma[None, :]                  # rho of Eq. 20, white-balanced
-    ratio_weight = None
-    if region.skin is not None:
-        other = ~region.skin
-        inner = ~region.on_face                      # eyeballs, the inner mouth, teeth: the mesh's normals
-        nrm[inner] = _smooth_normals(region, (H, W), landmarks)[inner]
-        n_other = nrm[other]
-        E = sh_basis(n_other) @ raw
-        rho_other = I[other] / np.maximum(E, shading_floor(E))
-        face_albedo[other] = rho_other * chroma[None, :]
-        if mrf is None:
-            shb[other] = rho_other.mean(axis=1)[:, None] * sh_basis(n_other)
-            shading = shb @ raw
-        ratio_weight = _ratio_weight(region, (H, W), landmarks)
-    halo = halo_of(img, region, nrm, landmarks) if region.skin is not None else None
+    other = ~region.skin
+    inner = ~region.on_face                          # eyeballs, the inner mouth, teeth: the mesh's normals
+    nrm[inner] = _smooth_normals(region, (H, W), landmarks)[inner]
+    n_other = nrm[other]
+    E = sh_basis(n_other) @ raw
+    rho_other = I[other] / np.maximum(E, shading_floor(E))
+    face_albedo[other] = rho_other * chroma[None, :]
+    if mrf is None:
+        shb[other] = rho_other.mean(axis=1)[:, None] * sh_basis(n_other)
+    ratio_weight = _ratio_weight(region, (H, W), landmarks)
+    halo = halo_of(img, region, nrm, landmarks)
     albedo = np.zeros((H * W, C), dtype=np.float32)
     albedo[face_index] = face_albedo
     normals = np.zeros((H * W, 3), dtype=np.float32)
@@ -662,15 +633,13 @@ def halo_of(img, region: FaceRegion, normals, landmarks) -> Halo | None:
 
 def _mrf_on_skin(face_values, region: FaceRegion, model, R, fit: ShbmmFit, *, occlusion, progress):
     """Algorithm 2, its iterations on the skin samples; its normals and closed-form albedo at every pixel of
-    the face part (v2); the result spans every face pixel (off the skin: W = 0, their albedo filled in
-    by :func:`assemble`)."""
-    part = region.skin_index if region.on_face is None else np.flatnonzero(region.on_face)
+    the face part; the result spans every face pixel (off the skin: W = 0, their albedo filled in by
+    :func:`assemble`)."""
+    part = np.flatnonzero(region.on_face)
     pos = np.searchsorted(part, fit.sample)            # the fit's (skin) samples, as indices into ``part``
     mrf = mrf_refine(face_values[part], region.uv[part], model, R, fit.result.lighting, fit.normals[part],
                      sample=pos, occlusion=occlusion, sampler=CanonicalSampler(model, region.uv[part]),
                      progress=progress)
-    if region.skin is None:
-        return mrf
     n = region.face_index.size
 
     def full(a, fill=0.0):
@@ -717,7 +686,7 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
     with stage("landmarks"):
         lm = find_landmarks(img) if landmarks is None else as_landmarks(landmarks)
     with stage("pose"):
-        pose_fit = fit_face(lm, model.ict_mesh()) if is_v2(model) else fit_pose(lm, model)
+        pose_fit = fit_face(lm, model.ict_mesh())
     with stage("rasterize"):
         region = rasterize_face(model, pose_fit, lm, img.shape[:2], rasterizer)
     face_values = work.reshape(-1, work.shape[2])[region.face_index]
@@ -728,13 +697,8 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
     mrf = None
     if method == "mrf":
         with stage("mrf"):
-            if region.skin is None:
-                mrf = mrf_refine(face_values, region.uv, model, R, fit.result.lighting, fit.normals,
-                                 sample=fit.sample, occlusion=occlusion, sampler=sampler,
-                                 progress=lambda frac: stage.report("mrf", frac))
-            else:
-                mrf = _mrf_on_skin(face_values, region, model, R, fit, occlusion=occlusion,
-                                   progress=lambda frac: stage.report("mrf", frac))
+            mrf = _mrf_on_skin(face_values, region, model, R, fit, occlusion=occlusion,
+                               progress=lambda frac: stage.report("mrf", frac))
     with stage("composite"):
         d = assemble(img, lm, pose_fit, region, fit, mrf, method)
     d.timings, d.alpha, d.source = stage.timings, alpha, info
@@ -752,7 +716,7 @@ def _shipped_model():
 # relighting and delighting a decomposition
 
 def _composite(d: Decomposition, face_values) -> np.ndarray:
-    """The photo with ``face_values`` (n, C) blended in through the feathered mask, in the input's
+    """The photo with ``face_values`` (n, C) blended in through the face mask, in the input's
     layout (gray stays gray; the alpha channel is re-attached)."""
     C = d.channels
     out = d.image.reshape(-1, C).astype(np.float32).copy()
@@ -787,7 +751,7 @@ def relight(decomposition: Decomposition, lighting, *, detail: bool = True, mode
       which keeps the photo; where it is not (cast shadows, saturation, occluders) Eq. 22 with the detail,
       so shadows are still removed; a soft transition between them (:meth:`Decomposition.relight_weights`).
 
-    With ``detail``, pixels with a relight weight (the non-skin parts of a v2 model, and the reliable ones
+    With ``detail``, pixels with a relight weight (the non-skin parts, and the reliable ones
     in ``"hybrid"``) are blended toward the shading ratio on the normals. Exactly what the renderer draws
     for :func:`solver.relighting.maps_from_decomposition` of the same mode; the formulas are those of
     :mod:`solver.relighting`.

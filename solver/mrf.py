@@ -70,14 +70,14 @@ NOISE = 5.0
 #: Occlusion test: samples more than this many robust standard deviations from the texture model.
 OCCLUSION_K = 3.5
 SCALE = 255.0
-#: Region size as a fraction of the canonical face width: the paper's 50 x 50 pixel regions in a
+#: Region size as a fraction of the face's width in the texel frame: the paper's 50 x 50 pixel regions in a
 #: 640 x 480 photo, whose faces are about 170 px wide (the Yale B crops are 168 px wide at the photos'
 #: scale), i.e. 50 / 168 of the face.
 REGION_FRACTION = 50.0 / 168.0
 
 
 def default_region_size(mask) -> int:
-    """The MRF region grid size (canonical pixels) for a model mask: :data:`REGION_FRACTION` of its width.
+    """The MRF region grid size (texels) for a model mask: :data:`REGION_FRACTION` of its width.
 
     The region size thus scales with the face in the photo, as the issue asks."""
     width = int(np.asarray(mask, dtype=bool).any(axis=0).sum())
@@ -113,7 +113,7 @@ class MrfResult:
 
 
 def region_model(model, region_size: int | None = None):
-    """Per-region texture PCA of Eq. 17-18 on a grid of ``region_size`` canonical pixels (cached).
+    """Per-region texture PCA of Eq. 17-18 on a grid of ``region_size`` texels (cached).
 
     Returns ``(labels (N,), components (K, N), pairs (P, 2), sigma (P, K))``. The model's stored grid is
     used when the size matches; any other size (the default :func:`default_region_size`, 31 px on the
@@ -152,20 +152,17 @@ def _weights(I255):
     return ((I255 >= SHADOW_LEVEL * SCALE) & (I255 <= SATURATION_LEVEL * SCALE)).astype(np.float64)
 
 
-#: Share of W_MM kept where no training photo saw the texel (``observed`` = 0; v2 models).
+#: Share of W_MM kept where no training photo saw the texel (``observed`` = 0).
 UNOBSERVED_TEXTURE_WEIGHT = 0.2
 
 
 def texture_weight(model, sample, w_mm: float = W_MM):
-    """W_MM of Eq. 20 at some samples: the scalar ``w_mm`` for a model without an ``observed`` map (v1),
-    else ``w_mm (f + (1 - f) observed)`` per sample (n, 1), with ``sample(values (N,)) -> (n,)`` the
-    samples' interpolation of texel values and ``f`` = :data:`UNOBSERVED_TEXTURE_WEIGHT` (our addition:
-    the paper's model saw every texel)."""
-    observed = getattr(model, "observed", None)
-    if observed is None:
-        return float(w_mm)
+    """W_MM of Eq. 20 at some samples: ``w_mm (f + (1 - f) observed)`` per sample (n, 1), with
+    ``sample(values (N,)) -> (n,)`` the samples' interpolation of texel values, ``observed`` the model's
+    per-texel weight of the training photos' view and ``f`` = :data:`UNOBSERVED_TEXTURE_WEIGHT` (our
+    addition: the paper's model saw every texel)."""
     f = UNOBSERVED_TEXTURE_WEIGHT
-    seen = np.clip(np.asarray(sample(np.asarray(observed, dtype=np.float64))), 0.0, 1.0)
+    seen = np.clip(np.asarray(sample(np.asarray(model.observed, dtype=np.float64))), 0.0, 1.0)
     return float(w_mm) * (f + (1.0 - f) * seen)[:, None]
 
 
@@ -199,9 +196,9 @@ class MrfProblem:
     Parameters
     ----------
     I : (n, C) image values in [0, 1]
-    uv : (n, 2) canonical coordinates of those pixels
+    uv : (n, 2) texel coordinates of those pixels
     model : the face model; R : (3, 3) head rotation (model -> camera)
-    region_size : canonical pixels per region (default: :data:`REGION_FRACTION` of the face width)
+    region_size : texels per region (default: :data:`REGION_FRACTION` of the face width)
     """
 
     def __init__(self, I, uv, model, R, *, region_size=None, w_mm: float = W_MM, w_sm: float = W_SM,
@@ -212,7 +209,7 @@ class MrfProblem:
         N = model.n_pixels
         self.w_sm = float(w_sm)
         S = CanonicalSampler(model, np.asarray(uv, dtype=np.float64)).matrix(N)
-        # W_MM, per sample (n, 1) where the model says how well each texel was observed (v2): the texture
+        # W_MM, per sample (n, 1), by how well the training photos saw each texel: the texture
         # prior of Eq. 17-18 is weaker where the training photos never saw the face, so the photo decides
         self.w_mm = texture_weight(model, lambda v: S @ v, w_mm)
         # Eq. 19: normal PCA sampled at the pixels, rotated into camera space
@@ -410,13 +407,13 @@ def mrf_refine(I, uv, model, R, lighting, normals, *, sample=None, region_size=N
     Parameters
     ----------
     I : (n, C) image values in [0, 1] at the face pixels
-    uv : (n, 2) canonical coordinates of those pixels
+    uv : (n, 2) texel coordinates of those pixels
     model : the face model; R : (3, 3) the head rotation of the pose fit (Eq. 3)
     lighting : (9, C) the SHBMM lighting ``l_init`` (Algorithm 1)
     normals : (n, 3) the SHBMM normals (camera space), giving the initial normal coefficients
     sample : indices of the pixels the iterations run on (default: all); the albedo of all n pixels is
         computed at the end
-    region_size : canonical pixels per region (default :data:`REGION_FRACTION` of the face width)
+    region_size : texels per region (default :data:`REGION_FRACTION` of the face width)
     max_iter, tol : stop after ``max_iter`` iterations or when F falls by less than ``tol`` (relative)
     occlusion : also give ``W = 0`` to samples the texture model cannot explain (see module docstring)
     progress : called as ``progress(fraction)`` before each iteration (``fraction`` = iterations done /

@@ -1,10 +1,10 @@
 """Rasterizing the posed face mesh into the photo (numpy reference; the GL one is in the render layer).
 
-The model's canonical frame is a height-field mesh: one vertex per canonical face pixel, two triangles
-per 2 x 2 block of face pixels (:func:`grid_triangles`). :func:`rasterize` draws triangles given by
-projected vertex positions (photo pixel coordinates, pixel centres at integers) with a depth test
+The posed mesh is the face model's ICT mesh (:func:`solver.decompose.rasterize_face`). :func:`rasterize`
+draws triangles given by projected vertex positions (photo pixel coordinates, pixel centres at integers)
+with a depth test
 (the largest depth toward the viewer wins) and interpolates per-vertex attributes barycentrically,
-e.g. the canonical coordinates, which then index every model map.
+e.g. the texel coordinates, which then index every model map (:class:`CanonicalSampler`).
 
 Coverage rule: a pixel centre is covered when all three barycentric coordinates are >= -1e-7 (a
 centre on a shared edge may be covered by both triangles; the depth test picks one).
@@ -26,11 +26,11 @@ class Raster:
 
 
 class CanonicalSampler:
-    """Bilinear sampling of per-model-pixel values at canonical coordinates (mask-aware).
+    """Bilinear sampling of per-texel values at texel coordinates (mask-aware).
 
-    ``uv`` (n, 2) canonical ``(x, y)`` coordinates (e.g. the rasterized attributes of photo pixels);
-    each sample is the weighted mean of the (up to) four neighbouring model pixels that lie in the mask.
-    Calling it on per-model-pixel values (N, ...) gives (n, ...); :meth:`matrix` is the same map as a
+    ``uv`` (n, 2) texel ``(col, row)`` coordinates of the model's frame (e.g. the rasterized attributes of
+    photo pixels); each sample is the weighted mean of the (up to) four neighbouring texels that lie in the
+    mask. Calling it on per-texel values (N, ...) gives (n, ...); :meth:`matrix` is the same map as a
     sparse (n, N) matrix.
     """
 
@@ -65,23 +65,6 @@ class CanonicalSampler:
         n = self.rows.shape[0]
         return csr_matrix((self.w.ravel(), (np.repeat(np.arange(n), 4), self.rows.ravel())),
                           shape=(n, n_pixels))
-
-
-def grid_triangles(mask) -> np.ndarray:
-    """Triangles (T, 3) over the pixels of ``mask`` (indices in row-major mask order).
-
-    Each 2 x 2 block whose four pixels are all in the mask gives two triangles, wound counter-clockwise
-    on screen (x right, y down means clockwise in the array; the winding is not used for culling).
-    """
-    mask = np.asarray(mask, dtype=bool)
-    idx = -np.ones(mask.shape, dtype=np.int64)
-    idx[mask] = np.arange(mask.sum())
-    a, b = idx[:-1, :-1], idx[:-1, 1:]
-    c, d = idx[1:, :-1], idx[1:, 1:]
-    ok = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
-    t1 = np.stack([a[ok], c[ok], b[ok]], axis=1)
-    t2 = np.stack([b[ok], c[ok], d[ok]], axis=1)
-    return np.concatenate([t1, t2]).astype(np.int64)
 
 
 def rasterize(xy, depth, triangles, shape, attributes=None, *, chunk: int = 4_000_000) -> Raster:

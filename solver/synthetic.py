@@ -6,15 +6,16 @@ energy (Eq. 20, 22): at every covered pixel ``(u, v)``
     I(u, v) = clip( rho(u, v) * sum_i h_i(n(u, v)) l_i , 0, 1 )
 
 with ``h_i`` the SH basis of Eq. 5 (:func:`solver.sh.sh_basis`), ``rho`` an albedo on the model's
-canonical pixels (a row of ``model.exemplar_albedo``, i.e. one real Yale B subject, or any per-pixel
-array), ``n`` the normals of the model's normal PCA (Eq. 19, ``mean + lambda . components``,
-normalised per pixel) rotated by the pose into camera space, and ``l`` a known lighting (9, C).
-The model mesh (shape PCA, Eq. 1) is posed by a weak-perspective :class:`solver.fit.Pose` and
-rasterized exactly as :func:`solver.decompose.decompose` does; albedo and normals are sampled
-bilinearly at each photo pixel's canonical coordinates (the normals renormalised), and the formula is
-evaluated on those per-pixel values, so the returned maps ARE the truth of the image: ``image ==
-clip(albedo * sh_basis(normals) @ lighting)`` on the coverage, ``background`` elsewhere. The 68
-landmarks are the model's 3D landmarks projected by the same pose (what a perfect detector returns).
+texels (a row of ``model.exemplar_albedo``, i.e. one real Yale B subject, or any per-texel array) on the
+skin and a flat albedo on the other parts, ``n`` the normals of the model's normal PCA (Eq. 19, ``mean +
+lambda . components``, normalised per pixel) rotated by the pose into camera space on the skin and the
+posed mesh's normals elsewhere, and ``l`` a known lighting (9, C). The model's ICT mesh (identity and
+expression weights) is posed by a weak-perspective :class:`solver.fit.Pose` and rasterized exactly as
+:func:`solver.decompose.decompose` does; albedo and normals are sampled bilinearly at each photo pixel's
+texel coordinates (the normals renormalised), and the formula is evaluated on those per-pixel values, so
+the returned maps ARE the truth of the image: ``image == clip(albedo * sh_basis(normals) @ lighting)`` on
+the coverage, ``background`` elsewhere. The 68 landmarks are what a perfect detector marks
+(:func:`solver.fit.rendered_landmarks`).
 
 Damage (each takes an image and its landmarks, returns ``(damaged image, mask)``; the input is not
 modified). ``mask`` (H x W bool) is the damaged area proper, where the damage is complete; the soft
@@ -46,9 +47,9 @@ import numpy as np
 from scipy.ndimage import binary_erosion, generate_binary_structure
 
 from .errors import RelightError
-from .fit import Pose, model_landmarks, model_vertices
+from .fit import Pose
 from .landmarks import as_landmarks
-from .raster import CanonicalSampler, grid_triangles, rasterize
+from .raster import CanonicalSampler
 from .relighting import SATURATION_LEVEL, SHADOW_LEVEL, as_lighting  # the paper's 15/255 and 240/255
 from .sh import lighting_from_direction, sh_basis
 
@@ -64,8 +65,10 @@ class SyntheticFace:
     ``image`` H x W (one channel) or H x W x C float32 in [0, 1]; ``albedo`` the same shape (rho,
     0 outside the face); ``normals`` H x W x 3 camera-space unit normals (0 outside); ``coverage``
     H x W bool; ``landmarks`` (68, 2); ``lighting`` (9, C); ``shading`` H x W (x C) the unclipped
-    ``sum_i h_i(n) l_i`` (0 outside); ``pose`` and ``alpha`` (shape parameters) of the mesh;
-    ``exemplar`` the model subject whose albedo was used (None for a given array).
+    ``sum_i h_i(n) l_i`` (0 outside); ``pose``, ``identity`` (K,) and ``expression`` (53,) of the mesh;
+    ``skin`` H x W bool, the covered pixels of the face's skin (where the model's albedo and normals were
+    rendered; the eyes, eyebrows, lips and the inner mouth are the rest of ``coverage``); ``exemplar``
+    the model subject whose albedo was used (None for a given array).
     """
 
     image: np.ndarray
@@ -76,7 +79,9 @@ class SyntheticFace:
     lighting: np.ndarray
     shading: np.ndarray
     pose: Pose
-    alpha: np.ndarray | None = None
+    identity: np.ndarray
+    expression: np.ndarray
+    skin: np.ndarray
     exemplar: str | None = None
 
     @property
@@ -84,13 +89,22 @@ class SyntheticFace:
         return 1 if self.image.ndim == 2 else self.image.shape[2]
 
 
+def _face_width(model) -> float:
+    """The outer jaw-landmark span (landmarks 0 and 16) of the model's mean face (model units): the face
+    width of :func:`default_pose`'s ``face_fraction``."""
+    t = np.asarray(model.template, dtype=np.float64)
+    return float(np.linalg.norm(t[0] - t[16]))
+
+
 def default_pose(model, shape=(400, 360), *, face_fraction: float = 0.55, pitch: float = 0.0,
                  yaw: float = 0.0, roll: float = 0.0) -> Pose:
-    """A pose centring the model in an image of ``shape``, its canonical width ``face_fraction`` of W."""
+    """A pose centring the model's mean landmarks in an image of ``shape``, the face (jaw landmarks 0 to 16)
+    ``face_fraction`` of W wide."""
     H, W = int(shape[0]), int(shape[1])
-    Hc, Wc = model.canonical_size
-    scale = face_fraction * W / Wc
-    return Pose(float(scale), float(pitch), float(yaw), float(roll), ((W - 1) / 2.0, (H - 1) / 2.0))
+    scale = face_fraction * W / _face_width(model)
+    centre = np.asarray(model.template, dtype=np.float64).mean(axis=0) * scale       # frontal: template x, -y
+    return Pose(float(scale), float(pitch), float(yaw), float(roll),
+                (float((W - 1) / 2.0 - centre[0]), float((H - 1) / 2.0 - centre[1])))
 
 
 def default_lighting(channels: int = 1) -> np.ndarray:
@@ -99,25 +113,34 @@ def default_lighting(channels: int = 1) -> np.ndarray:
                                    ambient=0.25)
 
 
-def render_face(model=None, *, albedo=0, normal_coeffs=None, lighting=None, pose=None, alpha=None,
-                shape=(400, 360), background=0.35) -> SyntheticFace:
+def render_face(model=None, *, albedo=0, normal_coeffs=None, lighting=None, pose=None, identity=None,
+                expression=None, shape=(400, 360), background=0.35, part_albedo: float = 0.6) -> SyntheticFace:
     """Render a face of the model with known albedo, normals and lighting (Eq. 20/22's image model).
 
     Parameters
     ----------
     model : :class:`solver.model.FaceModel` (default: the shipped model)
-    albedo : an exemplar index into ``model.exemplar_albedo`` (a real subject), or per-model-pixel
-        albedo (N,) or (N, C)
+    albedo : an exemplar index into ``model.exemplar_albedo`` (a real subject), or per-texel albedo (N,)
+        or (N, C)
     normal_coeffs : lambda of the normal PCA (Eq. 19), up to ``K`` values (default: the mean normals)
     lighting : (9,) or (9, C) SH lighting in the paper's convention (default :func:`default_lighting`)
     pose : :class:`solver.fit.Pose` (default :func:`default_pose`)
-    alpha : shape parameters of the mesh (default: the mean shape)
+    identity, expression : ICT identity weights (up to K) and expression weights (53, or a ``{name:
+        weight}`` dict) of the mesh (default: the neutral mean face)
     shape : (H, W) of the image
     background : a gray level, per-channel levels, or an H x W (x C) image for the pixels off the face
+    part_albedo : the flat albedo of the parts without a statistical one (eyes, eyebrows, lips, the inner
+        mouth and teeth), shaded on the posed mesh's normals
 
-    The result has one channel per lighting column (or per albedo column); a one-channel result is
-    H x W.
+    The mesh is posed and rasterized exactly as :func:`solver.decompose.decompose` does
+    (:func:`solver.decompose.face_region`). On the skin the albedo and the normal PCA (rotated into camera
+    space) are sampled bilinearly at each pixel's texel coordinates (the normals renormalised); the other
+    parts take ``part_albedo`` and the mesh's normals. The result has one channel per lighting column (or
+    per albedo column); a one-channel result is H x W.
     """
+    from .decompose import face_region
+    from .fit import rendered_landmarks
+
     if model is None:
         from .model import load_model
 
@@ -155,18 +178,31 @@ def render_face(model=None, *, albedo=0, normal_coeffs=None, lighting=None, pose
     nrm = nrm.reshape(N, 3)
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
 
+    mesh = model.ict_mesh()
+    ident = np.zeros(0) if identity is None else np.asarray(identity, dtype=np.float64).ravel()
+    if ident.size > model.n_identity:
+        raise RelightError(f"{ident.size} identity weights given, the model has {model.n_identity} modes")
+    expr = np.zeros(len(mesh.expression_names))
+    if isinstance(expression, dict):
+        for name, wgt in expression.items():
+            if name not in mesh.expression_names:
+                raise RelightError(f"unknown expression {name!r}")
+            expr[mesh.expression_names.index(name)] = float(wgt)
+    elif expression is not None:
+        expr[:] = np.asarray(expression, dtype=np.float64).ravel()
     if pose is None:
         pose = default_pose(model, (H, W))
-    R = pose.rotation
-    xy, depth = pose.project(model_vertices(model, alpha))
-    raster = rasterize(xy, depth, grid_triangles(model.mask), (H, W), model.pixel_coords())
-    fi = np.flatnonzero(raster.coverage)
+    region = face_region(model, pose, mesh.vertices(ident, expr), (H, W))
+    fi = region.face_index
     if fi.size == 0:
         raise RelightError("the posed face does not cover any pixel of the image")
-    samp = CanonicalSampler(model, raster.attributes.reshape(-1, 2)[fi].astype(np.float64))
-    n_px = samp(nrm @ R.T)                                             # camera-space normals (n, 3)
-    n_px /= np.maximum(np.linalg.norm(n_px, axis=1, keepdims=True), 1e-12)
-    rho_px = samp(rho)                                                 # (n, C)
+    skin = region.skin
+    samp = CanonicalSampler(model, region.uv[skin])
+    n_px = region.mesh_normals.copy()                                  # camera-space normals (n, 3)
+    n_skin = samp(nrm @ pose.rotation.T)
+    n_px[skin] = n_skin / np.maximum(np.linalg.norm(n_skin, axis=1, keepdims=True), 1e-12)
+    rho_px = np.full((fi.size, C), float(part_albedo))                 # (n, C)
+    rho_px[skin] = samp(rho)
     shading_px = sh_basis(n_px) @ L                                    # sum_i h_i(n) l_i, (n, C)
 
     img = _background(background, H, W, C).reshape(-1, C)
@@ -177,17 +213,18 @@ def render_face(model=None, *, albedo=0, normal_coeffs=None, lighting=None, pose
     sh[fi] = shading_px
     normals = np.zeros((H * W, 3), np.float32)
     normals[fi] = n_px
-    lm, _ = pose.project(model_landmarks(model, alpha))
+    skin_map = np.zeros(H * W, bool)
+    skin_map[fi[skin]] = True
+    lm = rendered_landmarks(mesh, pose, ident, expr)
 
     def _shape(a):
         a = a.reshape(H, W, C)
         return a[..., 0] if C == 1 else a
 
     return SyntheticFace(image=_shape(img.astype(np.float32)), albedo=_shape(alb),
-                         normals=normals.reshape(H, W, 3), coverage=raster.coverage.copy(), landmarks=lm,
-                         lighting=np.array(L), shading=_shape(sh), pose=pose,
-                         alpha=None if alpha is None else np.asarray(alpha, dtype=np.float64),
-                         exemplar=exemplar)
+                         normals=normals.reshape(H, W, 3), coverage=region.coverage.copy(), landmarks=lm,
+                         lighting=np.array(L), shading=_shape(sh), pose=pose, identity=ident, expression=expr,
+                         skin=skin_map.reshape(H, W), exemplar=exemplar)
 
 
 def _background(background, H, W, C) -> np.ndarray:

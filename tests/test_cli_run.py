@@ -315,7 +315,7 @@ def test_relight_mode_and_the_v2_model(cli, project_root, portraits_dir, tmp_pat
     from helpers import one_line_error
 
     photo = portraits_dir / "ffhq_00104.png"
-    model = project_root / "resources" / "face_model_v2.npz"
+    model = project_root / "resources" / "face_model.npz"
     out, maps = tmp_path / "relit.png", tmp_path / "maps"
     r = cli("run", photo, "-o", out, "--light", "left", "--model", model, "--relight-mode", "hybrid",
             "--save-maps", maps)

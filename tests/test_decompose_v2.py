@@ -22,7 +22,7 @@ SHAPE = (420, 380)
 def model(project_root):
     from solver.model import load_model
 
-    return load_model(project_root / "resources" / "face_model_v2.npz")
+    return load_model(project_root / "resources" / "face_model.npz")
 
 
 def render(model, *, yaw=0.0, jaw=0.0, lighting=None, seed=3):

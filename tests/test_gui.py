@@ -182,7 +182,7 @@ def test_screenshot_with_another_model(qapp, obama, project_root, tmp_path, caps
     plain, v2 = tmp_path / "v1.png", tmp_path / "v2.png"
     assert gui.main([str(obama), "--screenshot", str(plain), "--preset", "left", *FAST]) == 0
     assert gui.main([str(obama), "--screenshot", str(v2), "--preset", "left", *FAST,
-                     "--model", str(project_root / "resources" / "face_model_v2.npz")]) == 0
+                     "--model", str(project_root / "resources" / "face_model.npz")]) == 0
     a = np.asarray(Image.open(plain).convert("RGB"), dtype=np.int16)
     b = np.asarray(Image.open(v2).convert("RGB"), dtype=np.int16)
     assert (np.abs(a - b).max(axis=2) > 8).mean() > 0.005      # another model, another relit face

@@ -8,7 +8,7 @@ from solver.model.depth import depth_from_normals
 from solver.model.pca import pca
 from solver.model.photometric_stereo import photometric_stereo, render_lambertian
 from solver.model.regions import grid_labels, grid_pairs, region_statistics
-from solver.model.warp import PiecewiseAffine, generalized_procrustes, similarity_fit, apply_similarity
+from solver.model.warp import apply_similarity, similarity_fit
 from solver.model.yale import light_direction, light_subset
 
 
@@ -73,7 +73,7 @@ def test_depth_from_normals_recovers_surface():
     assert d[25, 30] > d[6, 6]            # the bump comes toward the viewer
 
 
-def test_similarity_and_piecewise_affine():
+def test_similarity_fit_recovers_a_similarity():
     rng = np.random.default_rng(1)
     src = rng.uniform(0, 100, (30, 2))
     th = 0.3
@@ -81,17 +81,6 @@ def test_similarity_and_piecewise_affine():
     dst = apply_similarity(src, 1.7, R, np.array([5.0, -3.0]))
     s, R2, t = similarity_fit(src, dst)
     assert s == pytest.approx(1.7) and np.allclose(R2, R) and np.allclose(t, [5, -3])
-    warp = PiecewiseAffine(src, dst)
-    out, inside = warp(src)
-    np.testing.assert_allclose(out, dst, atol=1e-9)
-    q = rng.uniform(30, 70, (200, 2))
-    out, inside = warp(q)
-    np.testing.assert_allclose(out[inside], apply_similarity(q[inside], 1.7, R, np.array([5.0, -3.0])),
-                               atol=1e-9)
-    far, ins = warp(np.array([[1000.0, 1000.0]]))
-    assert not ins[0] and np.isnan(far).all()
-    mean, aligned = generalized_procrustes(np.stack([src, dst]))
-    np.testing.assert_allclose(aligned[0], aligned[1], atol=1e-6)
 
 
 @pytest.mark.parametrize("mirror", [False, True])

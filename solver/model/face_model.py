@@ -1,30 +1,16 @@
-"""The statistical face model: shape, normal, albedo and SH-basis PCA in one canonical frame.
+"""The statistical face model (Sec. 3-4): the ICT Face Model Light's shape and expressions with the
+Extended Yale B photometric-stereo appearance on the texels of the ICT face UV layout.
 
-A model is built by :func:`solver.model.build.build_model` from Extended Yale B photometric stereo and
-stored as a versioned ``.npz`` (:func:`save_model`, :func:`load_model`). Everything lives on the
-pixels of a canonical image (``canonical_size = (H, W)``) selected by ``mask``; vectors list those
-pixels in row-major order. The model's 3D frame is camera-like: ``X = col - (W - 1)/2`` (right),
-``Y = (H - 1)/2 - row`` (up), ``Z`` toward the viewer, all in canonical pixels.
-
-PCA blocks (each ``mean``, ``components (K, D)``, ``std (K,)``, ``explained (K,)``):
-
-* ``shape`` (Eq. 1-3, alpha): per pixel ``(X, Y, Z)`` followed by the 68 landmarks ``(X, Y, Z)``;
-  ``D = 3 N + 204``.
-* ``normals`` (Eq. 19, lambda): per pixel unit normal ``(n_x, n_y, n_z)``; ``D = 3 N``.
-* ``albedo`` (Eq. 1, 17, beta): per pixel albedo; ``D = N``.
-* ``shb`` (Eq. 7-9, gamma): per pixel the nine basis values ``b = rho H(n)``; ``D = 9 N``.
-
-Region statistics for the MRF (Eq. 17-18): ``region_labels`` (N,) assigns each pixel to a cell of a
-regular grid of ``region_size`` canonical pixels; ``region_components`` (K, N) holds every region's own
-albedo eigenvectors on its pixels; ``region_pairs`` (P, 2) lists 4-neighbouring regions and
-``region_sigma`` (P, K) the standard deviation of their coefficient differences over the exemplars.
-``exemplar_albedo`` (M, N) keeps the data to compute the same for any other grid
-(:func:`solver.model.regions.region_statistics`).
+:class:`FaceModel` is what :func:`solver.decompose` poses, rasterizes and fits; it is built by
+:func:`solver.model.build.build_model` and stored as one versioned, compressed ``.npz``
+(:func:`save_model`, :func:`load_model`; ``resources/face_model.npz`` is the shipped one). Per texel
+(row-major over ``mask``) the PCA blocks of albedo (Eq. 1, 17), normals (Eq. 19), normal detail, SH basis
+images ``b = rho H(n)`` (Eq. 7-9) and the MRF's region statistics (Eq. 17-18); the ICT neutral shape,
+identity modes and 53 expression blendshapes (Eq. 1-3, extended) and the mesh with its UVs and parts.
 """
 
 from __future__ import annotations
 
-import functools
 import io
 import json
 from dataclasses import dataclass, field
@@ -35,22 +21,85 @@ import numpy as np
 
 from ..errors import ModelError
 from ..io import atomic_write_bytes
+from .ict import IctMesh
 from .pca import PCA
+from .uv import TexelFrame, render_mesh
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "DEFAULT_MODEL_NAME", "PCA_BLOCKS", "FaceModel", "save_model", "load_model",
+           "shipped_model_path", "model_output_path", "read_model_npz", "write_model_npz"]
 
 FORMAT = "relight-face-model"
-FORMAT_VERSION = 1
+#: Version 2: the whole-face model on the ICT topology. Version 1 (the Yale-crop model of relight
+#: <= 0.x, brows to upper lip) is no longer read.
+FORMAT_VERSION = 2
 DEFAULT_MODEL_NAME = "face_model.npz"
-PCA_BLOCKS = ("shape", "normals", "albedo", "shb")
 
 
-class ModelFrame:
-    """What every face model (v1 :class:`FaceModel`, v2 :class:`solver.model.build_v2.FaceModelV2`) says of
-    its frame: ``mask`` (the canonical pixels or UV texels, row-major), ``meta``, and a ``_derived`` dict
-    field for :meth:`derived` (declared by each dataclass)."""
+PCA_BLOCKS = ("shape", "normals", "normal_detail", "albedo", "shb")
+
+
+@dataclass
+class FaceModel:
+    """The face model: appearance on the ICT face UV texels, the ICT shape and mesh.
+
+    Texel frame: ``mask`` (R, R) (rows from the top, :mod:`solver.model.uv`), per texel (row-major)
+    ``texel_triangle`` (N,) into ``triangles``, ``texel_vertex`` (N, 3), ``texel_bary`` (N, 3),
+    ``texel_region`` (N,) into :data:`solver.model.uv.REGION_NAMES`, ``observed`` (N,) the mean over the
+    subjects of the weight with which the Yale crops saw the texel (0: completed, not measured);
+    ``exemplar_observed`` (M, N) each subject's (stored to 1/255).
+
+    PCA blocks (:class:`solver.model.pca.PCA`): ``albedo`` (D = N, Eq. 1/17), ``normals`` (absolute unit
+    normals in the model frame, D = 3N, Eq. 19), ``normal_detail`` (measured minus fitted-mesh normals,
+    D = 3N: add to a fitted mesh's normals), ``shb`` (``b = rho H(n)``, D = 9N, Eq. 7-9), ``shape`` (the ICT
+    identity modes kept: mean = ICT neutral (3V, cm), components = the unit modes, std = their norms, so
+    ICT weights ``w = coeffs / std`` are N(0, 1); the modes are orthogonal over ICT's whole head, so over
+    the kept vertices only nearly: |cos| up to about 1e-3). ``expression`` (53, V, 3) blendshapes in [0, 1].
+
+    Mesh: ``triangles`` (T, 3), ``triangle_uv`` (T, 3) into ``uv`` (U, 2), ``triangle_part`` (T,) into
+    :data:`solver.model.ict.PART_NAMES` (the parts of :data:`solver.model.uv.MODEL_PARTS`),
+    ``landmark_vertices`` (68,); ``template`` (68, 2): the ICT neutral's landmarks seen from the front
+    (x right, y down, cm); ``landmark_texels`` (68, 2). Region statistics for the MRF (Eq. 17-18) on a
+    ``region_size`` texel grid: ``region_labels`` (N,), ``region_components`` (K, N) every region's own albedo
+    eigenvectors, ``region_pairs`` (P, 2) 4-neighbouring regions, ``region_sigma`` (P, K) the deviation of their
+    coefficient differences over the exemplars; ``exemplar_albedo`` (M, N) to compute them for another grid
+    (:func:`solver.model.regions.region_statistics`).
+    """
+
+    mask: np.ndarray
+    texel_triangle: np.ndarray
+    texel_vertex: np.ndarray
+    texel_bary: np.ndarray
+    texel_region: np.ndarray
+    observed: np.ndarray
+    template: np.ndarray
+    landmark_texels: np.ndarray
+    shape: PCA
+    normals: PCA
+    normal_detail: PCA
+    albedo: PCA
+    shb: PCA
+    expression: np.ndarray
+    expression_names: tuple
+    triangles: np.ndarray
+    triangle_uv: np.ndarray
+    uv: np.ndarray
+    triangle_part: np.ndarray
+    landmark_vertices: np.ndarray
+    exemplar_albedo: np.ndarray
+    exemplar_observed: np.ndarray
+    exemplar_identity: np.ndarray
+    exemplar_expression: np.ndarray
+    region_size: int
+    region_labels: np.ndarray
+    region_components: np.ndarray
+    region_pairs: np.ndarray
+    region_sigma: np.ndarray
+    meta: dict = field(default_factory=dict)
+    _derived: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def derived(self, key, compute):
         """The value ``compute()`` derived from this model, computed once per ``key`` and kept with the
-        model (the MRF's region models for a grid size, :mod:`solver.mrf`; a v2 model's meshes)."""
+        model (the MRF's region models for a grid size, :mod:`solver.mrf`; the meshes)."""
         if key not in self._derived:
             self._derived[key] = compute()
         return self._derived[key]
@@ -61,88 +110,141 @@ class ModelFrame:
 
     @property
     def n_pixels(self) -> int:
-        """The frame's samples: canonical pixels (v1) or face texels (v2)."""
+        """The face texels."""
         return int(self.mask.sum())
 
     @property
     def subjects(self) -> list[str]:
         return list(self.meta.get("subjects", []))
 
+    @property
+    def resolution(self) -> int:
+        return int(self.mask.shape[0])
 
-@dataclass
-class FaceModel(ModelFrame):
-    mask: np.ndarray                    # (H, W) bool
-    template: np.ndarray                # (68, 2) canonical pixel coords of the mean landmarks
-    control_points: np.ndarray          # (P, 2) landmarks + forehead points used for the warp
-    triangles: np.ndarray               # (T, 3) triangulation of control_points
-    shape: PCA
-    normals: PCA
-    albedo: PCA
-    shb: PCA
-    exemplar_albedo: np.ndarray         # (M, N)
-    region_size: int
-    region_labels: np.ndarray           # (N,)
-    region_components: np.ndarray       # (K, N)
-    region_pairs: np.ndarray            # (P, 2)
-    region_sigma: np.ndarray            # (P, K)
-    meta: dict = field(default_factory=dict)
-    #: Arrays derived from the model once and kept with it (see :meth:`derived`); not saved.
-    _derived: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    @property
+    def n_texels(self) -> int:
+        return self.n_pixels
 
-    @functools.cached_property
-    def grid_triangles(self) -> np.ndarray:
-        """(T, 3) triangles of the model's pixel grid: the mesh that is posed and rasterized into a photo
-        (:func:`solver.raster.grid_triangles` of ``mask``; computed once)."""
-        from ..raster import grid_triangles
+    @property
+    def n_identity(self) -> int:
+        return int(self.shape.components.shape[0])
 
-        return grid_triangles(self.mask)
-
-    def pixel_coords(self) -> np.ndarray:
-        """(N, 2) canonical ``(x, y)`` pixel coordinates of the model's pixels, row-major."""
-        r, c = np.nonzero(self.mask)
-        return np.stack([c, r], axis=1).astype(np.float64)
+    @property
+    def frame(self) -> TexelFrame:
+        return self.derived("frame", lambda: TexelFrame(self.resolution, self.mask, self.texel_triangle,
+                                                        self.texel_vertex, self.texel_bary))
 
     def to_image(self, values, fill=0.0) -> np.ndarray:
-        """Scatter per-pixel values (N, ...) into a canonical image (H, W, ...)."""
-        v = np.asarray(values)
-        out = np.full(self.mask.shape + v.shape[1:], fill, dtype=v.dtype if v.dtype.kind == "f" else float)
-        out[self.mask] = v
-        return out
+        return self.frame.to_image(values, fill)
 
-    def mean_shape(self) -> tuple[np.ndarray, np.ndarray]:
-        """Mean dense vertices (N, 3) and mean 3D landmarks (68, 3) in the model frame."""
-        N = self.n_pixels
-        s = self.shape.mean
-        return s[:3 * N].reshape(N, 3), s[3 * N:].reshape(68, 3)
+    def identity_modes(self) -> np.ndarray:
+        """(K, V, 3) ICT identity offsets for weights ~ N(0, 1)."""
+        return (self.shape.components * self.shape.std[:, None]).reshape(self.n_identity, -1, 3)
+
+    def vertices(self, identity=None, expression=None) -> np.ndarray:
+        """(V, 3) vertices: neutral + identity . modes + expression . blendshapes (cm)."""
+        return self.ict_mesh().vertices(identity, expression)
+
+    def ict_mesh(self) -> IctMesh:
+        """The stored shape as an :class:`solver.model.ict.IctMesh` (kept identity modes, all 53
+        expressions, the kept parts' triangles): what :func:`solver.fit.fit_face` takes."""
+        def make():
+            return IctMesh(neutral=self.shape.mean.reshape(-1, 3),
+                           identity=self.identity_modes().astype(np.float32),
+                           expression=self.expression.astype(np.float32),
+                           identity_names=tuple(f"identity{k:03d}" for k in range(self.n_identity)),
+                           expression_names=tuple(self.expression_names), triangles=self.triangles,
+                           triangle_uv=self.triangle_uv, uv=self.uv, triangle_part=self.triangle_part,
+                           landmarks=self.landmark_vertices)
+        return self.derived("ict_mesh", make)
+
+    def render_mesh(self):
+        """:func:`solver.model.uv.render_mesh` of the stored mesh (split at UV seams)."""
+        return self.derived("render_mesh", lambda: render_mesh(self.ict_mesh(), self.resolution))
 
     def summary(self) -> str:
         m = self.meta
-        H, W = self.canonical_size
-        lines = [
-            f"relight face model v{m.get('format_version')} ({m.get('source', '?')})",
-            f"  built from {len(self.subjects)} subjects: {', '.join(self.subjects)}",
-            f"  canonical frame {W}x{H} px, {self.n_pixels} face pixels, "
-            f"{self.control_points.shape[0]} warp control points, {self.triangles.shape[0]} triangles",
-            f"  region grid {self.region_size}x{self.region_size} px: {int(self.region_labels.max()) + 1} "
-            f"regions, {self.region_pairs.shape[0]} neighbour pairs",
-        ]
-        for name in PCA_BLOCKS:
+        lines = [f"relight face model v{m.get('format_version')} ({m.get('source', '?')})",
+                 f"  built from {len(self.subjects)} subjects: {', '.join(self.subjects)}",
+                 f"  UV frame {self.resolution}x{self.resolution} texels, {self.n_texels} face texels, "
+                 f"{int((self.observed > 0.5).sum())} observed (mean weight > 0.5)",
+                 f"  shape: {self.shape.mean.size // 3} vertices, {self.n_identity} identity modes, "
+                 f"{len(self.expression_names)} expressions, {self.triangles.shape[0]} triangles"]
+        for name in PCA_BLOCKS[1:]:
             p: PCA = getattr(self, name)
-            ev = p.explained
-            cum = np.cumsum(ev)
-            k90 = int(np.searchsorted(cum, 0.9) + 1) if cum.size else 0
-            lines.append(f"  {name:8s} PCA: D={p.mean.size}, {p.components.shape[0]} components, "
-                         f"first 5 explain {', '.join(f'{100 * e:.1f}%' for e in ev[:5])}; "
-                         f"{k90} reach 90%")
-        fig = m.get("figures", {})
-        if fig:
-            lines.append("  figures measured at build time:")
-            for k, v in fig.items():
-                if not k.startswith("explained_variance_"):    # shown per PCA block above
-                    lines.append(f"    {k}: {v}")
-        if "build_seconds" in m:
-            lines.append(f"  build time {m['build_seconds']:.1f} s with relight {m.get('relight_version')}")
+            lines.append(f"  {name:13s} PCA: D={p.mean.size}, {p.components.shape[0]} components, first 5 "
+                         f"explain {', '.join(f'{100 * e:.1f}%' for e in p.explained[:5])}")
+        for k, v in m.get("figures", {}).items():
+            if not k.startswith("explained_variance_") and not isinstance(v, (list, dict)):
+                lines.append(f"    {k}: {v}")
         return "\n".join(lines)
+
+
+def _orthonormal_rows(C) -> np.ndarray:
+    """Symmetric (Loewdin) orthonormalization ``(C C^T)^(-1/2) C``: the orthonormal rows closest to C's,
+    which restores the PCA rows after float16 storage."""
+    if C.shape[0] == 0:
+        return C
+    w, U = np.linalg.eigh(C @ C.T)
+    return (U / np.sqrt(np.maximum(w, 1e-30))) @ U.T @ C
+
+
+def save_model(model: FaceModel, path, *, overwrite: bool = False) -> Path:
+    """Write ``model`` to ``path`` (``.npz``, compressed) atomically. Large arrays are float16: PCA rows
+    (scaled by sqrt(D)), exemplar albedo, region components, expression blendshapes."""
+    path = model_output_path(path, overwrite)
+    arrays = {
+        "mask": model.mask, "texel_triangle": model.texel_triangle.astype(np.int32),
+        "texel_vertex": model.texel_vertex.astype(np.int32), "texel_bary": model.texel_bary.astype(np.float32),
+        "texel_region": model.texel_region.astype(np.int8), "observed": model.observed.astype(np.float32),
+        "template": model.template.astype(np.float32), "landmark_texels": model.landmark_texels.astype(np.float32),
+        "expression": model.expression.astype(np.float16),
+        "expression_names": np.array(model.expression_names), "triangles": model.triangles.astype(np.int32),
+        "triangle_uv": model.triangle_uv.astype(np.int32), "uv": model.uv.astype(np.float32),
+        "triangle_part": model.triangle_part.astype(np.int8),
+        "landmark_vertices": model.landmark_vertices.astype(np.int32),
+        "exemplar_albedo": model.exemplar_albedo.astype(np.float16),
+        "exemplar_observed": np.round(np.clip(model.exemplar_observed, 0, 1) * 255).astype(np.uint8),
+        "exemplar_identity": model.exemplar_identity.astype(np.float32),
+        "exemplar_expression": model.exemplar_expression.astype(np.float32),
+        "region_labels": model.region_labels.astype(np.int32),
+        "region_components": model.region_components.astype(np.float16),
+        "region_pairs": model.region_pairs.astype(np.int32), "region_sigma": model.region_sigma.astype(np.float32),
+    }
+    for name in PCA_BLOCKS:
+        p: PCA = getattr(model, name)
+        arrays[f"{name}_mean"] = p.mean.astype(np.float32)
+        arrays[f"{name}_components"] = (p.components * np.sqrt(p.mean.size)).astype(np.float16)
+        arrays[f"{name}_std"] = p.std.astype(np.float32)
+        arrays[f"{name}_explained"] = p.explained.astype(np.float32)
+    meta = dict(model.meta, format=FORMAT, format_version=FORMAT_VERSION, region_size=model.region_size)
+    return write_model_npz(path, arrays, meta, overwrite=overwrite)
+
+
+def model_from_arrays(data: dict, meta: dict, path) -> FaceModel:
+    """The :class:`FaceModel` of a model file's arrays and metadata (:func:`read_model_npz`)."""
+    try:
+        blocks = {}
+        for name in PCA_BLOCKS:
+            mean = data[f"{name}_mean"].astype(np.float64)
+            comps = data[f"{name}_components"].astype(np.float64) / np.sqrt(mean.size)
+            if name != "shape":      # the ICT modes are orthogonal over the whole head, not the kept part
+                comps = _orthonormal_rows(comps)
+            blocks[name] = PCA(mean, comps, data[f"{name}_std"].astype(np.float64),
+                               data[f"{name}_explained"].astype(np.float64))
+        f64 = {k: data[k].astype(np.float64) for k in ("texel_bary", "observed", "template", "landmark_texels",
+                                                        "uv", "exemplar_albedo", "exemplar_identity",
+                                                        "exemplar_expression", "region_components",
+                                                        "region_sigma")}
+        i64 = {k: data[k].astype(np.int64) for k in ("texel_triangle", "texel_vertex", "texel_region",
+                                                      "triangles", "triangle_uv", "triangle_part",
+                                                      "landmark_vertices", "region_labels", "region_pairs")}
+        return FaceModel(mask=data["mask"].astype(bool), expression=data["expression"].astype(np.float32),
+                           exemplar_observed=data["exemplar_observed"].astype(np.float64) / 255.0,
+                           expression_names=tuple(str(s) for s in data["expression_names"]),
+                           region_size=int(meta["region_size"]), meta=meta, **f64, **i64, **blocks)
+    except KeyError as exc:
+        raise ModelError(f"{path}: face model file is missing {exc.args[0]}") from None
 
 
 def shipped_model_path() -> Path:
@@ -161,27 +263,6 @@ def model_output_path(path, overwrite: bool) -> Path:
     if not path.parent.exists():
         raise ModelError(f"output folder does not exist: {path.parent}")
     return path
-
-
-def save_model(model: FaceModel, path, *, overwrite: bool = False) -> Path:
-    """Write ``model`` to ``path`` (``.npz``) atomically: a temporary file in the folder, then rename."""
-    path = model_output_path(path, overwrite)
-    arrays = {
-        "mask": model.mask, "template": model.template, "control_points": model.control_points,
-        "triangles": model.triangles, "exemplar_albedo": model.exemplar_albedo.astype(np.float32),
-        "region_labels": model.region_labels.astype(np.int32),
-        "region_components": model.region_components.astype(np.float32),
-        "region_pairs": model.region_pairs.astype(np.int32),
-        "region_sigma": model.region_sigma.astype(np.float32),
-    }
-    for name in PCA_BLOCKS:
-        p: PCA = getattr(model, name)
-        arrays[f"{name}_mean"] = p.mean.astype(np.float32)
-        arrays[f"{name}_components"] = p.components.astype(np.float32)
-        arrays[f"{name}_std"] = p.std.astype(np.float32)
-        arrays[f"{name}_explained"] = p.explained.astype(np.float32)
-    meta = dict(model.meta, format=FORMAT, format_version=FORMAT_VERSION, region_size=model.region_size)
-    return write_model_npz(path, arrays, meta, overwrite=overwrite)
 
 
 def write_model_npz(path: Path, arrays: dict, meta: dict, *, overwrite: bool = False) -> Path:
@@ -212,36 +293,15 @@ def read_model_npz(path):
     return data, meta
 
 
-def load_model(path=None):
-    """Load a model file; ``path=None`` loads the model shipped with relight. Version 1 files give a
-    :class:`FaceModel`, version 2 files (the whole-face ICT-topology model) a
-    :class:`solver.model.build_v2.FaceModelV2` (both are what :func:`solver.decompose` takes)."""
+def load_model(path=None) -> FaceModel:
+    """Load a model file (:func:`save_model`); ``path=None`` loads the model shipped with relight. A missing,
+    unreadable or foreign file, or one of another format version, is a one-line :class:`ModelError`."""
     path = shipped_model_path() if path is None else Path(path)
     data, meta = read_model_npz(path)
     if meta.get("format") != FORMAT:
         raise ModelError(f"not a relight face model: {path}")
-    version = int(meta.get("format_version", -1)) if str(meta.get("format_version", "")).isdigit() else -1
-    if version == 2:                    # the whole-face model on the ICT topology (issue 11)
-        from .build_v2 import model_v2_from_arrays
-
-        return model_v2_from_arrays(data, meta, path)
-    if version != FORMAT_VERSION:
-        raise ModelError(f"{path}: model format version {meta.get('format_version')} is not supported "
-                         f"(this relight reads versions {FORMAT_VERSION} and 2); rebuild it with "
+    if str(meta.get("format_version")) != str(FORMAT_VERSION):
+        raise ModelError(f"{path}: model format version {meta.get('format_version')} is not supported (this "
+                         f"relight reads version {FORMAT_VERSION}, the whole-face model); rebuild it with "
                          f"`relight model build`")
-    try:
-        blocks = {name: PCA(data[f"{name}_mean"].astype(np.float64),
-                            data[f"{name}_components"].astype(np.float64),
-                            data[f"{name}_std"].astype(np.float64),
-                            data[f"{name}_explained"].astype(np.float64)) for name in PCA_BLOCKS}
-        return FaceModel(
-            mask=data["mask"].astype(bool), template=data["template"].astype(np.float64),
-            control_points=data["control_points"].astype(np.float64),
-            triangles=data["triangles"].astype(np.int64),
-            exemplar_albedo=data["exemplar_albedo"].astype(np.float64),
-            region_size=int(meta["region_size"]), region_labels=data["region_labels"].astype(np.int64),
-            region_components=data["region_components"].astype(np.float64),
-            region_pairs=data["region_pairs"].astype(np.int64),
-            region_sigma=data["region_sigma"].astype(np.float64), meta=meta, **blocks)
-    except KeyError as exc:
-        raise ModelError(f"{path}: face model file is missing {exc.args[0]}") from None
+    return model_from_arrays(data, meta, path)
