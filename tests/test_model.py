@@ -1,4 +1,4 @@
-"""Face model v2: the ICT UV texel frame and the builder (ICT geometry + Yale photometric stereo in UV)."""
+"""The face model: the ICT UV texel frame and the builder (ICT geometry + Yale photometric stereo in UV)."""
 
 import shutil
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from solver.errors import ModelError, one_line
-from solver.model.build_v2 import (FIT_EXPRESSIONS, build_model_v2, load_model_v2, membrane_fill,
-                                   save_model_v2)
+from solver.model.build import FIT_EXPRESSIONS, build_model, membrane_fill
+from solver.model.face_model import load_model, save_model
 from solver.model.ict import load_ict
 from solver.model.uv import (DEFAULT_RESOLUTION, REGION_NAMES, landmark_uv, region_labels, render_mesh,
                              texel_frame, uv_to_texel, vertex_normals)
@@ -22,8 +22,8 @@ def ict(data_dir):
 
 
 @pytest.fixture(scope="module")
-def small_v2(data_dir):
-    return build_model_v2(data_dir / "CroppedYale", data_dir / "ict-facekit", subjects=SUBJECTS,
+def small_model(data_dir):
+    return build_model(data_dir / "CroppedYale", data_dir / "ict-facekit", subjects=SUBJECTS,
                           resolution=RESOLUTION)
 
 
@@ -85,8 +85,8 @@ def test_membrane_fill_keeps_observations_and_stays_within_them():
     assert abs(far[cols == 39].mean() - 0.5) < 0.02
 
 
-def test_builder_runs_on_three_subjects(small_v2, tmp_path):
-    m = small_v2
+def test_builder_runs_on_three_subjects(small_model, tmp_path):
+    m = small_model
     N = m.n_texels
     assert m.subjects == SUBJECTS and m.resolution == RESOLUTION and N > 5000
     K = len(SUBJECTS) - 1
@@ -107,8 +107,8 @@ def test_builder_runs_on_three_subjects(small_v2, tmp_path):
                 "fit_identity_modes_supported", "observed_texels_per_subject"):
         assert key in figs
     # the format round trip (float16 storage)
-    path = save_model_v2(m, tmp_path / "v2.npz")
-    m2 = load_model_v2(path)
+    path = save_model(m, tmp_path / "model.npz")
+    m2 = load_model(path)
     assert m2.subjects == m.subjects and m2.n_texels == N and m2.meta["figures"] == m.meta["figures"]
     np.testing.assert_allclose(m2.albedo.mean, m.albedo.mean, atol=1e-6)
     np.testing.assert_allclose(m2.albedo.components @ m2.albedo.components.T, np.eye(K), atol=1e-9)
@@ -117,11 +117,11 @@ def test_builder_runs_on_three_subjects(small_v2, tmp_path):
     w = np.linspace(-1, 1, m.n_identity)
     np.testing.assert_allclose(m2.vertices(w), m.vertices(w), atol=5e-3)         # cm
     with pytest.raises(ModelError, match="exists"):
-        save_model_v2(m, path)
+        save_model(m, path)
 
 
-def test_fitted_scans_project_onto_their_crops(small_v2):
-    m = small_v2
+def test_fitted_scans_project_onto_their_crops(small_model):
+    m = small_model
     for fit in m.meta["fits"]:
         # landmark rms a few percent of the outer-eye-corner distance (about 139 px in these crops)
         assert fit["landmark_rms_px"] < 0.05 * fit["iod_px"], fit
@@ -129,8 +129,8 @@ def test_fitted_scans_project_onto_their_crops(small_v2):
         assert abs(fit["pose"]["yaw_deg"]) < 15 and abs(fit["pose"]["pitch_deg"]) < 25
 
 
-def test_observed_weight_is_one_in_the_crop_centre_and_zero_outside(small_v2):
-    m = small_v2
+def test_observed_weight_is_one_in_the_crop_centre_and_zero_outside(small_model):
+    m = small_model
     xy = m.frame.texel_xy()
     lm = m.landmark_texels
     nose = np.linalg.norm(xy - lm[30], axis=1) < 3                    # the nose, the crop's centre
@@ -151,18 +151,18 @@ def test_observed_weight_is_one_in_the_crop_centre_and_zero_outside(small_v2):
 def test_missing_or_corrupt_ict_folder_is_one_line_error(data_dir, tmp_path):
     yale_dir = data_dir / "CroppedYale"
     with pytest.raises(ModelError) as exc:
-        build_model_v2(yale_dir, tmp_path / "nowhere", subjects=SUBJECTS[:2])
+        build_model(yale_dir, tmp_path / "nowhere", subjects=SUBJECTS[:2])
     assert "\n" not in one_line(exc.value) and "ICT-FaceKit folder not found" in str(exc.value)
     corrupt = tmp_path / "ict"
     shutil.copytree(data_dir / "ict-facekit", corrupt, ignore=shutil.ignore_patterns("figures", "*.py"))
     blob = (corrupt / "shapes.npz").read_bytes()
     (corrupt / "shapes.npz").write_bytes(blob[:len(blob) // 3])      # truncated
     with pytest.raises(ModelError) as exc:
-        build_model_v2(yale_dir, corrupt, subjects=SUBJECTS[:2])
+        build_model(yale_dir, corrupt, subjects=SUBJECTS[:2])
     msg = str(exc.value)
     assert "\n" not in msg and "shapes.npz" in msg
     (corrupt / "shapes.npz").write_bytes(blob)
     (corrupt / "generic_neutral_mesh.obj").write_text("v 0 0 0\n")
     with pytest.raises(ModelError, match="generic_neutral_mesh.obj") as exc:
-        build_model_v2(yale_dir, corrupt, subjects=SUBJECTS[:2])
+        build_model(yale_dir, corrupt, subjects=SUBJECTS[:2])
     assert "\n" not in str(exc.value)
