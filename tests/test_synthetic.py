@@ -1,12 +1,13 @@
 """solver.synthetic: ground-truth face renderings (Eq. 20/22's image model) and their damage."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 import solver
 from solver import synthetic as S
 from solver.errors import RelightError
-from solver.fit import Pose
 from solver.sh import lighting_from_direction, sh_basis
 
 
@@ -19,7 +20,7 @@ def model():
 def face(model):
     lam = np.random.default_rng(0).normal(size=model.normals.std.size) * model.normals.std * 0.5
     return S.render_face(model, albedo=3, normal_coeffs=lam,
-                         pose=Pose(1.8, 4.0, 10.0, -3.0, (180.0, 205.0)))
+                         pose=S.default_pose(model, (400, 360), pitch=4.0, yaw=10.0, roll=-3.0))
 
 
 def test_rendering_is_the_image_model(face, model):
@@ -34,30 +35,52 @@ def test_rendering_is_the_image_model(face, model):
     np.testing.assert_allclose(f.shading[cov], (sh_basis(n) @ f.lighting)[:, 0], atol=1e-5)
     assert np.all(f.image[~cov] == np.float32(0.35)) and np.all(f.albedo[~cov] == 0)
     assert np.all(f.normals[~cov] == 0)
+    # the skin is most of the face; the other parts (eyes, brows, lips) take the flat part albedo
+    assert np.all(cov[f.skin]) and 0.7 < f.skin.sum() / cov.sum() < 0.98
+    np.testing.assert_allclose(f.albedo[cov & ~f.skin], 0.6, atol=1e-6)
+    # default_pose: frontal, the mean face's landmarks centred and its jaw (landmarks 0 and 16) 0.55 W wide
+    mesh = model.ict_mesh()
+    frontal = S.default_pose(model, (400, 360))
+    xy, _ = frontal.project(mesh.neutral[mesh.landmarks])
+    assert xy[16, 0] - xy[0, 0] == pytest.approx(0.55 * 360, rel=1e-3)
+    np.testing.assert_allclose(xy.mean(axis=0), [179.5, 199.5], atol=0.5)
     # a real exemplar under the default light is well exposed: few pixels at the thresholds
     inner = f.image[cov]
     assert 0.3 < inner.mean() < 0.7 and np.mean((inner < S.SHADOW_LEVEL) | (inner > S.SATURATION_LEVEL)) < 0.02
 
 
-def test_canonical_pose_reproduces_the_model_maps(model):
-    Hc, Wc = model.canonical_size
-    pose = Pose(1.0, 0.0, 0.0, 0.0, ((Wc - 1) / 2.0, (Hc - 1) / 2.0))   # model frame = pixel grid
-    f = S.render_face(model, albedo=5, pose=pose, shape=(Hc, Wc))
-    inner = f.coverage & model.mask
-    # the mean shape's vertices sit within 0.2 px of the grid, so the maps are the model's own
-    truth = model.to_image(model.exemplar_albedo[5])
-    assert np.median(np.abs(f.albedo[inner] - truth[inner])) < 0.02
-    assert np.corrcoef(f.albedo[inner], truth[inner])[0, 1] > 0.98
-    n_model = model.to_image(model.normals.mean.reshape(-1, 3) /
-                             np.linalg.norm(model.normals.mean.reshape(-1, 3), axis=1, keepdims=True))
-    cosang = np.sum(f.normals[inner] * n_model[inner], axis=1)
-    assert np.median(np.degrees(np.arccos(np.clip(cosang, -1, 1)))) < 1.0
-    # turning the head to the right (yaw > 0) turns the normals toward +x (the mean over the visible
-    # pixels turns by less than the yaw: the pixels facing the camera get more of the image)
-    g = S.render_face(model, albedo=5, pose=Pose(1.0, 0.0, 20.0, 0.0, pose.translation), shape=(Hc, Wc))
-    mean_n = [m.normals[m.coverage].mean(0) for m in (f, g)]
-    turn = np.degrees(np.arctan2(mean_n[1][0], mean_n[1][2]) - np.arctan2(mean_n[0][0], mean_n[0][2]))
-    assert 4.0 < turn < 20.0
+@pytest.mark.parametrize("yaw", [0.0, 20.0])
+def test_each_texel_shows_its_model_values_where_the_mesh_puts_it(model, yaw):
+    """The albedo and normals of a texel appear at the pixel its 3D position projects to (the texel's
+    position on the mesh, :meth:`TexelFrame.evaluate`, independent of the rasterizer); the normals are
+    the model's, rotated by the pose."""
+    from solver.model.uv import vertex_normals
+
+    pose = S.default_pose(model, (400, 360), yaw=yaw)
+    f = S.render_face(model, albedo=5, pose=pose)
+    mesh = model.ict_mesh()
+    V = mesh.neutral
+    xy, _ = pose.project(model.frame.evaluate(V))
+    facing = model.frame.evaluate(vertex_normals(V, mesh.triangles)) @ pose.rotation.T
+    facing = facing[:, 2] / np.linalg.norm(facing, axis=1)
+    px = np.rint(xy).astype(int)
+    inside = (px[:, 0] >= 0) & (px[:, 0] < 360) & (px[:, 1] >= 0) & (px[:, 1] < 400)
+    # texels facing the camera (so neither hidden nor foreshortened) on the rendered skin
+    sel = np.flatnonzero(inside & (facing > 0.8))
+    sel = sel[f.skin[px[sel, 1], px[sel, 0]]]
+    assert sel.size > 0.1 * model.n_pixels
+    got = f.albedo[px[sel, 1], px[sel, 0]]
+    truth = model.exemplar_albedo[5][sel]
+    # measured: median 0.0005, correlation 0.999 (a pixel centre is within half a pixel of the texel's)
+    assert np.median(np.abs(got - truth)) < 0.01 and np.corrcoef(got, truth)[0, 1] > 0.98
+    n_model = model.normals.mean.reshape(-1, 3)[sel] @ pose.rotation.T
+    n_model /= np.linalg.norm(n_model, axis=1, keepdims=True)
+    cosang = np.sum(f.normals[px[sel, 1], px[sel, 0]] * n_model, axis=1)
+    assert np.median(np.degrees(np.arccos(np.clip(cosang, -1, 1)))) < 1.0        # measured 0.33 deg
+    # turning the head to its left (yaw > 0) turns the nose tip's normal toward +x by the yaw
+    c, r = np.rint(f.landmarks[30]).astype(int)
+    n = f.normals[r, c]
+    assert np.degrees(np.arctan2(n[0], n[2])) == pytest.approx(yaw, abs=3.0)
 
 
 def test_color_and_given_albedo(model):
@@ -67,7 +90,11 @@ def test_color_and_given_albedo(model):
     assert f.image.shape == (300, 280, 3) and f.albedo.shape == (300, 280, 3) and f.exemplar is None
     np.testing.assert_allclose(f.albedo[f.coverage], 0.6, atol=1e-6)
     red, blue = f.image[f.coverage][:, 0], f.image[f.coverage][:, 2]
-    assert np.all(red >= blue)                                         # the light is orange
+    # the light is orange: red >= blue wherever it shines (on the sides of the face turned away from it,
+    # n . w < 0, the 9-term SH clamped cosine dips below 0, the more so in the brighter channel)
+    w = np.array([-0.3, 0.2, 0.9]) / np.linalg.norm([-0.3, 0.2, 0.9])
+    lit = f.normals[f.coverage] @ w > 0
+    assert lit.mean() > 0.95 and np.all(red[lit] >= blue[lit])
     np.testing.assert_allclose(f.image[~f.coverage], np.tile([0.1, 0.2, 0.3], ((~f.coverage).sum(), 1)),
                                atol=1e-6)
     with pytest.raises(RelightError, match="albedo"):
@@ -78,16 +105,38 @@ def test_color_and_given_albedo(model):
         S.render_face(model, albedo=100)
 
 
+def test_expression_and_identity_shape_the_mesh(model):
+    neutral = S.render_face(model, albedo=2, shape=(300, 280))
+    open_mouth = S.render_face(model, albedo=2, shape=(300, 280), expression={"jawOpen": 0.8})
+    assert open_mouth.expression[model.ict_mesh().expression_names.index("jawOpen")] == 0.8
+    iod = np.linalg.norm(neutral.landmarks[36] - neutral.landmarks[45])
+    # the chin and the lower lip go down, the eyes stay
+    assert open_mouth.landmarks[8, 1] - neutral.landmarks[8, 1] > 0.1 * iod
+    assert open_mouth.landmarks[57, 1] - neutral.landmarks[57, 1] > 0.1 * iod
+    np.testing.assert_allclose(open_mouth.landmarks[36:48], neutral.landmarks[36:48], atol=0.02 * iod)
+    # the open mouth shows its inside: more of the face is not skin
+    assert (open_mouth.coverage & ~open_mouth.skin).sum() > (neutral.coverage & ~neutral.skin).sum() + 200
+    other = S.render_face(model, albedo=2, shape=(300, 280), identity=np.full(10, 1.5))
+    assert np.abs(other.landmarks - neutral.landmarks).max() > 0.05 * iod
+    with pytest.raises(RelightError, match="identity"):
+        S.render_face(model, identity=np.zeros(model.n_identity + 1))
+    with pytest.raises(RelightError, match="expression"):
+        S.render_face(model, expression={"grin": 1.0})
+    with pytest.raises(RelightError, match="does not cover"):
+        S.render_face(model, pose=replace(S.default_pose(model), translation=(5000.0, 0.0)))
+
+
 def test_landmarks_project_onto_the_face(face, model):
     f = face
     lm = np.round(f.landmarks).astype(int)
     inner = lm[27:68]
     assert np.all(f.coverage[inner[:, 1], inner[:, 0]])               # nose, eyes, mouth on the face
-    # the exact landmarks give back the pose through Eq. 3
-    pf = solver.fit_pose(f.landmarks, model)
+    # the exact landmarks give back the pose through the landmark fit (measured: rms 0.06 px,
+    # yaw 10.03 deg, scale within 0.01 %)
+    pf = solver.fit_face(f.landmarks, model.ict_mesh())
     assert pf.info["rms_px"] < 0.5
-    assert pf.pose.yaw == pytest.approx(10.0, abs=0.5) and pf.pose.scale == pytest.approx(1.8, rel=0.01)
-    # and a real detector finds them on the rendering
+    assert pf.pose.yaw == pytest.approx(10.0, abs=0.5) and pf.pose.scale == pytest.approx(f.pose.scale, rel=0.01)
+    # and a real detector finds them on the rendering (measured: median 0.034 iod)
     faces = solver.detect_faces(f.image)
     assert faces, "no face detected on the synthetic rendering"
     iod = np.linalg.norm(f.landmarks[36] - f.landmarks[45])
@@ -180,11 +229,12 @@ def test_evaluate_scores_against_the_truth(face, model):
                                    raw_lighting=f.lighting), f, mask)
     assert r["inside"]["albedo_rmse"] == pytest.approx(10.0, rel=1e-3)
     assert r["outside"]["albedo_rmse"] == pytest.approx(0.0, abs=1e-3)
-    # a real SHBMM decomposition of the undamaged face with the exact landmarks
+    # a real SHBMM decomposition of the undamaged face with the exact landmarks (its own exemplar: measured
+    # 9.5 gray levels, 3.8 deg, lighting 1.7 %)
     d = solver.decompose(f.image, model=model, landmarks=f.landmarks, method="shbmm")
     r = S.evaluate(d, f)
-    assert r["inside"]["pixels"] == 0 and r["outside"]["albedo_rmse"] < 30
-    assert r["outside"]["normal_deg"] < 20 and r["lighting_rel_error"] < 0.1
+    assert r["inside"]["pixels"] == 0 and r["outside"]["albedo_rmse"] < 20
+    assert r["outside"]["normal_deg"] < 8 and r["lighting_rel_error"] < 0.05
 
 
 def test_erode_is_the_four_neighbour_erosion():
