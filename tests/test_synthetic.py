@@ -12,8 +12,8 @@ from solver.sh import lighting_from_direction, sh_basis
 
 
 @pytest.fixture(scope="module")
-def model():
-    return solver.load_model()
+def model(shipped_model):
+    return shipped_model
 
 
 @pytest.fixture(scope="module")
