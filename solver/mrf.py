@@ -345,6 +345,20 @@ class MrfProblem:
         rho = self.albedo_given(s, self.texture(beta), W)
         return rho, beta
 
+    def hold_scale(self, rho, lam, l, level):
+        """Albedo and lighting on a fixed scale: ``rho -> k rho``, ``l -> l / k`` per channel with ``k`` such
+        that the mean shading ``h(n) . l`` over the samples is ``level`` (C,) again (the start's).
+
+        The data term of Eq. 20 does not change. Its texture term does: Eq. 20 has no fixed scale (the
+        region coefficients beta absorb any albedo level), and its minimum lies at ``rho -> 0``,
+        ``l -> infinity``, where the data term outweighs W_MM ever more (W s^2 against W_MM); the block
+        steps slide along it by 2-3 % of F an iteration and never converge. Holding the lighting's level at
+        Algorithm 1's, whose basis images carry the model's albedo scale (the scale W_MM = 4 is set for),
+        fixes that gauge (our addition; the paper does not say)."""
+        k = (self.shading(lam, l)).mean(axis=0) / level
+        k = np.where(np.isfinite(k) & (k > 0), k, 1.0)
+        return rho * k[None, :], l / k[None, :]
+
     def albedo_given(self, s, rq, W=None):
         """The zero of Eq. 24 at these pixels (:func:`_albedo`)."""
         return _albedo(self.I, s, rq, self.W if W is None else W, self.w_mm)
@@ -440,6 +454,7 @@ def mrf_refine(I, uv, model, R, lighting, normals, *, sample=None, region_size=N
     s0 = prob.shading(lam, l)
     floor = np.maximum(0.05 * np.percentile(np.abs(s0), 95, axis=0), 1e-6)
     rho = prob.I / np.maximum(s0, floor)
+    level = s0.mean(axis=0)
     W = prob.W.copy()
     history = []
     converged = False
@@ -455,6 +470,7 @@ def mrf_refine(I, uv, model, R, lighting, normals, *, sample=None, region_size=N
             W = prob.W * (~occ)[:, None]
             rho, beta = prob.solve_albedo(lam, l, W)
         l = prob.solve_lighting(rho, lam, W)                  # fix rho and n: lighting
+        rho, l = prob.hold_scale(rho, lam, l, level)          # on Algorithm 1's scale
         history.append(prob.energy(rho, beta, lam, l, W))
         if it > (2 if occlusion else 1) and history[-2] - history[-1] < tol * history[-2]:
             converged = True

@@ -67,7 +67,15 @@ class CanonicalSampler:
                           shape=(n, n_pixels))
 
 
-def rasterize(xy, depth, triangles, shape, attributes=None, *, chunk: int = 4_000_000) -> Raster:
+def _runs(counts):
+    """``(owner, offset)`` of runs of the given lengths: run ``i`` gives ``counts[i]`` entries, each with
+    ``owner`` i and ``offset`` 0 .. counts[i] - 1."""
+    owner = np.repeat(np.arange(counts.size), counts)
+    offset = np.arange(owner.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    return owner, offset
+
+
+def rasterize(xy, depth, triangles, shape, attributes=None, *, chunk: int = 100_000) -> Raster:
     """Rasterize triangles into an image of ``shape = (H, W)``.
 
     Parameters
@@ -76,6 +84,14 @@ def rasterize(xy, depth, triangles, shape, attributes=None, *, chunk: int = 4_00
     depth : (N,) vertex depth toward the viewer (larger is closer)
     triangles : (T, 3) vertex indices
     attributes : (N, A) per-vertex values to interpolate (optional)
+    chunk : at most about this many candidate pixels are held at once (memory; about 100,000 keeps them in
+        the CPU caches, the fastest here)
+
+    Vectorized scanline rasterization (numpy has no rasterizer; OpenCV's fills polygons but interpolates
+    no attributes and has no depth test): every row a triangle spans gives the run of pixels between its
+    edges (widened by a pixel on each side), each candidate pixel centre is kept by the exact barycentric
+    test of the coverage rule, the depth test keeps the closest per pixel (``np.maximum.at``; on a tie,
+    a shared edge, the lowest triangle index), and the attributes are interpolated once per covered pixel.
     """
     xy = np.asarray(xy, dtype=np.float64)
     depth = np.asarray(depth, dtype=np.float64)
@@ -84,57 +100,73 @@ def rasterize(xy, depth, triangles, shape, attributes=None, *, chunk: int = 4_00
     A = 0 if attributes is None else np.asarray(attributes).shape[1]
     attr = None if attributes is None else np.asarray(attributes, dtype=np.float64)
     best_depth = np.full(H * W, -np.inf)
-    best_tri = -np.ones(H * W, dtype=np.int64)
-    best_bary = np.zeros((H * W, 3))
+    best_tri = np.full(H * W, np.iinfo(np.int64).max, dtype=np.int64)
 
     P = xy[tri]                                                   # (T, 3, 2)
-    x0 = np.clip(np.ceil(P[..., 0].min(1) - 1e-9), 0, W)
-    x1 = np.clip(np.floor(P[..., 0].max(1) + 1e-9), -1, W - 1)
+    xmin, xmax = P[..., 0].min(1), P[..., 0].max(1)
     y0 = np.clip(np.ceil(P[..., 1].min(1) - 1e-9), 0, H)
     y1 = np.clip(np.floor(P[..., 1].max(1) + 1e-9), -1, H - 1)
-    bw = np.maximum(x1 - x0 + 1, 0).astype(np.int64)
     bh = np.maximum(y1 - y0 + 1, 0).astype(np.int64)
     M = np.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]], axis=-1)   # (T, 2, 2)
-    det = np.linalg.det(M)
-    good = (np.abs(det) > 1e-12) & (bw > 0) & (bh > 0)
+    det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
+    good = (np.abs(det) > 1e-12) & (bh > 0) & (xmax >= -1e-9) & (xmin <= W - 1 + 1e-9)
     Minv = np.zeros_like(M)
     Minv[good] = np.linalg.inv(M[good])
-    counts = np.where(good, bw * bh, 0)
-    order = np.nonzero(counts)[0]
-    # process triangles in chunks of at most `chunk` candidate pixels
-    cum = np.cumsum(counts[order])
+    ids = np.flatnonzero(good)
+    # chunks of triangles of at most about `chunk` candidates (rows x (bounding width + 2))
+    cum = np.cumsum(bh[ids] * (np.clip(xmax[ids] - xmin[ids], 0, W) + 3).astype(np.int64))
     start = 0
-    while start < order.size:
+    while start < ids.size:
         base = cum[start - 1] if start > 0 else 0
-        stop = int(np.searchsorted(cum, base + chunk, side="right"))
-        stop = max(stop, start + 1)
-        ids = order[start:stop]
-        c = counts[ids]
-        t = np.repeat(ids, c)
-        k = np.arange(c.sum()) - np.repeat(np.cumsum(c) - c, c)
-        px = x0[t] + k % bw[t]
-        py = y0[t] + k // bw[t]
-        d = np.stack([px - P[t, 0, 0], py - P[t, 0, 1]], axis=1)
-        uv = np.einsum("nij,nj->ni", Minv[t], d)
-        bary = np.column_stack([1.0 - uv.sum(1), uv])
-        inside = (bary >= -1e-7).all(1)
-        t, bary = t[inside], bary[inside]
-        pix = (py[inside] * W + px[inside]).astype(np.int64)
-        z = (bary * depth[tri[t]]).sum(1)
-        # keep the closest candidate per pixel, then merge with what earlier chunks found
-        o = np.lexsort((-z, pix))
-        pix, z, t, bary = pix[o], z[o], t[o], bary[o]
-        first = np.ones(pix.size, dtype=bool)
-        first[1:] = pix[1:] != pix[:-1]
-        pix, z, t, bary = pix[first], z[first], t[first], bary[first]
-        better = z > best_depth[pix]
-        pix, z, t, bary = pix[better], z[better], t[better], bary[better]
-        best_depth[pix], best_tri[pix], best_bary[pix] = z, t, bary
+        stop = max(int(np.searchsorted(cum, base + chunk, side="right")), start + 1)
+        part = ids[start:stop]
         start = stop
-    cov = best_tri >= 0
+        # one run per triangle row: between the row's crossings of the triangle's edges
+        o, r = _runs(bh[part])
+        t = part[o]
+        y = y0[t] + r
+        xa, ya = P[t, :, 0], P[t, :, 1]
+        xb, yb = np.roll(xa, -1, axis=1), np.roll(ya, -1, axis=1)
+        dy = yb - ya
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = (y[:, None] - ya) / dy
+        hit = (dy != 0) & (f >= -1e-6) & (f <= 1 + 1e-6)
+        xs = xa + np.clip(f, 0.0, 1.0) * (xb - xa)
+        lo = np.where(hit, xs, np.inf).min(1)
+        hi = np.where(hit, xs, -np.inf).max(1)
+        lo = np.where(np.isfinite(lo), lo, xmin[t])
+        hi = np.where(np.isfinite(hi), hi, xmax[t])
+        sx0 = np.clip(np.ceil(lo) - 1, 0, W).astype(np.int64)
+        sx1 = np.clip(np.floor(hi) + 1, -1, W - 1).astype(np.int64)
+        o, k = _runs(np.maximum(sx1 - sx0 + 1, 0))
+        t, px, py = t[o], (sx0[o] + k).astype(np.float64), y[o]
+        dx, dyy = px - P[t, 0, 0], py - P[t, 0, 1]
+        Mi = Minv[t]
+        u = Mi[:, 0, 0] * dx + Mi[:, 0, 1] * dyy
+        v = Mi[:, 1, 0] * dx + Mi[:, 1, 1] * dyy
+        w0 = 1.0 - (u + v)
+        inside = (w0 >= -1e-7) & (u >= -1e-7) & (v >= -1e-7)
+        t, u, v, w0 = t[inside], u[inside], v[inside], w0[inside]
+        pix = (py[inside] * W + px[inside]).astype(np.int64)
+        zt = depth[tri[t]]
+        z = w0 * zt[:, 0] + u * zt[:, 1] + v * zt[:, 2]
+        before = best_depth[pix]
+        np.maximum.at(best_depth, pix, z)
+        best_tri[pix[best_depth[pix] > before]] = np.iinfo(np.int64).max   # an earlier chunk's, now hidden
+        win = z >= best_depth[pix]                                          # the closest (or tied) candidates
+        np.minimum.at(best_tri, pix[win], t[win])
+    cov = np.isfinite(best_depth)
+    best_tri[~cov] = -1
     out_attr = np.zeros((H * W, A), dtype=np.float32)
-    if A and cov.any():
-        vi = tri[best_tri[cov]]                                    # (n, 3)
-        out_attr[cov] = np.einsum("nk,nka->na", best_bary[cov], attr[vi]).astype(np.float32)
+    ci = np.flatnonzero(cov)
+    if A and ci.size:
+        tt = best_tri[ci]
+        cy, cx = np.divmod(ci, W)
+        dx, dyy = cx - P[tt, 0, 0], cy - P[tt, 0, 1]
+        Mi = Minv[tt]
+        u = Mi[:, 0, 0] * dx + Mi[:, 0, 1] * dyy
+        v = Mi[:, 1, 0] * dx + Mi[:, 1, 1] * dyy
+        bary = np.stack([1.0 - (u + v), u, v], axis=1)
+        out_attr[ci] = np.einsum("nk,nka->na", bary, attr[tri[tt]]).astype(np.float32)
     return Raster(cov.reshape(H, W), best_depth.reshape(H, W).astype(np.float32),
                   out_attr.reshape(H, W, A), best_tri.reshape(H, W).astype(np.int32))
