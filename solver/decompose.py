@@ -450,7 +450,7 @@ def fit_shbmm(model, face_values, region: FaceRegion, R, width: int, *, prior: f
     stride = max(1, int(np.ceil(np.sqrt(inner.size / MAX_FIT_PIXELS))))
     rows, cols = np.divmod(region.face_index[inner], width)
     sel = inner[(rows % stride == 0) & (cols % stride == 0)]
-    samp = CanonicalSampler(model, region.uv[sel])
+    samp = CanonicalSampler(model, region.uv[sel]) if sampler is None else sampler.subset(sel)
     I_fit = np.asarray(face_values[sel], dtype=np.float64)
     res = shbmm_fit(I_fit, samp(b_mean), samp(np.moveaxis(comps, 0, -1)), weights=fit_weights(I_fit),
                     std=model.shb.std, prior=prior)
@@ -631,14 +631,15 @@ def halo_of(img, region: FaceRegion, normals, landmarks) -> Halo | None:
     return Halo(index=(r + y0) * W + (c + x0), normals=n, weight=weight.ravel()[sel].astype(np.float32))
 
 
-def _mrf_on_skin(face_values, region: FaceRegion, model, R, fit: ShbmmFit, *, occlusion, progress):
+def _mrf_on_skin(face_values, region: FaceRegion, model, R, fit: ShbmmFit, *, occlusion, progress, sampler=None):
     """Algorithm 2, its iterations on the skin samples; its normals and closed-form albedo at every pixel of
     the face part; the result spans every face pixel (off the skin: W = 0, their albedo filled in by
     :func:`assemble`)."""
     part = np.flatnonzero(region.on_face)
     pos = np.searchsorted(part, fit.sample)            # the fit's (skin) samples, as indices into ``part``
     mrf = mrf_refine(face_values[part], region.uv[part], model, R, fit.result.lighting, fit.normals[part],
-                     sample=pos, occlusion=occlusion, sampler=CanonicalSampler(model, region.uv[part]),
+                     sample=pos, occlusion=occlusion,
+                     sampler=CanonicalSampler(model, region.uv[part]) if sampler is None else sampler.subset(part),
                      progress=progress)
     n = region.face_index.size
 
@@ -697,7 +698,7 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
     mrf = None
     if method == "mrf":
         with stage("mrf"):
-            mrf = _mrf_on_skin(face_values, region, model, R, fit, occlusion=occlusion,
+            mrf = _mrf_on_skin(face_values, region, model, R, fit, occlusion=occlusion, sampler=sampler,
                                progress=lambda frac: stage.report("mrf", frac))
     with stage("composite"):
         d = assemble(img, lm, pose_fit, region, fit, mrf, method)

@@ -208,7 +208,8 @@ class MrfProblem:
         self.n, self.C = n, C
         N = model.n_pixels
         self.w_sm = float(w_sm)
-        S = CanonicalSampler(model, np.asarray(uv, dtype=np.float64)).matrix(N)
+        sampler = CanonicalSampler(model, np.asarray(uv, dtype=np.float64))
+        S = sampler.matrix(N)
         # W_MM, per sample (n, 1), by how well the training photos saw each texel: the texture
         # prior of Eq. 17-18 is weaker where the training photos never saw the face, so the photo decides
         self.w_mm = texture_weight(model, lambda v: S @ v, w_mm)
@@ -231,7 +232,7 @@ class MrfProblem:
         # texture bilinearly.
         labels, comps, pairs, sigma = region_model(model, region_size)
         self.Q, self.K = int(labels.max()) + 1, comps.shape[0]
-        owner = np.asarray(S.argmax(axis=1)).ravel()                                    # nearest model pixel
+        owner = sampler.nearest()                                                        # nearest texel
         self.region = labels[owner]                                                      # (n,)
         self.X = np.ascontiguousarray(comps[:, owner].T)                                # (n, K) t_k^q(p)
         cols = (self.region[:, None] * self.K + np.arange(self.K)).ravel()

@@ -48,23 +48,41 @@ class CanonicalSampler:
         w = np.stack([wt for _, _, wt in corners], axis=1) * (self.rows >= 0)
         self.w = w / np.maximum(w.sum(1, keepdims=True), 1e-12)
         self.rows = np.maximum(self.rows, 0)
+        self.n_pixels = int(model.n_pixels)
+        self._S = self._csr(self.rows, self.w, self.n_pixels)
+
+    @staticmethod
+    def _csr(rows, w, n_pixels):
+        # four entries a row, built directly (no COO sort); a sparse product is ~5x faster than four
+        # gathers for (N, 9) values
+        from scipy.sparse import csr_matrix
+
+        n = rows.shape[0]
+        return csr_matrix((w.ravel(), rows.ravel(), np.arange(0, 4 * n + 1, 4)), shape=(n, n_pixels))
 
     def __call__(self, values):
         """values (N, ...) -> (n, ...)"""
-        v = np.asarray(values)
-        out = np.zeros((self.rows.shape[0],) + v.shape[1:], dtype=np.float64)
-        for k in range(4):
-            wk = self.w[:, k].reshape((-1,) + (1,) * (v.ndim - 1))
-            out += wk * v[self.rows[:, k]]
-        return out
+        v = np.asarray(values, dtype=np.float64)
+        out = self._S @ v.reshape(v.shape[0], -1)
+        return np.asarray(out).reshape((self.rows.shape[0],) + v.shape[1:])
+
+    def nearest(self) -> np.ndarray:
+        """(n,) the texel of each point's largest weight (on a tie, the lowest texel index)."""
+        order = np.lexsort((self.rows, -self.w), axis=-1)
+        return self.rows[np.arange(self.rows.shape[0]), order[:, 0]]
+
+    def subset(self, index) -> "CanonicalSampler":
+        """The sampler of the points ``uv[index]``."""
+        sub = object.__new__(CanonicalSampler)
+        sub.rows, sub.w, sub.n_pixels = self.rows[index], self.w[index], self.n_pixels
+        sub._S = self._csr(sub.rows, sub.w, sub.n_pixels)
+        return sub
 
     def matrix(self, n_pixels: int):
         """The sampling as a scipy.sparse CSR matrix (n, n_pixels): ``S @ values == self(values)``."""
-        from scipy.sparse import csr_matrix
-
-        n = self.rows.shape[0]
-        return csr_matrix((self.w.ravel(), (np.repeat(np.arange(n), 4), self.rows.ravel())),
-                          shape=(n, n_pixels))
+        if n_pixels == self.n_pixels:
+            return self._S
+        return self._csr(self.rows, self.w, n_pixels)
 
 
 def _runs(counts):
