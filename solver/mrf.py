@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import splu
+from scipy.linalg import cho_factor, cho_solve
 
 from .errors import RelightError
 from .raster import CanonicalSampler
@@ -331,17 +331,21 @@ class MrfProblem:
         """Albedo ``rho`` and texture coefficients ``beta`` jointly, exactly (see the module docstring)."""
         W = self.W if W is None else W
         s = self.shading(lam, l)
-        QK = self.Q * self.K
+        QK, K = self.Q * self.K, self.K
         beta = np.zeros((QK, self.C))
-        coh = (self.w_sm * self.n_sr) * self.L + sp.diags(self.beta_prior)
+        if not hasattr(self, "_coh"):
+            # the coherence and prior part, dense: the QK x QK system (a few hundred unknowns) fills in under
+            # a sparse LU, and a dense Cholesky is ~4x faster
+            self._coh = ((self.w_sm * self.n_sr) * self.L + sp.diags(self.beta_prior)).toarray()
         w_mm = self.w_mm[:, 0] if np.ndim(self.w_mm) else self.w_mm
         for c in range(self.C):
             wt = W[:, c] * w_mm / (W[:, c] * s[:, c] ** 2 + w_mm)
             a2 = wt * s[:, c] ** 2                                  # A = diag(sqrt(wt) s) ST
             y = wt * s[:, c] * (self.I[:, c] - s[:, c] * self.mu)   # A^T sqrt(wt) (I - s mu) = ST^T y
-            blocks = [self.X[r].T @ (a2[r, None] * self.X[r]) for r in self.rows]   # A^T A, per region
-            AtA = sp.block_diag(blocks, format="csc")
-            beta[:, c] = splu((AtA + coh).tocsc()).solve(self.STt @ y)
+            G = self._coh.copy()
+            for q, r in enumerate(self.rows):                       # A^T A: one K x K block per region
+                G[q * K:(q + 1) * K, q * K:(q + 1) * K] += self.X[r].T @ (a2[r, None] * self.X[r])
+            beta[:, c] = cho_solve(cho_factor(G), self.STt @ y)     # symmetric positive definite
         beta = beta.reshape(self.Q, self.K, self.C)
         rho = self.albedo_given(s, self.texture(beta), W)
         return rho, beta
