@@ -5,8 +5,9 @@ Folds: the 28 CroppedYale subjects, sorted by name, dealt round-robin into ``k``
 ``subjects[i::k]``; with k = 3: 10 / 9 / 9 test subjects, like the paper's 10-subject Yale B gallery).
 The model of a fold is built only from the OTHER subjects (``build_model(..., subjects=others,
 loso=False)``) and cached as ``benchmarks/cache/fold{i}_<hash>.npz``; the hash covers the subject list,
-the relight version and the contents of ``solver/model/*.py``, ``solver/sh.py`` and
-``solver/landmarks.py`` (the code a build runs), so a changed builder gives a fresh model.
+the relight version and the contents of ``solver/model/*.py`` and of the other solver modules a build
+runs (:data:`BUILD_DEPENDS`: sh, landmarks, fit, raster, relighting, io), so a changed builder gives a
+fresh model (about 90-100 s a fold).
 
 Decomposing a crop: ``decompose(path, model=m, method=...)`` (the method always explicit, default
 ``shbmm``); on :class:`NoFaceError` (no detection, which happens
@@ -16,9 +17,15 @@ one subject are only aligned to within a few pixels (the subject moves up to ~5 
 ``subject_shifts`` gives the model builder's photometric-stereo registration of a subject's photos and
 ``register_to`` moves one photo into another's pixel frame (transfer.py reports both ways).
 
-Face ellipse: the crops are 192 x 168 and aligned (eyes ~ (14, 51) and (150, 51), mouth ~ (81, 155):
-the face fills the crop), so every comparison uses one fixed ellipse, centre (x, y) = (84, 100),
-semi-axes (60, 80): 15,053 pixels, inside the model's coverage for 98-100 % of its pixels.
+Face ellipse: the crops are 192 x 168 and aligned (over the 28 frontal crops A+000E+00, decomposed by
+their fold models: outer eye corners ~ (15, 50) and (150, 49), mouth centre ~ (81, 151), the chin
+(landmark 8) at y ~ 196 and the jaw ends at x ~ -6 and ~ 173, i.e. just outside the crop: the crop is the
+inner face), so every comparison uses one fixed ellipse, centre (x, y) = (84, 100), semi-axes (60, 80):
+15,053 pixels. The model covers the whole face: the ellipse lies inside every frontal decomposition's
+coverage (and its mask at >= 0.999) for 100 % of its pixels, and the coverage fills 97-100 % (median
+99.4 %) of the crop, so about 53 % of the covered pixels lie outside the ellipse. About 77 % (73-79 %)
+of the ellipse is the model's skin; the rest is eyes, brows and lips, which have no statistical albedo
+and are relit by their shading ratio.
 """
 
 from __future__ import annotations
@@ -94,10 +101,15 @@ def make_folds(subjects, k: int = 3) -> list[tuple[list[str], list[str]]]:
     return out
 
 
+#: The solver modules outside solver/model/ that the model builder runs (fit: the 3D fit of the scans and
+#: its Pose; raster: the texel frame and the scans' depth; relighting: the photometric-stereo thresholds;
+#: io: reading the crops; sh; landmarks: the scans' detection).
+BUILD_DEPENDS = ("sh.py", "landmarks.py", "fit.py", "raster.py", "relighting.py", "io.py")
+
+
 def code_hash() -> str:
     h = hashlib.sha256(__version__.encode())
-    files = sorted((ROOT / "solver" / "model").glob("*.py")) + [ROOT / "solver" / "sh.py",
-                                                              ROOT / "solver" / "landmarks.py"]
+    files = sorted((ROOT / "solver" / "model").glob("*.py")) + [ROOT / "solver" / f for f in BUILD_DEPENDS]
     for f in files:
         h.update(f.name.encode())
         h.update(f.read_bytes())

@@ -3,11 +3,13 @@
     python benchmarks/stress.py [--methods shbmm,mrf] [--folds K] [--per-fold N] [--json OUT] [--quick]
 
 Faces with known truth (:mod:`solver.synthetic`): each Yale B subject's albedo exemplar (a row of the
-SHIPPED model's ``exemplar_albedo``, i.e. a real face) on the shipped model's mean shape, with normals
-from its normal PCA (``mean + lambda . components``, lambda drawn per subject from N(0, (0.5 std)^2),
-seeded), posed (scale 2.0, pitch 3, yaw 8, roll -2 degrees) into a 400 x 360 image on a 0.35 gray
-background and rendered as ``I = clip(rho h(n) . l)`` (Eq. 20/22) under a key light from the image
-right plus ambient. Damage (defaults of solver.synthetic): ``shadow`` the strip beside the nose on the
+SHIPPED model's ``exemplar_albedo`` on its UV texels, i.e. a real face) on the mean ICT face (identity
+and expression 0), with normals from its normal PCA (``mean + lambda . components``, lambda drawn per
+subject from N(0, (0.5 std)^2), seeded), posed by ``default_pose`` (the jaw 0.55 of the width; pitch 3,
+yaw 8, roll -2 degrees) into a 400 x 360 image on a 0.35 gray background and rendered as ``I = clip(rho
+h(n) . l)`` (Eq. 20/22) under a key light from the image right plus ambient
+(:func:`solver.synthetic.render_face`; the non-skin parts -- eyes, brows, lips, inner mouth -- get a
+flat albedo 0.6 on the mesh normals). Damage (defaults of solver.synthetic): ``shadow`` the strip beside the nose on the
 side away from the light (x 0.04: every pixel of the mask < 15/255), ``saturation`` a patch on the lit
 cheek (+1, clipped: = 255), ``occluder`` a mid-gray textured rectangle over the mouth (values kept in
 [20, 235] / 255, so NOT caught by the 15 / 240 thresholds), ``occluder_black`` a flat black one, and
@@ -18,8 +20,14 @@ leave-subjects-out FOLD model (benchmarks/common.py) that was built without that
 of recognition.py and transfer.py; cached in benchmarks/cache). ``decompose(image, model=fold_model,
 landmarks=exact projected landmarks, method=m)`` for each method.
 
-Scores (:func:`solver.synthetic.evaluate`), over the face = pixels both truth and decomposition cover,
-less a rim of 0.05 inter-ocular distances (mixed face / background pixels at the border):
+Scores (:func:`solver.synthetic.evaluate`), over the SKIN = the truth's skin pixels (``face.skin``) the
+decomposition covers, less a rim of 0.05 inter-ocular distances along the skin's border (the face
+outline and the edges of the eyes, brows and lips: mixed pixels). The skin only, because the other
+parts have no statistical albedo in the model or in the rendering: their synthetic albedo is flat and
+their normals are the mesh's, and decompose relights them by their shading ratio instead of estimating
+them, so they say nothing about either method (and mrf gives them W = 0 by construction). The albedo
+RMSE over all covered pixels (``face``: the whole face less the rim) is kept in the records as
+``face_outside_albedo_rmse``.
 
 * ``inside``: the damage mask (where the damage is complete); ``outside``: the face less every pixel the
   damage changed (a shadow's or highlight's soft edge is in neither);
@@ -43,6 +51,7 @@ another file.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -56,12 +65,12 @@ from benchmarks import common as C  # noqa: E402  (first: it limits BLAS to one 
 import numpy as np  # noqa: E402
 from solver import synthetic as S  # noqa: E402
 from solver.decompose import decompose  # noqa: E402
-from solver.fit import Pose  # noqa: E402
 from solver.model.face_model import load_model  # noqa: E402
 from solver.sh import lighting_from_direction  # noqa: E402
 
 SHAPE = (400, 360)
-POSE = Pose(2.0, 3.0, 8.0, -2.0, ((SHAPE[1] - 1) / 2.0, (SHAPE[0] - 1) / 2.0 + 10.0))
+POSE_ANGLES = {"pitch": 3.0, "yaw": 8.0, "roll": -2.0}   # degrees, for default_pose
+FACE_FRACTION = 0.55                     # default_pose: the jaw (landmarks 0-16) 0.55 of the width
 LIGHT_DIR = (0.45, 0.25, 0.85)           # toward the light: image right, a little up, front
 LIGHTING = lighting_from_direction(LIGHT_DIR, color=1.0, intensity=0.75, ambient=0.25)   # (9, 1): gray
 NORMAL_SPREAD = 0.5                      # lambda ~ N(0, (NORMAL_SPREAD * std)^2)
@@ -80,7 +89,8 @@ def synthetic_face(shipped, subject: str, seed: int = 0) -> S.SyntheticFace:
     k = shipped.subjects.index(subject)
     rng = np.random.default_rng(seed + k)
     lam = rng.normal(size=shipped.normals.std.size) * shipped.normals.std * NORMAL_SPREAD
-    return S.render_face(shipped, albedo=k, normal_coeffs=lam, lighting=LIGHTING, pose=POSE, shape=SHAPE)
+    pose = S.default_pose(shipped, SHAPE, face_fraction=FACE_FRACTION, **POSE_ANGLES)
+    return S.render_face(shipped, albedo=k, normal_coeffs=lam, lighting=LIGHTING, pose=pose, shape=SHAPE)
 
 
 def damaged(face: S.SyntheticFace, damage: str):
@@ -107,13 +117,17 @@ def run_case(face, damage, model, method) -> dict:
     t = time.perf_counter()
     d = decompose(img, model=model, landmarks=face.landmarks, method=method)
     seconds = time.perf_counter() - t
-    r = S.evaluate(d, face, mask, changed=changed)
+    skin = dataclasses.replace(face, coverage=face.skin)     # score the skin only (module docstring)
+    r = S.evaluate(d, skin, mask, changed=changed)
+    whole = S.evaluate(d, face, mask, changed=changed)
+    r["face_outside_albedo_rmse"] = whole["outside"]["albedo_rmse"]
     W = getattr(d, "weights", None)                # mrf: the weights W of Eq. 20 it used, per face pixel
     if W is not None:
         w = np.ones(face.coverage.size)
         w[d.face_index] = np.asarray(W).min(axis=-1) if np.ndim(W) == 2 else np.asarray(W)
         w = w.reshape(face.coverage.shape)
-        inside, outside = mask & d.coverage, d.coverage & ~changed
+        on = d.coverage & face.skin
+        inside, outside = mask & on, on & ~changed
         r["w0_inside"] = round(float((w[inside] == 0).mean()), 4) if inside.any() else None
         r["w0_outside"] = round(float((w[outside] == 0).mean()), 4)
     r.update(iterations=d.iterations, seconds=round(seconds, 3),
@@ -136,6 +150,8 @@ def summarize(records, methods) -> dict:
                     v = [x[where][met] for x in rs if x[where][met] is not None]
                     e[f"{where}_{met}"] = round(float(np.mean(v)), 3) if v else None
             e["lighting_rel_error"] = round(float(np.mean([x["lighting_rel_error"] for x in rs])), 4)
+            v = [x["face_outside_albedo_rmse"] for x in rs if x.get("face_outside_albedo_rmse") is not None]
+            e["face_outside_albedo_rmse"] = round(float(np.mean(v)), 3) if v else None
             it = [x["iterations"] for x in rs if x["iterations"] is not None]
             e["iterations_mean"] = round(float(np.mean(it)), 2) if it else None
             e["iterations_max"] = int(max(it)) if it else None
@@ -194,10 +210,10 @@ def main(argv=None) -> int:
 
     n_faces = len({r["subject"] for r in records})
     print(f"\nsynthetic stress, {n_faces} held-out exemplars, {SHAPE[1]}x{SHAPE[0]} px, exact landmarks, "
-          f"fold models; albedo RMSE in gray levels after one LS gain per channel (fitted outside the "
-          f"damage), normals in degrees, means over faces")
+          f"fold models; scored on the skin; albedo RMSE in gray levels after one LS gain per channel "
+          f"(fitted outside the damage), normals in degrees, means over faces")
     head = (f"{'damage':15s} {'method':6s} {'alb in':>7s} {'alb out':>7s} {'nrm in':>7s} {'nrm out':>7s} "
-            f"{'light':>6s} {'iter':>5s} {'stage s':>7s} {'total s':>7s}")
+            f"{'light':>6s} {'iter':>5s} {'stage s':>7s} {'total s':>7s} {'alb face':>8s}")
     print(head)
     for dmg, row in summary.items():
         for m in methods:
@@ -207,7 +223,7 @@ def main(argv=None) -> int:
             print(f"{dmg:15s} {m:6s} {_f(e['inside_albedo_rmse'])} {_f(e['outside_albedo_rmse'])} "
                   f"{_f(e['inside_normal_deg'])} {_f(e['outside_normal_deg'])} {e['lighting_rel_error']:6.3f} "
                   f"{_f(e['iterations_mean'], 5, 1)} {_f(e['stage_seconds_mean'], 7, 2)} "
-                  f"{e['seconds_mean']:7.2f}")
+                  f"{e['seconds_mean']:7.2f} {_f(e['face_outside_albedo_rmse'], 8)}")
         if "mrf_wins_inside" in row:
             print(f"{'':15s} mrf albedo better inside on {row['mrf_wins_inside']} faces, within 20% of "
                   f"shbmm outside on {row['mrf_within_20pct_outside']}")
@@ -220,7 +236,8 @@ def main(argv=None) -> int:
 
     result = {"benchmark": "stress", "command": C.command(), "machine": C.machine(), "code": code,
               "seconds": round(total_s, 1), "quick": args.quick, "methods": methods,
-              "setup": {"image_hw": list(SHAPE), "pose": POSE.as_dict(), "light_direction": list(LIGHT_DIR),
+              "setup": {"image_hw": list(SHAPE), "pose": pose_dict(shipped), "face_fraction": FACE_FRACTION,
+                        "scored_on": "skin (face.skin less the rim); face_outside_albedo_rmse: all covered", "light_direction": list(LIGHT_DIR),
                         "lighting": LIGHTING.ravel().round(5).tolist(), "normal_spread_std": NORMAL_SPREAD,
                         "rim_iod": 0.05, "albedo_scale": "one least-squares gain per channel on the face "
                         "pixels the damage did not change", "model": "leave-subjects-out fold model "
@@ -228,6 +245,10 @@ def main(argv=None) -> int:
               "damages": DAMAGES, "summary": summary, "folds": fold_info, "records": records}
     C.write_json(args.json, result)
     return 0
+
+
+def pose_dict(model) -> dict:
+    return S.default_pose(model, SHAPE, face_fraction=FACE_FRACTION, **POSE_ANGLES).as_dict()
 
 
 def _f(v, width: int = 7, digits: int = 2) -> str:
