@@ -21,7 +21,8 @@ by minimizing the energy of Eq. 20::
 exemplars (Eq. 18). As in the paper the intensities and albedo are on the 0-255 scale inside this module
 (the weights are meaningful on that scale); inputs and outputs are in [0, 1].
 
-The alternation of Algorithm 2 step 3, each block solved exactly or by a descent step, so ``F`` never grows:
+The alternation of Algorithm 2 step 3, each block solved exactly or by a descent step, so ``F`` never grows
+within an iteration:
 
 1. normals: ``lambda`` by Gauss-Newton / Levenberg-Marquardt on the data term with the analytic
    derivatives of the Appendix (Eq. 25; :func:`solver.sh.sh_basis_jacobian` chained with
@@ -30,10 +31,16 @@ The alternation of Algorithm 2 step 3, each block solved exactly or by a descent
 2. albedo and texture coefficients jointly, in closed form: for fixed ``beta`` the best ``rho_p`` is
    ``(W I s + W_MM rho^q) / (W s^2 + W_MM)`` (``s = h(n) . l``; zero of Eq. 24), and substituting it
    leaves ``sum_p w~_p (I_p - s_p rho^q_p)^2 + coherence`` with ``w~ = W W_MM / (W s^2 + W_MM)``: one
-   sparse linear system for all regions' ``beta`` (``scipy.sparse``). Shadowed or occluded pixels
+   linear system for all regions' ``beta`` (a dense Cholesky). Shadowed or occluded pixels
    (``W = 0``) carry no weight, so their regions' coefficients come from the coherence with their
    neighbours (Fig. 12), and their albedo is ``rho^q``;
-3. lighting ``l`` by linear least squares given ``rho`` and ``n`` (the zero of Eq. 23).
+3. lighting ``l`` by linear least squares given ``rho`` and ``n`` (the zero of Eq. 23);
+4. the scale: Eq. 20 does not fix the albedo / lighting scale (the region coefficients absorb any albedo
+   level, and the data term outweighs W_MM more the brighter the light), so ``rho -> k rho``,
+   ``l -> l / k`` holds the mean shading at Algorithm 1's (:meth:`MrfProblem.hold_scale`; our addition).
+   Without it the steps slide along that scale by 2-3 % of F an iteration and do not converge in 15;
+   with it they stop in 3-5 (F may then rise by a fraction of a percent in the last iteration, which
+   counts as converged).
 
 The paper initializes the albedo by Eq. 21, ``rho_init = I / (h(n) . l_init)``; it is the albedo the first
 normal step uses. The iterations run on a regular subsample of the face; the albedo of every face pixel is
