@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 import solver
-from solver.fit import Pose, model_landmarks, model_vertices
-from solver.mrf import MrfProblem, mrf_refine, region_model
-from solver.raster import CanonicalSampler, grid_triangles, rasterize
 from relight_app.render.reference import render
+from solver import synthetic as S
+from solver.fit import Pose
+from solver.mrf import MrfProblem, mrf_refine, region_model
 from solver.relighting import maps_from_decomposition
-from solver.sh import lighting_from_direction, sh_basis
+from solver.sh import lighting_from_direction
 
 
 @pytest.fixture(scope="module")
@@ -19,30 +19,16 @@ def model(shipped_model):
 
 
 def exemplar_photo(model, *, exemplar=3, lam_scale=0.6, seed=0, pose=None, lighting=None, shape=(400, 360)):
-    """A model exemplar's albedo with PCA normals (Eq. 19) rendered by Eq. 4 into a gray photo, and the truth."""
+    """A model exemplar's albedo with PCA normals (Eq. 19) rendered by Eq. 4 into a gray photo
+    (:func:`solver.synthetic.render_face` on the model's mean face), and the truth."""
     rng = np.random.default_rng(seed)
-    N, Kn = model.n_pixels, model.normals.components.shape[0]
-    lam = rng.normal(size=Kn) * model.normals.std * lam_scale
-    pose = pose or Pose(2.3, 2.0, 6.0, -1.0, (180.0, 205.0))
-    L = lighting if lighting is not None else lighting_from_direction([0.45, 0.25, 0.85], ambient=0.15)
-    xy, z = pose.project(model_vertices(model))
-    r = rasterize(xy, z, grid_triangles(model.mask), shape, model.pixel_coords())
-    fi = np.flatnonzero(r.coverage)
-    S = CanonicalSampler(model, r.attributes.reshape(-1, 2)[fi].astype(float))
-    Nc = model.normals.mean.reshape(N, 3) + np.tensordot(lam, model.normals.components.reshape(Kn, N, 3), 1)
-    n = S(Nc) @ pose.rotation.T
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    rho = S(model.exemplar_albedo[exemplar])
-    img = np.full((shape[0] * shape[1], L.reshape(9, -1).shape[1]), 0.3)
-    img[fi] = rho[:, None] * (sh_basis(n) @ L.reshape(9, -1))
-    tn = np.zeros((img.shape[0], 3))
-    tn[fi] = n
-    trho = np.zeros(img.shape[0])
-    trho[fi] = rho
-    lm, _ = pose.project(model_landmarks(model))
-    H, W = shape
-    return dict(img=np.clip(img.reshape(H, W, -1)[..., 0], 0, 1).astype(np.float32), normals=tn.reshape(H, W, 3),
-                albedo=trho.reshape(H, W), coverage=r.coverage, landmarks=lm, lighting=L)
+    lam = rng.normal(size=model.normals.std.size) * model.normals.std * lam_scale
+    pose = pose or S.default_pose(model, shape, pitch=2.0, yaw=6.0, roll=-1.0)
+    L = lighting if lighting is not None else lighting_from_direction([0.45, 0.25, 0.85], color=1.0, ambient=0.15)
+    f = S.render_face(model, albedo=exemplar, normal_coeffs=lam, lighting=L, pose=pose, shape=shape,
+                      background=0.3)
+    return dict(img=f.image, normals=f.normals, albedo=f.albedo, coverage=f.coverage, skin=f.skin,
+                landmarks=f.landmarks, lighting=f.lighting)
 
 
 def cast_shadow(t):
@@ -58,7 +44,7 @@ def cast_shadow(t):
 @pytest.fixture(scope="module")
 def problem(model):
     rng = np.random.default_rng(5)
-    uv = model.pixel_coords()[rng.choice(model.n_pixels, 600, replace=False)] + rng.uniform(0, 0.9, (600, 2))
+    uv = model.frame.texel_xy()[rng.choice(model.n_pixels, 600, replace=False)] + rng.uniform(0, 0.9, (600, 2))
     I = rng.uniform(0.02, 0.98, (600, 3))
     R = Pose(1.0, 5.0, 10.0, 3.0, (0.0, 0.0)).rotation
     return MrfProblem(I, uv, model, R)
@@ -224,7 +210,7 @@ def test_progress_and_cancel_during_mrf(model, exemplar):
 
 def test_refusals(model):
     rng = np.random.default_rng(0)
-    uv = model.pixel_coords()[:200]
+    uv = model.frame.texel_xy()[:200]
     with pytest.raises(solver.RelightError, match="channels"):
         mrf_refine(rng.uniform(0.2, 0.8, (200, 3)), uv, model, np.eye(3), np.zeros((9, 1)),
                    np.tile([0.0, 0.0, 1.0], (200, 1)))
