@@ -44,7 +44,7 @@ from .errors import RelightError
 from .fit import FaceFit, Pose, fit_face
 from .mrf import MrfResult, mrf_refine
 from .raster import CanonicalSampler, Raster, rasterize
-from .relighting import (blend_ratio, channel_lighting, composite, face_detail, relight_eq22, relight_normal_ratio,
+from .relighting import (SHADOW_LEVEL, blend_ratio, channel_lighting, composite, face_detail, relight_eq22, relight_normal_ratio,
                          relight_ratio, shading_floor)
 from .sh import sh_basis, sh_rotation
 from .shbmm import ShbmmResult, fit_weights, shbmm_fit
@@ -56,13 +56,27 @@ __all__ = ["METHODS", "DEFAULT_METHOD", "STAGES", "NoFaceError", "FaceRegion", "
 #: Decomposition methods: ``"mrf"`` (Algorithm 2, the default) refines the ``"shbmm"`` fit (Algorithm 1).
 METHODS = ("mrf", "shbmm")
 DEFAULT_METHOD = "mrf"
-#: Relight modes (:func:`relight`): ``"eq22"`` (Eq. 22 with the Gaussian ratio detail; the default for
-#: ``"mrf"``), ``"ratio"`` (Eq. 16; the default and only mode for ``"shbmm"``), ``"hybrid"`` (``"mrf"``:
-#: the shading ratio on the recovered geometry where the photo is reliable, Eq. 22 where it is not).
+#: Relight modes (:func:`relight`): ``"hybrid"`` (the default for ``"mrf"``: the shading ratio on the
+#: recovered geometry, Eq. 22 where the photo lost the face: :meth:`Decomposition.resynthesized`),
+#: ``"eq22"`` (the paper's Eq. 22 with the Gaussian ratio detail everywhere on the skin), ``"ratio"``
+#: (Eq. 16; the default and only mode for ``"shbmm"``).
 RELIGHT_MODES = ("eq22", "ratio", "hybrid")
 #: ``"hybrid"``: width of the transition between the shading ratio (W = 1) and Eq. 22 (W = 0), a Gaussian
 #: of this sigma as a fraction of the outer-eye-corner distance.
 HYBRID_FEATHER = 0.02
+#: ``"hybrid"``: a W = 0 piece of skin within this fraction of the eye distance of the face region's border
+#: frames the face (hair, a hat brim, background) and is not re-synthesized (:meth:`Decomposition.resynthesized`).
+HYBRID_BORDER = 0.1
+#: ``"hybrid"``: a W = 0 piece smaller than a square of this side (fraction of the eye distance) is no damage
+#: worth re-synthesizing (a nostril, a pore, a strand of hair).
+HYBRID_MIN_AREA = 0.1
+#: ``"hybrid"``: a dark pixel whose recovered face ``rho E(n; l)`` is below this share of the lit skin's
+#: median is in attached shadow, explained by the lighting, and re-synthesized wherever it is.
+HYBRID_ATTACHED = 0.3
+#: ``"hybrid"``: when more than this share of the skin has W = 0 the light is harsh, and all of it is
+#: re-synthesized (measured: 1.4-24 % on the six FFHQ portraits, 32-63 % on Yale B side lights beyond
+#: 35 degrees, 7-10 % on its near-frontal ones).
+HYBRID_HARSH = 0.3
 #: How far beyond the face the change of shading carries on into the hair, ears and neck before it
 #: has faded out, and the width of the Gaussian that extends the face's normals there (fractions of the
 #: outer-eye-corner distance).
@@ -240,8 +254,10 @@ class Decomposition:
 
     @property
     def relight_mode(self) -> str:
-        """The default relight mode of the decomposition's method (:data:`RELIGHT_MODES`)."""
-        return "eq22" if self.mrf is not None else "ratio"
+        """The default relight mode of the decomposition's method (:data:`RELIGHT_MODES`): ``"hybrid"`` for
+        ``"mrf"`` (the photo's own pixels under the new shading, Eq. 22 where the photo lost the face),
+        ``"ratio"`` (Eq. 16) for ``"shbmm"``."""
+        return "hybrid" if self.mrf is not None else "ratio"
 
     def check_mode(self, mode: str | None) -> str:
         """``mode`` (None: :attr:`relight_mode`) checked against the method; one-line RelightError."""
@@ -256,34 +272,79 @@ class Decomposition:
     def relight_weights(self, mode: str | None = None) -> np.ndarray | None:
         """(n,) in [0, 1]: where a relight in ``mode`` uses the shading ratio on the normals
         (:func:`solver.relighting.relight_normal_ratio`) instead of the mode's formula, or None for
-        nowhere: the non-skin parts (:attr:`ratio_weight`), and in ``"hybrid"`` also the pixels whose
-        photo is reliable (the MRF's W = 1 in every channel), with a Gaussian transition of
-        :data:`HYBRID_FEATHER` into the unreliable ones (cast shadows, saturation, occluders), which Eq. 22
-        relights."""
+        nowhere: the non-skin parts (:attr:`ratio_weight`), and in ``"hybrid"`` every pixel but the damage
+        Eq. 22 re-synthesizes (:meth:`resynthesized`), with a Gaussian transition of :data:`HYBRID_FEATHER`
+        into it."""
         mode = self.check_mode(mode)
         if mode != "hybrid":
             return self.ratio_weight
-        from scipy.ndimage import binary_opening
-
-        H, W = self.image.shape[:2]
+        keep = (~self.resynthesized()).astype(np.float64)
         iod = float(np.linalg.norm(self.landmarks[36] - self.landmarks[45]))
-        # the unreliable pixels, without the specks (a few scattered pixels the occlusion test flags on
-        # undamaged skin are no damage worth re-synthesizing): a binary opening of HYBRID_FEATHER radius
-        bad = np.zeros(H * W, dtype=bool)
-        bad[self.face_index] = ~(self.mrf.weights.min(axis=1) > 0)
-        r = max(1, int(round(HYBRID_FEATHER * iod)))
-        yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
-        bad = binary_opening(bad.reshape(H, W), structure=(xx * xx + yy * yy) <= r * r).ravel()
-        reliable = (~bad[self.face_index]).astype(np.float64)
         sigma = HYBRID_FEATHER * iod
-        if sigma > 0.3:
-            blur = _face_blur(self.region, self.image.shape[:2],
-                              np.stack([reliable, np.ones_like(reliable)], axis=1), sigma)
-            reliable = blur[:, 0] / np.maximum(blur[:, 1], 1e-6)
-        k = np.clip(reliable, 0.0, 1.0)
+        if sigma > 0.3 and keep.min() < 1.0:
+            blur = _face_blur(self.region, self.image.shape[:2], np.stack([keep, np.ones_like(keep)], axis=1),
+                              sigma)
+            keep = np.minimum(keep, blur[:, 0] / np.maximum(blur[:, 1], 1e-6))
+        k = np.clip(keep, 0.0, 1.0)
         if self.ratio_weight is not None:
             k = np.maximum(k, self.ratio_weight)
         return k.astype(np.float32)
+
+    def resynthesized(self) -> np.ndarray:
+        """(n,) bool: the damage that ``"hybrid"`` relights by Eq. 22 (for ``"mrf"``; all False otherwise).
+
+        The skin pixels the MRF gave W = 0 in some channel (shadowed below 15/255, saturated above
+        240/255, or failing its occlusion test), less the specks (a binary opening of
+        :data:`HYBRID_FEATHER` radius), that are either
+
+        * *explained by the lighting*: a channel below 15/255 where the recovered face under the
+          estimated light, ``rho E(n; l)``, is below :data:`HYBRID_ATTACHED` of its median over the
+          reliable skin (an attached shadow: the dark side of a side-lit face, which the shading ratio
+          cannot bring back to light), or
+        * in a connected piece *inside* the face: at least :data:`HYBRID_MIN_AREA` squared, and not
+          within :data:`HYBRID_BORDER` of the face region's border (a cast shadow, a highlight or an
+          occluder on the face).
+
+        When more than :data:`HYBRID_HARSH` of the skin lost its data, the light is harsh (a strong side or
+        top light, the Yale B subsets 4-5) and all of it is re-synthesized, as the paper's Eq. 22 does.
+        Otherwise the rest -- dark pieces that reach the border where the lit face says they should be bright:
+        hair over the forehead, a hat brim, a collar, the background below the jaw that the model's
+        region covers -- keeps its own texture under the shading ratio, and is never painted over with a
+        model albedo. Distances are fractions of the eye distance (outer corners)."""
+        n = self.face_index.size
+        if self.mrf is None:
+            return np.zeros(n, dtype=bool)
+        from scipy.ndimage import binary_dilation, binary_opening, label
+
+        H, W = self.image.shape[:2]
+        C = self.channels
+        iod = float(np.linalg.norm(self.landmarks[36] - self.landmarks[45]))
+        I = self.image.reshape(-1, C)[self.face_index]
+        skin = self.region.skin
+        unreliable = skin & ~(self.mrf.weights.min(axis=1) > 0)
+        predicted = self.mrf.albedo * (sh_basis(self.normals.reshape(-1, 3)[self.face_index]) @ self.raw_lighting)
+        lit = skin & ~unreliable
+        level = np.median(predicted[lit], axis=0) if lit.any() else np.full(C, np.inf)
+        explained = unreliable & ((I < SHADOW_LEVEL) & (predicted < HYBRID_ATTACHED * level)).any(axis=1)
+        bad = np.zeros(H * W, dtype=bool)
+        bad[self.face_index] = unreliable
+        r = max(1, int(round(HYBRID_FEATHER * iod)))
+        yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+        disk = (xx * xx + yy * yy) <= r * r
+        bad = binary_opening(bad.reshape(H, W), structure=disk)
+        out = np.zeros(H * W, dtype=bool)
+        if bad.any():
+            labels, count = label(bad, structure=np.ones((3, 3), dtype=bool))
+            reach = max(1, int(round(HYBRID_BORDER * iod)))
+            framing = np.unique(labels[binary_dilation(~self.coverage, iterations=reach) & bad])
+            sizes = np.bincount(labels.ravel(), minlength=count + 1)
+            small = np.flatnonzero(sizes < (HYBRID_MIN_AREA * iod) ** 2)
+            out = (bad & ~np.isin(labels, np.concatenate([framing[framing > 0], small]))).ravel()
+        ex = np.zeros(H * W, dtype=bool)
+        harsh = skin.any() and unreliable.sum() > HYBRID_HARSH * skin.sum()
+        ex[self.face_index] = unreliable if harsh else explained
+        ex = binary_opening(ex.reshape(H, W), structure=disk).ravel()
+        return (out | ex)[self.face_index]
 
     def normal_ratio_eps(self) -> np.ndarray:
         """(C,) guard of the shading ratio on the normals: 2 % of the 95th percentile of the source
@@ -740,17 +801,19 @@ def relight(decomposition: Decomposition, lighting, *, detail: bool = True, mode
 
     ``mode`` (:data:`RELIGHT_MODES`; None: the method's own):
 
-    * ``"eq22"`` (the default for ``"mrf"``): Eq. 22, ``rho sum_i h_i(n) l'_i`` with the recovered albedo
-      and normals, times (``detail``) the ratio of the photo to its Gaussian-smoothed self (Sec. 7.1; the
+    * ``"hybrid"`` (the default for ``"mrf"``): the shading ratio on the recovered geometry,
+      ``I (E(n; l_t) + eps) / (E(n; l_s) + eps)`` with the MRF's normals and lighting, which keeps the photo
+      (its own lighting gives it back exactly), except where the photo lost the face
+      (:meth:`Decomposition.resynthesized`: a cast shadow, highlight or occluder inside the face, an
+      attached shadow, a harsh light's dark side), which Eq. 22 with the detail re-synthesizes, so those
+      shadows are still removed; a soft transition between them (:meth:`Decomposition.relight_weights`);
+    * ``"eq22"`` (the paper's): Eq. 22, ``rho sum_i h_i(n) l'_i`` with the recovered albedo and normals on
+      all the skin, times (``detail``) the ratio of the photo to its Gaussian-smoothed self (Sec. 7.1; the
       kernel scales with the face: :func:`solver.relighting.detail_kernel`);
     * ``"ratio"`` (``"shbmm"``): with ``detail`` the ratio image of Eq. 16, ``I_r = I_s (b . l_t) /
       (b . l_s)``, which keeps every detail of the photo; without it, the SHBMM rendering ``b . l_t``
       (Eq. 10). Both shadings get ``eps`` = 2% of the source shading's 95th percentile added, so deep
-      shadows are not amplified into noise and the photo's own lighting gives the photo back exactly;
-    * ``"hybrid"`` (``"mrf"``): where the photo is reliable (the MRF's W = 1) the shading ratio on the
-      recovered geometry, ``I (E(n; l_t) + eps) / (E(n; l_s) + eps)`` with the MRF's normals and lighting,
-      which keeps the photo; where it is not (cast shadows, saturation, occluders) Eq. 22 with the detail,
-      so shadows are still removed; a soft transition between them (:meth:`Decomposition.relight_weights`).
+      shadows are not amplified into noise and the photo's own lighting gives the photo back exactly.
 
     With ``detail``, pixels with a relight weight (the non-skin parts, and the reliable ones
     in ``"hybrid"``) are blended toward the shading ratio on the normals. Exactly what the renderer draws
