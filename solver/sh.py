@@ -71,30 +71,40 @@ def _as_coeffs(coeffs) -> tuple[np.ndarray, bool]:
     raise ValueError(f"SH coefficients must have shape (9,) or (9, C), got {c.shape}")
 
 
-def real_sh(normals) -> np.ndarray:
-    """Real spherical harmonics ``Y`` of bands 0-2 in the paper's order, shape ``(..., 9)``."""
-    n = _as_normals(normals)
+def _sh_rows(n) -> np.ndarray:
+    """The real SH of bands 0-2 of normals ``n`` (..., 3) as nine rows (9, ...), in the paper's order.
+    Each function is written into a contiguous row (the (..., 9) layout's strided columns are ~2.5x
+    slower to fill); :func:`real_sh` and :func:`sh_basis` return the transposed view."""
     x, y, z = n[..., 0], n[..., 1], n[..., 2]
-    out = np.empty(n.shape[:-1] + (9,), dtype=np.float64)
-    out[..., 0] = _Y0
-    out[..., 1] = _Y1 * z
-    out[..., 2] = _Y1 * y
-    out[..., 3] = _Y1 * x
-    out[..., 4] = _Y2_0 * (3.0 * z * z - 1.0)
-    out[..., 5] = _Y2_1 * y * z
-    out[..., 6] = _Y2_1 * x * z
-    out[..., 7] = _Y2_1 * x * y
-    out[..., 8] = _Y2_2 * (x * x - y * y)
+    out = np.empty((9,) + n.shape[:-1], dtype=np.float64)
+    out[0] = _Y0
+    out[1] = _Y1 * z
+    out[2] = _Y1 * y
+    out[3] = _Y1 * x
+    out[4] = _Y2_0 * (3.0 * z * z - 1.0)
+    out[5] = _Y2_1 * y * z
+    out[6] = _Y2_1 * x * z
+    out[7] = _Y2_1 * x * y
+    out[8] = _Y2_2 * (x * x - y * y)
     return out
+
+
+def real_sh(normals) -> np.ndarray:
+    """Real spherical harmonics ``Y`` of bands 0-2 in the paper's order, shape ``(..., 9)`` (a view of a
+    contiguous (9, ...) array)."""
+    return np.moveaxis(_sh_rows(_as_normals(normals)), 0, -1)
 
 
 def sh_basis(normals, dtype=np.float64) -> np.ndarray:
     """The nine SH irradiance basis functions ``h1 ... h9`` of Eq. 5, shape ``(..., 9)``.
 
     ``normals`` has shape ``(..., 3)`` (unit camera-space normals, e.g. an H x W x 3 map). The
-    functions are evaluated as written in Eq. 5 for any input vector; callers normalise.
+    functions are evaluated as written in Eq. 5 for any input vector; callers normalise. The result is
+    a view of a contiguous (9, ...) array (not C-contiguous in its last axis).
     """
-    return (real_sh(normals) * SH_KERNEL).astype(dtype, copy=False)
+    rows = _sh_rows(_as_normals(normals))
+    rows *= SH_KERNEL.reshape((9,) + (1,) * (rows.ndim - 1))
+    return np.moveaxis(rows, 0, -1).astype(dtype, copy=False)
 
 
 def sh_basis_jacobian(normals) -> np.ndarray:
