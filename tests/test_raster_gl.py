@@ -20,33 +20,39 @@ import pytest
 from relight_app.render import GLRasterizer, gl_available, load_shader, standalone_context
 from relight_app.render import gl as gl_module
 from solver.errors import RelightError
-from solver.fit import Pose, model_vertices
-from solver.raster import grid_triangles, rasterize
+from solver.fit import Pose
+from solver.raster import rasterize
 
 #: A pixel centre this close to a triangle edge may fall on either side of it in GL (Mesa snaps
 #: vertices to 1/256 px and applies the top-left fill rule; the reference includes every edge).
 EDGE_PX = 1.0 / 256
 
-# posed-model cases: (H, W, scale, pitch, yaw); scale 0.96 gives a face ~100 px wide, 5.8 ~600 px
+# posed-model cases: (H, W, scale, pitch, yaw); the model is in cm, its face (jaw landmarks 0-16) 14.7 cm
+# wide: scale 6.8 gives a face ~100 px wide, 41 ~600 px (the head around it fills the image)
 CASES = [
-    (333, 517, 0.96, 10.0, 0.0),
-    (517, 333, 0.96, 0.0, 25.0),
-    (333, 517, 0.96, 10.0, -25.0),
-    (777, 701, 5.8, 10.0, 0.0),
-    (777, 701, 5.8, 10.0, 25.0),
-    (701, 777, 5.8, 0.0, -25.0),
+    (333, 517, 6.8, 10.0, 0.0),
+    (517, 333, 6.8, 0.0, 25.0),
+    (333, 517, 6.8, 10.0, -25.0),
+    (777, 701, 41.0, 10.0, 0.0),
+    (777, 701, 41.0, 10.0, 25.0),
+    (701, 777, 41.0, 0.0, -25.0),
 ]
 
 
 @pytest.fixture(scope="module")
 def mesh(shipped_model):
+    """The model's render mesh (the ICT mesh split at its UV seams: face, head and neck, mouth, eyes, teeth;
+    both the sides facing the camera and those facing away, so the depth test decides) on the mean shape,
+    centred on its landmarks."""
+    from solver.model.uv import vertex_normals
+
     model = shipped_model
-    vertices = model_vertices(model)
-    triangles = grid_triangles(model.mask)
-    normals = model.normals.mean.reshape(-1, 3)
-    # 5 attributes: canonical (x, y) and the mean normal, so attributes need two GL passes
-    attributes = np.hstack([model.pixel_coords(), normals])
-    return vertices, triangles, attributes
+    ict, rm = model.ict_mesh(), model.render_mesh()
+    V = ict.neutral - ict.neutral[ict.landmarks].mean(axis=0)
+    vertices = V[rm.vertex]
+    # 5 attributes: texel (x, y) and the vertex normal, so attributes need two GL passes
+    attributes = np.hstack([rm.texel, vertex_normals(V, ict.triangles)[rm.vertex]])
+    return vertices, rm.triangles, attributes
 
 
 @pytest.fixture(scope="module")
@@ -71,8 +77,24 @@ def _edge_distance(xy, triangles, t, px, py):
     return best
 
 
-def _compare(ref, got, xy, depth, triangles):
-    """Agreement figures of two Rasters of the same triangles."""
+def _attribute_gradient(xy, triangles, attributes, t):
+    """(n, A) the length of each attribute's screen gradient (per pixel) on triangles ``t``."""
+    P = xy[triangles[t]]
+    A = np.asarray(attributes, dtype=np.float64)[triangles[t]]
+    M = np.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]], axis=-1)
+    dA = np.stack([A[:, 1] - A[:, 0], A[:, 2] - A[:, 0]], axis=1)
+    return np.linalg.norm(np.einsum("nji,njk->nik", np.linalg.inv(M), dA), axis=1)
+
+
+def _compare(ref, got, xy, depth, triangles, attributes=None):
+    """Agreement figures of two Rasters of the same triangles.
+
+    ``attr_err_px`` (with ``attributes``): the attribute error as a distance in the image, the error over
+    the attribute's screen gradient on its triangle (less 4 float32 ulps of the value): how far from the
+    pixel centre the point lies whose attributes were interpolated. The ICT mesh has tiny triangles
+    (teeth, eyelids) whose attributes change by texels per pixel, and texel coordinates up to 700 (the
+    UV tiles of the other parts), where an absolute bound would measure the mesh, not the rasterizer.
+    """
     cov_r, cov_g = ref.coverage, got.coverage
     union = (cov_r | cov_g).sum()
     iou = (cov_r & cov_g).sum() / union if union else 1.0
@@ -83,10 +105,18 @@ def _compare(ref, got, xy, depth, triangles):
     both = cov_r & cov_g
     other = both & (ref.triangle != got.triangle)
     py, px = np.nonzero(other)
-    d_other = _edge_distance(xy, triangles, ref.triangle[other], px, py).max() if py.size else 0.0
+    # near an edge of either winner (a pixel centre within EDGE_PX of one triangle's edge may fall in it)
+    d_other = np.minimum(_edge_distance(xy, triangles, ref.triangle[other], px, py),
+                         _edge_distance(xy, triangles, got.triangle[other], px, py)).max() if py.size else 0.0
     same = both & (ref.triangle == got.triangle)
     span = max(float(depth.max() - depth.min()), float(np.abs(depth).max()), 1e-12)
-    return {
+    extra = {}
+    if attributes is not None and same.any():
+        err = np.abs(ref.attributes[same].astype(np.float64) - got.attributes[same])
+        f32 = 4.0 * np.spacing(np.abs(ref.attributes[same])).astype(np.float64)
+        grad = _attribute_gradient(xy, triangles, attributes, ref.triangle[same])
+        extra["attr_err_px"] = float((np.maximum(err - f32, 0.0) / np.maximum(grad, 1e-12)).max())
+    return {**extra,
         "iou": iou, "mismatch": int(mismatch.sum()), "covered": int(cov_r.sum()),
         "mismatch_edge_px": d_mismatch, "other_triangle": int(other.sum()), "other_edge_px": d_other,
         "attr_err": float(np.abs(ref.attributes[same] - got.attributes[same]).max(initial=0.0)),
@@ -150,19 +180,22 @@ def test_matches_numpy_reference_on_posed_model(mesh, gl, H, W, scale, pitch, ya
     ref = rasterize(xy, depth, triangles, (H, W), attributes)
     got = gl(xy, depth, triangles, (H, W), attributes)
     _check_raster_types(got, H, W, attributes.shape[1])
-    f = _compare(ref, got, xy, depth, triangles)
+    f = _compare(ref, got, xy, depth, triangles, attributes)
     assert ref.coverage.sum() > 0.02 * H * W
     assert f["iou"] >= 0.995, f
     assert f["mismatch"] <= 0.005 * f["covered"], f
     assert f["mismatch_edge_px"] <= EDGE_PX, f       # coverage differs only on edges ...
     assert f["other_edge_px"] <= EDGE_PX, f          # ... and so does the winning triangle
-    assert f["attr_err"] <= 1e-3, f                  # canonical px (and normal components)
+    # texel coordinates and normals interpolated at the pixel centre: measured within 0.18 EDGE_PX
+    # (the 2D model's test asked an absolute 1e-3 texel; here texels reach 700 and change by several per
+    # pixel on the teeth, so a bound in texels measures the mesh, not the rasterizer)
+    assert f["attr_err_px"] <= EDGE_PX, f
     assert f["depth_err_rel"] <= 1e-4, f
 
 
 def test_matches_numpy_without_attributes(mesh, gl):
     vertices, triangles, _ = mesh
-    xy, depth = _posed(vertices, 201, 187, 1.6, 5.0, 10.0)
+    xy, depth = _posed(vertices, 201, 187, 11.0, 5.0, 10.0)
     ref = rasterize(xy, depth, triangles, (201, 187))
     got = gl(xy, depth, triangles, (201, 187))
     _check_raster_types(got, 201, 187, 0)
@@ -204,19 +237,19 @@ def test_many_attributes_take_several_passes(gl):
 def test_tiled_rendering_matches_untiled(mesh, gl):
     vertices, triangles, attributes = mesh
     H, W = 777, 701
-    xy, depth = _posed(vertices, H, W, 5.8, 10.0, 25.0)
+    xy, depth = _posed(vertices, H, W, 41.0, 10.0, 25.0)
     tiled = GLRasterizer(max_tile=128)
     assert tiled.max_tile == 128
     whole = gl(xy, depth, triangles, (H, W), attributes)
     parts = tiled(xy, depth, triangles, (H, W), attributes)
     _check_raster_types(parts, H, W, attributes.shape[1])
-    f = _compare(whole, parts, xy, depth, triangles)
+    f = _compare(whole, parts, xy, depth, triangles, attributes)
     assert f["iou"] >= 0.9999 and f["mismatch_edge_px"] <= EDGE_PX and f["other_edge_px"] <= EDGE_PX, f
-    assert f["attr_err"] <= 1e-3 and f["depth_err_rel"] <= 1e-4, f
+    assert f["attr_err_px"] <= EDGE_PX and f["depth_err_rel"] <= 1e-4, f
     # and directly against the reference, with tiles cutting through large triangles
     ref = rasterize(xy, depth, triangles, (H, W), attributes)
-    f = _compare(ref, parts, xy, depth, triangles)
-    assert f["iou"] >= 0.995 and f["mismatch_edge_px"] <= EDGE_PX and f["attr_err"] <= 1e-3, f
+    f = _compare(ref, parts, xy, depth, triangles, attributes)
+    assert f["iou"] >= 0.995 and f["mismatch_edge_px"] <= EDGE_PX and f["attr_err_px"] <= EDGE_PX, f
 
 
 def test_tiles_cut_large_triangles_correctly(egl):
@@ -363,6 +396,38 @@ def test_bad_input_is_rejected(gl):
         gl(xy, np.zeros(3), np.array([[0, 1, 2]]), (4, 4), np.zeros((2, 1)))
 
 
+@pytest.mark.parametrize("shape,angles", [((420, 380), (5.0, 20.0, 0.0)), ((1100, 900), (-5.0, -35.0, 8.0))])
+def test_face_region_through_the_gl_rasterizer(shipped_model, gl, shape, angles):
+    """solver.decompose.face_region (the rasterize stage) with rasterizer=GLRasterizer gives the numpy
+    reference's region: coverage, parts, skin, texel coordinates and mesh normals, on an open-mouthed face
+    of another identity."""
+    from solver.decompose import face_region
+    from solver.synthetic import default_pose
+
+    model = shipped_model
+    mesh = model.ict_mesh()
+    expression = np.zeros(len(mesh.expression_names))
+    expression[mesh.expression_names.index("jawOpen")] = 0.5
+    V = mesh.vertices(np.random.default_rng(0).normal(size=20) * 0.5, expression)
+    pitch, yaw, roll = angles
+    pose = default_pose(model, shape, pitch=pitch, yaw=yaw, roll=roll)
+    ref = face_region(model, pose, V, shape)
+    got = face_region(model, pose, V, shape, rasterizer=gl)
+    # measured: 3 and 0 pixels of 72,431 and 414,353 differ in coverage; on the pixels both cover the
+    # texel coordinates agree to 1.5e-4 texel (99.9th percentile; 0.02 at most, on the teeth's tiny
+    # triangles), the normals to 0.003, the skin (nearest-texel labels) but on 1 pixel
+    assert (ref.coverage != got.coverage).sum() <= 1e-3 * ref.coverage.sum()
+    both = np.intersect1d(ref.face_index, got.face_index)
+    i, j = np.searchsorted(ref.face_index, both), np.searchsorted(got.face_index, both)
+    assert both.size > 0.99 * ref.face_index.size
+    np.testing.assert_array_equal(ref.on_face[i], got.on_face[j])
+    assert (ref.skin[i] == got.skin[j]).mean() > 0.9999
+    uv_err = np.abs(ref.uv[i] - got.uv[j]).max(axis=1)
+    assert np.percentile(uv_err, 99.9) < 0.01 and uv_err.max() < 0.1
+    assert np.abs(ref.mesh_normals[i] - got.mesh_normals[j]).max() < 0.01
+    np.testing.assert_array_equal(ref.mask, ref.coverage.astype(np.float32))
+
+
 def test_decompose_with_gl_rasterizer_matches_numpy(data_dir, egl):
     """The whole fit through the GL rasterizer gives the numpy reference's result."""
     import solver
@@ -374,4 +439,9 @@ def test_decompose_with_gl_rasterizer_matches_numpy(data_dir, egl):
     assert (gl.coverage != ref.coverage).mean() < 1e-4
     np.testing.assert_allclose(gl.raw_lighting, ref.raw_lighting, rtol=1e-3, atol=1e-4)
     L = solver.lighting_from_direction([0.5, 0.2, 0.8])
-    assert np.abs(solver.relight(gl, L) - solver.relight(ref, L)).max() < 2 / 255
+    # the relit photos agree wherever the coverage does; the mask is the hard coverage (relit to its edge,
+    # the halo beyond), so a pixel whose centre lies on the face's edge, covered by one rasterizer and not
+    # the other, is relit by the face's formula in one photo and by the halo in the other (measured: one
+    # such pixel, 2.5 / 255 apart; everywhere else under 1 / 255)
+    agree = gl.coverage == ref.coverage
+    assert np.abs(solver.relight(gl, L) - solver.relight(ref, L))[agree].max() < 2 / 255
