@@ -45,7 +45,8 @@ def gray16(yale_frontal, tmp_path_factory):
 
 
 def test_run_writes_output_like_the_input_and_every_map(obama, shipped_model):
-    from solver.raster import grid_triangles
+    from relight_app.maps import UV_TEXTURE_SIZE
+    from solver.model.ict import PART_NAMES
     from solver.sh import sh_basis
 
     src, out, maps, r = obama
@@ -54,13 +55,16 @@ def test_run_writes_output_like_the_input_and_every_map(obama, shipped_model):
     relit, oinfo = read_image(out)
     assert relit.shape == photo.shape and (oinfo.mode, oinfo.bit_depth) == ("RGB", 8)
 
-    expect = {"albedo.png": (16, 3), "normals.png": (8, 3), "shading.png": (16, 3), "mask.png": (8, 1),
-              "face_albedo.png": (8, 3)}
+    # the photo's maps, and the mesh's texture: the delit face laid out in the ICT UVs
+    uv_size = (UV_TEXTURE_SIZE, UV_TEXTURE_SIZE)
+    expect = {"albedo.png": (16, 3, pinfo.size), "normals.png": (8, 3, pinfo.size), "shading.png": (16, 3, pinfo.size),
+              "mask.png": (8, 1, pinfo.size), "face_albedo.png": (8, 3, uv_size)}
     loaded = {}
-    for name, (bits, channels) in expect.items():
+    for name, (bits, channels, size) in expect.items():
         img, info = read_image(maps / name)
-        assert (info.bit_depth, info.channels, info.size) == (bits, channels, pinfo.size), name
+        assert (info.bit_depth, info.channels, info.size) == (bits, channels, size), name
         loaded[name] = img
+    assert 0.1 < (loaded["face_albedo.png"].max(axis=2) > 0).mean() < 0.9      # the face's UV chart, filled
     assert loaded["normals.png"][0, 0].max() == 0            # black outside the face
     assert loaded["shading.png"].max() == pytest.approx(1.0)
     assert loaded["mask.png"].max() == 1.0 and loaded["mask.png"][0, 0] == 0
@@ -85,10 +89,13 @@ def test_run_writes_output_like_the_input_and_every_map(obama, shipped_model):
     trimesh = pytest.importorskip("trimesh")
     model = shipped_model
     mesh = trimesh.load(maps / "face.obj", process=False)
-    assert mesh.vertices.shape == (model.n_pixels, 3)
-    assert len(mesh.faces) == len(grid_triangles(model.mask))
+    # the face part of the fitted ICT mesh, split at its UV seams (relight_app.maps.face_mesh)
+    rm = model.render_mesh()
+    face_tri = rm.triangles[rm.part == PART_NAMES.index("face")]
+    assert len(mesh.faces) == len(face_tri) == int((model.triangle_part == PART_NAMES.index("face")).sum())
+    assert mesh.vertices.shape == (np.unique(face_tri).size, 3)
     uv = np.asarray(mesh.visual.uv)
-    assert uv.shape == (model.n_pixels, 2) and uv.min() >= 0 and uv.max() <= 1
+    assert uv.shape == (len(mesh.vertices), 2) and uv.min() >= 0 and uv.max() <= 1
     assert "map_Kd face_albedo.png" in (maps / "face.mtl").read_text()
     assert mesh.face_normals[:, 2].mean() > 0.3              # the face looks at the viewer (+z)
     # image-aligned: the vertices lie over the landmarks' box in the photo (x = column, y = -row)
@@ -98,14 +105,24 @@ def test_run_writes_output_like_the_input_and_every_map(obama, shipped_model):
 
 
 def test_run_changes_the_face_only(obama):
+    from scipy.ndimage import distance_transform_edt
+
+    from solver.decompose import HALO_REACH
+
     src, out, maps, _ = obama
     photo, _ = read_image(src)
     relit, _ = read_image(out)
     mask, _ = read_image(maps / "mask.png")
-    assert np.array_equal(relit[mask == 0], photo[mask == 0])
+    lm = np.array(json.loads((maps / "landmarks.json").read_text())["landmarks"])
+    # the face, and the new shading fading out just beyond it (the halo, HALO_REACH eye distances)
+    iod = float(np.linalg.norm(lm[36] - lm[45]))
+    dist = distance_transform_edt(mask == 0)
+    beyond = dist > 1.05 * HALO_REACH * iod
+    assert beyond.mean() > 0.3 and np.array_equal(relit[beyond], photo[beyond])
+    near = (dist > 0) & (dist < 0.1 * iod)
+    assert np.abs(relit[near] - photo[near]).mean() > 0.005
     inside = mask > 0.99
     assert np.abs(relit[inside] - photo[inside]).mean() > 0.02
-    lm = np.array(json.loads((maps / "landmarks.json").read_text())["landmarks"])
     left, right = halves(relit, mask, lm)
     p_left, p_right = halves(photo, mask, lm)
     assert left / right > 1.3 * p_left / p_right             # rembrandt-left lights the picture's left
@@ -306,9 +323,10 @@ def test_run_renderer_choice_keeps_size_channels_and_depth(cli, gray16, tmp_path
     assert not np.array_equal(outs["gl", False], outs["gl", True])
 
 
-def test_relight_mode_and_the_v2_model(cli, project_root, portraits_dir, tmp_path):
-    """relight run --model (a v2 file) --relight-mode hybrid relights the whole face and --save-maps writes
-    the fitted ICT face with its UVs; a mode the method cannot do is a usage error (exit 2, one line)."""
+def test_relight_mode_and_a_model_file(cli, project_root, portraits_dir, tmp_path):
+    """relight run --model (a model file) --relight-mode hybrid relights the whole face and --save-maps
+    writes the fitted ICT face with its UVs; a mode the method cannot do is a usage error (exit 2, one
+    line)."""
     import numpy as np
     from PIL import Image
 
