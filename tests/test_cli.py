@@ -13,7 +13,7 @@ import pytest
 
 from helpers import one_line_error, run_cli
 
-from solver.model.face_model import load_model, shipped_model_path
+from solver.model.face_model import FORMAT, FORMAT_VERSION, load_model, shipped_model_path
 
 
 def test_version_and_usage(cli):
@@ -31,9 +31,12 @@ def test_model_info_describes_shipped_model(cli):
     r = cli("model", "info")
     assert r.returncode == 0
     assert "28 subjects" in r.stdout and "shb" in r.stdout and "loso_normal_error_deg" in r.stdout
+    assert "176x176 texels" in r.stdout and "53 expressions" in r.stdout       # the UV frame, the ICT shape
     j = cli("model", "info", "--json")
-    assert j.returncode == 0 and '"format_version": 1' in j.stdout
-    assert json.loads(j.stdout)["path"] == str(shipped_model_path())
+    assert j.returncode == 0
+    info = json.loads(j.stdout)
+    assert (info["format"], info["format_version"]) == (FORMAT, FORMAT_VERSION) == ("relight-face-model", 2)
+    assert info["path"] == str(shipped_model_path()) and len(info["subjects"]) == 28
 
 
 def test_model_info_bad_file(cli, tmp_path):
@@ -43,6 +46,13 @@ def test_model_info_bad_file(cli, tmp_path):
     assert r.returncode == 5 and one_line_error(r)
     r = cli("model", "info", tmp_path / "missing.npz")
     assert r.returncode == 5 and one_line_error(r) and "not found" in r.stderr
+    # a model file of the old format (version 1, the 2D Yale-crop model) is refused, naming the fix
+    from solver.model.face_model import write_model_npz
+
+    old = write_model_npz(tmp_path / "v1.npz", {"mask": np.ones((4, 4), bool)},
+                          {"format": FORMAT, "format_version": 1})
+    r = cli("model", "info", old)
+    assert r.returncode == 5 and one_line_error(r) and "version 1" in r.stderr and "model build" in r.stderr
 
 
 def test_model_build_small_and_refusals(cli, data_dir, tmp_path):
