@@ -191,7 +191,10 @@ def test_ratio_weight_relights_by_the_shading_ratio_on_the_normals(renderer, whi
     rows, cols = np.divmod(d0.face_index, W)
     (x0, y0), (x1, y1) = lm[36:48].min(0) - 3, lm[36:48].max(0) + 3         # the eyes' box
     eyes = (cols >= x0) & (cols <= x1) & (rows >= y0) & (rows <= y1)
-    d = dataclasses.replace(d0, ratio_weight=eyes.astype(np.float32))
+    # the eyes' box (skin around the eyes too) added to the decomposition's own weight (1 on the model's
+    # parts without a statistical albedo -- eyeballs, brows, lips, the inner mouth -- with a ramp into the
+    # skin: relight's Eq. 22 has no albedo for them, so the weight is never taken off them)
+    d = dataclasses.replace(d0, ratio_weight=np.maximum(d0.ratio_weight, eyes).astype(np.float32))
     same = solver.relight(d, d.lighting)
     np.testing.assert_allclose(same.reshape(-1, 3)[d.face_index[eyes]],
                                d.image.reshape(-1, 3)[d.face_index[eyes]], atol=2e-6)
@@ -206,7 +209,7 @@ def test_ratio_weight_relights_by_the_shading_ratio_on_the_normals(renderer, whi
     bright = (I > 0.1).all(1) & (out.reshape(-1, 3)[d.face_index[eyes]] < 0.99).all(1)
     m = d.mask.ravel()[d.face_index[eyes]][:, None]
     np.testing.assert_allclose((ratio[bright] - 1) / m[bright] + 1, want[bright], rtol=2e-3)
-    # outside the weight the method's formula is unchanged
+    # outside the eyes' box the decomposition relights as before (its own weight)
     np.testing.assert_array_equal(out.reshape(-1, 3)[d.face_index[~eyes]],
                                   solver.relight(d0, L).reshape(-1, 3)[d.face_index[~eyes]])
     maps = rr.maps_from_decomposition(d)
