@@ -4,8 +4,10 @@
 
 For each size (512^2, 1024^2, 2048^2) synthetic maps (a face ellipse covering ~45 % of the picture,
 feathered mask, random albedo, normals of a sphere-like face, b = rho H(n)) are uploaded once; then the
-relit view (ratio mode, Eq. 16, detail on; and eq22 with the Gaussian detail) is timed per frame with a
-new lighting each frame:
+relit view (ratio mode, Eq. 16, detail on; eq22 with the Gaussian detail; and hybrid, the default for an
+mrf decomposition: eq22 blended with the shading ratio on the normals by a ratio-weight map, 1 on most
+of the face and 0 in a blob, plus a fading halo around it) is timed per frame with a new lighting each
+frame:
 
 * ``gl_ms``: render + ``ctx.finish()``, no read-back (what an on-screen frame costs);
 * ``gl_read_ms``: render + read-back of the H x W x 3 float32 frame;
@@ -40,7 +42,7 @@ GOALS_MS = {512: 8.0, 1024: 30.0, 2048: 115.0}
 SPEEDUP_GOAL = 3.0
 
 
-def synthetic_maps(n: int, seed: int = 0) -> rr.RenderMaps:
+def synthetic_maps(n: int, seed: int = 0, hybrid: bool = False) -> rr.RenderMaps:
     rng = np.random.default_rng(seed)
     y, x = np.mgrid[0:n, 0:n].astype(np.float64)
     u, v = (x - n / 2) / (0.35 * n), (n / 2 - y) / (0.45 * n)
@@ -55,10 +57,23 @@ def synthetic_maps(n: int, seed: int = 0) -> rr.RenderMaps:
     src = np.zeros((9, 3))
     src[0] = 2.0
     src[1] = 0.8
+    weight = neps = None
+    if hybrid:
+        # the ratio weight of a hybrid relight: 1 but for a blob (a cast shadow Eq. 22 re-synthesizes) with
+        # a soft edge, and a halo ring beyond the ellipse where the shading ratio fades out (mask < 1 there)
+        blob = ((u - 0.3) ** 2 + (v + 0.1) ** 2) / 0.05
+        weight = np.where(inside, np.clip(blob - 1.0, 0.0, 1.0), 0.0)
+        ring = (r2 >= 1.0) & (r2 < 1.44)
+        nrm = np.where(ring[..., None], np.dstack([u, v, np.full_like(u, 0.2)]) / np.sqrt(r2 + 0.04)[..., None],
+                       nrm)
+        weight = np.where(ring, 1.0, weight).astype(np.float32)
+        mask = np.where(ring, 0.5 * (1.0 - (np.sqrt(r2) - 1.0) / 0.2), mask)
+        neps = np.full(3, 0.02)
     return rr.RenderMaps(image=img, albedo=np.repeat(rho, 3, 2).astype(np.float32),
-                         normals=nrm.astype(np.float32), b=b, mask=mask.astype(np.float32),
+                         normals=nrm.astype(np.float32), b=b, mask=np.clip(mask, 0, 1).astype(np.float32),
                          source_lighting=src, eps=np.full(3, 0.02), chroma=np.array([1.1, 1.0, 0.9]),
-                         face_width=0.7 * n)
+                         face_width=0.7 * n, mode="eq22" if hybrid else "ratio", ratio_weight=weight,
+                         normal_eps=neps)
 
 
 def lighting(k: int) -> np.ndarray:
@@ -92,26 +107,26 @@ def main(argv=None):
     results = []
     all_met = True
     for n in SIZES:
-        maps = synthetic_maps(n)
-        t0 = time.perf_counter()
-        r.upload(maps)
-        r.ctx.finish()
-        upload_ms = 1000.0 * (time.perf_counter() - t0)
-        row = {"size": n, "upload_ms": upload_ms}
-        sigma, radius = rr.detail_kernel(maps.face_width)
-        detail = rr.gaussian_detail(rr.sanitize(maps).image, sigma, radius)
-        for mode in ("ratio", "eq22"):
+        row = {"size": n}
+        for name, mode in (("ratio", "ratio"), ("eq22", "eq22"), ("hybrid", "eq22")):
+            maps = synthetic_maps(n, hybrid=name == "hybrid")
+            t0 = time.perf_counter()
+            r.upload(maps)
+            r.ctx.finish()
+            upload_ms = 1000.0 * (time.perf_counter() - t0)
+            sigma, radius = rr.detail_kernel(maps.face_width)
+            detail = rr.gaussian_detail(rr.sanitize(maps).image, sigma, radius)
             gl = _median_ms(lambda k: r.render(lighting(k), mode=mode, read=False), args.frames)
             gl_read = _median_ms(lambda k: r.render(lighting(k), mode=mode), args.frames)
             npy = _median_ms(lambda k: reference.render(maps, lighting(k), mode=mode, detail_ratio=detail),
                              args.numpy_frames)
             met_time = gl <= GOALS_MS[n]
             met_speed = npy / gl >= SPEEDUP_GOAL
-            row[mode] = {"gl_ms": gl, "gl_read_ms": gl_read, "numpy_ms": npy, "speedup": npy / gl,
-                         "speedup_with_read": npy / gl_read, "goal_ms": GOALS_MS[n],
+            row[name] = {"gl_ms": gl, "gl_read_ms": gl_read, "numpy_ms": npy, "speedup": npy / gl,
+                         "speedup_with_read": npy / gl_read, "goal_ms": GOALS_MS[n], "upload_ms": upload_ms,
                          "time_goal_met": met_time, "speedup_goal_met": met_speed}
             all_met &= met_time and met_speed
-            print(f"{n:5d}^2 {mode:5s}  GL {gl:8.2f} ms  GL+read {gl_read:8.2f} ms  numpy {npy:9.1f} ms  "
+            print(f"{n:5d}^2 {name:6s} GL {gl:8.2f} ms  GL+read {gl_read:8.2f} ms  numpy {npy:9.1f} ms  "
                   f"x{npy / gl:6.1f}  goal <= {GOALS_MS[n]:.0f} ms: {'met' if met_time else 'NOT met'}; "
                   f">= {SPEEDUP_GOAL:.0f}x: {'met' if met_speed else 'NOT met'}", flush=True)
         results.append(row)
