@@ -177,14 +177,21 @@ def test_screenshot_with_preset_shows_the_relit_face(qapp, obama, tmp_path, caps
     assert "unknown preset" in capsys.readouterr().err
 
 
-def test_screenshot_with_another_model(qapp, obama, project_root, tmp_path, capsys):
-    """--model: the v2 (whole-face) model solves in the app; a missing model file is exit 5, one line."""
-    plain, v2 = tmp_path / "v1.png", tmp_path / "v2.png"
-    assert gui.main([str(obama), "--screenshot", str(plain), "--preset", "left", *FAST]) == 0
-    assert gui.main([str(obama), "--screenshot", str(v2), "--preset", "left", *FAST,
-                     "--model", str(project_root / "resources" / "face_model.npz")]) == 0
-    a = np.asarray(Image.open(plain).convert("RGB"), dtype=np.int16)
-    b = np.asarray(Image.open(v2).convert("RGB"), dtype=np.int16)
+def test_screenshot_with_another_model(qapp, obama, data_dir, tmp_path, capsys):
+    """--model: another model file (here a small one built from two Yale subjects, on a 96-texel UV frame)
+    solves in the app and relights the face otherwise; a missing model file is exit 5, one line."""
+    from solver.model.build import build_model
+    from solver.model.face_model import save_model
+
+    small = save_model(build_model(data_dir / "CroppedYale", data_dir / "ict-facekit",
+                                   subjects=["yaleB11", "yaleB15"], resolution=96, loso=False),
+                       tmp_path / "small.npz")
+    shipped, other = tmp_path / "shipped.png", tmp_path / "other.png"
+    assert gui.main([str(obama), "--screenshot", str(shipped), "--preset", "left", *FAST]) == 0
+    assert gui.main([str(obama), "--screenshot", str(other), "--preset", "left", *FAST,
+                     "--model", str(small)]) == 0
+    a = np.asarray(Image.open(shipped).convert("RGB"), dtype=np.int16)
+    b = np.asarray(Image.open(other).convert("RGB"), dtype=np.int16)
     assert (np.abs(a - b).max(axis=2) > 8).mean() > 0.005      # another model, another relit face
     capsys.readouterr()
     assert gui.main([str(obama), "--screenshot", str(tmp_path / "x.png"), "--model", str(tmp_path / "no.npz")]) == 5
