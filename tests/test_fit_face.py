@@ -1,4 +1,4 @@
-"""The v2 landmark fit (solver.fit.fit_face): pose + identity + expression of the ICT model from 68
+"""The landmark fit (solver.fit.fit_face): pose + identity + expression of the ICT model from 68
 landmarks, on synthetic renders of the model with known parameters (solver.fit.rendered_landmarks)."""
 
 from __future__ import annotations
