@@ -110,6 +110,7 @@ def face_mesh(decomposition, model):
     from solver.model.ict import PART_NAMES
     from solver.model.uv import texel_to_uv
 
+    d = decomposition
     mesh, rm = model.ict_mesh(), model.render_mesh()
     xy, depth = d.pose.project(d.pose_fit.mesh_vertices(mesh))
     tri = rm.triangles[rm.part == PART_NAMES.index("face")]
