@@ -643,9 +643,10 @@ def _add_commands(sub) -> None:
     pr.add_argument("--no-detail", action="store_true",
                     help="render the face from the model (Eq. 10) instead of the detail-keeping ratio image")
     pr.add_argument("--relight-mode", choices=("eq22", "ratio", "hybrid"), default=None,
-                    help="eq22 (the default for mrf: Eq. 22 with the Gaussian ratio detail), ratio (Eq. 16; "
-                    "shbmm's), hybrid (mrf: the shading ratio on the recovered geometry where the photo is "
-                    "reliable, Eq. 22 in cast shadows, saturation and occluders)")
+                    help="hybrid (the default for mrf: the photo's own pixels under the shading ratio of the "
+                    "recovered geometry, Eq. 22 only where the photo lost the face: cast shadows, highlights "
+                    "and occluders inside it, attached shadows), eq22 (the paper's Eq. 22 with the Gaussian "
+                    "ratio detail on all the skin), ratio (Eq. 16; shbmm's only mode)")
     _add_decompose_options(pr)
     pr.set_defaults(func=_cmd_run)
 
