@@ -79,6 +79,9 @@ CONTOUR_LEFT = np.arange(9, 17)
 #: Landmarks of the first round, before any contour correspondence: brows, nose, eyes, mouth and the chin.
 INNER_LANDMARKS = np.concatenate([[8], np.arange(17, 68)])
 _MAX_YAW = np.radians(80.0)
+#: :func:`rendered_landmarks`: a jaw landmark's vertex is visible when the z-buffer in front of it is within
+#: this many cm of its own depth.
+VISIBLE_DEPTH_CM = 1.0
 _MAX_PITCH = np.radians(60.0)
 
 
@@ -498,8 +501,11 @@ def rendered_landmarks(mesh, pose: Pose, identity=None, expression=None) -> np.n
         col, row = int(round(x)), int(round(y))
         if not (0 <= row < shape[0] and 0 <= col < shape[1]):
             continue
-        if hit[row, col] and zbuf[row, col] <= depth[lm[j]] + 0.05 * pose.scale:
-            continue                                         # visible: the detector marks the vertex itself
+        # visible: the detector marks the vertex itself. The z-buffer is read at the nearest pixel centre, up
+        # to 0.7 px from the vertex, where a jaw-line surface seen edge-on is up to several pixels nearer;
+        # a vertex hidden by the face (the far side of a turned head) lies centimetres behind it
+        if hit[row, col] and zbuf[row, col] <= depth[lm[j]] + VISIBLE_DEPTH_CM * pose.scale:
+            continue
         step = 1 if j in CONTOUR_LEFT else -1                # outward: the subject's left is the picture's right
         c = col
         while 0 <= c + step < shape[1] and face_px[row, c + step]:
