@@ -13,15 +13,20 @@ over the folds (total errors / total probes), for:
 * SHB parameters gamma (Sec. 5.2) -- Euclidean distance of gamma / model.shb.std (headline), and the
   cosine of the same whitened vectors;
 * delit-image correlation (Eq. 13, ``delight(d)``) -- NCC inside the ellipse (headline), and inside
-  the pixels both decompositions cover;
-* relit-image correlation (Sec. 7.2 with the SHBMM instead of the MRF): every photo relit (Eq. 16) to
-  one frontal lighting, the mean lighting estimated on the fold's gallery photos; NCC inside the ellipse;
+  the pixels both decompositions cover (the model covers the whole face: 97-100 % of the crop, about
+  twice the ellipse);
+* relit-image correlation (Sec. 7.2 with the SHBMM instead of the MRF): every photo relit
+  (``relight(d, frontal, mode="ratio")``, Eq. 16) to one frontal lighting, the mean lighting estimated on
+  the fold's gallery photos; NCC inside the ellipse;
 * (d) MRF relit-image correlation (Sec. 7.2 as the paper does it): every photo decomposed with
   ``method="mrf"`` (Algorithm 2, from the same landmarks as its SHBMM decomposition) and relit with
-  ``relight(d, frontal)`` (for mrf: Eq. 22 with the Gaussian ratio detail) to the mean mrf lighting of
-  the fold's gallery photos; NCC inside the ellipse. Also the MRF delit image (``delight(d)`` = rho)
-  NCC inside the ellipse. These rows are measured when ``"mrf"`` is in ``solver.decompose.METHODS``
-  (``--no-mrf`` skips them);
+  ``relight(d, frontal, mode="eq22")`` (Eq. 22 with the Gaussian ratio detail) to the mean mrf lighting
+  of the fold's gallery photos; NCC inside the ellipse. The same with ``mode="hybrid"`` (the library's
+  default relight of an mrf decomposition: the shading ratio on the MRF's normals where the photo is
+  reliable, Eq. 22 where it lost the face). Also the MRF delit image (``delight(d)`` = rho) NCC inside
+  the ellipse. These rows are measured when ``"mrf"`` is in ``solver.decompose.METHODS``
+  (``--no-mrf`` skips them). The relight modes are explicit, so a row does not change when the
+  library's default mode does;
 * the relit rows once more with ONE fixed frontal light for every photo and fold instead of the
   gallery's mean estimate, ``lighting_from_direction((0, 0, 1))`` (:data:`FIXED_FRONTAL`): the
   estimated lightings trade their constant term against the ``n_z`` term (nearly collinear over a
@@ -65,7 +70,11 @@ MRF_METHODS = {
     "mrf_delit_ellipse": "MRF delit image (rho) NCC, ellipse",
     "mrf_relit_ellipse": "(d) MRF relit to frontal (Eq. 22), NCC",
     "mrf_relit_fixed_ellipse": "(d) MRF relit to fixed light (0,0,1)",
+    "mrf_hybrid_relit_ellipse": "MRF hybrid relit to frontal, NCC",
+    "mrf_hybrid_relit_fixed_ellipse": "MRF hybrid relit to fixed light (0,0,1)",
 }
+#: The relight mode of each method's relit rows (explicit: the library's default may change).
+SHBMM_MODE, MRF_MODE, MRF_HYBRID_MODE = "ratio", "eq22", "hybrid"
 #: The fixed frontal light of the ``*_relit_fixed_ellipse`` rows (a unit light toward the camera).
 FIXED_FRONTAL = lighting_from_direction((0.0, 0.0, 1.0), color=1.0)
 HEADLINE = ("raw_ellipse", "gamma_euclid", "delit_ellipse", "relit_ellipse", "mrf_relit_ellipse")
@@ -84,20 +93,27 @@ class Features:
         self.gamma_unit = g / max(np.linalg.norm(g), 1e-12)
         self.delit = np.asarray(delight(d), dtype=np.float64)
         self.coverage = d.coverage
-        self.relit = None if lighting is None else np.asarray(relight(d, lighting), dtype=np.float64)
+        self.relit = None if lighting is None else np.asarray(relight(d, lighting, mode=SHBMM_MODE),
+                                                              dtype=np.float64)
         self.raw_e = C.ncc_rows(self.raw[ellipse])
         self.raw_f = C.ncc_rows(self.raw.ravel())
         self.delit_e = C.ncc_rows(self.delit[ellipse])
         self.relit_e = None if self.relit is None else C.ncc_rows(self.relit[ellipse])
-        self.relit_fixed_e = C.ncc_rows(np.asarray(relight(d, FIXED_FRONTAL), dtype=np.float64)[ellipse])
+        self.relit_fixed_e = C.ncc_rows(
+            np.asarray(relight(d, FIXED_FRONTAL, mode=SHBMM_MODE), dtype=np.float64)[ellipse])
         self.mrf_delit_e = self.mrf_relit_e = self.mrf_relit_fixed_e = None
+        self.mrf_hybrid_relit_e = self.mrf_hybrid_relit_fixed_e = None
         if d_mrf is not None:
             self.mrf_delit_e = C.ncc_rows(np.asarray(delight(d_mrf), dtype=np.float64)[ellipse])
+
+            def relit(L, mode):
+                return C.ncc_rows(np.asarray(relight(d_mrf, L, mode=mode), dtype=np.float64)[ellipse])
+
             if lighting_mrf is not None:
-                self.mrf_relit_e = C.ncc_rows(
-                    np.asarray(relight(d_mrf, lighting_mrf), dtype=np.float64)[ellipse])
-            self.mrf_relit_fixed_e = C.ncc_rows(
-                np.asarray(relight(d_mrf, FIXED_FRONTAL), dtype=np.float64)[ellipse])
+                self.mrf_relit_e = relit(lighting_mrf, MRF_MODE)
+                self.mrf_hybrid_relit_e = relit(lighting_mrf, MRF_HYBRID_MODE)
+            self.mrf_relit_fixed_e = relit(FIXED_FRONTAL, MRF_MODE)
+            self.mrf_hybrid_relit_fixed_e = relit(FIXED_FRONTAL, MRF_HYBRID_MODE)
 
 
 def predict(probe: Features, gallery: list[Features]) -> dict:
@@ -118,6 +134,10 @@ def predict(probe: Features, gallery: list[Features]) -> dict:
         out["mrf_relit_ellipse"] = int(np.argmax([g.mrf_relit_e @ probe.mrf_relit_e for g in gallery]))
         out["mrf_relit_fixed_ellipse"] = int(np.argmax([g.mrf_relit_fixed_e @ probe.mrf_relit_fixed_e
                                                         for g in gallery]))
+        out["mrf_hybrid_relit_ellipse"] = int(np.argmax([g.mrf_hybrid_relit_e @ probe.mrf_hybrid_relit_e
+                                                         for g in gallery]))
+        out["mrf_hybrid_relit_fixed_ellipse"] = int(np.argmax(
+            [g.mrf_hybrid_relit_fixed_e @ probe.mrf_hybrid_relit_fixed_e for g in gallery]))
     return out
 
 
@@ -270,6 +290,7 @@ def main(argv=None) -> int:
               "paper_fig9_correlation_error_pct": C.PAPER_FIG9_CORRELATION,
               "paper_fig9_mrf_error_pct": PAPER_FIG9_MRF,
               "fixed_frontal_lighting": FIXED_FRONTAL.ravel().round(5).tolist(),
+              "relight_modes": {"shbmm": SHBMM_MODE, "mrf": MRF_MODE, "mrf_hybrid": MRF_HYBRID_MODE},
               "paper_note": "Fig. 9 Correlation row is Yale B (10 subjects); the paper's gamma and "
                             "delit-image recognition (Fig. 5) is on CMU-PIE",
               "folds": results}

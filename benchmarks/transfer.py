@@ -6,7 +6,8 @@ Leave-subjects-out folds as in recognition.py (each fold's model built from the 
 For each test subject s of a fold, the source is its frontal photo s_i (A+000E+00); for each light j of
 s's other photos, a DIFFERENT subject r of the same fold (the next one in the fold's sorted list that has
 a photo under light j) gives the target lighting ``L = decompose(r_j).lighting``; s_i is relit with it
-(``relight(d_si, L)``, Eq. 16 with the photo's detail) and compared with s's real photo under light j.
+(``relight(d_si, L, mode="ratio")``, Eq. 16 with the photo's detail) and compared with s's real photo
+under light j.
 
 Comparison, inside the fixed face ellipse of the 192 x 168 crop (centre (84, 100), semi-axes (60, 80)):
 one global least-squares gain g (minimizing ||g relit - real|| in the ellipse) is applied first, then
@@ -16,10 +17,13 @@ box with the pixels outside the ellipse set to the real photo's values in both i
 Rows: ``shbmm`` (r's lighting, the transfer itself); ``shbmm_own_light`` (s's own estimated lighting of
 s_j, an upper bound that separates the relighting from the cross-subject lighting estimate);
 ``mrf`` and ``mrf_own_light`` the same with ``method="mrf"`` (Algorithm 2) for the source and for the
-lighting estimates (``relight`` is then Eq. 22 with the Gaussian ratio detail; every photo decomposed
-from the same landmarks as its SHBMM decomposition; measured when ``"mrf"`` is in
-``solver.decompose.METHODS``, ``--no-mrf`` skips them); and ``identity`` (s_i itself against s_j, same
-gain: doing nothing). Means per target subset 1-5, each row
+lighting estimates and ``relight(..., mode="eq22")`` (the paper's Eq. 22 with the Gaussian ratio detail;
+every photo decomposed from the same landmarks as its SHBMM decomposition; measured when ``"mrf"`` is
+in ``solver.decompose.METHODS``, ``--no-mrf`` skips them); ``mrf_hybrid`` and ``mrf_hybrid_own_light``
+the same decompositions relit with ``mode="hybrid"`` (the library's default for mrf: the shading ratio
+on the MRF's normals where the photo is reliable, Eq. 22 where it lost the face); and ``identity`` (s_i
+itself against s_j, same gain: doing nothing). The relight modes are explicit, so a row does not change
+when the library's default mode does. Means per target subset 1-5, each row
 over the same pairs (a pair is skipped when r_j or s_j cannot be decomposed, e.g. too few lit pixels).
 Both comparisons are reported: ``registered`` (s_j first moved into s_i's pixel frame by the model
 builder's photometric-stereo registration shifts, benchmarks/common.py) and ``unregistered`` (the crops
@@ -47,8 +51,12 @@ from solver.errors import RelightError  # noqa: E402
 
 SHBMM_ROWS = {"shbmm": "SHBMM, lighting of another subject r_j",
               "shbmm_own_light": "SHBMM, s's own lighting of s_j"}
-MRF_ROWS = {"mrf": "MRF, lighting of another subject r_j",
-            "mrf_own_light": "MRF, s's own lighting of s_j"}
+MRF_ROWS = {"mrf": "MRF Eq. 22, lighting of another r_j",
+            "mrf_own_light": "MRF Eq. 22, s's own lighting of s_j",
+            "mrf_hybrid": "MRF hybrid, lighting of another r_j",
+            "mrf_hybrid_own_light": "MRF hybrid, s's own lighting of s_j"}
+#: The relight mode of each row family (explicit: the library's default may change).
+MODE = {"shbmm": "ratio", "mrf": "eq22", "mrf_hybrid": "hybrid"}
 IDENTITY_ROW = {"identity": "identity (s_i itself)"}
 ROWS = {**SHBMM_ROWS, **IDENTITY_ROW}        # the rows of a run; main() adds MRF_ROWS when mrf runs
 METRICS = ("rmse", "psnr", "ssim")
@@ -121,11 +129,13 @@ def run_fold(index, test, train, args, score, say):
                 failures.append(f"{s}_{pj.tag} (r = {r}): {exc.__class__.__name__}: {exc}")
                 continue
             real = _read(pj.path)
-            preds = {"shbmm": relight(d_si, L_r["shbmm"]), "shbmm_own_light": relight(d_si, L_s["shbmm"]),
+            preds = {"shbmm": relight(d_si, L_r["shbmm"], mode=MODE["shbmm"]),
+                     "shbmm_own_light": relight(d_si, L_s["shbmm"], mode=MODE["shbmm"]),
                      "identity": d_si.image}
             if use_mrf:
-                preds["mrf"] = relight(d_si_mrf, L_r["mrf"])
-                preds["mrf_own_light"] = relight(d_si_mrf, L_s["mrf"])
+                for row in ("mrf", "mrf_hybrid"):
+                    preds[row] = relight(d_si_mrf, L_r["mrf"], mode=MODE[row])
+                    preds[f"{row}_own_light"] = relight(d_si_mrf, L_s["mrf"], mode=MODE[row])
             reals = {"unregistered": real,
                      "registered": C.register_to(real, shifts[s], pj.tag, src.tag)}
             rec = {"subject": s, "tag": pj.tag, "subset": pj.subset, "r": r,
@@ -238,7 +248,7 @@ def main(argv=None) -> int:
               "ellipse": C.ellipse_info(),
               "ssim": "skimage structural_similarity, data_range=1, on the ellipse's bounding box, "
                       "pixels outside the ellipse set to the real photo's values in both",
-              "rows": ROWS, "modes": MODES, "summary": summary, "fallbacks_per_subset": fb, "skipped": fails,
+              "rows": ROWS, "modes": MODES, "relight_modes": MODE, "summary": summary, "fallbacks_per_subset": fb, "skipped": fails,
               "folds": [{k: v for k, v in f.items() if k != "records"} for f in results],
               "record_columns": record_columns(),
               "records": [compact(r) for r in records]}
