@@ -17,7 +17,11 @@ it; benchmarks/common.py), for every Yale B subject and each method:
   0.45 x the brow-to-chin height; intersected with the crop and with the pixels the frontal photo's
   decomposition covers with its full feathered mask (so every method is scored on the same pixels);
 * per pixel of the ellipse the standard deviation across the photos (gray levels, 0-255) of the delit
-  images and of the photos; their means over the ellipse, and the ratio delit / photos.
+  images and of the photos; their means over the ellipse, and the ratio delit / photos;
+* the same over the ellipse's SKIN only (``*_skin`` keys: the frontal decomposition's skin pixels, about
+  77 % of the ellipse): the rest of the ellipse is the eyes, brows and lips, which have no statistical
+  albedo in the model, so neither method estimates an albedo there (their delit values follow the
+  photo's shading ratio and keep much of its lighting).
 
 Two delit variants: ``raw`` as delight() returns it, and ``normalised``: each delit image scaled so its
 mean in the ellipse equals the mean of ALL the subject's photos there (one gain per photo: the albedo
@@ -73,7 +77,7 @@ def run_subject(subject, dec, methods, say):
     photos = C.photos_of(subject, dec.data)
     frontal = C.frontal_of(photos)
     images, delit, subsets, failures, fallbacks = [], {m: [] for m in methods}, [], [], 0
-    ellipse = None
+    ellipse = skin = None
     for p in photos:
         try:
             d, fb = dec(p)
@@ -86,6 +90,9 @@ def run_subject(subject, dec, methods, say):
         fallbacks += int(fb)
         if p is frontal:
             ellipse = subject_ellipse(d.landmarks, d.mask >= 0.999, d.image.shape)
+            skin = np.zeros(d.coverage.size, bool)
+            skin[d.face_index[d.region.skin]] = True
+            skin = skin.reshape(d.coverage.shape) & ellipse
         images.append(np.asarray(d.image, dtype=np.float32))
         for m in methods:
             delit[m].append(np.asarray(delight(ds[m]), dtype=np.float32))
@@ -95,17 +102,19 @@ def run_subject(subject, dec, methods, say):
     I = np.stack(images)
     subsets = np.array(subsets)
     out = {"subject": subject, "photos": int(len(images)), "fallbacks": fallbacks, "failures": failures,
-           "ellipse_pixels": int(ellipse.sum())}
+           "ellipse_pixels": int(ellipse.sum()), "skin_pixels": int(skin.sum())}
     for g, subs in GROUPS.items():
         sel = np.isin(subsets, subs)
-        mean_I = float(I[sel][:, ellipse].mean())
-        row = {"photos": int(sel.sum()), "photo_std": round(variation(I[sel], ellipse, False), 3)}
-        for m in methods:
-            D = np.stack(delit[m])[sel]
-            for v in VARIANTS:
-                s = variation(D, ellipse, v == "normalised", mean_I)
-                row[f"{m}_{v}_std"] = round(s, 3)
-                row[f"{m}_{v}_ratio"] = round(s / max(row["photo_std"], 1e-9), 4)
+        row = {"photos": int(sel.sum())}
+        for suffix, region in (("", ellipse), ("_skin", skin)):
+            mean_I = float(I[sel][:, region].mean())
+            row[f"photo_std{suffix}"] = round(variation(I[sel], region, False), 3)
+            for m in methods:
+                D = np.stack(delit[m])[sel]
+                for v in VARIANTS:
+                    s = variation(D, region, v == "normalised", mean_I)
+                    row[f"{m}_{v}_std{suffix}"] = round(s, 3)
+                    row[f"{m}_{v}_ratio{suffix}"] = round(s / max(row[f"photo_std{suffix}"], 1e-9), 4)
         out[g] = row
     r = out["all"]
     say(f"  {subject}: {len(images)} photos ({fallbacks} fallbacks, {len(failures)} failed), "
@@ -118,12 +127,13 @@ def summarize(subjects, methods) -> dict:
     out = {}
     for g in GROUPS:
         rows = [s[g] for s in subjects]
-        e = {"subjects": len(rows), "photos": int(sum(r["photos"] for r in rows)),
-             "photo_std": round(float(np.mean([r["photo_std"] for r in rows])), 3)}
-        for m in methods:
-            for v in VARIANTS:
-                e[f"{m}_{v}_std"] = round(float(np.mean([r[f"{m}_{v}_std"] for r in rows])), 3)
-                e[f"{m}_{v}_ratio"] = round(float(np.mean([r[f"{m}_{v}_ratio"] for r in rows])), 4)
+        e = {"subjects": len(rows), "photos": int(sum(r["photos"] for r in rows))}
+        for x in ("", "_skin"):
+            e[f"photo_std{x}"] = round(float(np.mean([r[f"photo_std{x}"] for r in rows])), 3)
+            for m in methods:
+                for v in VARIANTS:
+                    e[f"{m}_{v}_std{x}"] = round(float(np.mean([r[f"{m}_{v}_std{x}"] for r in rows])), 3)
+                    e[f"{m}_{v}_ratio{x}"] = round(float(np.mean([r[f"{m}_{v}_ratio{x}"] for r in rows])), 4)
         out[g] = e
     return out
 
@@ -162,11 +172,12 @@ def main(argv=None) -> int:
     print(f"\ndelighting invariance: per-pixel std across a subject's photos, mean over its face ellipse, "
           f"gray levels; means over {len(subjects)} subjects ({len(folds)} fold(s), fold models)")
     for g, e in summary.items():
-        print(f"\n{g} ({e['photos']} photos): photos {e['photo_std']:.2f}")
-        print(f"  {'method':8s} {'raw std':>8s} {'ratio':>7s} {'norm std':>9s} {'ratio':>7s}")
-        for m in methods:
-            print(f"  {m:8s} {e[f'{m}_raw_std']:8.2f} {e[f'{m}_raw_ratio']:7.3f} "
-                  f"{e[f'{m}_normalised_std']:9.2f} {e[f'{m}_normalised_ratio']:7.3f}")
+        for x, where in (("", "ellipse"), ("_skin", "ellipse, skin only")):
+            print(f"\n{g}, {where} ({e['photos']} photos): photos {e[f'photo_std{x}']:.2f}")
+            print(f"  {'method':8s} {'raw std':>8s} {'ratio':>7s} {'norm std':>9s} {'ratio':>7s}")
+            for m in methods:
+                print(f"  {m:8s} {e[f'{m}_raw_std{x}']:8.2f} {e[f'{m}_raw_ratio{x}']:7.3f} "
+                      f"{e[f'{m}_normalised_std{x}']:9.2f} {e[f'{m}_normalised_ratio{x}']:7.3f}")
     print(f"  paper (CMU-PIE, one subject, 40 photos, SHBMM): delit {PAPER['delit']} vs photos "
           f"{PAPER['photos']} (ratio {PAPER['ratio']})")
     fb = sum(s["fallbacks"] for s in subjects)
@@ -181,6 +192,8 @@ def main(argv=None) -> int:
                           "subject's face ellipse, divided by the same of the photos",
               "normalised": "each delit image scaled so its ellipse mean equals the mean of all the "
                             "subject's photos in the ellipse",
+              "skin": "*_skin keys: the same over the ellipse's skin pixels only (the frontal "
+                      "decomposition's skin; the eyes, brows and lips left out)",
               "paper_sec_8_2": PAPER, "summary": summary, "fallbacks": fb, "failures": fails,
               "folds": fold_info, "subjects": subjects}
     C.write_json(args.json, result)
