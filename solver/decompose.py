@@ -44,7 +44,7 @@ from .errors import RelightError
 from .fit import FaceFit, Pose, fit_face
 from .mrf import MrfResult, mrf_refine
 from .raster import CanonicalSampler, Raster, rasterize
-from .relighting import (SHADOW_LEVEL, blend_ratio, channel_lighting, composite, face_detail, relight_eq22, relight_normal_ratio,
+from .relighting import (SATURATION_LEVEL, SHADOW_LEVEL, blend_ratio, channel_lighting, composite, face_detail, relight_eq22, relight_normal_ratio,
                          relight_ratio, shading_floor)
 from .sh import sh_basis, sh_rotation
 from .shbmm import ShbmmResult, fit_weights, shbmm_fit
@@ -293,9 +293,9 @@ class Decomposition:
     def resynthesized(self) -> np.ndarray:
         """(n,) bool: the damage that ``"hybrid"`` relights by Eq. 22 (for ``"mrf"``; all False otherwise).
 
-        The skin pixels the MRF gave W = 0 in some channel (shadowed below 15/255, saturated above
-        240/255, or failing its occlusion test), less the specks (a binary opening of
-        :data:`HYBRID_FEATHER` radius), that are either
+        The skin pixels the MRF gave W = 0 by its thresholds in some channel (shadowed below 15/255 or
+        saturated above 240/255; not those only its occlusion test flags), less the specks (a binary
+        opening of :data:`HYBRID_FEATHER` radius), that are either
 
         * *explained by the lighting*: a channel below 15/255 where the recovered face under the
           estimated light, ``rho E(n; l)``, is below :data:`HYBRID_ATTACHED` of its median over the
@@ -303,7 +303,7 @@ class Decomposition:
           cannot bring back to light), or
         * in a connected piece *inside* the face: at least :data:`HYBRID_MIN_AREA` squared, and not
           within :data:`HYBRID_BORDER` of the face region's border (a cast shadow, a highlight or an
-          occluder on the face).
+          black occluder on the face).
 
         When more than :data:`HYBRID_HARSH` of the skin lost its data, the light is harsh (a strong side or
         top light, the Yale B subsets 4-5) and all of it is re-synthesized, as the paper's Eq. 22 does.
@@ -321,7 +321,10 @@ class Decomposition:
         iod = float(np.linalg.norm(self.landmarks[36] - self.landmarks[45]))
         I = self.image.reshape(-1, C)[self.face_index]
         skin = self.region.skin
-        unreliable = skin & ~(self.mrf.weights.min(axis=1) > 0)
+        # the photo lost the face: below 15/255 or above 240/255 in some channel (the MRF's thresholds; what
+        # only its occlusion test flags is most likely an object in front of the face, a hand or a
+        # microphone, and is as often a false alarm on clean skin: 2-17 % of it; it keeps its texture)
+        unreliable = skin & ((I < SHADOW_LEVEL) | (I > SATURATION_LEVEL)).any(axis=1)
         predicted = self.mrf.albedo * (sh_basis(self.normals.reshape(-1, 3)[self.face_index]) @ self.raw_lighting)
         lit = skin & ~unreliable
         level = np.median(predicted[lit], axis=0) if lit.any() else np.full(C, np.inf)
