@@ -1,9 +1,10 @@
 """The relight desktop app: open a photo, correct its 68 landmarks, solve in the background, relight, export.
 
-``relight-app [IMAGE|PROJECT.relight.json] [--screenshot OUT.png [--preset NAME]]``. Without IMAGE the
-bundled sample portrait (scikit-image's astronaut) is opened. ``--screenshot`` waits for detection, the
-solve and the first frame, writes the window as a PNG and exits (no dialogs; works with
-``QT_QPA_PLATFORM=offscreen``).
+``relight-app [IMAGE|PROJECT.relight.json] [--relight-mode M] [--screenshot OUT.png [--preset NAME]]``.
+Without IMAGE the bundled sample portrait (scikit-image's astronaut) is opened. ``--screenshot`` waits for
+detection, the solve and the first frame, writes the window as a PNG and exits (no dialogs; works with
+``QT_QPA_PLATFORM=offscreen``). ``--relight-mode`` starts in that relight mode (View > Relight mode:
+``hybrid``, the default for mrf, ``eq22``, the paper's Eq. 22, or ``ratio``, Eq. 16 of shbmm).
 
 Layout (state apart from Qt, as in napari; each widget subscribes to the state's change events):
 
@@ -55,7 +56,9 @@ from .landmark_editor import (  # noqa: F401 - re-exported: the app's public nam
 from .project import SUFFIX as PROJECT_SUFFIX, Project, load_project, project_path, save_project
 from .solve_controller import SOLVE_DELAY_MS, SolveController
 from .state.lighting import ESTIMATED
-from .state.viewer import CANCELLED_TEXT, DETECTING_TEXT, NO_FACE_TEXT, SOLVING_TEXT, TEMPLATE_FACE, ViewerState
+from .state.viewer import (
+    CANCELLED_TEXT, DETECTING_TEXT, MODE_NAMES, NO_FACE_TEXT, RELIGHT_MODES, SOLVING_TEXT, TEMPLATE_FACE, ViewerState,
+)
 from .widgets.files import EXPORT_FILTER, FILE_FILTER, IMAGE_SUFFIXES, PROJECT_FILTER
 from .widgets.frames import FrameView
 from .widgets.lighting_panel import LightingPanel
@@ -66,7 +69,7 @@ __all__ = [
     "ViewerState", "ImageView", "MainWindow", "to_qimage", "main", "save_screenshot", "IMAGE_SUFFIXES",
     "FILE_FILTER", "ATTRIBUTIONS", "DEFAULT_SIZE", "LANDMARK_ROLE", "FACE_ROLE", "INDEX_ROLE", "LightingPanel",
     "ESTIMATED", "SOLVING_TEXT", "DETECTING_TEXT", "NO_FACE_TEXT", "CANCELLED_TEXT", "TEMPLATE_FACE", "VIEWS",
-    "MAX_RECENT", "SOLVE_DELAY_MS", "settings",
+    "MAX_RECENT", "SOLVE_DELAY_MS", "settings", "RELIGHT_MODE_LABELS",
 ]
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_IMAGE, EXIT_MODEL = 0, 1, 2, 4, 5
@@ -83,6 +86,19 @@ WAIT_POLL_MS = 50
 #: Window size (width, height) on start and in ``--screenshot`` mode.
 DEFAULT_SIZE = (1024, 768)
 SAMPLE_NAME = "sample portrait (astronaut)"
+#: View > Relight mode, in the menu's order (:data:`solver.decompose.RELIGHT_MODES`).
+RELIGHT_MODE_LABELS = {
+    "hybrid": "Hybrid \u2014 keep the photo (default)",
+    "eq22": "Eq. 22 \u2014 re-synthesize (paper)",
+    "ratio": "Eq. 16 \u2014 SHBMM ratio",
+}
+RELIGHT_MODE_TIPS = {
+    "hybrid": "the photo's own pixels under the new shading; Eq. 22 only where the photo lost the face "
+              "(cast shadows, highlights, occluders)",
+    "eq22": "the paper's Eq. 22: the recovered albedo and normals under the new light, times the photo's "
+            "detail, on all the skin",
+    "ratio": "the ratio image of Eq. 16 (the only mode of --method shbmm)",
+}
 
 
 def settings() -> QSettings:
@@ -242,6 +258,19 @@ class MainWindow(QMainWindow):
             self.view_group.addAction(act)
             self.view_actions[name] = act
         view_menu.addSeparator()
+        self.mode_menu = view_menu.addMenu("Relight &mode")
+        self.mode_group = QActionGroup(self)
+        self.mode_group.setExclusive(True)
+        self.mode_actions: dict[str, QAction] = {}
+        for mode, label in RELIGHT_MODE_LABELS.items():
+            act = self._action(self.mode_menu, label, lambda m=mode: self.choose_relight_mode(m))
+            act.setCheckable(True)
+            act.setToolTip(RELIGHT_MODE_TIPS[mode])
+            act.setStatusTip(RELIGHT_MODE_TIPS[mode])
+            self.mode_group.addAction(act)
+            self.mode_actions[mode] = act
+        self.mode_menu.setToolTipsVisible(True)
+        view_menu.addSeparator()
         self.zoom_in_action = self._action(view_menu, "Zoom &in", lambda: self.frames.zoom(ZOOM_STEP), K.ZoomIn)
         self.zoom_out_action = self._action(view_menu, "Zoom &out", lambda: self.frames.zoom(1 / ZOOM_STEP),
                                            K.ZoomOut)
@@ -259,6 +288,15 @@ class MainWindow(QMainWindow):
         self.view_combo.addItems(list(VIEWS))
         self.view_combo.currentTextChanged.connect(self.choose_view)
         tools.addWidget(self.view_combo)
+        tools.addWidget(QLabel(" Mode "))
+        self.mode_combo = QComboBox()
+        self.mode_combo.setToolTip("relight mode (View \u25b8 Relight mode)")
+        for i, mode in enumerate(RELIGHT_MODE_LABELS):
+            self.mode_combo.addItem(MODE_NAMES[mode], mode)
+            self.mode_combo.setItemData(i, RELIGHT_MODE_LABELS[mode], Qt.ItemDataRole.ToolTipRole)
+        self.mode_combo.currentIndexChanged.connect(
+            lambda i: i >= 0 and self.choose_relight_mode(self.mode_combo.itemData(i)))
+        tools.addWidget(self.mode_combo)
         self.split_slider = QSlider(Qt.Orientation.Horizontal)
         self.split_slider.setRange(0, 100)
         self.split_slider.setValue(50)
@@ -317,6 +355,14 @@ class MainWindow(QMainWindow):
         self.split_slider.blockSignals(True)
         self.split_slider.setValue(round(st.split * 100))
         self.split_slider.blockSignals(False)
+        mode, offered = st.effective_relight_mode, st.offered_relight_modes
+        self.mode_combo.blockSignals(True)
+        for i, (m, act) in enumerate(self.mode_actions.items()):
+            act.setEnabled(m in offered or m == mode)
+            self.mode_combo.model().item(i).setEnabled(m in offered or m == mode)
+        self.mode_actions[mode].setChecked(True)
+        self.mode_combo.setCurrentIndex(list(self.mode_actions).index(mode))
+        self.mode_combo.blockSignals(False)
         self.undo_action.setEnabled(st.can_undo)
         self.redo_action.setEnabled(st.can_redo)
         self.reset_landmarks_action.setEnabled(st.edited)
@@ -428,6 +474,17 @@ class MainWindow(QMainWindow):
     def choose_view(self, view: str) -> None:
         self.state.set_view(view)
 
+    def choose_relight_mode(self, mode: str | None) -> bool:
+        """Relight in ``mode`` (View > Relight mode; :meth:`ViewerState.set_relight_mode`): the relit views
+        and the export use it once its maps are built (in the background). A mode the decomposition cannot
+        relight in is a one-line warning, and nothing changes."""
+        try:
+            return self.state.set_relight_mode(mode)
+        except RelightError as exc:
+            self.warn(one_line(exc))
+            self._update_actions()            # the menu and combo back to the mode in use
+            return False
+
     # waiting (tests, --screenshot) ---------------------------------------------------------------------------
 
     def wait_for_detection(self, timeout_ms: int = 120_000) -> bool:
@@ -475,10 +532,11 @@ class MainWindow(QMainWindow):
     def project(self) -> Project:
         st = self.state
         return Project(image=st.path, landmarks=st.landmarks, face=st.face_index,
-                       lighting=st.lighting_dict() or {}, view=st.view, split=st.split)
+                       lighting=st.lighting_dict() or {}, view=st.view, split=st.split,
+                       relight_mode=st.relight_mode)
 
     def save_project(self, path) -> Path:
-        """Write the project (image path, landmarks, lighting, view) to ``path`` (``.relight.json``).
+        """Write the project (image path, landmarks, lighting, view, relight mode) to ``path`` (``.relight.json``).
         Raises :class:`RelightError` (nothing written) when there is nothing to save or it would
         overwrite the photo."""
         if self.state.landmarks is None:
@@ -527,7 +585,8 @@ class MainWindow(QMainWindow):
 
     def show_project(self, proj: Project, path) -> None:
         """Show a project read from ``path`` (:func:`relight_app.project.load_project`): read its photo
-        (:class:`ImageError` when it cannot be, and nothing changes), then landmarks, lighting and view."""
+        (:class:`ImageError` when it cannot be, and nothing changes), then landmarks, lighting, view and
+        relight mode (absent: the default; one the solve cannot relight in falls back to the default)."""
         if proj.image is None:
             from relight_app.demo import sample_portrait
 
@@ -544,6 +603,7 @@ class MainWindow(QMainWindow):
         st.pending_lighting = proj.lighting or None
         st.set_view(proj.view)
         st.set_split(proj.split)
+        st.set_relight_mode(proj.relight_mode)
         self.project_file = Path(path)
         self._last_dir = str(Path(path).parent)
         self.recent.add(path)
@@ -552,8 +612,9 @@ class MainWindow(QMainWindow):
     # export --------------------------------------------------------------------------------------------------
 
     def export_relit(self, path) -> Path:
-        """Write the relit photo at full resolution: the pixels ``relight run`` writes for this lighting and
-        these landmarks (:func:`relight_app.export.render_relit`, the input's layout and bit depth via
+        """Write the relit photo at full resolution: the pixels ``relight run --relight-mode M`` writes for
+        this lighting, these landmarks and the relight mode in use (:attr:`ViewerState.effective_relight_mode`;
+        :func:`relight_app.export.render_relit`, the input's layout and bit depth via
         :func:`relight_app.export.write_output`). Refuses to overwrite the photo or the project file
         (:meth:`inputs`). Raises :class:`RelightError`."""
         from relight_app.export import render_relit, write_output
@@ -564,7 +625,7 @@ class MainWindow(QMainWindow):
             raise RelightError("nothing to export: no face has been solved yet")
         path = Path(path)
         self.refuse_input(path)
-        image = render_relit(st.decomposition, st.coefficients, renderer="auto")
+        image = render_relit(st.decomposition, st.coefficients, renderer="auto", mode=st.effective_relight_mode)
         if st.info is not None:
             for note in write_output(path, image, st.info, quality=95, overwrite=True, protect=self.inputs()):
                 self.statusBar().showMessage(note, 6000)
@@ -660,8 +721,17 @@ def _parser() -> argparse.ArgumentParser:
                    help="fitting method of solver.decompose (default: the library's default)")
     p.add_argument("--model", metavar="FILE.npz",
                    help="face model .npz (default: the shipped one, resources/face_model.npz)")
+    p.add_argument("--relight-mode", choices=RELIGHT_MODES, default=None,
+                   help="relight mode (View > Relight mode; overrides a project's): hybrid (the default for mrf), "
+                        "eq22 (the paper's Eq. 22), ratio (Eq. 16, the only one of --method shbmm)")
     p.add_argument("--version", action="version", version=f"relight-app {__version__}")
     return p
+
+
+def _start_mode(window: MainWindow, mode: str | None) -> None:
+    """``--relight-mode``: after the photo or project was opened (a project's own mode is overridden)."""
+    if mode is not None:
+        window.choose_relight_mode(mode)
 
 
 def _err(message: str) -> None:
@@ -695,6 +765,8 @@ def _screenshot(app, args, out: Path) -> int:
     try:
         with _slot_errors(window):
             code = _open_for_screenshot(window, args, out)
+            if code is None and args.relight_mode is not None:
+                window.state.set_relight_mode(args.relight_mode)     # checked against the method in main
             if code is None:
                 code = _wait_and_save(app, window, args, out)
         if code == EXIT_OK and window.errors:
@@ -788,6 +860,9 @@ def main(argv=None) -> int:
         if args.method not in METHODS:
             _err(f"unknown method {args.method!r}; available: {', '.join(METHODS)}")
             return EXIT_USAGE
+    if args.relight_mode is not None and args.method == "shbmm" and args.relight_mode != "ratio":
+        _err(f"--relight-mode {args.relight_mode} needs --method mrf (shbmm relights by its ratio, Eq. 16)")
+        return EXIT_USAGE
     if args.model is not None:
         from solver.errors import ModelError
 
@@ -829,9 +904,10 @@ def main(argv=None) -> int:
     window.show()
     if args.image is not None:
         image_arg = args.image
-        QTimer.singleShot(0, lambda: window.open_path(image_arg))
+        QTimer.singleShot(0, lambda: window.open_path(image_arg) and _start_mode(window, args.relight_mode))
     else:
         window.load_sample()
+        _start_mode(window, args.relight_mode)
     with _slot_errors(window):
         return int(app.exec())
 

@@ -8,12 +8,15 @@ Contents (JSON object)::
      "face": 0,                             # the picked detected face, -1 for landmarks placed by hand
      "lighting": {...},                     # the lighting (LightingState.to_dict, relight_app.state.lighting)
      "view": "relit",
-     "split": 0.5}                          # the split view's divider, fraction of the width
+     "split": 0.5,                          # the split view's divider, fraction of the width
+     "relight_mode": "eq22"}                # View > Relight mode: eq22, ratio or hybrid; null or absent:
+                                            # the decomposition's default
 
 The image path is stored absolute and relative to the project's folder; on reading, the relative one is
 tried first (a project moved with its photo still opens). Written atomically
 (:func:`solver.io.atomic_write_bytes`); a file that is not a valid project (its ``lighting`` checked by
-:func:`relight_app.state.lighting.read_record` too) raises :class:`solver.errors.RelightError` with a
+:func:`relight_app.state.lighting.read_record` too, ``relight_mode`` against
+:data:`solver.decompose.RELIGHT_MODES`) raises :class:`solver.errors.RelightError` with a
 one-line message.
 """
 
@@ -26,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from solver.decompose import RELIGHT_MODES
 from solver.errors import LightingError, RelightError
 from solver.io import atomic_write_bytes, same_file
 from relight_app.render.views import VIEWS
@@ -46,6 +50,7 @@ class Project:
     lighting: dict = field(default_factory=dict)
     view: str = "relit"
     split: float = 0.5
+    relight_mode: str | None = None         # None: the decomposition's default
 
 
 def project_path(path) -> Path:
@@ -76,6 +81,7 @@ def save_project(path, project: Project, *, overwrite: bool = True) -> Path:
         "lighting": project.lighting,
         "view": project.view,
         "split": float(project.split),
+        "relight_mode": project.relight_mode,
     }
     payload = (json.dumps(obj, indent=1) + "\n").encode("utf-8")
     atomic_write_bytes(path, payload, overwrite=overwrite, error=RelightError)
@@ -131,4 +137,8 @@ def load_project(path) -> Project:
     split = obj.get("split", 0.5)
     if isinstance(split, bool) or not isinstance(split, (int, float)) or not 0.0 <= split <= 1.0:
         raise RelightError(f"{path}: \"split\" must be a number from 0 to 1")
-    return Project(image=image, landmarks=landmarks, face=face, lighting=lighting, view=view, split=float(split))
+    mode = obj.get("relight_mode")
+    if mode is not None and (not isinstance(mode, str) or mode not in RELIGHT_MODES):
+        raise RelightError(f"{path}: unknown relight mode {mode!r} (one of {', '.join(RELIGHT_MODES)}, or null)")
+    return Project(image=image, landmarks=landmarks, face=face, lighting=lighting, view=view, split=float(split),
+                   relight_mode=mode)

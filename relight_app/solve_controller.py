@@ -13,7 +13,12 @@
   names one) reports its stages to :meth:`ViewerState.set_progress`; :meth:`cancel` stops it at the next
   stage boundary (its progress callback raises :class:`solver.Cancelled`);
 * results carry the ``(generation, solve_id)`` they were started with; one for a replaced photo or landmark
-  set is dropped (the state refuses it).
+  set is dropped (the state refuses it);
+* the relight mode: a solve builds its maps in the state's chosen mode (:attr:`ViewerState.relight_mode`);
+  when the choice changes (``relight_mode`` event), or a solve's maps are of another mode than the one
+  wanted now, the maps are rebuilt on a thread of their own (:func:`relight_app.workers.relight_maps`, so
+  they never wait behind a solve) and handed to :meth:`ViewerState.set_maps`; the controller sets
+  :attr:`ViewerState.background_maps`. Maps that cannot be built: a warning, and the choice goes back.
 
 Detection and solves share one thread of a pool (:func:`relight_app.workers.thread_pool`), so they run one
 at a time. Signals: ``detection_done(generation)`` when the current photo's detection has ended;
@@ -52,6 +57,9 @@ class SolveController(QObject):
         self.pool = workers.thread_pool(self)           # detection and solves, one at a time
         self.detections = workers.Jobs(self.pool, self)
         self.solves = workers.Jobs(self.pool, self)
+        self.maps_jobs = workers.Jobs(workers.thread_pool(self), self)     # relight-mode maps, their own thread
+        self.maps_job: workers.Job | None = None        # the maps being waited for
+        self._maps_n = 0                                # key of the maps jobs: (n, decomposition, mode)
         self.job: workers.Job | None = None             # the solve being waited for
         self.timer = QTimer(self)
         self.timer.setSingleShot(True)
@@ -63,8 +71,12 @@ class SolveController(QObject):
         self.solves.finished.connect(self._on_solved)
         self.solves.failed.connect(self._on_failed)
         self.solves.cancelled.connect(self._on_cancelled)
+        self.maps_jobs.finished.connect(self._on_maps)
+        self.maps_jobs.failed.connect(self._on_maps_failed)
+        state.background_maps = True
         state.events.image.connect(self._on_image)
         state.events.landmarks.connect(lambda event: self.request())
+        state.events.relight_mode.connect(lambda event: self.refresh_maps())
 
     # requests ------------------------------------------------------------------------------------------------
 
@@ -98,8 +110,8 @@ class SolveController(QObject):
         if args is None:
             return
         gen, sid, image, landmarks = args
-        self.job = self.solves.submit((gen, sid), workers.solve, image, landmarks, st.method, self.renderer,
-                                      progress=True, model=st.model)
+        self.job = self.solves.submit((gen, sid, st.relight_mode), workers.solve, image, landmarks, st.method,
+                                      self.renderer, progress=True, model=st.model, relight_mode=st.relight_mode)
 
     def _on_image(self, event) -> None:
         self._stop()
@@ -127,36 +139,70 @@ class SolveController(QObject):
         self.solve_done.emit(generation)
 
     def _on_progress(self, key, stage: str, fraction: float) -> None:
-        self.state.set_progress(*key, stage, fraction)
+        self.state.set_progress(*key[:2], stage, fraction)
 
     def _on_solved(self, key, result) -> None:
+        gen, sid, mode = key
         try:
             decomposition, maps = result
-            taken = self.state.set_decomposition(*key, decomposition, maps)    # False: stale, dropped
+            taken = self.state.set_decomposition(gen, sid, decomposition, maps, mode)    # False: stale, dropped
         except Exception as exc:  # noqa: BLE001 - a result that cannot be taken ends the solve as failed
             self._on_failed(key, one_line(exc))      # (the state is still "solving": set_decomposition)
             return
         if taken:
             self.job = None
-            self.solve_done.emit(key[0])
+            self.refresh_maps()                      # the mode was changed while it solved
+            self.solve_done.emit(gen)
 
     def _on_failed(self, key, message: str) -> None:
-        if self.state.set_solve_error(*key, message):
+        if self.state.set_solve_error(*key[:2], message):
             self.job = None
             self.warning.emit(f"solving failed: {message}")
             self.solve_done.emit(key[0])
 
     def _on_cancelled(self, key) -> None:
-        if self.state.set_cancelled(*key):
+        if self.state.set_cancelled(*key[:2]):
             self.job = None
             self.solve_done.emit(key[0])
+
+    # relight-mode maps -------------------------------------------------------------------------------------
+
+    def refresh_maps(self) -> bool:
+        """Build the maps of the state's relight mode on the maps thread when the state's are of another
+        mode; False when they need no rebuilding."""
+        st = self.state
+        if not st.maps_stale:
+            return False
+        d, mode = st.decomposition, st.effective_relight_mode
+        if self.maps_job is not None:
+            _, jd, jmode = self.maps_job.key
+            if jd is d and jmode == mode:
+                return True                           # on its way
+            self.maps_job.cancel()                    # its result is reported as cancelled
+        self._maps_n += 1
+        self.maps_job = self.maps_jobs.submit((self._maps_n, d, mode), workers.relight_maps, d, mode)
+        return True
+
+    def _maps_ended(self, key) -> None:
+        if self.maps_job is not None and self.maps_job.key[0] == key[0]:
+            self.maps_job = None
+
+    def _on_maps(self, key, maps) -> None:
+        self._maps_ended(key)
+        self.state.set_maps(key[1], key[2], maps)     # False: stale, dropped
+        self.refresh_maps()
+
+    def _on_maps_failed(self, key, message: str) -> None:
+        self._maps_ended(key)
+        if self.state.maps_failed(key[1], key[2]):
+            self.warning.emit(f"cannot relight in mode {key[2]}: {message}")
 
     # waiting and closing -------------------------------------------------------------------------------------
 
     def wait_for_workers(self, timeout_ms: int = 120_000) -> bool:
         """Block (processing events) until every detection and solve submitted has run and its result was
         handled; False on timeout."""
-        return self.detections.wait(timeout_ms) and self.solves.wait(timeout_ms)
+        return self.detections.wait(timeout_ms) and self.solves.wait(timeout_ms) and self.maps_jobs.wait(timeout_ms)
 
     def shutdown(self, timeout_ms: int = 30_000) -> None:
         """Stop: queued runs are dropped, a running one stops at its next stage and its result is ignored;
@@ -164,3 +210,4 @@ class SolveController(QObject):
         self._stop()
         self.detections.shutdown(timeout_ms)
         self.solves.shutdown(timeout_ms)
+        self.maps_jobs.shutdown(timeout_ms)

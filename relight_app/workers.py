@@ -14,7 +14,10 @@ The job functions:
 * :func:`detect` -- :func:`solver.landmarks.detect_faces` on one image;
 * :func:`solve` -- :func:`solver.decompose` with given landmarks (the library's default method unless one
   is named; the rasterizer ``relight run --renderer`` would use, :func:`relight_app.export.make_rasterizer`,
-  so that the GUI's result is the command line's), then :func:`solver.relighting.maps_from_decomposition`;
+  so that the GUI's result is the command line's), then :func:`solver.relighting.maps_from_decomposition`
+  in the chosen relight mode (the decomposition's default when it cannot relight in it);
+* :func:`relight_maps` -- :func:`solver.relighting.maps_from_decomposition` of a solved decomposition in
+  another relight mode (View > Relight mode);
 * :func:`render_frame` -- one frame by the numpy reference renderer (used where no GL view exists), so that
   a large photo's frame is not computed on the GUI thread;
 * :func:`estimate` -- :func:`solver.estimate_lighting` of another photo ("Match lighting of another photo").
@@ -30,7 +33,7 @@ from solver import Cancelled, decompose
 from solver.errors import one_line
 from solver.relighting import maps_from_decomposition
 
-__all__ = ["Job", "Jobs", "thread_pool", "detect", "solve", "render_frame", "estimate"]
+__all__ = ["Job", "Jobs", "thread_pool", "detect", "solve", "relight_maps", "render_frame", "estimate"]
 
 
 def thread_pool(parent: QObject | None = None, threads: int = 1) -> QThreadPool:
@@ -50,11 +53,15 @@ def detect(image):
     return detect_faces(image)
 
 
-def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *, progress=None, model=None):
+def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *, progress=None, model=None,
+          relight_mode: str | None = None):
     """``(Decomposition, RenderMaps)`` of ``image`` with ``landmarks``; ``method=None`` leaves the method to
     :func:`solver.decompose`'s default, ``model=None`` the model. ``progress`` is passed to it (it may
-    raise :class:`Cancelled`)."""
+    raise :class:`Cancelled`). The maps are those of ``relight_mode``
+    (:func:`relight_app.state.viewer.relight_mode_for`: None, or a mode the decomposition cannot relight
+    in, gives its default)."""
     from relight_app.export import make_rasterizer
+    from relight_app.state.viewer import relight_mode_for
 
     kw = {} if method is None else {"method": method}
     if model is not None:
@@ -65,7 +72,12 @@ def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *
     finally:
         if rasterizer is not None:
             rasterizer.release()
-    return d, maps_from_decomposition(d)
+    return d, maps_from_decomposition(d, relight_mode_for(d, relight_mode))
+
+
+def relight_maps(decomposition, mode: str | None):
+    """The :class:`solver.render_ref.RenderMaps` of ``decomposition`` for the relight ``mode``."""
+    return maps_from_decomposition(decomposition, mode)
 
 
 def render_frame(maps, lighting, **options):

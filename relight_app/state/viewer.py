@@ -3,7 +3,7 @@
 :class:`ViewerState` holds one photo, its detected faces, the 68 landmarks being solved (those of one
 picked face, edited by the user, or the model's mean template placed by hand when no face was found)
 with an undo/redo history, the state of the solve (:func:`solver.decompose`) and its result, the
-target lighting and the view. Every result that comes back from a background job carries the
+target lighting, the relight mode and the view. Every result that comes back from a background job carries the
 ``generation`` (one per image) and the ``solve_id`` (one per solve) it was started with; a result for
 an image or a landmark set that was replaced since is recognised and dropped.
 
@@ -16,7 +16,20 @@ an image or a landmark set that was replaced since is recognised and dropped.
   reset, undo, redo (value: the new (68, 2) landmarks);
 * ``solve`` -- the solve's status or result changed (requested, started, cancelled, done, failed);
 * ``progress`` -- a running solve reached a stage (:attr:`solve_stage`, :attr:`solve_fraction`);
-* ``view`` -- the view or the split view's divider changed.
+* ``view`` -- the view or the split view's divider changed;
+* ``relight_mode`` -- the chosen relight mode changed (:meth:`ViewerState.set_relight_mode`, or a new solve
+  that cannot relight in it; value: the new choice, None for the decomposition's default);
+* ``maps`` -- new :attr:`ViewerState.maps` of the same decomposition, for another relight mode (value: the
+  mode); a solve's own maps come with its ``solve`` event.
+
+**Relight mode** (:data:`solver.decompose.RELIGHT_MODES`): :attr:`ViewerState.relight_mode` is the user's
+choice (None: the decomposition's default, ``"hybrid"`` for mrf, ``"ratio"`` for shbmm), kept across photos
+and solves as long as the decomposition can relight in it (else it falls back to the default);
+:attr:`ViewerState.effective_relight_mode` is the mode frames and exports are relit in, and ``maps``
+(:func:`solver.relighting.maps_from_decomposition`) are built for it. When the choice changes the maps are
+rebuilt at once (0.03-0.15 s at 1 MP), unless :attr:`ViewerState.background_maps` says a controller builds
+them on a worker thread (the app's :class:`relight_app.solve_controller.SolveController` does, and hands
+them to :meth:`ViewerState.set_maps`); meanwhile :attr:`ViewerState.maps_stale` is true.
 
 The target lighting is :attr:`ViewerState.lighting`, a :class:`relight_app.state.lighting.LightingState`
 with events of its own. The Qt side subscribes: the window's widgets redraw, and
@@ -33,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from relight_app.render.views import VIEWS
+from solver.decompose import DEFAULT_METHOD, RELIGHT_MODES
 from solver.errors import RelightError
 from solver.landmarks import as_landmarks
 
@@ -40,7 +54,8 @@ from .events import Evented
 from .lighting import LightingState
 
 __all__ = ["ViewerState", "place_template", "SOLVE_STATES", "NO_FACE_TEXT", "DETECTING_TEXT",
-           "SOLVING_TEXT", "CANCELLED_TEXT", "TEMPLATE_FRACTION", "TEMPLATE_FACE"]
+           "SOLVING_TEXT", "CANCELLED_TEXT", "TEMPLATE_FRACTION", "TEMPLATE_FACE", "RELIGHT_MODES",
+           "MODE_NAMES", "check_relight_mode", "relight_mode_for"]
 
 NO_FACE_TEXT = "no face found \u2014 the solver needs a face"
 DETECTING_TEXT = "detecting\u2026"
@@ -50,6 +65,9 @@ CANCELLED_TEXT = "solve cancelled"
 #: ``solve_status`` values: nothing to solve yet, a solve requested (debounced) or running, a result,
 #: a failure, or cancelled by the user.
 SOLVE_STATES = ("idle", "queued", "solving", "done", "failed", "cancelled")
+
+#: Short names of the relight modes (:data:`solver.decompose.RELIGHT_MODES`) for the status bar.
+MODE_NAMES = {"hybrid": "hybrid", "eq22": "Eq. 22", "ratio": "Eq. 16 ratio"}
 
 #: The placed mean template is as wide as this fraction of the photo.
 TEMPLATE_FRACTION = 0.4
@@ -68,6 +86,28 @@ def place_template(template, size, fraction: float = TEMPLATE_FRACTION) -> np.nd
     return (t - centre) * scale + np.array([(w - 1) / 2.0, (h - 1) / 2.0])
 
 
+def check_relight_mode(mode, decomposition=None) -> str | None:
+    """``mode`` (None: the decomposition's default) when it is a relight mode and ``decomposition`` (if
+    given) can relight in it (:meth:`solver.decompose.Decomposition.check_mode`); else RelightError, one
+    line."""
+    if mode is not None and mode not in RELIGHT_MODES:
+        raise RelightError(f"unknown relight mode {mode!r}; available: {', '.join(RELIGHT_MODES)}")
+    if decomposition is not None:
+        decomposition.check_mode(mode)
+    return mode
+
+
+def relight_mode_for(decomposition, mode) -> str:
+    """The mode ``decomposition`` is relit in for the choice ``mode``: ``mode`` when it can relight in it,
+    else its default (:attr:`solver.decompose.Decomposition.relight_mode`)."""
+    if mode is None:
+        return decomposition.relight_mode
+    try:
+        return decomposition.check_mode(mode)
+    except RelightError:
+        return decomposition.relight_mode
+
+
 class ViewerState(Evented):
     """One photo, its faces and landmarks, the solve and the lighting (see the module docstring).
 
@@ -76,11 +116,12 @@ class ViewerState(Evented):
     face (:data:`TEMPLATE_FACE` for the placed template), ``landmarks`` the (68, 2) landmarks the solve
     uses (the picked face's, as edited), ``None`` when there are none. ``lighting`` is the
     :class:`relight_app.state.lighting.LightingState` (one for the state's life; its source is the current
-    decomposition) and ``coefficients`` its target lighting, what frames are rendered with. Events: see
-    the module text.
+    decomposition) and ``coefficients`` its target lighting, what frames are rendered with.
+    ``relight_mode`` is the chosen relight mode (None: the decomposition's default), ``maps_mode`` the
+    mode ``maps`` were built for. Events and the relight mode: see the module text.
     """
 
-    EVENTS = ("image", "faces", "landmarks", "solve", "progress", "view")
+    EVENTS = ("image", "faces", "landmarks", "solve", "progress", "view", "relight_mode", "maps")
 
     def __init__(self) -> None:
         super().__init__()
@@ -96,6 +137,8 @@ class ViewerState(Evented):
         self.model = None                  # None: the shipped face model
         self.view = "relit"
         self.split = 0.5                   # split view: the fraction of the width showing the photo
+        self.relight_mode: str | None = None   # the chosen relight mode; None: the decomposition's default
+        self.background_maps = False       # True: a controller builds the maps of a new mode (set_maps)
         self.lighting = LightingState()
         self._clear_landmarks()
         self._clear_solve()
@@ -113,6 +156,7 @@ class ViewerState(Evented):
     def _clear_solve(self) -> None:
         self.decomposition = None          # solver.decompose.Decomposition of the landmarks' face
         self.maps = None                   # solver.render_ref.RenderMaps of it
+        self.maps_mode: str | None = None  # the relight mode the maps are for
         self.solve_error: str | None = None
         self.solve_status = "idle"
         self.solve_stage = ""
@@ -282,8 +326,8 @@ class ViewerState(Evented):
 
     @property
     def busy(self) -> bool:
-        """Detection or the solve of the current image still pending."""
-        return self.detecting or self.solving
+        """Detection, the solve of the current image or the maps of the chosen relight mode still pending."""
+        return self.detecting or self.solving or self.maps_stale
 
     @property
     def solved(self) -> bool:
@@ -331,21 +375,34 @@ class ViewerState(Evented):
         self.events.solve.emit(self.solve_status)
         return True
 
-    def set_decomposition(self, generation: int, solve_id: int, decomposition, maps) -> bool:
-        """Record a solve result. The lighting's source becomes it: the first solve of a photo starts from
-        the estimate (or a project's saved lighting), a re-solve keeps the lighting being edited
+    def set_decomposition(self, generation: int, solve_id: int, decomposition, maps,
+                          mode: str | None = None) -> bool:
+        """Record a solve result: the decomposition and its ``maps``, built for the relight mode ``mode``
+        (None: its default; a mode it cannot relight in: its default too, as :func:`relight_mode_for`).
+        The lighting's source becomes it: the first solve of a photo starts from the estimate (or a
+        project's saved lighting), a re-solve keeps the lighting being edited
         (``LightingState.set_source(keep=True)``). False when the result is stale.
+
+        The chosen relight mode is kept when the decomposition can relight in it, else it goes back to the
+        default (a ``relight_mode`` event). Maps of another mode than the effective one are rebuilt: at
+        once, or by the controller when :attr:`background_maps`.
 
         The solve stays "solving" until the lighting has taken the result: if that raises, the caller can
         still end this solve as failed (:meth:`set_solve_error`), so nothing is left waiting for it."""
         if not self._current(generation, solve_id):
             return False
         self.decomposition, self.maps = decomposition, maps
+        self.maps_mode = relight_mode_for(decomposition, mode)
         self.solve_error = None
         self.lighting.set_source(decomposition, keep=self.lighting.solved)
         if self.pending_lighting is not None:
             saved, self.pending_lighting = self.pending_lighting, None
             self.lighting.from_dict(saved)
+        if self.relight_mode is not None and relight_mode_for(decomposition, self.relight_mode) != self.relight_mode:
+            self.relight_mode = None                      # e.g. "eq22" chosen, then a shbmm solve: "ratio"
+            self.events.relight_mode.emit(None)
+        if self.maps_stale and not self.background_maps:
+            self._build_maps()
         self.solve_status = "done"
         self.events.solve.emit(self.solve_status)
         return True
@@ -353,7 +410,7 @@ class ViewerState(Evented):
     def set_solve_error(self, generation: int, solve_id: int, message: str) -> bool:
         if not self._current(generation, solve_id):
             return False
-        self.decomposition = self.maps = None
+        self.decomposition = self.maps = self.maps_mode = None
         self.solve_error = message
         self.solve_status = "failed"
         self.events.solve.emit(self.solve_status)
@@ -377,6 +434,81 @@ class ViewerState(Evented):
     def lighting_dict(self) -> dict | None:
         """The lighting as saved in a project file (:meth:`LightingState.to_dict`), None before a solve."""
         return self.lighting.to_dict() if self.lighting.solved else None
+
+    # relight mode ------------------------------------------------------------------------------------------
+
+    @property
+    def effective_relight_mode(self) -> str:
+        """The relight mode frames and exports use: the chosen one, or the decomposition's default; before a
+        solve the chosen one, or the default of the method that will solve (``"ratio"`` for shbmm, else
+        ``"hybrid"``)."""
+        if self.decomposition is not None:
+            return relight_mode_for(self.decomposition, self.relight_mode)
+        shbmm = (self.method or DEFAULT_METHOD) == "shbmm"
+        if self.relight_mode is not None and not (shbmm and self.relight_mode != "ratio"):
+            return self.relight_mode
+        return "ratio" if shbmm else "hybrid"
+
+    @property
+    def offered_relight_modes(self) -> tuple[str, ...]:
+        """The relight modes the app offers for the decomposition (before a solve: for the method that will
+        solve): ``"hybrid"`` and ``"eq22"`` (Eq. 22, the paper's) for mrf, ``"ratio"`` (Eq. 16) for shbmm."""
+        if self.decomposition is not None:
+            shbmm = self.decomposition.mrf is None
+        else:
+            shbmm = (self.method or DEFAULT_METHOD) == "shbmm"
+        return ("ratio",) if shbmm else ("hybrid", "eq22")
+
+    @property
+    def maps_stale(self) -> bool:
+        """Whether the maps are not (yet) those of :attr:`effective_relight_mode`."""
+        return self.decomposition is not None and self.maps_mode != self.effective_relight_mode
+
+    def set_relight_mode(self, mode: str | None) -> bool:
+        """Relight in ``mode`` (:data:`RELIGHT_MODES`; None: the decomposition's default) from now on, also
+        in later solves that can. Raises RelightError (one line, nothing changes) for a mode that does not
+        exist or that the decomposition cannot relight in. The maps are rebuilt for it (a ``maps`` event):
+        at once, or by the controller when :attr:`background_maps`. False when it was the choice already."""
+        check_relight_mode(mode, self.decomposition)
+        if mode == self.relight_mode:
+            return False
+        self.relight_mode = mode
+        self.events.relight_mode.emit(mode)
+        if self.maps_stale and not self.background_maps:
+            self._build_maps()
+            self.events.maps.emit(self.maps_mode)
+        return True
+
+    def _build_maps(self) -> None:
+        from solver.relighting import maps_from_decomposition
+
+        mode = self.effective_relight_mode
+        self.maps, self.maps_mode = maps_from_decomposition(self.decomposition, mode), mode
+
+    def set_maps(self, decomposition, mode: str, maps) -> bool:
+        """Take ``maps`` built (on a worker thread) for ``decomposition`` in ``mode``; False (dropped) when
+        the decomposition was replaced or another mode is wanted meanwhile, or the maps are those already."""
+        if decomposition is not self.decomposition or mode != self.effective_relight_mode or not self.maps_stale:
+            return False
+        self.maps, self.maps_mode = maps, mode
+        self.events.maps.emit(mode)
+        return True
+
+    def maps_failed(self, decomposition, mode: str) -> bool:
+        """Building the maps of ``mode`` for ``decomposition`` failed: the choice goes back to the mode the
+        maps are of (a ``relight_mode`` event). False when that result was stale."""
+        if decomposition is not self.decomposition or mode != self.effective_relight_mode or not self.maps_stale:
+            return False
+        self.relight_mode = self.maps_mode
+        self.events.relight_mode.emit(self.relight_mode)
+        return True
+
+    def relight_mode_text(self) -> str:
+        """The relight mode for the status bar, e.g. ``"relight mode: Eq. 22"`` (an ellipsis while its maps
+        are built)."""
+        mode = self.effective_relight_mode
+        more = "\u2026" if self.maps_stale else ""
+        return f"relight mode: {MODE_NAMES.get(mode, mode)}{more}"
 
     # view and texts ------------------------------------------------------------------------------------------
 

@@ -5,7 +5,8 @@ view (:class:`relight_app.landmark_editor.ImageView`) and, on a real windowing p
 :class:`relight_app.render.qt_view.RelightView` in a :class:`relight_app.widgets.zoom.ZoomArea`. It
 subscribes to the state's events and to its lighting's: a new photo is shown and fitted, the landmarks
 are redrawn after detection and each edit (shown before the solve and in the original view), and the
-frame is brought up to date after a solve, a view or split change and every lighting change.
+frame is brought up to date after a solve, new maps of another relight mode (``maps`` event), a view or
+split change and every lighting change.
 
 Frame updates asked for within one turn of the event loop are done once, at its end (a solve result
 changes the decomposition, the lighting and the solve status; one frame follows). Where the GL view is
@@ -69,6 +70,7 @@ class FrameView(QStackedWidget):
         ev.landmarks.connect(self._draw_landmarks)
         ev.solve.connect(self._on_solve)
         ev.view.connect(self._on_view)
+        ev.maps.connect(self._on_maps)
         state.lighting.events.source.connect(lambda event: self.schedule())
         state.lighting.events.lighting.connect(lambda event: self.schedule())
 
@@ -97,6 +99,12 @@ class FrameView(QStackedWidget):
                 self.gl_view.set_maps(self.state.maps)
             self.view.set_landmarks_visible(self.state.landmarks_shown)
             self.schedule()
+
+    def _on_maps(self, event) -> None:
+        """New maps of the same decomposition (another relight mode): upload them, re-render."""
+        if self.gl_view is not None and self.state.maps is not None:
+            self.gl_view.set_maps(self.state.maps)
+        self.schedule()
 
     # frames --------------------------------------------------------------------------------------------------
 

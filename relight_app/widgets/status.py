@@ -96,13 +96,16 @@ class Banner(QFrame):
 
 class StatusLine:
     """The status bar's widgets: ``faces_label`` (:meth:`ViewerState.faces_text`), the solve's ``progress``
-    ("stage NN %") and ``cancel_button`` while a solve is wanted, and ``size_label``. They follow every event
-    of the state and of its lighting (whose label the text names)."""
+    ("stage NN %") and ``cancel_button`` while a solve is wanted, ``mode_label`` (the relight mode frames and
+    exports use, :meth:`ViewerState.relight_mode_text`, once solved) and ``size_label``. They follow every
+    event of the state and of its lighting (whose label the text names)."""
 
     def __init__(self, state: ViewerState, bar: QStatusBar):
         self.state = state
         self.faces_label = QLabel()
         self.size_label = QLabel()
+        self.mode_label = QLabel()
+        self.mode_label.setToolTip("View \u25b8 Relight mode")
         self.progress = QProgressBar()
         self.progress.setRange(0, 100)
         self.progress.setMaximumWidth(220)
@@ -112,6 +115,7 @@ class StatusLine:
         bar.addWidget(self.faces_label, 1)
         bar.addPermanentWidget(self.progress)
         bar.addPermanentWidget(self.cancel_button)
+        bar.addPermanentWidget(self.mode_label)
         bar.addPermanentWidget(self.size_label)
         state.events.connect(self.update)
         state.lighting.events.connect(self.update)
@@ -122,6 +126,7 @@ class StatusLine:
         if event is None or event.type != "progress":
             self.faces_label.setText(st.faces_text())
             self.size_label.setText(st.size_text())
+            self.mode_label.setText(st.relight_mode_text() if st.solved else "")
         running = st.solving
         self.progress.setVisible(running)
         self.cancel_button.setVisible(running)
