@@ -28,9 +28,9 @@ def render_relit(d, lighting, *, renderer: str = "auto", detail: bool = True, mo
     """The relit photo of a :class:`solver.decompose.Decomposition` under ``lighting``.
 
     Rendered by :func:`relight_app.render.renderer.render_image` (``renderer``: ``"gl"``, ``"numpy"``,
-    or ``"auto"``: GL when it can) in the decomposition's mode (``RenderMaps.mode``): for ``mrf`` Eq. 22
-    with the Gaussian ratio detail (``rho h(n) . l`` without ``detail``); for ``shbmm`` Eq. 16 (the SHBMM
-    rendering ``b . l``, Eq. 10, without ``detail``) -- :func:`solver.relight` within 1/255. Returned in
+    or ``"auto"``: GL when it can) in the decomposition's relight mode: for ``mrf`` by default the hybrid of
+    the shading ratio and Eq. 22 with the Gaussian ratio detail; for ``shbmm`` Eq. 16 (the SHBMM rendering
+    ``b . l``, Eq. 10, without ``detail``) -- :func:`solver.relight` within 1/255. Returned in
     the input's layout: gray stays gray, the alpha channel is re-attached. ``mode``: the relight mode of
     :func:`solver.relight` (None: the method's own). Raises RelightError (e.g.
     ``renderer="gl"`` without a GL context).
