@@ -641,7 +641,9 @@ def _add_commands(sub) -> None:
                     help="scale the target lighting so the face keeps the photo's exposure (default: on "
                     "for presets, off for a lighting file and --light-from)")
     pr.add_argument("--no-detail", action="store_true",
-                    help="render the face from the model (Eq. 10) instead of the detail-keeping ratio image")
+                    help="without the Gaussian ratio detail: Eq. 22's parts (all the skin with --relight-mode "
+                    "eq22) rendered from the model alone; shbmm: the SHBMM rendering of Eq. 10 instead of the "
+                    "ratio image")
     pr.add_argument("--relight-mode", choices=("eq22", "ratio", "hybrid"), default=None,
                     help="hybrid (the default for mrf: the photo's own pixels under the shading ratio of the "
                     "recovered geometry, Eq. 22 only where the photo lost the face: cast shadows, highlights "

@@ -14,7 +14,8 @@
 //                   b.l_t without detail),
 //        1 = eq22  (rho sum_i h_i(n) l_i, times clip((I + e) / (G + e), 0, max) with detail).
 // The face is then mixed toward the shading ratio on the normals by k (with or without detail):
-//   I (max(E(n; l_t) * tscale, 0) + neps) / (max(E(n; l_s), 0) + neps)   (tscale = chroma in eq22 mode).
+//   I min(tint (w.max(E(n; l_t) tscale, 0) + w.neps) / (w.max(E(n; l_s), 0) + w.neps), max)
+//   (w the luminance weights, tscale = chroma in eq22 mode; solver.relighting.relight_normal_ratio).
 // Views: 0 relit, 1 original, 2 split, 3 albedo, 4 normals, 5 shading, 6 mask.
 
 uniform sampler2D u_image;
@@ -31,6 +32,8 @@ uniform vec3 u_source[9];    // the photo's raw per-channel lighting (the shadin
 uniform vec3 u_neps;         // that ratio's guard
 uniform vec3 u_tscale;       // per-channel scale of the target irradiance in that ratio (chroma in eq22)
 uniform float u_ratio_max;   // its upper cap (solver.relighting.RATIO_MAX)
+uniform vec3 u_lum;          // luminance weights: that ratio is one for all channels ...
+uniform vec3 u_tint;         // ... times the light's colour change (solver.relighting.ratio_tint, per frame)
 uniform float u_detail_eps;
 uniform float u_detail_max;
 
@@ -137,10 +140,11 @@ void main() {
         if (view != 5) {
             vec4 nk = texelFetch(u_normals, p, 0);
             if (nk.a > 0.0) {
-                vec3 Et = irradiance(nk.rgb) * u_tscale;
-                vec3 Es = irradiance_of(nk.rgb, u_source);
-                face = mix(face, I * min((max(Et, 0.0) + u_neps) / (max(Es, 0.0) + u_neps), vec3(u_ratio_max)),
-                           nk.a);
+                vec3 Et = max(irradiance(nk.rgb) * u_tscale, 0.0);
+                vec3 Es = max(irradiance_of(nk.rgb, u_source), 0.0);
+                float ew = dot(u_neps, u_lum);
+                float r = (dot(Et, u_lum) + ew) / (dot(Es, u_lum) + ew);
+                face = mix(face, I * min(r * u_tint, vec3(u_ratio_max)), nk.a);
             }
         }
         outc = composite(I, face, m);

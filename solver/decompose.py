@@ -44,8 +44,8 @@ from .errors import RelightError
 from .fit import FaceFit, Pose, fit_face
 from .mrf import MrfResult, mrf_refine
 from .raster import CanonicalSampler, Raster, rasterize
-from .relighting import (SATURATION_LEVEL, SHADOW_LEVEL, blend_ratio, channel_lighting, composite, face_detail, relight_eq22, relight_normal_ratio,
-                         relight_ratio, shading_floor)
+from .relighting import (SATURATION_LEVEL, SHADOW_LEVEL, blend_ratio, channel_lighting, composite, face_detail,
+                         ratio_tint, relight_eq22, relight_normal_ratio, relight_ratio, shading_floor)
 from .sh import sh_basis, sh_rotation
 from .shbmm import ShbmmResult, fit_weights, shbmm_fit
 
@@ -348,6 +348,11 @@ class Decomposition:
         ex[self.face_index] = unreliable if harsh else explained
         ex = binary_opening(ex.reshape(H, W), structure=disk).ravel()
         return (out | ex)[self.face_index]
+
+    def mean_basis(self) -> np.ndarray:
+        """(9,) the mean SH basis ``h(n)`` of the face's normals (the tint of the shading ratio,
+        :func:`solver.relighting.ratio_tint`)."""
+        return sh_basis(self.normals.reshape(-1, 3)[self.face_index]).mean(axis=0)
 
     def normal_ratio_eps(self) -> np.ndarray:
         """(C,) guard of the shading ratio on the normals: 2 % of the 95th percentile of the source
@@ -834,18 +839,19 @@ def relight(decomposition: Decomposition, lighting, *, detail: bool = True, mode
         face = relight_ratio(I, d.shb, target, d.raw_lighting, shading_floor(d.shading(), 0.02))
     else:                                    # Eq. 10
         face = d.shb @ target
+    tint = ratio_tint(d.mean_basis(), target, d.raw_lighting)       # the light's colour change
     k = d.relight_weights(mode)
     if k is not None and np.any(k > 0):
         I = d.image.reshape(-1, d.channels)[d.face_index]
         n = d.normals.reshape(-1, 3)[d.face_index]
-        face = blend_ratio(face, relight_normal_ratio(I, n, target, d.raw_lighting, d.normal_ratio_eps()), k)
+        face = blend_ratio(face, relight_normal_ratio(I, n, target, d.raw_lighting, d.normal_ratio_eps(), tint), k)
     out = _composite(d, face.astype(np.float32))
     if d.halo is not None:                   # the new shading carried on beyond the face, fading out
         h = d.halo
         flat = out.reshape(-1, out.shape[-1]) if out.ndim == 3 else out.reshape(-1, 1)
         C = d.channels
         I = d.image.reshape(-1, C)[h.index]
-        ratio = relight_normal_ratio(I, h.normals, target, d.raw_lighting, d.normal_ratio_eps())
+        ratio = relight_normal_ratio(I, h.normals, target, d.raw_lighting, d.normal_ratio_eps(), tint)
         flat[h.index, :C] = composite(I, ratio.astype(np.float32), h.weight[:, None])
     return out
 

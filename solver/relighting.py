@@ -32,7 +32,7 @@ from .sh import sh_basis
 __all__ = ["LUMINANCE", "SHADOW_LEVEL", "SATURATION_LEVEL", "MODES", "DETAIL_EPS", "DETAIL_MAX", "MAX_RADIUS",
            "as_lighting", "channel_lighting", "shading_floor", "detail_kernel", "gaussian_kernel",
            "gaussian_blur", "gaussian_detail", "face_detail", "relight_ratio", "relight_eq22",
-           "relight_normal_ratio", "blend_ratio", "composite",
+           "relight_normal_ratio", "ratio_tint", "blend_ratio", "composite",
            "RenderMaps", "maps_from_decomposition", "sanitize", "target_lighting", "relight_maps"]
 
 #: Luminance weights (Rec. 709) for colour lighting applied to a gray photo.
@@ -192,17 +192,45 @@ def relight_eq22(albedo, normals, lighting, detail=None) -> np.ndarray:
     return face if detail is None else face * detail
 
 
-def relight_normal_ratio(image, normals, target, source, eps) -> np.ndarray:
-    """The shading ratio on the recovered geometry: ``I (max(E(n; l_t), 0) + eps) / (max(E(n; l_s), 0) + eps)``
-    with ``E(n; l) = sum_i h_i(n) l_i`` (Eq. 4). ``image`` (..., C), ``normals`` (..., 3), ``target`` and
-    ``source`` (9, C) raw per-channel lighting, ``eps`` (C,) the guard. It keeps the photo's own texture
-    and changes only its shading, which is how parts without a statistical albedo (eyes, teeth, the inner
-    mouth) are relit; the photo's own lighting gives the photo back exactly. The ratio is capped at
-    :data:`RATIO_MAX`: where the recovered geometry faces away from the photo's light (a grazing edge)
-    the source shading is small and would turn sensor noise into specks."""
+def relight_normal_ratio(image, normals, target, source, eps, tint=None) -> np.ndarray:
+    """The shading ratio on the recovered geometry: ``I r(n) t`` with the luminance ratio
+
+        r(n) = (w . max(E(n; l_t), 0) + w . eps) / (w . max(E(n; l_s), 0) + w . eps),
+
+    ``E(n; l) = sum_i h_i(n) l_i`` (Eq. 4) per channel, ``w`` = :data:`LUMINANCE` (1 for one channel),
+    and the per-channel tint ``t`` (:func:`ratio_tint`; None: 1). ``image`` (..., C), ``normals`` (..., 3),
+    ``target`` and ``source`` (9, C) raw per-channel lighting, ``eps`` (C,) the guard. It keeps the photo's
+    own texture and changes only its shading, which is how parts without a statistical albedo (eyes,
+    teeth, the inner mouth) are relit; the photo's own lighting gives the photo back exactly.
+
+    One ratio for all channels: the per-channel lighting fits trade the constant band against the one
+    facing the camera differently in each channel (over a face's normals h1 and h3 are nearly
+    collinear), so per-channel ratios agree on the face but part where the geometry turns away (ears,
+    the halo, grazing edges), where they tinted the relit photo blue or red. The light's colour change is
+    the tint. The ratio is capped at :data:`RATIO_MAX`: where the recovered geometry faces away from the
+    photo's light the source shading is small and would turn sensor noise into specks."""
+    I = np.asarray(image)
+    C = I.shape[-1]
     h = sh_basis(np.asarray(normals, dtype=np.float64))
-    ratio = (np.maximum(h @ target, 0.0) + eps) / (np.maximum(h @ source, 0.0) + eps)
-    return image * np.minimum(ratio, RATIO_MAX)
+    w = LUMINANCE if C == 3 else np.full(C, 1.0 / C)
+    ew = float((np.asarray(eps, dtype=np.float64).reshape(-1)[-C:] * w).sum())
+    r = ((np.maximum(h @ target, 0.0) @ w + ew) / (np.maximum(h @ source, 0.0) @ w + ew))[..., None]
+    t = np.ones(C) if tint is None else np.asarray(tint, dtype=np.float64)
+    return I * np.minimum(r * t, RATIO_MAX)
+
+
+def ratio_tint(mean_basis, target, source) -> np.ndarray:
+    """(C,) the colour change of the light for :func:`relight_normal_ratio`: each channel's mean irradiance
+    over the face under the target relative to the source, ``(e . l_t) / (e . l_s)`` with ``e`` the mean
+    SH basis of the face's normals (9,), divided by the same ratio of their luminances. 1 for a target of
+    the photo's own colour (its own lighting, or white light on a white-balanced face)."""
+    C = np.asarray(target).shape[1]
+    if mean_basis is None:
+        return np.ones(C)
+    e = np.asarray(mean_basis, dtype=np.float64)
+    et, es = np.maximum(e @ target, 1e-12), np.maximum(e @ source, 1e-12)
+    w = LUMINANCE if C == 3 else np.full(C, 1.0 / C)
+    return (et / es) / float((et @ w) / (es @ w))
 
 
 def blend_ratio(face, ratio, weight) -> np.ndarray:
@@ -239,7 +267,8 @@ class RenderMaps:
     mode the relighting mode that matches the decomposition (``"ratio"`` for SHBMM, ``"eq22"`` for MRF:
     what :func:`solver.relight` computes; pass ``mode=maps.mode`` to render the same pixels),
     ratio_weight H x W in [0, 1] (or None: 0) where the face is relit by the shading ratio on the normals
-    (:func:`relight_normal_ratio`) instead of the mode's formula, normal_eps (3,) that ratio's guard.
+    (:func:`relight_normal_ratio`) instead of the mode's formula, normal_eps (3,) that ratio's guard,
+    mean_basis (9,) the mean SH basis of the face's normals (that ratio's tint, :func:`ratio_tint`).
     """
 
     image: np.ndarray
@@ -255,6 +284,7 @@ class RenderMaps:
     mode: str = "ratio"
     ratio_weight: np.ndarray | None = None
     normal_eps: np.ndarray | None = None
+    mean_basis: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -317,7 +347,7 @@ def maps_from_decomposition(d, mode: str | None = None) -> RenderMaps:
     return RenderMaps(image=_rgb(d.image), albedo=_rgb(d.albedo), normals=normals,
                       b=b.reshape(H, W, 9), mask=mask, source_lighting=src, eps=eps, chroma=chroma,
                       gray=(C == 1), face_width=fw, mode="ratio" if mode == "ratio" else "eq22",
-                      ratio_weight=weight, normal_eps=neps)
+                      ratio_weight=weight, normal_eps=neps, mean_basis=d.mean_basis())
 
 
 def sanitize(maps: RenderMaps) -> RenderMaps:
@@ -391,5 +421,6 @@ def relight_maps(maps: RenderMaps, target, *, mode: str = "ratio", detail: bool 
     k = maps.ratio_weight
     if k is not None and np.any(k > 0):
         face = blend_ratio(face, relight_normal_ratio(I, maps.normals, raw, maps.source_lighting,
-                                                      maps.normal_eps[None, None, :]), k)
+                                                      maps.normal_eps[None, None, :],
+                                                      ratio_tint(maps.mean_basis, raw, maps.source_lighting)), k)
     return face.astype(np.float32)

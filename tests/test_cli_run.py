@@ -320,7 +320,15 @@ def test_run_renderer_choice_keeps_size_channels_and_depth(cli, gray16, tmp_path
             outs[renderer, bool(extra)] = img
     for nd in (False, True):
         assert np.abs(outs["gl", nd] - outs["numpy", nd]).max() <= 1.0 / 255.0
-    assert not np.array_equal(outs["gl", False], outs["gl", True])
+    # the detail is Eq. 22's: this frontal crop lost nothing, so the default hybrid keeps the photo's
+    # pixels under the shading ratio with or without it; in eq22 --no-detail renders the model's face
+    assert np.array_equal(outs["gl", False], outs["gl", True])
+    eq22 = {}
+    for extra in ((), ("--no-detail",)):
+        out = tmp_path / f"eq22{'-nd' if extra else ''}.png"
+        assert cli("run", gray16, "-o", out, "--light", "top", "--relight-mode", "eq22", *extra).returncode == 0
+        eq22[bool(extra)] = read_image(out)[0]
+    assert np.abs(eq22[False] - eq22[True]).max() > 10 / 255
 
 
 def test_relight_mode_and_a_model_file(cli, project_root, portraits_dir, tmp_path):

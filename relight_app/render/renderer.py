@@ -243,10 +243,14 @@ class Renderer:
             self._set("u_ratio_max", float(rl.RATIO_MAX))
             self._write("u_source", mp.source_lighting)
             self._write("u_tscale", mp.chroma if key[0] == _MODES["eq22"] else np.ones(3))
+            self._write("u_lum", rl.LUMINANCE)
             self._set("u_detail_eps", float(rl.DETAIL_EPS))
             self._set("u_detail_max", float(rl.DETAIL_MAX))
             self._constants[key] = mp
-        self._write("u_light", L)                       # the per-frame data: 27 floats
+        self._write("u_light", L)                       # the per-frame data: 27 floats ...
+        mp = self.maps
+        raw = L * (mp.chroma if key[0] == _MODES["eq22"] else np.ones(3))[None, :]
+        self._write("u_tint", rl.ratio_tint(mp.mean_basis, raw, mp.source_lighting))   # ... and 3 of tint
         self._set("u_split_col", split_column(split, w))
         self._set("u_out_size", (int(w), int(h)))
         self._set("u_flip", int(flip))
