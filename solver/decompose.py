@@ -194,6 +194,18 @@ class Decomposition:
     source: object = None
     ratio_weight: np.ndarray | None = None
     halo: "Halo | None" = None
+    #: What relighting derives from the decomposition alone, computed once (:meth:`_derived`); not compared.
+    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def _derived(self, key, compute):
+        """``compute()`` once per ``key``: the relight weights, the ratio's guard and tint basis depend on the
+        decomposition only, not on the lighting, so a new light (a slider drag, a batch of presets) reuses
+        them. (``dataclasses.replace`` gives a fresh cache; a decomposition unpickled from before the
+        field existed gets one here.)"""
+        cache = self.__dict__.setdefault("_cache", {})
+        if key not in cache:
+            cache[key] = compute()
+        return cache[key]
 
     @property
     def pose(self) -> Pose:
@@ -278,6 +290,9 @@ class Decomposition:
         mode = self.check_mode(mode)
         if mode != "hybrid":
             return self.ratio_weight
+        return self._derived(("relight_weights", mode), self._hybrid_weights)
+
+    def _hybrid_weights(self) -> np.ndarray:
         keep = (~self.resynthesized()).astype(np.float64)
         iod = float(np.linalg.norm(self.landmarks[36] - self.landmarks[45]))
         sigma = HYBRID_FEATHER * iod
@@ -311,6 +326,9 @@ class Decomposition:
         hair over the forehead, a hat brim, a collar, the background below the jaw that the model's
         region covers -- keeps its own texture under the shading ratio, and is never painted over with a
         model albedo. Distances are fractions of the eye distance (outer corners)."""
+        return self._derived("resynthesized", self._resynthesized)
+
+    def _resynthesized(self) -> np.ndarray:
         n = self.face_index.size
         if self.mrf is None:
             return np.zeros(n, dtype=bool)
@@ -352,13 +370,16 @@ class Decomposition:
     def mean_basis(self) -> np.ndarray:
         """(9,) the mean SH basis ``h(n)`` of the face's normals (the tint of the shading ratio,
         :func:`solver.relighting.ratio_tint`)."""
-        return sh_basis(self.normals.reshape(-1, 3)[self.face_index]).mean(axis=0)
+        return self._derived("mean_basis",
+                             lambda: sh_basis(self.normals.reshape(-1, 3)[self.face_index]).mean(axis=0))
 
     def normal_ratio_eps(self) -> np.ndarray:
         """(C,) guard of the shading ratio on the normals: 2 % of the 95th percentile of the source
         irradiance ``E(n; l_s)`` over the face (the rule of Eq. 16's guard)."""
-        n = self.normals.reshape(-1, 3)[self.face_index]
-        return shading_floor(sh_basis(n) @ self.raw_lighting, 0.02)[0]
+        def compute():
+            n = self.normals.reshape(-1, 3)[self.face_index]
+            return shading_floor(sh_basis(n) @ self.raw_lighting, 0.02)[0]
+        return self._derived("normal_ratio_eps", compute)
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -833,7 +854,8 @@ def relight(decomposition: Decomposition, lighting, *, detail: bool = True, mode
     target = d.target(lighting)
     if mode in ("eq22", "hybrid"):           # Eq. 22, times the Gaussian ratio image of Sec. 7.1
         n = d.normals.reshape(-1, 3)[d.face_index]
-        face = relight_eq22(d.mrf.albedo, n, target, face_detail(d.image, d.face_index) if detail else None)
+        dr = d._derived("face_detail", lambda: face_detail(d.image, d.face_index)) if detail else None
+        face = relight_eq22(d.mrf.albedo, n, target, dr)
     elif detail:                             # Eq. 16
         I = d.image.reshape(-1, d.channels)[d.face_index]
         face = relight_ratio(I, d.shb, target, d.raw_lighting, shading_floor(d.shading(), 0.02))
