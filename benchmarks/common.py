@@ -107,12 +107,45 @@ def make_folds(subjects, k: int = 3) -> list[tuple[list[str], list[str]]]:
 BUILD_DEPENDS = ("sh.py", "landmarks.py", "fit.py", "raster.py", "relighting.py", "io.py")
 
 
+#: ``RELIGHT_BENCH_CODE_FROM=COMMIT``: hash the builder's and the solver's code as they were at COMMIT, so
+#: the fold models and stored decompositions computed then are reused while the relighting of the current
+#: code is measured. Only valid when ``git diff COMMIT -- solver`` touches relighting alone (what
+#: :func:`solver.relight` does with a decomposition, not the decomposition); every JSON's provenance
+#: records it (``decompositions_from``).
+CODE_FROM_ENV = "RELIGHT_BENCH_CODE_FROM"
+
+
+def _source(path: Path) -> bytes:
+    """``path``'s bytes now, or at the commit of :data:`CODE_FROM_ENV` (b"" where it did not exist)."""
+    commit = os.environ.get(CODE_FROM_ENV)
+    if not commit:
+        return path.read_bytes()
+    import subprocess
+
+    rel = path.relative_to(ROOT).as_posix()
+    r = subprocess.run(["git", "show", f"{commit}:{rel}"], cwd=ROOT, capture_output=True, timeout=30)
+    return r.stdout if r.returncode == 0 else b""
+
+
+def _solver_files(pattern: str) -> list[Path]:
+    commit = os.environ.get(CODE_FROM_ENV)
+    if not commit:
+        return sorted((ROOT / "solver").rglob(pattern))
+    import fnmatch
+    import subprocess
+
+    names = subprocess.run(["git", "ls-tree", "-r", "--name-only", commit, "solver"], cwd=ROOT,
+                           capture_output=True, text=True, timeout=30).stdout.split()
+    return sorted(ROOT / n for n in names if fnmatch.fnmatch(Path(n).name, pattern))
+
+
 def code_hash() -> str:
     h = hashlib.sha256(__version__.encode())
-    files = sorted((ROOT / "solver" / "model").glob("*.py")) + [ROOT / "solver" / f for f in BUILD_DEPENDS]
+    files = [f for f in _solver_files("*.py") if f.parent == ROOT / "solver" / "model"]
+    files += [ROOT / "solver" / f for f in BUILD_DEPENDS]
     for f in files:
         h.update(f.name.encode())
-        h.update(f.read_bytes())
+        h.update(_source(f))
     return h.hexdigest()
 
 
@@ -299,11 +332,11 @@ def solver_hash() -> str:
     """sha256 of the version and every ``solver/**/*.py`` but :data:`RELIGHT_ONLY`: what a
     decomposition depends on."""
     h = hashlib.sha256(__version__.encode())
-    for f in sorted((ROOT / "solver").rglob("*.py")):
+    for f in _solver_files("*.py"):
         if f.name in RELIGHT_ONLY and f.parent == ROOT / "solver":
             continue
         h.update(str(f.relative_to(ROOT)).encode())
-        h.update(f.read_bytes())
+        h.update(_source(f))
     return h.hexdigest()
 
 
@@ -398,9 +431,12 @@ def provenance() -> dict:
         f = ROOT / "solver" / name
         if f.is_file():
             files[f"solver/{name}"] = hashlib.sha256(f.read_bytes()).hexdigest()[:12]
-    return {"commit": git("rev-parse", "--short", "HEAD"),
-            "solver_uncommitted": git("status", "--porcelain", "--", "solver").splitlines(),
-            "solver_sha256": files}
+    out = {"commit": git("rev-parse", "--short", "HEAD"),
+           "solver_uncommitted": git("status", "--porcelain", "--", "solver").splitlines(),
+           "solver_sha256": files}
+    if os.environ.get(CODE_FROM_ENV):
+        out["decompositions_from"] = os.environ[CODE_FROM_ENV]
+    return out
 
 
 def command() -> str:
