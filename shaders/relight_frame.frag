@@ -114,38 +114,40 @@ void main() {
     } else if (m <= 0.0) {
         outc = I;                       // outside the face: the photo, nothing else is read
     } else {
-        vec3 face;
-        if (MODE == 0) {
-            vec4 b0 = texelFetch(u_b0, p, 0);
-            vec4 b1 = texelFetch(u_b1, p, 0);
-            vec4 k = texelFetch(u_ratio, p, 0);
-            vec3 target = shade(b0, b1, k.a);
-            if (view == 5 || DETAIL == 0) {
-                face = target;
+        vec3 face = vec3(0.0);
+        vec4 nk = texelFetch(u_normals, p, 0);
+        float kw = (view == 5) ? 0.0 : nk.a;   // the ratio weight; 1 (most of a hybrid face): the ratio alone
+        if (kw < 1.0) {
+            if (MODE == 0) {
+                vec4 b0 = texelFetch(u_b0, p, 0);
+                vec4 b1 = texelFetch(u_b1, p, 0);
+                vec4 k = texelFetch(u_ratio, p, 0);
+                vec3 target = shade(b0, b1, k.a);
+                if (view == 5 || DETAIL == 0) {
+                    face = target;
+                } else {
+                    face = k.rgb * (max(target, 0.0) + u_eps);
+                }
             } else {
-                face = k.rgb * (max(target, 0.0) + u_eps);
-            }
-        } else {
-            vec3 E = irradiance(texelFetch(u_normals, p, 0).rgb);
-            if (view == 5) {
-                face = E;
-            } else {
-                face = texelFetch(u_albedo, p, 0).rgb * E;
-                if (DETAIL == 1) {
-                    vec3 G = texelFetch(u_blur, p, 0).rgb;
-                    face *= clamp((I + u_detail_eps) / (G + u_detail_eps), 0.0, u_detail_max);
+                vec3 E = irradiance(nk.rgb);
+                if (view == 5) {
+                    face = E;
+                } else {
+                    face = texelFetch(u_albedo, p, 0).rgb * E;
+                    if (DETAIL == 1) {
+                        vec3 G = texelFetch(u_blur, p, 0).rgb;
+                        face *= clamp((I + u_detail_eps) / (G + u_detail_eps), 0.0, u_detail_max);
+                    }
                 }
             }
         }
-        if (view != 5) {
-            vec4 nk = texelFetch(u_normals, p, 0);
-            if (nk.a > 0.0) {
-                vec3 Et = max(irradiance(nk.rgb) * u_tscale, 0.0);
-                vec3 Es = max(irradiance_of(nk.rgb, u_source), 0.0);
-                float ew = dot(u_neps, u_lum);
-                float r = (dot(Et, u_lum) + ew) / (dot(Es, u_lum) + ew);
-                face = mix(face, I * min(r * u_tint, vec3(u_ratio_max)), nk.a);
-            }
+        if (kw > 0.0) {
+            vec3 Et = max(irradiance(nk.rgb) * u_tscale, 0.0);
+            vec3 Es = max(irradiance_of(nk.rgb, u_source), 0.0);
+            float ew = dot(u_neps, u_lum);
+            float r = (dot(Et, u_lum) + ew) / (dot(Es, u_lum) + ew);
+            vec3 ratio = I * min(r * u_tint, vec3(u_ratio_max));
+            face = (kw < 1.0) ? mix(face, ratio, kw) : ratio;
         }
         outc = composite(I, face, m);
     }
