@@ -76,8 +76,9 @@ EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_IMAGE, EXIT_MODEL = 0, 1, 2, 4, 5
 
 ATTRIBUTIONS = (
     "Sample portrait: NASA (public domain) via scikit-image. "
-    "Face model built from the Extended Yale Face Database B (Georghiades, Belhumeur, Kriegman 2001; "
-    "Lee, Ho, Kriegman 2005). "
+    "Face model built from the ICT Face Model Light (ICT-FaceKit, USC Institute for Creative Technologies, "
+    "MIT License; Li et al. 2020) and the Extended Yale Face Database B (Georghiades, Belhumeur, Kriegman "
+    "2001; Lee, Ho, Kriegman 2005). "
     "Landmarks: dlib (Kazemi & Sullivan 2014), iBUG 300-W 68-point model."
 )
 
