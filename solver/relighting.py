@@ -29,7 +29,7 @@ from scipy.ndimage import gaussian_filter1d
 from .errors import LightingError
 from .sh import sh_basis
 
-__all__ = ["LUMINANCE", "SHADOW_LEVEL", "SATURATION_LEVEL", "MODES", "DETAIL_EPS", "DETAIL_MAX", "MAX_RADIUS",
+__all__ = ["LUMINANCE", "SHADOW_LEVEL", "SATURATION_LEVEL", "MODES", "DETAIL_EPS", "DETAIL_MAX", "MAX_RADIUS", "MAX_COEFFICIENT",
            "as_lighting", "channel_lighting", "shading_floor", "detail_kernel", "gaussian_kernel",
            "gaussian_blur", "gaussian_detail", "face_detail", "relight_ratio", "relight_eq22",
            "relight_normal_ratio", "ratio_tint", "blend_ratio", "composite",
@@ -57,11 +57,18 @@ MAX_RADIUS = 32
 _SHAPES = "(9,), (9, 1) or (9, 3)"
 
 
+#: Largest magnitude :func:`as_lighting` accepts: far beyond any light (an exposure-matched preset is about
+#: 1, a photo's estimate a few units), and small enough that the shading of any normal stays a finite
+#: float32 (1e300 overflowed to infinity and rendered the photo unchanged, reported as a success).
+MAX_COEFFICIENT = 1e6
+
+
 def as_lighting(lighting, *, name: str = "lighting") -> np.ndarray:
     """Validated lighting coefficients as a (9, C) float64 array with C in (1, 3).
 
     Accepts (9,) (one channel for all), (9, 1) and (9, 3) arrays of finite real numbers (not booleans,
-    not strings). Raises :class:`solver.errors.LightingError` with a one-line message naming ``name``.
+    not strings) of magnitude at most :data:`MAX_COEFFICIENT`. Raises :class:`solver.errors.LightingError`
+    with a one-line message naming ``name``.
     """
     try:
         a = np.array(lighting)
@@ -81,6 +88,10 @@ def as_lighting(lighting, *, name: str = "lighting") -> np.ndarray:
         raise LightingError(f"{name} must have shape {_SHAPES}, got {np.shape(lighting)}")
     if not np.all(np.isfinite(a)):
         raise LightingError(f"{name} must be finite (it holds NaN or infinity)")
+    big = float(np.abs(a).max())
+    if big > MAX_COEFFICIENT:
+        raise LightingError(f"{name} coefficients must be at most {MAX_COEFFICIENT:g} in magnitude, got {big:g} "
+                            f"(an exposure-matched light is about 1)")
     return np.ascontiguousarray(a)
 
 

@@ -110,6 +110,7 @@ def test_lighting_and_landmark_file_errors_are_usage_errors(cli, yale_frontal, t
         "no_key.json": ({"lighting": [1] * 9}, "no \"coefficients\""),
         "short.json": ({"coefficients": [1.0] * 8}, "shape"),
         "nan.json": ('{"coefficients": [1, 2, 3, 4, 5, 6, 7, 8, NaN]}', "finite"),
+        "huge.json": ({"coefficients": [1e300] + [0.0] * 8}, "at most 1e+06 in magnitude"),
         "words.json": ({"coefficients": ["a"] * 9}, "numbers"),
         "bools.json": ({"coefficients": [True] * 9}, "numbers"),
         "broken.json": ('{"coefficients": [1, 2', "not valid JSON"),

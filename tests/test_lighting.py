@@ -260,7 +260,8 @@ def test_set_coefficients_shapes(state, color_decomposition):
     assert state.intensity == 1.0 and state.label == lt.CUSTOM
     for bad, msg in ((np.zeros(8), r"shape \(9,\), \(9, 1\) or \(9, 3\)"), (np.zeros((9, 2)), "shape"),
                      (np.zeros((3, 9)), "shape"), ([[1, 2]] * 9 + [[1]], "array of numbers"),
-                     (np.full(9, np.nan), "finite"), ("abc", "array of numbers")):
+                     (np.full(9, np.nan), "finite"), ("abc", "array of numbers"),
+                     (np.r_[1e300, np.zeros(8)], "at most"), (np.full(9, -2e6), "at most")):
         with pytest.raises(LightingError, match=msg):
             state.set_coefficients(bad)
     np.testing.assert_array_equal(state.coefficients, L3)
