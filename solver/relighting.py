@@ -29,8 +29,8 @@ from scipy.ndimage import gaussian_filter1d
 from .errors import LightingError
 from .sh import sh_basis
 
-__all__ = ["LUMINANCE", "SHADOW_LEVEL", "SATURATION_LEVEL", "MODES", "DETAIL_EPS", "DETAIL_MAX", "MAX_RADIUS", "MAX_COEFFICIENT",
-           "as_lighting", "channel_lighting", "shading_floor", "detail_kernel", "gaussian_kernel",
+__all__ = ["LUMINANCE", "SHADOW_LEVEL", "SATURATION_LEVEL", "MODES", "DETAIL_EPS", "DETAIL_MAX", "MAX_RADIUS",
+           "MAX_COEFFICIENT", "as_lighting", "channel_lighting", "shading_floor", "detail_kernel", "gaussian_kernel",
            "gaussian_blur", "gaussian_detail", "face_detail", "relight_ratio", "relight_eq22",
            "relight_normal_ratio", "ratio_tint", "blend_ratio", "composite",
            "RenderMaps", "maps_from_decomposition", "sanitize", "target_lighting", "relight_maps"]
