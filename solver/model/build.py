@@ -34,7 +34,6 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -56,7 +55,7 @@ from .ict import PART_NAMES, IctMesh, load_ict
 from .pca import PCA, pca
 from .regions import grid_labels, grid_pairs, region_statistics
 from .uv import (DEFAULT_RESOLUTION, MODEL_PARTS, REGION_NAMES, TexelFrame, landmark_uv, region_labels,
-                 render_mesh, texel_frame, uv_to_texel, vertex_normals)
+                 texel_frame, uv_to_texel, vertex_normals)
 from .warp import similarity_fit
 
 __all__ = ["FIT_EXPRESSIONS", "ScanFit", "fit_scan", "TexelExemplar", "carry_scan", "membrane_fill",
