@@ -72,7 +72,7 @@ __all__ = [
     "MAX_RECENT", "SOLVE_DELAY_MS", "settings", "RELIGHT_MODE_LABELS",
 ]
 
-EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_IMAGE, EXIT_MODEL = 0, 1, 2, 4, 5
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_FACE, EXIT_IMAGE, EXIT_MODEL = 0, 1, 2, 3, 4, 5
 
 ATTRIBUTIONS = (
     "Sample portrait: NASA (public domain) via scikit-image. "
@@ -816,6 +816,9 @@ def _wait_and_save(app, window: MainWindow, args, out: Path) -> int:
     if window.state.detection_error is not None:
         _err(f"landmark detection failed: {window.state.detection_error}")
         return EXIT_FAIL
+    if window.state.landmarks is None:           # no face found and none placed: as `relight` (exit 3)
+        _err("no face found in the image")
+        return EXIT_NO_FACE
     if not window.wait_until_idle():
         _err("solving timed out")
         return EXIT_FAIL

@@ -215,6 +215,18 @@ def test_screenshot_bad_image_exits_4(qapp, tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("preset", [None, "left"])
+def test_screenshot_of_a_photo_without_a_face_exits_3(qapp, data_dir, tmp_path, capsys, preset):
+    """As `relight run` does (exit 3), with or without a preset; nothing is written."""
+    out = tmp_path / "shot.png"
+    photo = data_dir / "CroppedYale" / "yaleB11" / "yaleB11_P00A+070E+00.pgm"     # no face is detected
+    args = [str(photo), "--screenshot", str(out)] + ([] if preset is None else ["--preset", preset])
+    assert gui.main(args) == 3
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no face" in err
+    assert not out.exists()
+
+
 def test_screenshot_refuses_to_overwrite_input(qapp, tmp_path, capsys):
     src = _gray_png(tmp_path / "in.png")
     before = src.read_bytes()
