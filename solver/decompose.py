@@ -436,23 +436,20 @@ def load_image(image):
     return np.ascontiguousarray(arr, dtype=np.float32), alpha, info
 
 
-def find_landmarks(img) -> np.ndarray:
-    """The 68 landmarks of the largest face in ``img``; raises :class:`NoFaceError` when there is none.
+def find_landmarks(img, face: int = 0) -> np.ndarray:
+    """The 68 landmarks of face ``face`` (0: the largest) of :func:`solver.landmarks.find_faces` in ``img``;
+    raises :class:`NoFaceError` when there is none, :class:`RelightError` when ``face`` is out of range.
 
     Faces under strong side light score below dlib's default threshold, so when none is found a weaker
     detection is accepted: down to :data:`WEAK_SCORE` anywhere, and down to :data:`CROP_SCORE` when it
     fills a tight crop (Yale B). False detections on these photos score about -0.9 to -1.0 and are small.
     """
-    from .landmarks import detect_faces
+    from .landmarks import find_faces, pick_face
 
-    faces = detect_faces(img)
-    if not faces:
-        H, W = img.shape[:2]
-        faces = [f for f in detect_faces(img, threshold=CROP_SCORE)
-                 if f.score >= WEAK_SCORE or (f.box[2] - f.box[0]) * (f.box[3] - f.box[1]) >= 0.4 * H * W]
+    faces = find_faces(img, weak_score=WEAK_SCORE, crop_score=CROP_SCORE)
     if not faces:
         raise NoFaceError("no face found in the image")
-    return faces[0].landmarks
+    return pick_face(faces, face).landmarks
 
 
 def rasterize_face(model, fit: FaceFit, landmarks, shape, rasterizer=None) -> FaceRegion:
@@ -743,7 +740,7 @@ def _mrf_on_skin(face_values, region: FaceRegion, model, R, fit: ShbmmFit, *, oc
 
 
 def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None, rasterizer=None,
-              prior: float = 1e-3, progress=None, occlusion: bool = True) -> Decomposition:
+              prior: float = 1e-3, progress=None, occlusion: bool = True, face: int = 0) -> Decomposition:
     """Recover lighting, SH basis parameters, albedo and normals of the face in ``image``.
 
     Parameters
@@ -760,6 +757,8 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
         :class:`solver.errors.Cancelled` to stop the solve, which then propagates to the caller.
     occlusion : ``"mrf"`` only: also leave out pixels the regional texture model cannot explain
         (occluders), see :mod:`solver.mrf`
+    face : which detected face to solve when ``landmarks`` is None (0: the largest; :func:`find_landmarks`;
+        out of range: :class:`RelightError`)
 
     Raises :class:`NoFaceError` when no face is found, :class:`solver.errors.ImageError` for an
     unreadable image, :class:`RelightError` for an unknown method or bad landmarks.
@@ -775,7 +774,7 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
         model = _shipped_model()
     work = img if img.ndim == 3 else img[..., None]
     with stage("landmarks"):
-        lm = find_landmarks(img) if landmarks is None else as_landmarks(landmarks)
+        lm = find_landmarks(img, face) if landmarks is None else as_landmarks(landmarks)
     with stage("pose"):
         pose_fit = fit_face(lm, model.ict_mesh())
     with stage("rasterize"):

@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .errors import RelightError
-from .landmarks import as_landmarks
+from .landmarks import as_landmarks, check_landmark_geometry
 from .model.warp import similarity_fit
 
 _FLIP = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -395,10 +395,8 @@ def fit_face(landmarks, mesh, *, n_identity: int = 40, expressions=DEFAULT_EXPRE
     """
     t_start = time.perf_counter()
     obs = as_landmarks(landmarks)
+    check_landmark_geometry(obs)
     iod = float(np.linalg.norm(obs[36] - obs[45]))
-    spread = np.linalg.svd(obs - obs.mean(0), compute_uv=False)
-    if not iod > 1.0 or not spread[1] > 1.0:
-        raise RelightError("landmarks are degenerate (the eye corners coincide or the points are collinear)")
     basis = _fit_basis(mesh)
     K = int(min(max(n_identity, 0), basis.identity.shape[0]))
     sel = _expression_indices(mesh, expressions)
@@ -512,4 +510,94 @@ def rendered_landmarks(mesh, pose: Pose, identity=None, expression=None) -> np.n
             c += step
         if face_px[row, c]:
             out[j] = (c + 0.5 * step + lo[0], y + lo[1])     # the outline: the last face pixel's outer edge
+    return out
+
+
+# --------------------------------------------------------------------------------------------------------------
+# plausibility of a fit
+
+#: :func:`fit_plausibility`'s thresholds. Calibrated on every photo of the portraits and yalefaces folders and
+#: a sample of CroppedYale (``benchmarks/plausibility.py``: none of them warns; mirrored, vertically flipped,
+#: upside-down and 20x landmark sets all do).
+#: RMS landmark residual of the fit (:attr:`FaceFit.info` ``rms_px``) in inter-ocular units (the distance of
+#: the outer eye corners 36-45, the unit of 300-W's errors).
+MAX_RESIDUAL_IOD = 0.12
+#: In-plane rotation (roll, degrees) beyond which the face is taken as upside down or lying on its side.
+MAX_ROLL_DEG = 60.0
+#: Yaw and pitch (degrees) the model is fitted within (its bounds are 80 and 60 degrees; a fit that reaches
+#: this close to them is clamped, i.e. out of the model's range).
+MAX_YAW_DEG = 70.0
+MAX_PITCH_DEG = 50.0
+#: At most this fraction of the 68 landmarks may lie outside the photo by more than :data:`OUTSIDE_MARGIN_IOD`.
+MAX_OUTSIDE_FRACTION = 0.25
+OUTSIDE_MARGIN_IOD = 0.5
+#: The inter-ocular distance in pixels must lie in [MIN_IOD_PX, MAX_IOD_SIDE * the photo's longer side] (the
+#: tightest ordinary crops measured reach 0.83 of the longer side, the smallest faces 64 px).
+MIN_IOD_PX = 8.0
+MAX_IOD_SIDE = 1.5
+
+
+def _handedness(landmarks: np.ndarray) -> float:
+    """The signed area (image coordinates, rows down) of the triangle subject's-right-eye centre (36-41),
+    left-eye centre (42-47), mouth centre (48-67), in inter-ocular units squared: positive for a face seen
+    from the front at any roll, negative when the landmarks' left and right (or up and down) are swapped."""
+    a, b, c = landmarks[36:42].mean(0), landmarks[42:48].mean(0), landmarks[48:68].mean(0)
+    u, v = b - a, c - a
+    iod = max(float(np.linalg.norm(landmarks[36] - landmarks[45])), 1e-9)
+    return float(u[0] * v[1] - u[1] * v[0]) / iod ** 2
+
+
+def fit_plausibility(fit: FaceFit, landmarks, image_shape) -> list[str]:
+    """One-line warnings for a landmark fit that cannot describe a real face in the photo (empty: plausible).
+
+    The quantities tested (thresholds are the module constants above):
+
+    * the landmark residual: ``rms_px`` of the fit over the inter-ocular distance ``|x_36 - x_45|`` (landmarks
+      Eq. 3 cannot fit: not a face, or a wrong landmark order) > :data:`MAX_RESIDUAL_IOD`;
+    * the roll of the :class:`Pose`, ``|roll|`` > :data:`MAX_ROLL_DEG` (upside down or on its side: the
+      detector and the model's statistics are of upright faces);
+    * mirrored: the landmarks' handedness (:func:`_handedness`, the signed area of eyes-mouth) against the
+      handedness the fitted pose projects the model's eyes-mouth triangle with, ``-det((P R)[:, :2])`` (a
+      rotation never mirrors, so a mirrored or vertically flipped landmark set disagrees);
+    * ``|yaw|`` > :data:`MAX_YAW_DEG` or ``|pitch|`` > :data:`MAX_PITCH_DEG` (at the fit's bounds: the model
+      does not reach that far);
+    * scale against the photo: more than :data:`MAX_OUTSIDE_FRACTION` of the landmarks farther outside the
+      photo than :data:`OUTSIDE_MARGIN_IOD` inter-ocular distances, or an inter-ocular distance under
+      :data:`MIN_IOD_PX` pixels or over :data:`MAX_IOD_SIDE` times the photo's longer side.
+
+    ``landmarks`` (68, 2) the landmarks ``fit`` was fitted to, ``image_shape`` the photo's (H, W[, C]).
+    """
+    obs = as_landmarks(landmarks)
+    H, W = int(image_shape[0]), int(image_shape[1])
+    pose = fit.pose
+    out = []
+    iod = float(np.linalg.norm(obs[36] - obs[45]))
+    rms = float(fit.info.get("rms_px", np.sqrt(np.mean(np.asarray(fit.residual_px) ** 2))))
+    if iod > 0 and rms / iod > MAX_RESIDUAL_IOD:
+        out.append(f"the landmarks do not fit a face (residual {rms / iod:.2f} inter-ocular distances, "
+                   f"over {MAX_RESIDUAL_IOD:g})")
+    roll = (pose.roll + 180.0) % 360.0 - 180.0
+    if abs(roll) > MAX_ROLL_DEG:
+        what = "upside down" if abs(roll) > 135.0 else "on its side"
+        out.append(f"the face is {what} (roll {roll:.0f} deg, beyond {MAX_ROLL_DEG:g})")
+    M = (_FLIP @ pose.rotation)[:, :2]
+    expected = -float(np.linalg.det(M))
+    seen = _handedness(obs)
+    if abs(expected) > 0.05 and seen * expected < 0:
+        out.append("the landmarks are mirrored (their left and right are swapped against the fitted pose)")
+    if abs(pose.yaw) > MAX_YAW_DEG:
+        out.append(f"the head is turned beyond the model's range (yaw {pose.yaw:.0f} deg, over {MAX_YAW_DEG:g})")
+    if abs(pose.pitch) > MAX_PITCH_DEG:
+        out.append(f"the head is tilted beyond the model's range (pitch {pose.pitch:.0f} deg, "
+                   f"over {MAX_PITCH_DEG:g})")
+    margin = OUTSIDE_MARGIN_IOD * iod
+    outside = ((obs[:, 0] < -margin) | (obs[:, 0] > W - 1 + margin)
+               | (obs[:, 1] < -margin) | (obs[:, 1] > H - 1 + margin))
+    if outside.mean() > MAX_OUTSIDE_FRACTION:
+        out.append(f"{int(outside.sum())} of 68 landmarks lie outside the {W} x {H} photo")
+    if iod < MIN_IOD_PX:
+        out.append(f"the face is too small ({iod:.1f} px between the outer eye corners, under {MIN_IOD_PX:g})")
+    elif iod > MAX_IOD_SIDE * max(H, W):
+        out.append(f"the face is larger than the photo ({iod:.0f} px between the outer eye corners in a "
+                   f"{W} x {H} photo)")
     return out

@@ -35,7 +35,8 @@ from .errors import RelightError
 
 __all__ = [
     "Face", "detect_faces", "landmarks_in_box", "read_pts", "write_pts", "normalized_mean_error",
-    "N_LANDMARKS", "PREDICTOR_ENV", "as_landmarks",
+    "N_LANDMARKS", "PREDICTOR_ENV", "as_landmarks", "check_landmark_geometry", "find_faces", "pick_face",
+    "WEAK_SCORE", "CROP_SCORE", "CROP_AREA",
 ]
 
 N_LANDMARKS = 68
@@ -67,6 +68,18 @@ def as_landmarks(points, *, name: str = "landmarks") -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise RelightError(f"{name} must be 68 finite (x, y) points (they hold NaN or infinity)")
     return a
+
+
+def check_landmark_geometry(landmarks) -> np.ndarray:
+    """``landmarks`` (68, 2) if they span a face-like area, else a one-line :class:`RelightError`: the outer
+    eye corners (36, 45) must be more than 1 px apart and the points must not lie on one line (the second
+    singular value of the centred points over 1 px). Returns them unchanged."""
+    a = np.asarray(landmarks, dtype=np.float64)
+    iod = float(np.linalg.norm(a[36] - a[45]))
+    spread = np.linalg.svd(a - a.mean(0), compute_uv=False)
+    if not iod > 1.0 or not spread[1] > 1.0:
+        raise RelightError("landmarks are degenerate (the eye corners coincide or the points are collinear)")
+    return landmarks
 
 
 @dataclass(frozen=True, eq=False)
@@ -330,6 +343,37 @@ def detect_faces(image, *, max_detect_side: int = 800, upsample: int = 1, pad_re
         faces.append(Face(box=tuple(float(v) for v in b), landmarks=pts, score=score))
     faces.sort(key=lambda f: f.area, reverse=True)
     return faces
+
+
+#: :func:`find_faces`: when dlib's default threshold finds no face, weaker detections are accepted down to
+#: this score anywhere (faces under strong side light score below the default threshold) ...
+WEAK_SCORE = -0.5
+#: ... and down to this score when the box covers at least :data:`CROP_AREA` of the image (a tight crop such
+#: as Extended Yale B's). False detections on these photos score about -0.9 to -1.0 and are small.
+CROP_SCORE = -1.0
+CROP_AREA = 0.4
+
+
+def find_faces(image, *, weak_score: float = WEAK_SCORE, crop_score: float = CROP_SCORE) -> list[Face]:
+    """The faces the solver works on, largest first (possibly none): :func:`detect_faces` at dlib's
+    threshold, or when that finds none, its weaker detections scoring at least ``weak_score``, or at least
+    ``crop_score`` when they cover :data:`CROP_AREA` of the image."""
+    faces = detect_faces(image)
+    if faces:
+        return faces
+    H, W = np.asarray(image).shape[:2]
+    return [f for f in detect_faces(image, threshold=crop_score)
+            if f.score >= weak_score or (f.box[2] - f.box[0]) * (f.box[3] - f.box[1]) >= CROP_AREA * H * W]
+
+
+def pick_face(faces: list[Face], index: int) -> Face:
+    """``faces[index]`` (0 = the largest); a one-line :class:`RelightError` for an index out of range (a
+    negative index is never counted from the end)."""
+    n = len(faces)
+    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < n:
+        have = f"faces 0 to {n - 1}" if n > 1 else ("only face 0" if n == 1 else "no face")
+        raise RelightError(f"face {index!r} is out of range: {n} face{'s' if n != 1 else ''} found ({have})")
+    return faces[int(index)]
 
 
 def landmarks_in_box(image, box) -> np.ndarray:
