@@ -123,9 +123,12 @@ def _cmd_demo(args) -> int:
 # ------------------------------------------------------------------------------ run / delight / estimate
 
 def exit_code(exc: BaseException) -> int:
-    """The exit code for an exception (see the module docstring)."""
+    """The exit code for an exception (see the module docstring); running out of memory anywhere (numpy's
+    ``_ArrayMemoryError``, the solver's one-line ``OutOfMemory`` and ``ImageMemoryError``) is 1."""
     if isinstance(exc, CLIError):
         return exc.code
+    if isinstance(exc, MemoryError):
+        return EXIT_FAIL
     from solver.errors import ImageError, ModelError
 
     if isinstance(exc, ImageError):
@@ -153,7 +156,7 @@ def _quality(text: str) -> int:
 
 def _read_json(path: Path, what: str):
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        obj = json.loads(path.read_text(encoding="utf-8-sig"))     # a UTF-8 BOM (Windows editors) is fine
     except FileNotFoundError:
         raise CLIError(f"{what} file not found: {path}", EXIT_USAGE) from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -161,6 +164,18 @@ def _read_json(path: Path, what: str):
                        EXIT_USAGE) from None
     except json.JSONDecodeError as exc:
         raise CLIError(f"{path} is not valid JSON ({exc.msg}, line {exc.lineno})", EXIT_USAGE) from None
+    return obj
+
+
+def _holds_boolean(obj) -> bool:
+    """Whether a parsed JSON value holds ``true``/``false`` anywhere (keys' values and list items)."""
+    if isinstance(obj, bool):
+        return True
+    if isinstance(obj, dict):
+        return any(_holds_boolean(v) for v in obj.values())
+    if isinstance(obj, list):
+        return any(_holds_boolean(v) for v in obj)
+    return False
 
 
 def read_lighting_file(path):
@@ -177,6 +192,8 @@ def read_lighting_file(path):
         if "coefficients" not in obj:
             raise CLIError(f"{path}: no \"coefficients\" in the lighting file", EXIT_USAGE)
         obj = obj["coefficients"]
+    if _holds_boolean(obj):             # json true/false would pass numpy as 1/0
+        raise CLIError(f"{path}: the lighting coefficients must be numbers, not true/false", EXIT_USAGE)
     try:
         return as_lighting(obj, name="the lighting coefficients")
     except LightingError as exc:
@@ -189,7 +206,7 @@ def read_landmarks_file(path):
 
     Any problem with the file is a :class:`CLIError` (exit code 2) whose one line names the file."""
     from solver.errors import RelightError
-    from solver.landmarks import as_landmarks, read_pts
+    from solver.landmarks import as_landmarks, check_landmark_geometry, read_pts
 
     path = Path(path)
     if path.suffix.lower() == ".pts":
@@ -205,8 +222,10 @@ def read_landmarks_file(path):
             if "landmarks" not in points:
                 raise CLIError(f"{path}: no \"landmarks\" in the landmarks file", EXIT_USAGE)
             points = points["landmarks"]
+        if _holds_boolean(points):      # json true/false would pass numpy as 1/0
+            raise CLIError(f"{path}: the landmarks must be numbers, not true/false", EXIT_USAGE)
     try:
-        return as_landmarks(points, name="the landmarks")
+        return check_landmark_geometry(as_landmarks(points, name="the landmarks"))
     except RelightError as exc:
         raise CLIError(f"{path}: {one_line(exc)}", EXIT_USAGE) from None
 
@@ -312,6 +331,37 @@ def _check_targets(jobs: list[_Job], args, inputs: list[Path]) -> None:
     if existing:
         more = f" (and {len(existing) - 1} more)" if len(existing) > 1 else ""
         raise CLIError(f"{existing[0]} exists{more}; pass --overwrite to replace it", EXIT_USAGE)
+    folders = {job.out.parent for job in jobs} | {job.maps for job in jobs if job.maps is not None}
+    for folder in sorted(folders, key=str):
+        _check_writable(folder)
+
+
+def _check_writable(folder: Path) -> None:
+    """Before any work: ``folder`` (or, when it does not exist yet, the nearest folder above it, where it
+    will be made) accepts a new file -- tried with a temporary file, which also catches read-only mounts
+    and ACLs that permission bits do not show. A :class:`CLIError` (exit 1) when it does not."""
+    import tempfile
+
+    p = folder
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    if not p.is_dir():
+        raise CLIError(f"cannot write into {folder}: {p} is not a folder", EXIT_USAGE)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".relight-check-", dir=p)
+    except OSError as exc:
+        raise CLIError(f"cannot write into the output folder {p}: {exc.strerror or exc}", EXIT_FAIL) from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def _check_face(args) -> None:
+    if args.face is None:
+        return
+    if args.landmarks:
+        raise CLIError("--face picks a detected face; it cannot be used with --landmarks", EXIT_USAGE)
+    if args.face < 0:
+        raise CLIError(f"--face must be 0 (the largest face) or more, not {args.face}", EXIT_USAGE)
 
 
 def _load_model_arg(args):
@@ -330,8 +380,8 @@ def _check_method(args) -> None:
 class _Light:
     """The target lighting of ``relight run``: coefficients, a label, and whether to match the exposure."""
 
-    def __init__(self, lighting, label: str, match: bool):
-        self.lighting, self.label, self.match = lighting, label, match
+    def __init__(self, lighting, label: str, match: bool, path: Path | None = None):
+        self.lighting, self.label, self.match, self.path = lighting, label, match, path
 
 
 def _light_spec(args) -> _Light:
@@ -340,11 +390,14 @@ def _light_spec(args) -> _Light:
 
     if args.light_from:
         return _Light(None, f"the lighting of {args.light_from}", bool(args.match_exposure))
-    value = args.light or "front"
+    value = "front" if args.light is None else args.light
+    if not value.strip():
+        raise CLIError("--light needs a preset name (relight presets) or a JSON lighting file, not an empty "
+                       "string", EXIT_USAGE)
     path = Path(value)
     if value not in PRESETS and (path.suffix.lower() == ".json" or path.is_file()):
         match = bool(args.match_exposure)
-        return _Light(read_lighting_file(path), f"the lighting in {path}", match)
+        return _Light(read_lighting_file(path), f"the lighting in {path}", match, path)
     try:
         L = preset_lighting(value)
     except UnknownPresetError as exc:
@@ -388,30 +441,130 @@ def _render_relit(d, L, args):
     try:
         return render_relit(d, L, renderer=getattr(args, "renderer", "auto"), detail=not args.no_detail,
                             mode=mode)
+    except MemoryError as exc:      # one line, exit 1 (solver.working.OutOfMemory)
+        raise CLIError(one_line(exc), EXIT_FAIL) from None
     except RelightError as exc:     # --renderer gl without a context, or maps beyond its size limit
         raise CLIError(f"--renderer gl: {one_line(exc)}", EXIT_FAIL) from None
 
 
+def _pick_face(src: Path, args):
+    """``(landmarks, seconds, notes)`` of face ``--face N`` (default 0, the largest) of
+    :func:`solver.landmarks.find_faces` in ``src`` (the detection :func:`solver.decompose.decompose` does);
+    when there are several faces a note says which one is relit. Raises :class:`NoFaceError` when there is
+    none, a :class:`CLIError` (exit 2) when N is out of range."""
+    from solver.decompose import CROP_SCORE, WEAK_SCORE, NoFaceError, load_image
+    from solver.errors import RelightError
+    from solver.landmarks import find_faces, pick_face
+
+    t = time.perf_counter()
+    img, _, _ = load_image(src)
+    faces = find_faces(img, weak_score=WEAK_SCORE, crop_score=CROP_SCORE)
+    del img
+    if not faces:
+        raise NoFaceError("no face found in the image")
+    index = 0 if args.face is None else args.face
+    try:
+        face = pick_face(faces, index)
+    except RelightError as exc:
+        raise CLIError(f"{src}: --face {index}: {one_line(exc)}", EXIT_USAGE) from None
+    notes = []
+    if len(faces) > 1:
+        l, t_, r, b = (int(round(v)) for v in face.box)
+        which = "the largest" if index == 0 else f"number {index} by size"
+        notes.append(f"note: {len(faces)} faces found in {src.name}; solving face {index} ({which}, box "
+                     f"{l},{t_} to {r},{b}); use --face N (0 to {len(faces) - 1}) to pick another")
+    return face.landmarks, time.perf_counter() - t, notes
+
+
+def _full_photo(d):
+    """``(landmarks, (H, W))`` of a decomposition in the full photo's pixels (it may have been solved on a
+    working copy of a large photo: ``d.working``, :mod:`solver.working`)."""
+    working = getattr(d, "working", None)
+    if working is None:
+        return d.landmarks, d.image.shape[:2]
+    return working.to_full(d.landmarks), working.shape
+
+
+def _plausibility_notes(d, src: Path, args) -> list[str]:
+    """The warning of an implausible fit (:func:`solver.fit.fit_plausibility`), one line; with
+    ``--strict`` a :class:`CLIError` with exit code 3 instead."""
+    from solver.fit import fit_plausibility
+
+    landmarks, shape = _full_photo(d)
+    problems = fit_plausibility(d.pose_fit, landmarks, shape)
+    if not problems:
+        return []
+    if getattr(args, "strict", False):
+        raise CLIError(f"implausible face fit: {'; '.join(problems)} (--strict)", EXIT_NO_FACE)
+    return [f"warning: implausible face fit in {src.name}: {'; '.join(problems)}; the result may be wrong "
+            "(--strict makes this an error)"]
+
+
+def _image_shape(src: Path) -> tuple[int, int]:
+    """``(H, W)`` of the photo as :func:`solver.io.read_image` gives it (EXIF orientation applied), from its
+    header alone; a one-line :class:`solver.errors.ImageError` when it is not an image."""
+    from PIL import Image, UnidentifiedImageError
+
+    from solver.errors import ImageError
+
+    try:
+        with Image.open(src) as im:
+            W, H = im.size
+            turned = im.getexif().get(0x0112, 1) in (5, 6, 7, 8)
+    except (OSError, UnidentifiedImageError, ValueError) as exc:
+        raise ImageError(f"cannot read {src}: {one_line(exc)}") from None
+    return (W, H) if turned else (H, W)
+
+
+def _strict_precheck(src: Path, args, model, landmarks) -> None:
+    """``--strict``: the landmark fit :func:`solver.decompose.decompose` will make (:func:`solver.fit.fit_face`
+    is deterministic), checked before the solve, so an implausible face costs no solve."""
+    from solver.fit import fit_face, fit_plausibility
+
+    shape = _image_shape(src)
+    problems = fit_plausibility(fit_face(landmarks, model.ict_mesh()), landmarks, shape)
+    if problems:
+        raise CLIError(f"implausible face fit: {'; '.join(problems)} (--strict)", EXIT_NO_FACE)
+
+
+def _solve(src: Path, args, model, landmarks):
+    """``(decomposition, notes)``: the face ``--face`` picks (or ``landmarks``), decomposed, with the notes
+    on which face and on an implausible fit (:func:`_pick_face`, :func:`_plausibility_notes`)."""
+    from solver.decompose import decompose
+
+    notes, t_detect = [], 0.0
+    if landmarks is None:
+        landmarks, t_detect, notes = _pick_face(src, args)
+    if getattr(args, "strict", False):      # refuse before the solve (the fit is decompose's own, ~0.3 s)
+        _strict_precheck(src, args, model, landmarks)
+    d = decompose(src, model=model, method=args.method, landmarks=landmarks, rasterizer=_rasterizer(args))
+    if t_detect:
+        d.timings["landmarks"] = d.timings.get("landmarks", 0.0) + t_detect
+    return d, notes + _plausibility_notes(d, src, args)
+
+
 def _process_one(job: _Job, args, model, light, landmarks, protect):
+    from relight_app.export import render_delit
     from relight_app.maps import save_maps
-    from solver.decompose import decompose, delight
     from solver.errors import ImageError, RelightError
 
-    d = decompose(job.src, model=model, method=args.method, landmarks=landmarks,
-                  rasterizer=_rasterizer(args))
+    d, solve_notes = _solve(job.src, args, model, landmarks)
     if light is None:
-        image = delight(d)
+        try:
+            image = render_delit(d)       # a large photo's working copy: carried to the full photo
+        except MemoryError as exc:
+            raise CLIError(one_line(exc), EXIT_FAIL) from None
     else:
         L = light.lighting
         if light.match:
             from solver.presets import match_exposure
             L = match_exposure(d, L)
         image = _render_relit(d, L, args)
-    notes = _write_output(job.out, image, d.source, args, protect)
+    notes = solve_notes + _write_output(job.out, image, d.source, args, protect)
     if job.maps is not None:
         try:
             save_maps(d, model, job.maps, overwrite=args.overwrite, image_name=job.src.name, protect=protect)
-        except (ImageError, RelightError, OSError) as exc:
+        except (ImageError, RelightError, OSError, MemoryError) as exc:
             raise CLIError(one_line(exc), EXIT_FAIL) from None
     return d, notes
 
@@ -422,8 +575,10 @@ def _cmd_process(args, light_mode: bool) -> int:
     light = _light_spec(args) if light_mode else None
     _check_method(args)
     landmarks = read_landmarks_file(args.landmarks) if args.landmarks else None
+    _check_face(args)
     jobs, is_folder = _plan(args)
     inputs = [j.src for j in jobs] + ([Path(args.light_from)] if light_mode and args.light_from else [])
+    inputs += [p for p in (getattr(light, "path", None), Path(args.landmarks) if args.landmarks else None) if p]
     _check_targets(jobs, args, inputs)
     model = _load_model_arg(args)
     if light is not None and light.lighting is None:
@@ -442,7 +597,7 @@ def _process_file(job: _Job, args, model, light, landmarks, inputs, what: str) -
             raise CLIError(f"{job.src}: {one_line(exc)}", EXIT_NO_FACE) from None
         raise
     for n in notes:
-        print(n, file=sys.stderr)
+        print(f"relight: {n}", file=sys.stderr)
     how = f" with {light.label}" + (" (exposure matched)" if light.match else "") if light else ""
     print(f"{what} {job.src}{how} in {sum(d.timings.values()):.2f} s -> {job.out}")
     if job.maps is not None:
@@ -476,7 +631,7 @@ def _process_folder(jobs: list[_Job], args, model, light, inputs, what: str) -> 
             continue
         progress.clear()
         for n in notes:
-            print(n, file=sys.stderr)
+            print(f"{job.src.name}: {n}", file=sys.stderr)
         print(f"{what} {job.src.name} -> {job.out}", flush=True)
     progress.clear()
     ok = len(jobs) - len(failures)
@@ -501,17 +656,16 @@ def _cmd_estimate(args) -> int:
     import numpy as np
 
     from relight_app.maps import LANDMARK_CONVENTION, lighting_record
-    from solver.decompose import decompose
 
     _check_method(args)
     landmarks = read_landmarks_file(args.landmarks) if args.landmarks else None
+    _check_face(args)
     src = Path(args.input)
     if src.is_dir():
         raise CLIError(f"{src} is a folder; relight estimate takes one image", EXIT_USAGE)
     model = _load_model_arg(args)
     try:
-        d = decompose(src, model=model, method=args.method, landmarks=landmarks,
-                      rasterizer=_rasterizer(args))
+        d, notes = _solve(src, args, model, landmarks)
     except Exception as exc:
         if not args.debug and exit_code(exc) == EXIT_NO_FACE:
             raise CLIError(f"{src}: {one_line(exc)}", EXIT_NO_FACE) from None
@@ -520,13 +674,16 @@ def _cmd_estimate(args) -> int:
     timings["total"] = round(sum(timings.values()), 4)
     fit = {"iterations": int(d.iterations), "converged": bool(d.converged),
            "fit_pixels": int(d.shbmm.fit_pixels),
-           "landmark_rms_px": round(float(d.pose_fit.info.get("rms_px", float("nan"))), 4)}
+           "landmark_rms_px": round(float(d.pose_fit.info.get("rms_px", float("nan"))), 4),
+           "warnings": [n for n in notes if n.startswith("warning:")]}
+    for n in notes:
+        print(f"relight: {n}", file=sys.stderr)
     pose = {k: (round(float(v), 6) if not isinstance(v, list) else [round(float(x), 4) for x in v])
-            for k, v in d.pose.as_dict().items()}
+            for k, v in getattr(d, "full_pose", d.pose).as_dict().items()}
     if args.json:
         rec = lighting_record(d, str(src))
         rec.update({"landmark_convention": LANDMARK_CONVENTION,
-                    "landmarks": np.round(d.landmarks, 3).tolist(), "pose": pose,
+                    "landmarks": np.round(_full_photo(d)[0], 3).tolist(), "pose": pose,
                     "timings_s": timings, "fit": fit})
         print(json.dumps(rec, indent=2))
         return EXIT_OK
@@ -538,7 +695,7 @@ def _print_estimate(src: Path, d, pose: dict, fit: dict, timings: dict) -> None:
     """``relight estimate`` without ``--json``: the lighting table, chroma, pose, landmarks, fit, timings."""
     from relight_app.maps import LANDMARK_CONVENTION, SH_BASIS_FORMULAS
 
-    H, W = d.mask.shape
+    landmarks, (H, W) = _full_photo(d)          # the photo's own pixels (also when solved on a working copy)
     C = d.channels
     names = ["gray"] if C == 1 else ["R", "G", "B"]
     print(f"image: {src} ({W} x {H}, {'gray' if C == 1 else 'colour'}{', alpha' if d.alpha is not None else ''})")
@@ -555,7 +712,7 @@ def _print_estimate(src: Path, d, pose: dict, fit: dict, timings: dict) -> None:
           f"({pose['translation'][0]:.1f}, {pose['translation'][1]:.1f}) px")
     print(f"landmarks (68, {LANDMARK_CONVENTION}):")
     for r in range(0, 68, 4):
-        print("  " + "  ".join(f"{k:2d}: {d.landmarks[k, 0]:8.2f} {d.landmarks[k, 1]:8.2f}"
+        print("  " + "  ".join(f"{k:2d}: {landmarks[k, 0]:8.2f} {landmarks[k, 1]:8.2f}"
                                for k in range(r, min(r + 4, 68))))
     print(f"fit: {fit['iterations']} iterations, converged {fit['converged']}, {fit['fit_pixels']} pixels, "
           f"landmark rms {fit['landmark_rms_px']:.2f} px")
@@ -597,6 +754,13 @@ def _add_decompose_options(p) -> None:
     p.add_argument("--landmarks", metavar="FILE", help="68 landmarks to use instead of detecting them: "
                    "JSON {\"landmarks\": [[x, y], ...]} (as --save-maps writes) or an iBUG .pts file")
     p.add_argument("--model", metavar="FILE.npz", help="face model (default: the shipped model)")
+    p.add_argument("--face", type=int, default=None, metavar="N",
+                   help="which detected face to solve when the photo has several: 0 the largest (default), "
+                   "1 the next largest, ... (a note names the face solved)")
+    p.add_argument("--strict", action="store_true",
+                   help="an implausible fit (an upside-down or mirrored face, landmarks that fit no face, a "
+                   "pose beyond the model's range, a face out of scale with the photo) is an error, exit 3, "
+                   "instead of a warning")
     p.add_argument("--renderer", choices=("auto", "gl", "numpy"), default="auto",
                    help="rasterize the posed face model and render the relit photo with OpenGL (EGL, "
                         "offscreen) or numpy; auto: GL when a context can be made and the image fits its "
@@ -711,6 +875,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: Exit code when the reader of stdout went away (``relight presets --json | head``): 128 + SIGPIPE, as a
+#: command killed by the signal, and no message.
+EXIT_BROKEN_PIPE = 141
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's final flush does not report the closed pipe again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):   # stdout without a file descriptor (captured in tests)
+        pass
+
+
 def main(argv=None) -> int:
     """Run ``relight ARGV`` (default: ``sys.argv[1:]``) and return its exit code (module docstring).
 
@@ -731,7 +909,12 @@ def main(argv=None) -> int:
     from solver.errors import ImageError, ModelError, RelightError
 
     try:
-        return args.func(args)
+        code = args.func(args)
+        sys.stdout.flush()              # a closed pipe shows here (relight presets --json | head)
+        return code
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
     except CLIError as exc:
         if args.debug:
             raise

@@ -1,6 +1,7 @@
 """Writing results the way ``relight run`` does: one implementation for the command line and the app.
 
 * :func:`render_relit` -- the relit photo at full resolution, in the input's layout;
+* :func:`render_delit` -- the delit photo, the same way;
 * :func:`write_output` -- the input's format, bit depth and metadata (:func:`solver.io.write_like`),
   atomically, never over a protected input;
 * :func:`make_rasterizer` -- the rasterizer a ``--renderer`` choice gives :func:`solver.decompose`.
@@ -17,7 +18,7 @@ import numpy as np
 
 from solver.errors import RelightError, one_line
 
-__all__ = ["ALPHA_SUFFIXES", "RENDERERS", "render_relit", "write_output", "make_rasterizer"]
+__all__ = ["ALPHA_SUFFIXES", "RENDERERS", "render_relit", "render_delit", "write_output", "make_rasterizer"]
 
 #: Output suffixes that can store an alpha channel.
 ALPHA_SUFFIXES = (".png", ".tif", ".tiff", ".webp")
@@ -33,16 +34,44 @@ def render_relit(d, lighting, *, renderer: str = "auto", detail: bool = True, mo
     ``b . l``, Eq. 10, without ``detail``) -- :func:`solver.relight` within 1/255. Returned in
     the input's layout: gray stays gray, the alpha channel is re-attached. ``mode``: the relight mode of
     :func:`solver.relight` (None: the method's own). Raises RelightError (e.g.
-    ``renderer="gl"`` without a GL context).
+    ``renderer="gl"`` without a GL context), :class:`solver.working.OutOfMemory` (a one-line RelightError)
+    when memory runs out.
+
+    A decomposition of a large photo's working copy (``d.working``, :mod:`solver.working`) is rendered at the
+    working copy's size and carried to the full photo band by band (:func:`solver.working.full_resolution`):
+    the result is then the photo's own samples (uint8 / uint16, same shape), relit, ready for
+    :func:`write_output`.
     """
     from relight_app.render.renderer import render_image
     from solver.decompose import with_alpha
     from solver.relighting import maps_from_decomposition
+    from solver.working import full_resolution, out_of_memory
 
-    maps = maps_from_decomposition(d, mode)
-    rgb = render_image(maps, lighting, renderer=renderer, mode=maps.mode, detail=detail)
-    out = rgb[..., 0] if d.channels == 1 else rgb
-    return with_alpha(np.ascontiguousarray(out, dtype=np.float32).reshape(d.image.shape), d.alpha)
+    try:
+        maps = maps_from_decomposition(d, mode)
+        rgb = render_image(maps, lighting, renderer=renderer, mode=maps.mode, detail=detail)
+        del maps
+        out = rgb[..., 0] if d.channels == 1 else rgb
+        out = np.ascontiguousarray(out, dtype=np.float32).reshape(d.image.shape)
+        if d.working is not None:
+            return full_resolution(d, out)
+        return with_alpha(out, d.alpha)
+    except MemoryError as exc:
+        raise out_of_memory(exc, "to relight this photo") from None
+
+
+def render_delit(d) -> np.ndarray:
+    """The delit photo of a decomposition (:func:`solver.delight`), carried to the full photo for a working
+    copy as :func:`render_relit` does (the full photo's detail then stays above the working copy's
+    resolution). Raises :class:`solver.working.OutOfMemory` when memory runs out."""
+    from solver.decompose import delight
+    from solver.working import full_resolution, out_of_memory
+
+    try:
+        out = delight(d)
+        return out if d.working is None else full_resolution(d, out)
+    except MemoryError as exc:
+        raise out_of_memory(exc, "to delight this photo") from None
 
 
 def write_output(path, image, info, *, quality: int = 95, overwrite: bool = False, protect=()) -> list[str]:

@@ -48,6 +48,7 @@ from .relighting import (SATURATION_LEVEL, SHADOW_LEVEL, blend_ratio, channel_li
                          ratio_tint, relight_eq22, relight_normal_ratio, relight_ratio, shading_floor)
 from .sh import sh_basis, sh_rotation
 from .shbmm import ShbmmResult, fit_weights, shbmm_fit
+from .working import DIRECT_PIXELS, WORK_PIXELS, WorkingCopy, make_working_copy, needs_working_copy, out_of_memory
 
 __all__ = ["METHODS", "DEFAULT_METHOD", "STAGES", "NoFaceError", "FaceRegion", "ShbmmFit", "Decomposition",
            "Stages", "load_image", "find_landmarks", "rasterize_face", "face_region", "fit_shbmm", "assemble", "decompose",
@@ -194,6 +195,11 @@ class Decomposition:
     source: object = None
     ratio_weight: np.ndarray | None = None
     halo: "Halo | None" = None
+    #: For a photo of more than :data:`solver.working.DIRECT_PIXELS` pixels: how the working copy it was solved on
+    #: (``image`` and every map here) maps to the full photo, with the photo's samples
+    #: (:class:`solver.working.WorkingCopy`; :func:`solver.working.full_resolution` relights the full photo);
+    #: None when the photo was solved at its own size.
+    working: "WorkingCopy | None" = None
     #: What relighting derives from the decomposition alone, computed once (:meth:`_derived`); not compared.
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
@@ -210,6 +216,16 @@ class Decomposition:
     @property
     def pose(self) -> Pose:
         return self.pose_fit.pose
+
+    @property
+    def full_landmarks(self) -> np.ndarray:
+        """The landmarks (68, 2) in the full photo's pixels (``landmarks`` itself unless solved on a working copy)."""
+        return self.landmarks if self.working is None else self.working.to_full(self.landmarks)
+
+    @property
+    def full_pose(self) -> Pose:
+        """The pose in the full photo's pixels (``pose`` itself unless solved on a working copy)."""
+        return self.pose if self.working is None else self.working.pose_to_full(self.pose)
 
     @property
     def mask(self) -> np.ndarray:
@@ -424,10 +440,13 @@ def load_image(image):
     from .io import as_float_image, read_image
 
     info = None
-    if isinstance(image, (str, Path)):
-        arr, info = read_image(image)
-    else:
-        arr = as_float_image(image)
+    try:
+        if isinstance(image, (str, Path)):
+            arr, info = read_image(image)
+        else:
+            arr = as_float_image(image)
+    except MemoryError as exc:
+        raise out_of_memory(exc, "to load this photo") from None
     alpha = None
     if arr.ndim == 3 and arr.shape[2] == 4:
         arr, alpha = arr[..., :3], arr[..., 3]
@@ -740,7 +759,8 @@ def _mrf_on_skin(face_values, region: FaceRegion, model, R, fit: ShbmmFit, *, oc
 
 
 def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None, rasterizer=None,
-              prior: float = 1e-3, progress=None, occlusion: bool = True, face: int = 0) -> Decomposition:
+              prior: float = 1e-3, progress=None, occlusion: bool = True, face: int = 0,
+              direct_pixels: int | None = DIRECT_PIXELS, work_pixels: int = WORK_PIXELS) -> Decomposition:
     """Recover lighting, SH basis parameters, albedo and normals of the face in ``image``.
 
     Parameters
@@ -760,21 +780,73 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
     face : which detected face to solve when ``landmarks`` is None (0: the largest; :func:`find_landmarks`;
         out of range: :class:`RelightError`)
 
-    Raises :class:`NoFaceError` when no face is found, :class:`solver.errors.ImageError` for an
-    unreadable image, :class:`RelightError` for an unknown method or bad landmarks.
-    """
-    from .landmarks import as_landmarks
+    direct_pixels, work_pixels : a photo of more than ``direct_pixels`` pixels (None: never) is solved on a
+        working copy of at most ``work_pixels`` (:mod:`solver.working`: the face's crop, scaled down; the
+        decomposition is then in its pixels, ``d.working`` maps it to the photo; ``landmarks`` are given
+        in the photo's pixels)
 
+    Raises :class:`NoFaceError` when no face is found, :class:`solver.errors.ImageError` for an
+    unreadable image, :class:`RelightError` for an unknown method or bad landmarks, and
+    :class:`solver.working.OutOfMemory` (a one-line RelightError) when memory runs out.
+    """
     if method not in METHODS:
         raise RelightError(f"unknown method {method!r}; available: {', '.join(METHODS)}")
+    try:
+        return _decompose(image, model=model, method=method, landmarks=landmarks, rasterizer=rasterizer,
+                          prior=prior, progress=progress, occlusion=occlusion, face=face,
+                          direct_pixels=direct_pixels, work_pixels=work_pixels)
+    except MemoryError as exc:
+        raise out_of_memory(exc, "to solve this photo") from None
+
+
+def _large_photo(image, direct_pixels):
+    """``(samples, ImageInfo or None)`` of a photo of more than ``direct_pixels`` pixels (a path: its header
+    says, then :func:`solver.io.read_samples`; an array: as it is, validated), or None for any other."""
+    from .io import as_float_image, image_pixels, read_samples
+
+    if direct_pixels is None:
+        return None
+    if isinstance(image, (str, Path)):
+        n = image_pixels(image)
+        if n is None or n <= direct_pixels:
+            return None
+        return read_samples(image)
+    a = np.asarray(image)
+    if a.ndim < 2 or not needs_working_copy(a.shape, direct_pixels):
+        return None
+    if a.dtype not in (np.uint8, np.uint16):
+        a = as_float_image(a)                       # validated (no copy for a valid float32 image)
+    elif not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] in (1, 3, 4))):
+        as_float_image(a[:1, :1])                   # the shape's one-line error
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[..., 0]
+    return a, None
+
+
+def _decompose(image, *, model, method, landmarks, rasterizer, prior, progress, occlusion, face, direct_pixels,
+               work_pixels):
+    from .landmarks import as_landmarks
+
     stage = Stages(progress, STAGES if method == "mrf" else tuple(s for s in STAGES if s != "mrf"))
     with stage("load"):
-        img, alpha, info = load_image(image)
+        big = _large_photo(image, direct_pixels)
+        if big is None:
+            img, alpha, info = load_image(image)
     if model is None:
         model = _shipped_model()
-    work = img if img.ndim == 3 else img[..., None]
+    working = None
     with stage("landmarks"):
-        lm = find_landmarks(img, face) if landmarks is None else as_landmarks(landmarks)
+        if big is None:
+            lm = find_landmarks(img, face) if landmarks is None else as_landmarks(landmarks)
+        else:                                        # the face on the full photo, solved on a working copy
+            samples, info = big
+            lm_full = find_landmarks(samples, face) if landmarks is None else as_landmarks(landmarks)
+            working, pixels = make_working_copy(samples, lm_full, work_pixels)
+            img, alpha, _ = load_image(pixels)
+            if info is not None and info.mode == "LA" and img.ndim == 3:
+                img = np.ascontiguousarray(img[..., 0])
+            lm = working.to_work(lm_full)
+    work = img if img.ndim == 3 else img[..., None]
     with stage("pose"):
         pose_fit = fit_face(lm, model.ict_mesh())
     with stage("rasterize"):
@@ -791,7 +863,7 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
                                progress=lambda frac: stage.report("mrf", frac))
     with stage("composite"):
         d = assemble(img, lm, pose_fit, region, fit, mrf, method)
-    d.timings, d.alpha, d.source = stage.timings, alpha, info
+    d.timings, d.alpha, d.source, d.working = stage.timings, alpha, info, working
     return d
 
 
@@ -848,6 +920,13 @@ def relight(decomposition: Decomposition, lighting, *, detail: bool = True, mode
     for :func:`solver.relighting.maps_from_decomposition` of the same mode; the formulas are those of
     :mod:`solver.relighting`.
     """
+    try:
+        return _relight(decomposition, lighting, detail=detail, mode=mode)
+    except MemoryError as exc:
+        raise out_of_memory(exc, "to relight this photo") from None
+
+
+def _relight(decomposition: Decomposition, lighting, *, detail: bool, mode: str | None) -> np.ndarray:
     d = decomposition
     mode = d.check_mode(mode)
     target = d.target(lighting)
@@ -881,7 +960,10 @@ def delight(decomposition: Decomposition) -> np.ndarray:
     """The delit photo composited into the photo: the face's albedo ``rho`` for ``"mrf"`` (Eq. 20), the
     delit face of Eq. 13 (the albedo with the photo's detail) for ``"shbmm"``."""
     d = decomposition
-    return _composite(d, d.albedo.reshape(-1, d.channels)[d.face_index])
+    try:
+        return _composite(d, d.albedo.reshape(-1, d.channels)[d.face_index])
+    except MemoryError as exc:
+        raise out_of_memory(exc, "to delight this photo") from None
 
 
 def estimate_lighting(image, **kwargs) -> np.ndarray:

@@ -48,11 +48,14 @@ from .errors import ImageError, one_line
 
 __all__ = [
     "MAX_PIXELS",
+    "ImageMemoryError",
     "FLOAT_TOLERANCE",
     "READ_FORMATS",
     "WRITE_SUFFIXES",
     "ImageInfo",
     "read_image",
+    "read_samples",
+    "image_pixels",
     "as_float_image",
     "from_float_image",
     "write_image",
@@ -64,8 +67,11 @@ __all__ = [
 
 PathLike = Union[str, "os.PathLike[str]"]
 
-#: Largest image (width * height) :func:`read_image` decodes; checked on the header, before decoding.
-MAX_PIXELS = 100_000_000
+#: Largest image (width * height) :func:`read_image` decodes; checked on the header, before decoding. A guard
+#: against decompression bombs (a few kB of PNG that claim gigapixels), above the 100 MP class of medium-format
+#: cameras (11648 x 8736 = 101.8 MP) and below Pillow's own refusal (2 x 89.5 MP): large photos are solved on a
+#: bounded working copy (:mod:`solver.working`), so a photo this size needs about 20 bytes a pixel, not 300.
+MAX_PIXELS = 160_000_000
 
 #: Float images may stray this far outside [0, 1] (rounding noise); such values are clipped.
 FLOAT_TOLERANCE = 1e-3
@@ -82,6 +88,11 @@ WRITE_SUFFIXES = {
 _SIXTEEN_BIT_FORMATS = {"PNG", "TIFF", "PGM", "PPM", "PNM"}
 _ALPHA_FORMATS = {"PNG", "TIFF", "WEBP"}
 _GRAY_MODES = {"1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N", "F"}
+
+
+class ImageMemoryError(ImageError, MemoryError):
+    """Not enough memory to read or write an image: an :class:`ImageError` (one line) that is also a
+    MemoryError (the command line's exit code 1, not 4)."""
 
 
 @dataclass(frozen=True)
@@ -156,7 +167,7 @@ def _check_size(path: Path, width: int, height: int) -> None:
         raise ImageError(f"cannot read {path}: the image has zero width or height ({width} x {height})")
     if width * height > MAX_PIXELS:
         raise ImageError(f"cannot read {path}: {width} x {height} pixels is more than the limit of "
-                         f"{MAX_PIXELS / 1e6:g} megapixels")
+                         f"{MAX_PIXELS / 1e6:g} megapixels (a guard against decompression bombs)")
 
 
 def _exif_orientation(im: Image.Image) -> int:
@@ -231,6 +242,34 @@ def _pillow_to_array(path: Path, im: Image.Image) -> tuple[np.ndarray, str, int]
     wants_alpha = "A" in mode or "a" in mode or "transparency" in im.info
     converted = im.convert("RGBA" if wants_alpha else "RGB")
     return np.asarray(converted).astype(np.float32) / np.float32(255), mode, 8
+
+
+def _pillow_samples(path: Path, im: Image.Image) -> tuple[np.ndarray, str, int]:
+    """:func:`_pillow_to_array`'s samples before the conversion to float: uint8 (8-bit files, bilevel as
+    0/255), uint16 (16-bit gray and the 32-bit integer mode within the 16-bit range) or float32 (``"F"``),
+    in the same layout; ``v / (2**bits - 1)`` of them is what :func:`_pillow_to_array` returns."""
+    mode = im.mode
+    if mode in ("I;16", "I;16B", "I;16L", "I;16N"):
+        return np.asarray(im).astype(np.uint16), mode, 16
+    if mode == "I":
+        if im.format == "TIFF" and _tiff_layout(im)[0] > 16:
+            raise ImageError(f"cannot read {path}: 32-bit integer images are not supported")
+        raw = np.asarray(im)
+        if raw.size and (raw.min() < 0 or raw.max() > 65535):
+            raise ImageError(f"cannot read {path}: integer samples outside the 16-bit range")
+        return raw.astype(np.uint16), mode, 16
+    if mode == "F":
+        return _float_samples(path, np.asarray(im)), mode, 16
+    if mode == "1":
+        return np.asarray(im).astype(np.uint8) * np.uint8(255), mode, 8
+    if mode == "L" and "transparency" not in im.info:
+        return np.asarray(im), mode, 8
+    if mode == "LA":
+        return np.asarray(im)[..., [0, 0, 0, 1]], mode, 8
+    if mode in ("RGB", "RGBA") and not (mode == "RGB" and "transparency" in im.info):
+        return np.asarray(im), mode, 8
+    wants_alpha = "A" in mode or "a" in mode or "transparency" in im.info
+    return np.asarray(im.convert("RGBA" if wants_alpha else "RGB")), mode, 8
 
 
 def _sixteen_bit_colour(im: Image.Image) -> tuple[int, str]:
@@ -353,8 +392,9 @@ def _png_size(path: Path) -> tuple[int, int]:
         return 1, 1
 
 
-def _decode(path: Path) -> tuple[str, np.ndarray, str, int, int]:
-    """(format, oriented float32 samples, source mode, bit depth, orientation) of an image file."""
+def _decode(path: Path, raw: bool = False) -> tuple[str, np.ndarray, str, int, int]:
+    """(format, oriented float32 samples, source mode, bit depth, orientation) of an image file; with
+    ``raw`` the samples in their own dtype where that needs no float step (:func:`read_samples`)."""
     try:
         im = Image.open(path, formats=READ_FORMATS)
     except UnidentifiedImageError:
@@ -375,13 +415,41 @@ def _decode(path: Path) -> tuple[str, np.ndarray, str, int, int]:
         orientation = _exif_orientation(im)             # (Pillow may decode a PNG to find its EXIF)
         if not (deep_tiff or scale):
             im.load()                                   # decode now: truncation/corruption surfaces here
-            array, mode, bit_depth = _pillow_to_array(
-                path, ImageOps.exif_transpose(im) if orientation != 1 else im)
+            oriented = ImageOps.exif_transpose(im) if orientation != 1 else im
+            array, mode, bit_depth = (_pillow_samples if raw else _pillow_to_array)(path, oriented)
             return fmt, array, mode, bit_depth, orientation
     if deep_tiff:
         return ("TIFF", *_read_tiff(path))
-    array, _, bit_depth = _samples_to_float(path, _opencv_decode(path), scale)
+    samples = _opencv_decode(path)
+    if raw and orientation == 1 and scale == 65535 and samples.dtype == np.uint16 and samples.ndim == 3 \
+            and samples.shape[2] in (3, 4):
+        return fmt, samples, mode, 16, orientation
+    array, _, bit_depth = _samples_to_float(path, samples, scale)
     return fmt, _orient(array, orientation), mode, bit_depth, orientation
+
+
+def image_pixels(path: PathLike) -> int | None:
+    """width x height of an image file from its header (Pillow opens it lazily; nothing is decoded), or
+    None when Pillow cannot open it (:func:`read_image` says why)."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with Image.open(path, formats=READ_FORMATS) as im:
+                return int(im.size[0]) * int(im.size[1])
+    except Image.DecompressionBombError:
+        return MAX_PIXELS + 1
+    except Exception:
+        return None
+
+
+def read_samples(path: PathLike) -> tuple[np.ndarray, ImageInfo]:
+    """:func:`read_image` without the float copy: the samples in their own dtype -- uint8 for 8-bit files,
+    uint16 for 16-bit gray (and 16-bit colour PNG/PPM without EXIF rotation), float32 in [0, 1] for the rest
+    (floating-point and 16-bit colour TIFF, rotated or non-65535-maxval 16-bit colour) -- in the layout
+    :func:`read_image` returns (gray + alpha as RGBA, palette as RGB, bilevel as 0/255). A 48 MP RGB
+    photo is 144 MB of uint8 here instead of 576 MB of float32 (what :mod:`solver.working` reads).
+    Same errors as :func:`read_image`."""
+    return _read(Path(path), raw=True)
 
 
 def read_image(path: PathLike) -> tuple[np.ndarray, ImageInfo]:
@@ -423,24 +491,27 @@ def read_image(path: PathLike) -> tuple[np.ndarray, ImageInfo]:
     superseded by :data:`MAX_PIXELS`; its error (~179 MP) is reported as an ImageError like any other
     oversized image.
     """
-    path = Path(path)
+    return _read(Path(path), raw=False)
+
+
+def _read(path: Path, raw: bool) -> tuple[np.ndarray, ImageInfo]:
     _check_file(path)
     try:
         with warnings.catch_warnings():
             # Our MAX_PIXELS check replaces Pillow's lower warning threshold.
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            fmt, array, mode, bit_depth, orientation = _decode(path)
+            fmt, array, mode, bit_depth, orientation = _decode(path, raw)
     except ImageError:
         raise
     except Image.DecompressionBombError:
         raise ImageError(f"cannot read {path}: more than the limit of {MAX_PIXELS / 1e6:g} megapixels "
                          f"(possible decompression bomb)") from None
     except MemoryError:
-        raise ImageError(f"cannot read {path}: not enough memory to decode it") from None
+        raise ImageMemoryError(f"cannot read {path}: not enough memory to decode it") from None
     except Exception as exc:                          # Pillow/zlib/tifffile errors from a damaged file
         raise ImageError(f"cannot read {path}: the file is corrupt or truncated ({one_line(exc)})") from None
 
-    array = np.ascontiguousarray(array, dtype=np.float32)
+    array = np.ascontiguousarray(array) if raw else np.ascontiguousarray(array, dtype=np.float32)
     channels = 1 if array.ndim == 2 else array.shape[2]
     info = ImageInfo(path=path, format=fmt, mode=mode, bit_depth=bit_depth, channels=channels,
                      has_alpha=channels == 4, size=(array.shape[1], array.shape[0]),
@@ -625,6 +696,26 @@ def _encode(path: Path, fmt: str, data: np.ndarray, layout: str, quality: int) -
     return buf.getvalue()
 
 
+def _integer_samples(image, bit_depth: int) -> np.ndarray | None:
+    """``image`` itself when it already holds samples of ``bit_depth`` (uint8 for 8, uint16 for 16) in an
+    image's shape ((H, W, 1) squeezed); else None. Writing them needs no float copy (a 48 MP photo)."""
+    a = np.asarray(image)
+    if a.dtype != (np.uint8 if bit_depth == 8 else np.uint16):
+        return None
+    if not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] in (1, 3, 4))) or a.shape[0] == 0 or a.shape[1] == 0:
+        return None                                    # as_float_image says what is wrong
+    return a[..., 0] if a.ndim == 3 and a.shape[2] == 1 else a
+
+
+def _as_samples(image, bit_depth: int) -> np.ndarray:
+    """:func:`from_float_image`, skipped for samples already of ``bit_depth`` (the same values)."""
+    if bit_depth in (8, 16) and not isinstance(bit_depth, bool):
+        a = _integer_samples(image, bit_depth)
+        if a is not None:
+            return a
+    return from_float_image(image, bit_depth)
+
+
 def _write(path: PathLike, image, layout: str | None, *, bit_depth: int, quality: int, overwrite: bool,
            protect) -> Path:
     target = Path(path)
@@ -637,9 +728,11 @@ def _write(path: PathLike, image, layout: str | None, *, bit_depth: int, quality
     if isinstance(quality, bool) or not isinstance(quality, (int, np.integer)) or not 1 <= quality <= 100:
         raise ImageError(f"cannot write {target}: quality must be an integer from 1 to 100, not {quality!r}")
     try:
-        samples = from_float_image(image, bit_depth)
+        samples = _as_samples(image, bit_depth)
     except ImageError as exc:
         raise ImageError(f"cannot write {target}: {exc}") from None
+    except MemoryError as exc:
+        raise ImageMemoryError(f"cannot write {target}: not enough memory ({one_line(exc) or 'MemoryError'})") from None
     if layout is None:
         layout = {2: "L", 3: "RGB", 4: "RGBA"}[samples.ndim if samples.ndim == 2 else samples.shape[2]]
     elif layout == "L" and samples.ndim == 3:
@@ -667,7 +760,10 @@ def _write(path: PathLike, image, layout: str | None, *, bit_depth: int, quality
         raise ImageError(f"cannot write {target}: the file already exists "
                          f"(pass overwrite=True to replace it)")
 
-    payload = _encode(target, fmt, samples, layout, int(quality))
+    try:
+        payload = _encode(target, fmt, samples, layout, int(quality))
+    except MemoryError as exc:
+        raise ImageMemoryError(f"cannot write {target}: not enough memory ({one_line(exc) or 'MemoryError'})") from None
     atomic_write_bytes(target, payload, overwrite=overwrite)
     return target
 
@@ -799,19 +895,23 @@ def write_like(path: PathLike, image, info: ImageInfo, *, bit_depth: int | None 
     fmt = _write_format(target)
     if bit_depth is None:
         bit_depth = info.bit_depth if fmt in _SIXTEEN_BIT_FORMATS else 8
+    ints = _integer_samples(image, bit_depth) if bit_depth in (8, 16) else None
     try:
-        img = as_float_image(image)
+        img = as_float_image(image) if ints is None else ints
     except ImageError as exc:
         raise ImageError(f"cannot write {target}: {exc}") from None
+    except MemoryError as exc:
+        raise ImageMemoryError(f"cannot write {target}: not enough memory ({one_line(exc) or 'MemoryError'})") from None
+    opaque = np.float32(1) if ints is None else np.iinfo(ints.dtype).max
     if img.ndim == 3 and img.shape[2] == 4 and not info.has_alpha:
         img = img[..., :3]
     elif info.has_alpha and fmt in _ALPHA_FORMATS and (img.ndim == 2 or img.shape[2] == 3):
         rgb = np.repeat(img[..., None], 3, axis=2) if img.ndim == 2 else img
-        img = np.concatenate([rgb, np.ones(rgb.shape[:2] + (1,), np.float32)], axis=2)
+        img = np.concatenate([rgb, np.full(rgb.shape[:2] + (1,), opaque, img.dtype)], axis=2)
 
     layout = None
     if info.is_gray and img.ndim == 3:
-        q = from_float_image(img[..., :3], bit_depth if bit_depth in (8, 16) else 8)
+        q = img[..., :3] if ints is not None else from_float_image(img[..., :3], bit_depth if bit_depth in (8, 16) else 8)
         if np.array_equal(q[..., 0], q[..., 1]) and np.array_equal(q[..., 0], q[..., 2]):
             layout = "LA" if img.shape[2] == 4 else "L"
     return _write(target, img, layout, bit_depth=bit_depth, quality=quality, overwrite=overwrite,

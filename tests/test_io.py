@@ -303,7 +303,7 @@ def test_read_refusals(tmp_path, make, words):
     assert words in str(exc_info.value)
 
 
-@pytest.mark.parametrize("width,height", [(20000, 20000), (12000, 9000)])   # above / below Pillow's own limit
+@pytest.mark.parametrize("width,height", [(20000, 20000), (14000, 12000)])   # above / below Pillow's own limit
 def test_read_refuses_huge_png_header_without_decoding(tmp_path, width, height):
     path = tmp_path / "bomb.png"
     path.write_bytes(png_bytes(width, height, rows=b"\0" * 100))
@@ -319,7 +319,7 @@ def test_read_refuses_huge_bmp_header(tmp_path):
     buf = io.BytesIO()
     Image.fromarray(rand8(4, 4, 3)).save(buf, "BMP")
     data = bytearray(buf.getvalue())
-    data[18:26] = struct.pack("<ii", 12000, 9000)
+    data[18:26] = struct.pack("<ii", 14000, 12000)
     path = tmp_path / "bomb.bmp"
     path.write_bytes(bytes(data))
     with pytest.raises(ImageError, match="megapixels") as exc_info:
@@ -334,7 +334,7 @@ def test_max_pixels_is_the_limit(tmp_path, monkeypatch):
     monkeypatch.setattr(sio, "MAX_PIXELS", H * W - 1)
     with pytest.raises(ImageError, match="megapixels"):
         read_image(path)
-    assert MAX_PIXELS == 100_000_000
+    assert MAX_PIXELS == 160_000_000      # a 102 MP medium-format photo passes, Pillow's 179 MP refusal is above
 
 
 # ------------------------------------------------------------------------------------- array helpers

@@ -1,0 +1,260 @@
+"""Large photos: the solve on a bounded working copy, the relight applied to the full photo in bands.
+
+The decomposition's memory grows with the pixels it solves (about 300 bytes a pixel), so a photo of more
+than :data:`DIRECT_PIXELS` pixels is not solved at its own size. :func:`solver.decompose` then
+
+1. finds the face on the full photo's samples (the detector already runs on a copy downscaled to 800 px,
+   the shape predictor on the full resolution), or takes the given landmarks (full-photo pixels);
+2. crops the face with a margin of :data:`CROP_MARGIN` eye distances around its landmarks (forehead,
+   hair, ears and the :class:`solver.decompose.Halo` fit in it) and scales the crop down by area
+   averaging (``cv2.resize`` ``INTER_AREA``) so it has at most :data:`WORK_PIXELS` pixels: the
+   :class:`WorkingCopy`, whose ``box`` and ``scale`` map it to the full photo (:meth:`WorkingCopy.to_full`);
+3. solves that copy as any photo, so its :class:`solver.decompose.Decomposition` (``image``, maps,
+   ``landmarks``, ``pose``) is in working-copy pixels; ``d.working`` says how they map to the photo.
+
+Photos up to :data:`DIRECT_PIXELS` (every 1 and 2 MP photo) are solved as before, bit for bit.
+
+:func:`full_resolution` then carries a working-copy result (a relit or delit photo) to the full photo: the
+low-frequency ratio of the result to the working copy,
+
+    q = (R_w + eps) / (I_w + eps),        eps = DETAIL_EPS (15/255, the guard of Eq. 22's detail),
+
+upsampled bilinearly (the ``cv2.resize`` ``INTER_LINEAR`` grid) band by band (:data:`BAND_ROWS` rows at a
+time), multiplies the full photo: ``R = (I + eps) q - eps``. On the working copy itself that gives the
+result back exactly; at full resolution the photo keeps its own detail under the working copy's change of
+shading -- the spirit of the ``hybrid`` relight (the photo's pixels under a shading ratio) and of Sec. 7.1's
+Gaussian ratio detail ``I / G(I)`` that Eq. 22 multiplies by: where Eq. 22 re-synthesizes a face,
+``q ~ rho E / G(I_w)``, and ``(I + eps) q`` is Eq. 22 with the detail of the full photo, its Gaussian
+taken at the working copy's scale. (The approximation: the change of shading is the working copy's,
+smooth below its pixel size; a delit photo keeps the photo's detail above the working copy's resolution.)
+Outside the crop the photo is copied unchanged. Peak memory: the photo's samples, the output's and a few
+bands, never a float copy of the full photo.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .errors import RelightError, one_line
+from .relighting import DETAIL_EPS
+
+__all__ = ["DIRECT_PIXELS", "WORK_PIXELS", "CROP_MARGIN", "BAND_ROWS", "RATIO_EPS", "OutOfMemory", "WorkingCopy",
+           "needs_working_copy", "crop_box", "make_working_copy", "samples_to_float", "full_resolution",
+           "out_of_memory"]
+
+#: Largest photo (width x height) solved at its own size (about 750 MB for the solve); every 1 and 2 MP photo
+#: (the FFHQ portraits, 1024 x 1024; a 1920 x 1080 frame) is solved as before.
+DIRECT_PIXELS = 2_500_000
+#: A larger photo is solved on a working copy of at most this many pixels: the face's crop, as large as a
+#: 1 MP portrait's face or larger (the solve then costs what a 1 MP photo's does, whatever the photo's size).
+WORK_PIXELS = 1_200_000
+#: Margin of the working copy's crop around the landmarks' bounding box, in eye distances (outer corners):
+#: the forehead above the brows (about 0.9) plus the halo's reach and smoothing (0.8), with room to spare.
+CROP_MARGIN = 2.0
+#: Rows of the full photo relit at a time by :func:`full_resolution`.
+BAND_ROWS = 256
+#: The guard of the ratio :func:`full_resolution` carries to the full photo (that of Eq. 22's detail).
+RATIO_EPS = float(DETAIL_EPS)
+#: A ratio within this of 1 is 1: the photo's pixel is kept as it is (the result's rounding, e.g. a GL frame).
+UNCHANGED = 1e-6
+
+
+class OutOfMemory(RelightError, MemoryError):
+    """Not enough memory for a photo (a one-line :class:`RelightError`, and still a MemoryError)."""
+
+
+def out_of_memory(exc: MemoryError, what: str) -> OutOfMemory:
+    """The one-line :class:`OutOfMemory` for a MemoryError raised while doing ``what``."""
+    if isinstance(exc, OutOfMemory):
+        return exc
+    detail = one_line(exc) or "MemoryError"
+    return OutOfMemory(f"not enough memory {what} ({detail})")
+
+
+@dataclass(frozen=True)
+class WorkingCopy:
+    """How a decomposition's working copy maps to the full photo.
+
+    ``photo`` the full photo's samples (H x W or H x W x C, its own dtype: uint8, uint16, or float32 in
+    [0, 1]; alpha and gray + alpha as :func:`solver.io.read_samples` gives them), ``box`` = (x0, y0, x1, y1)
+    the crop in full-photo pixels (end exclusive), ``size`` = (w, h) the working copy's size. A working-copy
+    pixel centre ``(u, v)`` is at ``((u + 0.5) / sx - 0.5 + x0, (v + 0.5) / sy - 0.5 + y0)`` in the photo,
+    ``(sx, sy)`` = :attr:`scale` (working pixels per photo pixel, <= 1).
+    """
+
+    photo: np.ndarray
+    box: tuple[int, int, int, int]
+    size: tuple[int, int]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(H, W) of the full photo."""
+        return int(self.photo.shape[0]), int(self.photo.shape[1])
+
+    @property
+    def scale(self) -> tuple[float, float]:
+        x0, y0, x1, y1 = self.box
+        return self.size[0] / (x1 - x0), self.size[1] / (y1 - y0)
+
+    @property
+    def offset(self) -> tuple[int, int]:
+        return self.box[0], self.box[1]
+
+    def to_full(self, xy) -> np.ndarray:
+        """Working-copy pixel coordinates (..., 2) as full-photo pixel coordinates."""
+        p = np.asarray(xy, dtype=np.float64)
+        s = np.array(self.scale)
+        return (p + 0.5) / s - 0.5 + np.array(self.offset, dtype=np.float64)
+
+    def to_work(self, xy) -> np.ndarray:
+        """Full-photo pixel coordinates (..., 2) as working-copy pixel coordinates."""
+        p = np.asarray(xy, dtype=np.float64)
+        s = np.array(self.scale)
+        return (p - np.array(self.offset, dtype=np.float64) + 0.5) * s - 0.5
+
+    def pose_to_full(self, pose):
+        """A weak-perspective :class:`solver.fit.Pose` of the working copy in full-photo pixels (its scale
+        divided by the mean of ``scale``; the two axes' scales differ by the rounding of the size only)."""
+        from dataclasses import replace
+
+        s = float(np.mean(self.scale))
+        t = self.to_full(np.asarray(pose.translation, dtype=np.float64))
+        return replace(pose, scale=float(pose.scale) / s, translation=(float(t[0]), float(t[1])))
+
+
+def needs_working_copy(shape, direct_pixels=DIRECT_PIXELS) -> bool:
+    """Whether a photo of ``shape`` (H, W, ...) is solved on a working copy (more than ``direct_pixels``
+    pixels; None: never)."""
+    return direct_pixels is not None and int(shape[0]) * int(shape[1]) > int(direct_pixels)
+
+
+def crop_box(landmarks, shape) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1): the landmarks' bounding box grown by :data:`CROP_MARGIN` eye distances on every
+    side, clipped to the photo of ``shape`` (H, W)."""
+    lm = np.asarray(landmarks, dtype=np.float64)
+    H, W = int(shape[0]), int(shape[1])
+    iod = float(np.linalg.norm(lm[36] - lm[45]))
+    m = CROP_MARGIN * max(iod, 1.0)
+    x0 = int(np.clip(np.floor(lm[:, 0].min() - m), 0, W - 1))
+    y0 = int(np.clip(np.floor(lm[:, 1].min() - m), 0, H - 1))
+    x1 = int(np.clip(np.ceil(lm[:, 0].max() + m) + 1, x0 + 1, W))
+    y1 = int(np.clip(np.ceil(lm[:, 1].max() + m) + 1, y0 + 1, H))
+    return x0, y0, x1, y1
+
+
+def samples_to_float(samples) -> np.ndarray:
+    """Samples (uint8 / 255, uint16 / 65535, float as is) as float32 in [0, 1], as :func:`solver.io.read_image`
+    converts them."""
+    a = np.asarray(samples)
+    if a.dtype == np.uint8:
+        return a.astype(np.float32) / np.float32(255)
+    if a.dtype == np.uint16:
+        return a.astype(np.float32) / np.float32(65535)
+    return np.clip(a.astype(np.float32, copy=False), 0.0, 1.0)
+
+
+def make_working_copy(photo, landmarks, work_pixels: int = WORK_PIXELS) -> tuple[WorkingCopy, np.ndarray]:
+    """The :class:`WorkingCopy` of ``photo`` (samples, H x W [x C]) around the face with full-photo
+    ``landmarks`` (68, 2), and its pixels as float32 in [0, 1] (h x w [x C]): the :func:`crop_box`, scaled
+    by area averaging to at most ``work_pixels`` pixels (never enlarged)."""
+    x0, y0, x1, y1 = crop_box(landmarks, photo.shape)
+    crop = photo[y0:y1, x0:x1]
+    hc, wc = crop.shape[:2]
+    s = min(1.0, float(np.sqrt(float(work_pixels) / (hc * wc))))
+    w, h = max(1, int(np.floor(wc * s))), max(1, int(np.floor(hc * s)))
+    if (w, h) == (wc, hc):
+        small = np.array(crop)
+    else:
+        src = crop if crop.dtype in (np.uint8, np.uint16) else crop.astype(np.float32)
+        small = cv2.resize(src, (w, h), interpolation=cv2.INTER_AREA)
+        if crop.ndim == 3 and small.ndim == 2:
+            small = small[..., None]
+    return WorkingCopy(photo=photo, box=(x0, y0, x1, y1), size=(w, h)), samples_to_float(small)
+
+
+def _rows(h_src: int, h_dst: int):
+    """For each destination row of a bilinear resize from ``h_src`` to ``h_dst`` rows (the ``cv2.resize``
+    INTER_LINEAR grid, clamped at the borders): the two source rows and the second one's weight."""
+    f = (np.arange(h_dst, dtype=np.float64) + 0.5) * (h_src / h_dst) - 0.5
+    i0 = np.floor(f).astype(np.int64)
+    w = f - i0
+    low = i0 < 0
+    i0[low], w[low] = 0, 0.0
+    high = i0 >= h_src - 1
+    i0[high], w[high] = h_src - 1, 0.0
+    i1 = np.minimum(i0 + 1, h_src - 1)
+    return i0, i1, w.astype(np.float32)
+
+
+def _colour_view(a: np.ndarray, colour: int) -> np.ndarray:
+    return a[..., None] if a.ndim == 2 else a[..., :colour]
+
+
+def full_resolution(d, result, *, band_rows: int = BAND_ROWS) -> np.ndarray:
+    """A working-copy ``result`` of decomposition ``d`` (what :func:`solver.relight` or
+    :func:`solver.delight` returns for it: h x w [x C], float in [0, 1], alpha ignored) carried to the full
+    photo ``d.working.photo``: its samples (same shape and dtype, alpha kept), relit by the ratio of
+    ``result`` to the working copy, band by band (see the module docstring; ``band_rows`` changes the
+    memory, never the pixels)."""
+    wc = d.working
+    if wc is None:
+        raise RelightError("full_resolution needs a decomposition of a working copy (d.working is None)")
+    try:
+        return _full_resolution(d, wc, result, max(1, int(band_rows)))
+    except MemoryError as exc:
+        raise out_of_memory(exc, f"to relight the {wc.shape[1]} x {wc.shape[0]} photo") from None
+
+
+def _full_resolution(d, wc: WorkingCopy, result, band_rows: int) -> np.ndarray:
+    photo = wc.photo
+    C = d.channels
+    res = np.asarray(result, dtype=np.float32)
+    res = (res[..., None] if res.ndim == 2 else res)[..., :C]
+    I_w = d.image if d.image.ndim == 3 else d.image[..., None]
+    if res.shape != I_w.shape:
+        raise RelightError(f"the result has shape {res.shape[:2]}, the working copy {I_w.shape[:2]}")
+    eps = np.float32(RATIO_EPS)
+    ratio = np.ascontiguousarray((res + eps) / (I_w + eps), dtype=np.float32)
+    ratio[np.abs(ratio - 1.0) < UNCHANGED] = 1.0      # the photo as it was: copied, not recomputed
+    changed = np.any(ratio != 1.0, axis=2)
+    h, w = ratio.shape[:2]
+    x0, y0, x1, y1 = wc.box
+    Wc, Hc = x1 - x0, y1 - y0
+    colour = 1 if photo.ndim == 2 else min(photo.shape[2], 3)
+    top = {np.dtype(np.uint8): 255, np.dtype(np.uint16): 65535}.get(photo.dtype)
+    out = photo.copy()
+    src_view, dst_view = _colour_view(photo, colour), _colour_view(out, colour)
+    i0, i1, wy = _rows(h, Hc)
+    sx = w / Wc
+    for j0 in range(0, Hc, band_rows):
+        j1 = min(j0 + band_rows, Hc)
+        s0, s1 = int(i0[j0]), int(i1[j1 - 1]) + 1
+        cols = np.flatnonzero(changed[s0:s1].any(axis=0))
+        if cols.size == 0:                           # a ratio of 1: the band stays the photo's
+            continue
+        # the crop's columns whose bilinear weights reach a changed source column (2 columns to spare)
+        c0 = max(0, int(np.floor((cols[0] - 2 + 0.5) / sx - 0.5)))
+        c1 = min(Wc, int(np.ceil((cols[-1] + 2 + 0.5) / sx - 0.5)) + 1)
+        rows = ratio[s0:s1]
+        if w != Wc:                                  # the horizontal pass: row by row, so band-exact
+            rows = cv2.resize(rows, (Wc, s1 - s0), interpolation=cv2.INTER_LINEAR).reshape(s1 - s0, Wc, C)
+        rows = rows[:, c0:c1]
+        a, b = rows[i0[j0:j1] - s0], rows[i1[j0:j1] - s0]
+        b -= a
+        b *= wy[j0:j1, None, None]
+        a += b                                       # the vertical pass: q = a + (b - a) t
+        P = src_view[y0 + j0:y0 + j1, x0 + c0:x0 + c1].astype(np.float32)
+        if top:
+            P /= np.float32(top)
+        P += eps
+        P *= a
+        P -= eps
+        np.clip(P, 0.0, 1.0, out=P)
+        if top:
+            P *= np.float32(top)
+            P = np.rint(P, out=P).astype(photo.dtype)
+        dst_view[y0 + j0:y0 + j1, x0 + c0:x0 + c1] = P
+    return out
