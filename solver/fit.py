@@ -97,7 +97,8 @@ class FaceFit:
     were matched to: the jaw line moves with the pose); ``anchors`` (68, 2) vertex pairs and ``weights``
     (68, 2) the exact model points (:meth:`landmark_points`); ``info``: ``rms_px`` (over all 68),
     ``rms_inner_px`` (17-67), ``nfev``, ``rounds``, ``cost``, ``status``, ``time_s``, ``n_identity``,
-    ``expressions`` (the names fitted).
+    ``expressions`` (the names fitted), ``iod_px`` (the landmarks' outer-eye-corner distance, the unit of
+    ``landmark_sigma``).
     """
 
     pose: Pose
@@ -463,7 +464,7 @@ def fit_face(landmarks, mesh, *, n_identity: int = 40, expressions=DEFAULT_EXPRE
     fit.residual_px = res
     fit.info = {"rms_px": float(np.sqrt(np.mean(res ** 2))), "rms_inner_px": float(np.sqrt(np.mean(res[17:] ** 2))),
                 "nfev": nfev, "rounds": n_rounds, "cost": float(sol.cost), "status": int(sol.status),
-                "time_s": time.perf_counter() - t_start, "n_identity": K,
+                "time_s": time.perf_counter() - t_start, "n_identity": K, "iod_px": iod,
                 "expressions": [mesh.expression_names[i] for i in sel]}
     return fit
 
@@ -565,7 +566,10 @@ def fit_plausibility(fit: FaceFit, landmarks, image_shape) -> list[str]:
       photo than :data:`OUTSIDE_MARGIN_IOD` inter-ocular distances, or an inter-ocular distance under
       :data:`MIN_IOD_PX` pixels or over :data:`MAX_IOD_SIDE` times the photo's longer side.
 
-    ``landmarks`` (68, 2) the landmarks ``fit`` was fitted to, ``image_shape`` the photo's (H, W[, C]).
+    ``landmarks`` (68, 2) the landmarks ``fit`` was fitted to, ``image_shape`` the photo's (H, W[, C]); or
+    both in the pixels of another scaled and shifted copy of the photo (the full photo of a decomposition
+    solved on a working copy, :mod:`solver.working`): every test but the scale's is invariant to that, and
+    the residual is measured in the fit's own inter-ocular units (``fit.info["iod_px"]``).
     """
     obs = as_landmarks(landmarks)
     H, W = int(image_shape[0]), int(image_shape[1])
@@ -573,8 +577,9 @@ def fit_plausibility(fit: FaceFit, landmarks, image_shape) -> list[str]:
     out = []
     iod = float(np.linalg.norm(obs[36] - obs[45]))
     rms = float(fit.info.get("rms_px", np.sqrt(np.mean(np.asarray(fit.residual_px) ** 2))))
-    if iod > 0 and rms / iod > MAX_RESIDUAL_IOD:
-        out.append(f"the landmarks do not fit a face (residual {rms / iod:.2f} inter-ocular distances, "
+    unit = float(fit.info.get("iod_px", iod))          # the residual's own unit (the landmarks it was fitted to)
+    if unit > 0 and rms / unit > MAX_RESIDUAL_IOD:
+        out.append(f"the landmarks do not fit a face (residual {rms / unit:.2f} inter-ocular distances, "
                    f"over {MAX_RESIDUAL_IOD:g})")
     roll = (pose.roll + 180.0) % 360.0 - 180.0
     if abs(roll) > MAX_ROLL_DEG:
