@@ -63,6 +63,7 @@ from .widgets.files import EXPORT_FILTER, FILE_FILTER, IMAGE_SUFFIXES, PROJECT_F
 from .widgets.frames import FrameView
 from .widgets.lighting_panel import LightingPanel
 from .widgets.recent import MAX_RECENT, RecentFiles
+from .widgets.fit_banner import FitBanner
 from .widgets.status import Banner, StatusLine
 
 __all__ = [
@@ -167,11 +168,13 @@ class MainWindow(QMainWindow):
         self.banner = Banner(st, self.face_menu)
         self.banner.place_button.clicked.connect(self.place_template)
         self.banner.face_picked.connect(self.pick_face)
+        self.fit_banner = FitBanner(st)
         central = QWidget()
         lay = QVBoxLayout(central)
         lay.setContentsMargins(0, 0, 0, 0)
         lay.setSpacing(0)
         lay.addWidget(self.banner)
+        lay.addWidget(self.fit_banner)
         lay.addWidget(self.frames, 1)
         self.setCentralWidget(central)
         self.setAcceptDrops(True)
@@ -816,6 +819,9 @@ def _wait_and_save(app, window: MainWindow, args, out: Path) -> int:
     if window.state.detection_error is not None:
         _err(f"landmark detection failed: {window.state.detection_error}")
         return EXIT_FAIL
+    if window.state.face_error is not None:      # the project's face is not in the photo: as `relight --face`
+        _err(window.state.face_error)
+        return EXIT_USAGE
     if window.state.landmarks is None:           # no face found and none placed: as `relight` (exit 3)
         _err("no face found in the image")
         return EXIT_NO_FACE

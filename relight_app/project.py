@@ -92,7 +92,7 @@ def load_project(path) -> Project:
     """Read a project file; :class:`RelightError` (one line) when it is missing or not a project."""
     path = Path(path)
     try:
-        obj = json.loads(path.read_text(encoding="utf-8"))
+        obj = json.loads(path.read_text(encoding="utf-8-sig"))     # a UTF-8 BOM (Windows editors) is fine
     except FileNotFoundError:
         raise RelightError(f"project file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -121,8 +121,9 @@ def load_project(path) -> Project:
         if landmarks.shape != (68, 2) or not np.all(np.isfinite(landmarks)):
             raise RelightError(f"{path}: \"landmarks\" must be 68 finite [x, y] pairs")
     face = obj.get("face")
-    if face is not None and not isinstance(face, int):
-        raise RelightError(f"{path}: \"face\" must be an integer or null")
+    if face is not None and (isinstance(face, bool) or not isinstance(face, int) or face < -1):
+        raise RelightError(f"{path}: \"face\" must be a face number (0 the largest), -1 for landmarks placed by "
+                           f"hand, or null, not {face!r}")
     lighting = obj.get("lighting") or {}
     if not isinstance(lighting, dict):
         raise RelightError(f"{path}: \"lighting\" must be an object")

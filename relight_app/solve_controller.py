@@ -126,6 +126,8 @@ class SolveController(QObject):
         except Exception as exc:  # noqa: BLE001 - a result that cannot be taken ends the detection as failed
             self._on_detection_failed(generation, one_line(exc))
             return
+        if self.state.face_error is not None:         # a project's face the photo does not have: a dialog
+            self.warning.emit(self.state.face_error)
         solving = self.state.landmarks is not None and self.request(0)
         self.detection_done.emit(generation)
         if not solving:

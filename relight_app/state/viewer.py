@@ -108,6 +108,20 @@ def relight_mode_for(decomposition, mode) -> str:
         return decomposition.relight_mode
 
 
+def fit_warnings(decomposition) -> list[str]:
+    """:func:`solver.fit.fit_plausibility` of a decomposition, in the full photo's pixels (it may have been
+    solved on a working copy of a large photo, :mod:`solver.working`); [] when the fit is plausible."""
+    from solver.fit import fit_plausibility
+
+    d = decomposition
+    working = getattr(d, "working", None)
+    if working is None:
+        landmarks, shape = d.landmarks, d.image.shape[:2]
+    else:
+        landmarks, shape = working.to_full(d.landmarks), working.shape
+    return fit_plausibility(d.pose_fit, landmarks, shape)
+
+
 class ViewerState(Evented):
     """One photo, its faces and landmarks, the solve and the lighting (see the module docstring).
 
@@ -131,6 +145,7 @@ class ViewerState(Evented):
         self.name: str = ""
         self.faces: list | None = None
         self.detection_error: str | None = None
+        self.face_error: str | None = None     # a project's face index that the detection does not have
         self.generation = 0
         self.solve_id = 0
         self.method: str | None = None     # None: the library's default method of solver.decompose
@@ -161,6 +176,7 @@ class ViewerState(Evented):
         self.solve_status = "idle"
         self.solve_stage = ""
         self.solve_fraction = 0.0
+        self.fit_warnings: list[str] = []  # solver.fit.fit_plausibility of the decomposition (empty: plausible)
 
     # image and detection ----------------------------------------------------------------------------------
 
@@ -187,6 +203,7 @@ class ViewerState(Evented):
         self.name = name if name is not None else (self.path.name if self.path is not None else "")
         self.faces = None
         self.detection_error = None
+        self.face_error = None
         self.generation += 1
         self.solve_id += 1
         self._clear_landmarks()
@@ -202,14 +219,27 @@ class ViewerState(Evented):
             return False
         self.faces = list(faces)
         self.detection_error = None
+        self.face_error = None
         self._undo, self._redo = [], []
+        fi, n = self.pending_face, len(self.faces)
+        if fi is not None and fi != TEMPLATE_FACE and not 0 <= fi < n:
+            kept = self.pending_landmarks is not None
+            self.face_error = (f"the project's face {fi} is out of range: {n} face{'' if n == 1 else 's'} found in "
+                               f"{self.name or 'the photo'}; " + ("its saved landmarks are solved as placed by hand"
+                                                                 if kept else "pick a face (Edit ▸ Pick face)"))
+            fi = TEMPLATE_FACE if kept else None
         if self.pending_landmarks is not None:
-            fi = self.pending_face
-            if fi is None or not 0 <= fi < len(self.faces):
-                fi = TEMPLATE_FACE
+            fi = TEMPLATE_FACE if fi is None else fi
             self.face_index, self.landmarks = fi, self.pending_landmarks.copy()
             self._reset_to = self._detected(fi) if fi >= 0 else self.landmarks.copy()
             self.pending_landmarks = self.pending_face = None
+        elif self.face_error is not None:                 # the project's face is not there: nothing picked
+            self.face_index = self.landmarks = self._reset_to = None
+            self.pending_face = None
+        elif fi is not None and fi >= 0:                  # the project's face, as detected
+            self.face_index, self.landmarks = fi, self._detected(fi)
+            self._reset_to = self.landmarks.copy()
+            self.pending_face = None
         elif self.faces:
             self.face_index, self.landmarks = 0, self._detected(0)
             self._reset_to = self.landmarks.copy()
@@ -394,6 +424,7 @@ class ViewerState(Evented):
         self.decomposition, self.maps = decomposition, maps
         self.maps_mode = relight_mode_for(decomposition, mode)
         self.solve_error = None
+        self.fit_warnings = fit_warnings(decomposition)
         self.lighting.set_source(decomposition, keep=self.lighting.solved)
         if self.pending_lighting is not None:
             saved, self.pending_lighting = self.pending_lighting, None
