@@ -556,7 +556,7 @@ class MainWindow(QMainWindow):
         """Run a file action of a menu; a failure is a one-line warning, success a status message."""
         try:
             out = action(*args)
-        except (RelightError, ImageError, OSError) as exc:
+        except (RelightError, ImageError, OSError, MemoryError) as exc:     # out of memory: a dialog too
             self.warn(one_line(exc))
             return False
         self.statusBar().showMessage(done.format(out), 4000)

@@ -208,6 +208,14 @@ def _tiff_layout(im: Image.Image) -> tuple[int, int, int]:
     return first(258, (8,)), first(277, 1), first(339, (1,))
 
 
+def _scaled(samples, top) -> np.ndarray:
+    """``samples.astype(float32) / float32(top)``, divided in place: the same values, one float copy of the
+    image instead of two (a 48 MP RGB photo: 576 MB less at the peak)."""
+    a = np.asarray(samples).astype(np.float32)
+    a /= np.float32(top)
+    return a
+
+
 def _float_samples(path: Path, raw: np.ndarray) -> np.ndarray:
     """Floating-point samples (TIFF, PFM) as float32: NaN/infinity refused, the rest clipped to [0, 1]."""
     if not np.isfinite(raw).all():
@@ -219,29 +227,29 @@ def _pillow_to_array(path: Path, im: Image.Image) -> tuple[np.ndarray, str, int]
     """Decode a loaded Pillow image to float32; returns (array, source mode, bit depth)."""
     mode = im.mode
     if mode in ("I;16", "I;16B", "I;16L", "I;16N"):
-        return np.asarray(im).astype(np.float32) / np.float32(65535), mode, 16
+        return _scaled(np.asarray(im), 65535), mode, 16
     if mode == "I":
         if im.format == "TIFF" and _tiff_layout(im)[0] > 16:
             raise ImageError(f"cannot read {path}: 32-bit integer images are not supported")
         raw = np.asarray(im)
         if raw.size and (raw.min() < 0 or raw.max() > 65535):
             raise ImageError(f"cannot read {path}: integer samples outside the 16-bit range")
-        return raw.astype(np.float32) / np.float32(65535), mode, 16
+        return _scaled(raw, 65535), mode, 16
     if mode == "F":                                    # e.g. a PFM file
         return _float_samples(path, np.asarray(im)), mode, 16
     if mode == "1":
         return np.asarray(im).astype(np.float32), mode, 8
     if mode == "L" and "transparency" not in im.info:
-        return np.asarray(im).astype(np.float32) / np.float32(255), mode, 8
+        return _scaled(np.asarray(im), 255), mode, 8
     if mode == "LA":
         la = np.asarray(im)
-        return la[..., [0, 0, 0, 1]].astype(np.float32) / np.float32(255), mode, 8
+        return _scaled(la[..., [0, 0, 0, 1]], 255), mode, 8
     if mode in ("RGB", "RGBA") and not (mode == "RGB" and "transparency" in im.info):
-        return np.asarray(im).astype(np.float32) / np.float32(255), mode, 8
+        return _scaled(np.asarray(im), 255), mode, 8
     # Palette, CMYK, YCbCr, RGBX, premultiplied modes, gray/RGB with a transparent colour key ...
     wants_alpha = "A" in mode or "a" in mode or "transparency" in im.info
     converted = im.convert("RGBA" if wants_alpha else "RGB")
-    return np.asarray(converted).astype(np.float32) / np.float32(255), mode, 8
+    return _scaled(np.asarray(converted), 255), mode, 8
 
 
 def _pillow_samples(path: Path, im: Image.Image) -> tuple[np.ndarray, str, int]:
@@ -306,9 +314,9 @@ def _samples_to_float(path: Path, raw: np.ndarray, scale: int = 0) -> tuple[np.n
     (default 65535), floating point clipped (reported as 16 bits, the depth :func:`write_like` writes it
     back at); H x W gray, gray + alpha (-> RGBA with the gray replicated), RGB or RGBA."""
     if raw.dtype == np.uint8:
-        array, bits = raw.astype(np.float32) / np.float32(255), 8
+        array, bits = _scaled(raw, 255), 8
     elif raw.dtype == np.uint16:
-        array, bits = raw.astype(np.float32) / np.float32(scale or 65535), 16
+        array, bits = _scaled(raw, scale or 65535), 16
     elif raw.dtype.kind == "f":
         array, bits = _float_samples(path, raw), 16
     else:
@@ -558,9 +566,9 @@ def as_float_image(array, *, name: str = "image") -> np.ndarray:
     if a.dtype == np.bool_:
         return a.astype(np.float32)
     if a.dtype == np.uint8:
-        return a.astype(np.float32) / np.float32(255)
+        return _scaled(a, 255)
     if a.dtype == np.uint16:
-        return a.astype(np.float32) / np.float32(65535)
+        return _scaled(a, 65535)
     if not np.issubdtype(a.dtype, np.floating):
         raise ImageError(f"{name} has dtype {a.dtype}; expected uint8, uint16, bool or float in [0, 1]")
     if not np.isfinite(a).all():
