@@ -1,0 +1,250 @@
+"""The person beyond the face: a matte of the whole person and an approximate geometry for it.
+
+The paper relights the face only (Sec. 6-7). To relight the rest of the person with the same SH lighting
+(hair, ears, neck, shoulders), two things are needed where the face model does not reach, and this
+module computes them from the photo and the fitted face:
+
+1. :func:`person_matte` -- the person's alpha matte, without a learned model: OpenCV's GrabCut
+   (``cv2.grabCut``; Rother et al., "GrabCut", SIGGRAPH 2004) at a reduced size, seeded by the fitted
+   face (sure foreground), the posed head-and-neck of the face model and a torso prior below it
+   (probable foreground) and the image border away from the head (background), then refined to full
+   resolution by an edge-aware filter (``cv2.ximgproc.guidedFilter``; He et al., "Guided image
+   filtering", PAMI 2013) guided by the photo, so hair strands and soft edges come out as alpha, not
+   as a hard cut.
+2. :func:`person_normals` -- camera-space normals inside the matte: the posed head-and-neck mesh's own
+   normals where it projects (ears, scalp, neck, :func:`head_region`), and elsewhere those of a smooth
+   inflated surface (:func:`inflated_normals`: a height field from the distance to the matte's
+   silhouette), blended where they meet.
+
+Assumptions (stated, since the geometry is a guess by construction): the person is in front of the
+background and below the head (a portrait, the body toward the bottom edge); the silhouette of hair and
+shoulders bulges toward the camera like an inflated balloon of the local thickness, i.e. it faces the
+camera in its middle and turns sideways at its outline; nothing in the body is lit differently from the
+face (one SH lighting for the whole person). Array conventions as in :mod:`solver`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["MATTE_PIXELS", "HeadRegion", "geometry_scale", "head_region", "inflated_normals", "person_matte",
+           "person_normals"]
+
+#: GrabCut runs on a copy of the photo with at most this many pixels (its cost grows with the pixels).
+MATTE_PIXELS = 224 * 224
+#: GrabCut iterations.
+MATTE_ITERATIONS = 3
+#: The geometry (:func:`head_region`, :func:`person_normals`) is computed where the face is about this
+#: many pixels wide (:func:`geometry_scale`) and scaled up: it is smooth by construction.
+GEOMETRY_FACE_WIDTH = 96
+
+
+@dataclass
+class HeadRegion:
+    """The posed model mesh's front-facing triangles of every part, rasterized into the photo at
+    ``scale`` times its size.
+
+    ``coverage`` (h, w) bool: any part; ``head`` (h, w) bool: the head-and-neck part (scalp, ears, neck)
+    is the visible surface; ``normals`` (h, w, 3) camera-space vertex normals of the visible surface
+    (0 where not covered)."""
+
+    coverage: np.ndarray
+    head: np.ndarray
+    normals: np.ndarray
+
+
+def geometry_scale(face_width: float) -> float:
+    """The scale (<= 1) at which a face ``face_width`` pixels wide is :data:`GEOMETRY_FACE_WIDTH` wide."""
+    return min(1.0, GEOMETRY_FACE_WIDTH / max(float(face_width), 1.0))
+
+
+def head_region(model, pose, vertices, shape, scale: float = 1.0, rasterizer=None) -> HeadRegion:
+    """The :class:`HeadRegion` of the model's mesh with ``vertices`` (V, 3) posed by ``pose``
+    (:class:`solver.fit.Pose`) in a photo of ``shape``, rasterized at ``scale`` times the photo's size
+    (pixel centres map as ``x' = (x + 0.5) scale - 0.5``); ``rasterizer`` as in
+    :func:`solver.decompose.face_region` (default :func:`solver.raster.rasterize`)."""
+    from .model.ict import PART_NAMES
+    from .model.uv import vertex_normals
+    from .raster import rasterize
+
+    mesh, rm = model.ict_mesh(), model.render_mesh()
+    verts = np.asarray(vertices, dtype=np.float64)
+    xy, depth = pose.project(verts)
+    xy = (xy + 0.5) * scale - 0.5
+    shape = _scaled_shape(shape, scale)
+    nrm = vertex_normals(verts, mesh.triangles) @ pose.rotation.T
+    P = xy[rm.vertex][rm.triangles]
+    cross = ((P[:, 1, 0] - P[:, 0, 0]) * (P[:, 2, 1] - P[:, 0, 1])
+             - (P[:, 1, 1] - P[:, 0, 1]) * (P[:, 2, 0] - P[:, 0, 0]))
+    keep = np.flatnonzero(cross < 0)                                   # front-facing, every part
+    attrs = nrm[rm.vertex].astype(np.float32)
+    r = (rasterizer or rasterize)(xy[rm.vertex], depth[rm.vertex], rm.triangles[keep], shape, attrs)
+    H, W = int(shape[0]), int(shape[1])
+    head = np.zeros((H, W), bool)
+    tri = r.triangle
+    covered = r.coverage
+    head[covered] = rm.part[keep[tri[covered]]] == PART_NAMES.index("head_neck")
+    n = r.attributes[..., :3].astype(np.float32)
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+    n[~covered] = 0.0
+    return HeadRegion(coverage=covered, head=head, normals=n)
+
+
+def _scaled_shape(shape, scale: float) -> tuple[int, int]:
+    return max(1, int(round(int(shape[0]) * scale))), max(1, int(round(int(shape[1]) * scale)))
+
+
+def _work_size(shape, pixels: int) -> tuple[int, int]:
+    H, W = int(shape[0]), int(shape[1])
+    s = min(1.0, float(np.sqrt(pixels / float(H * W))))
+    return max(8, int(round(W * s))), max(8, int(round(H * s)))
+
+
+def _face_width(mask) -> float:
+    cols = np.flatnonzero(np.asarray(mask).any(axis=0))
+    return float(cols[-1] - cols[0] + 1) if cols.size else 0.0
+
+
+def person_matte(image, face_mask, head_mask=None, *, pixels: int = MATTE_PIXELS,
+                 iterations: int = MATTE_ITERATIONS) -> np.ndarray:
+    """The person's alpha matte, H x W float32 in [0, 1] (1 on the face).
+
+    Parameters
+    ----------
+    image : H x W x 3 (or H x W) float photo in [0, 1]
+    face_mask : H x W, > 0 on the fitted face (the decomposition's mask): sure foreground
+    head_mask : bool mask of the posed model's whole mesh (:attr:`HeadRegion.coverage`, any size: it is
+        scaled to GrabCut's): probable foreground, with the torso prior below it (default: the face mask)
+    pixels : GrabCut's working size (the photo is scaled down to at most this many pixels)
+    iterations : GrabCut iterations
+
+    Seeds (``cv2.grabCut`` with ``GC_INIT_WITH_MASK``): sure foreground = the face mask shrunk by 4 % of
+    the face width; probable foreground = the head mask grown by 10 % of the face width, and the torso
+    prior: below the head's lowest row, a trapezoid from the head's width there to three face widths at
+    the bottom edge; sure background = a band along the top, left and right edges (2 % of the short side)
+    farther than half a face width from the grown head; probable background elsewhere. Of GrabCut's
+    foreground only the parts connected to the face are kept. The binary result is scaled to full size
+    and refined by ``cv2.ximgproc.guidedFilter`` (radius 2 % of the face width ... 1 %, eps 1e-4) guided
+    by the photo, which turns hair and soft edges into fractional alpha; the face is set to 1.
+    """
+    import cv2
+
+    img = np.asarray(image, dtype=np.float32)
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=2)
+    H, W = img.shape[:2]
+    face = np.asarray(face_mask) > 0
+    if not face.any():
+        raise ValueError("person_matte needs a non-empty face mask")
+    w, h = _work_size((H, W), pixels)
+    small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+    face_s = cv2.resize(face.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
+    head_s = face_s.copy()
+    if head_mask is not None:
+        head_s |= cv2.resize(np.asarray(head_mask).astype(np.uint8), (w, h),
+                             interpolation=cv2.INTER_NEAREST).astype(bool)
+    fw = max(_face_width(face_s), 4.0)
+
+    def disc(radius):
+        r = max(1, int(round(radius)))
+        return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+
+    sure_fg = cv2.erode(face_s.astype(np.uint8), disc(0.04 * fw)).astype(bool)
+    if not sure_fg.any():
+        sure_fg = face_s
+    grown = cv2.dilate(head_s.astype(np.uint8), disc(0.10 * fw)).astype(bool)
+    # the torso prior: below the head, widening to three face widths at the bottom edge
+    rows = np.flatnonzero(head_s.any(axis=1))
+    bottom = int(rows[-1])
+    cols = np.flatnonzero(head_s[bottom])
+    c0, c1 = float(cols[0]), float(cols[-1])
+    cx = 0.5 * (c0 + c1)
+    yy, xx = np.mgrid[0:h, 0:w]
+    t = np.clip((yy - bottom) / max(h - 1 - bottom, 1), 0.0, 1.0)
+    half = (1.0 - t) * 0.5 * (c1 - c0) + t * 1.5 * fw
+    torso = (yy > bottom) & (np.abs(xx - cx) <= half)
+    prob_fg = grown | torso
+    band = max(1, int(round(0.02 * min(w, h))))
+    edge = np.zeros((h, w), bool)
+    edge[:band] = True
+    edge[:, :band] = True
+    edge[:, -band:] = True
+    near_head = cv2.distanceTransform((~grown).astype(np.uint8), cv2.DIST_L2, 3) < 0.5 * fw
+    sure_bg = edge & ~near_head & ~torso
+
+    seeds = np.full((h, w), cv2.GC_PR_BGD, np.uint8)
+    seeds[prob_fg] = cv2.GC_PR_FGD
+    seeds[sure_bg] = cv2.GC_BGD
+    seeds[sure_fg] = cv2.GC_FGD
+    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    if (seeds == cv2.GC_BGD).any() or (seeds == cv2.GC_PR_BGD).any():
+        src = np.clip(small * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        cv2.grabCut(src, seeds, None, bgd, fgd, int(iterations), cv2.GC_INIT_WITH_MASK)
+    fg = (seeds == cv2.GC_FGD) | (seeds == cv2.GC_PR_FGD)
+    # keep what is connected to the face
+    _, labels = cv2.connectedComponents(fg.astype(np.uint8), connectivity=8)
+    keep = np.unique(labels[sure_fg & fg])
+    fg = np.isin(labels, keep[keep > 0])
+
+    alpha = cv2.resize(fg.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
+    guide = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.shape[2] == 3 else img[..., 0]
+    radius = max(2, int(round(0.02 * _face_width(face))))
+    alpha = cv2.ximgproc.guidedFilter(np.ascontiguousarray(guide), alpha, radius, 1e-4)
+    alpha = np.clip(alpha, 0.0, 1.0)
+    alpha[face] = 1.0
+    return alpha.astype(np.float32)
+
+
+def inflated_normals(alpha, *, face_width: float, threshold: float = 0.5) -> np.ndarray:
+    """Camera-space normals (H x W x 3) of a smooth surface inflated from the silhouette ``alpha > threshold``.
+
+    With ``d`` the distance to the silhouette's outline (``cv2.distanceTransform``) and ``R`` the local
+    thickness (the largest ``d`` within a face width, smoothed), the height is that of a round bulge of
+    radius ``R``: ``h = sqrt(d (2 R - d))`` (a half-cylinder across a limb, a dome over a blob), smoothed
+    by a Gaussian of a tenth of the face width; the normal is ``normalize(-dh/dx, -dh/dy, 1)`` in camera
+    space (y up). Outside the silhouette the normal is (0, 0, 1). ``face_width`` in pixels of ``alpha``."""
+    import cv2
+    from scipy import ndimage
+
+    a = np.asarray(alpha, dtype=np.float32)
+    sil = (a > threshold).astype(np.uint8)
+    fw = max(float(face_width), 4.0)
+    d = cv2.distanceTransform(sil, cv2.DIST_L2, 5).astype(np.float64)
+    R = ndimage.maximum_filter(d, size=max(3, int(round(fw))))
+    R = np.maximum(ndimage.gaussian_filter(R, 0.25 * fw, mode="nearest"), d)
+    ht = np.sqrt(np.maximum(d * (2.0 * R - d), 0.0))
+    ht = ndimage.gaussian_filter(ht, 0.1 * fw, mode="nearest")
+    gy, gx = np.gradient(ht)                         # rows downward
+    n = np.dstack([-gx, gy, np.ones_like(ht)])       # camera y up: -dh/dy_cam = +dh/drow
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    n[sil == 0] = (0.0, 0.0, 1.0)
+    return n.astype(np.float32)
+
+
+def person_normals(alpha, head: HeadRegion, *, face_width: float, blend: float = 0.1) -> np.ndarray:
+    """Normals of the person (H x W x 3 at ``alpha``'s size, camera space).
+
+    Computed at ``head``'s resolution (:func:`head_region`'s ``scale``; ``face_width`` in photo pixels)
+    and scaled up bilinearly: the posed mesh's normals where it projects (:attr:`HeadRegion.coverage`:
+    the face, scalp, ears and neck), the inflated surface's (:func:`inflated_normals` of the matte)
+    elsewhere, blended inside the mesh's outline with the mesh's weight ``clip(2 G(m) - 1, 0, 1)``,
+    ``G`` a Gaussian of ``blend`` face widths over its coverage ``m``: 0 at the outline, 1 a few sigma
+    inside, so the normals are continuous across it."""
+    import cv2
+    from scipy import ndimage
+
+    a = np.asarray(alpha, dtype=np.float32)
+    H, W = a.shape
+    h, w = head.coverage.shape
+    fw = float(face_width) * w / float(W)
+    a_s = cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA)
+    inflated = inflated_normals(a_s, face_width=fw)
+    m = head.coverage.astype(np.float32)
+    wgt = np.clip(2.0 * ndimage.gaussian_filter(m, max(blend * fw, 0.5), mode="nearest") - 1.0,
+                  0.0, 1.0)[..., None]
+    n = wgt * head.normals + (1.0 - wgt) * inflated
+    n = cv2.resize(n.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+    return n.astype(np.float32)
