@@ -420,9 +420,10 @@ def _decode(path: Path, raw: bool = False) -> tuple[str, np.ndarray, str, int, i
         bits, samples, sample_format = _tiff_layout(im) if fmt == "TIFF" else (8, 1, 1)
         deep_tiff = sample_format == 3 or (bits == 16 and samples >= 2)      # floats, 16-bit colour
         scale, mode = (0, mode) if deep_tiff else _sixteen_bit_colour(im)
-        orientation = _exif_orientation(im)             # (Pillow may decode a PNG to find its EXIF)
         if not (deep_tiff or scale):
             im.load()                                   # decode now: truncation/corruption surfaces here
+        orientation = _exif_orientation(im)             # (after the load: Pillow may decode a PNG to find
+        if not (deep_tiff or scale):                    # its EXIF, and that error is swallowed there)
             oriented = ImageOps.exif_transpose(im) if orientation != 1 else im
             array, mode, bit_depth = (_pillow_samples if raw else _pillow_to_array)(path, oriented)
             return fmt, array, mode, bit_depth, orientation
