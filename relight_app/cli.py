@@ -41,6 +41,7 @@ stderr; ``--debug`` shows the traceback.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
@@ -365,9 +366,24 @@ def _check_face(args) -> None:
 
 
 def _load_model_arg(args):
+    """The face model of ``--model`` (default: the shipped one), loaded once per file version in this
+    process (:func:`main` called again in-process, e.g. by the tests, reuses it; the model is read-only)."""
+    from solver.model.face_model import shipped_model_path
+
+    path = Path(args.model) if args.model else shipped_model_path()
+    try:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    except OSError:
+        key = None                                 # missing: load_model's own one-line error
+    return _cached_model(key, str(path))
+
+
+@functools.lru_cache(maxsize=2)
+def _cached_model(key, path: str):
     from solver.model import load_model
 
-    return load_model(Path(args.model) if args.model else None)
+    return load_model(Path(path))
 
 
 def _check_method(args) -> None:
@@ -448,18 +464,19 @@ def _render_relit(d, L, args):
 
 
 def _pick_face(src: Path, args):
-    """``(landmarks, seconds, notes)`` of face ``--face N`` (default 0, the largest) of
+    """``(landmarks, seconds, notes, problems)`` of face ``--face N`` (default 0, the largest) of
     :func:`solver.landmarks.find_faces` in ``src`` (the detection :func:`solver.decompose.decompose` does);
-    when there are several faces a note says which one is relit. Raises :class:`NoFaceError` when there is
-    none, a :class:`CLIError` (exit 2) when N is out of range."""
+    when there are several faces a note says which one is relit. ``problems``: a weak detection (score < 0)
+    that :func:`solver.landmarks.looks_upside_down` (the landmarks of an upside-down face look upright, so
+    only the photo tells). Raises :class:`NoFaceError` when there is none, a :class:`CLIError` (exit 2)
+    when N is out of range."""
     from solver.decompose import CROP_SCORE, WEAK_SCORE, NoFaceError, load_image
     from solver.errors import RelightError
-    from solver.landmarks import find_faces, pick_face
+    from solver.landmarks import find_faces, looks_upside_down, pick_face
 
     t = time.perf_counter()
     img, _, _ = load_image(src)
     faces = find_faces(img, weak_score=WEAK_SCORE, crop_score=CROP_SCORE)
-    del img
     if not faces:
         raise NoFaceError("no face found in the image")
     index = 0 if args.face is None else args.face
@@ -467,13 +484,18 @@ def _pick_face(src: Path, args):
         face = pick_face(faces, index)
     except RelightError as exc:
         raise CLIError(f"{src}: --face {index}: {one_line(exc)}", EXIT_USAGE) from None
+    problems = []
+    if face.score < 0 and looks_upside_down(img, face):
+        problems.append("the face looks upside down (the detector finds it more clearly in the photo turned "
+                        "180 degrees)")
+    del img
     notes = []
     if len(faces) > 1:
         l, t_, r, b = (int(round(v)) for v in face.box)
         which = "the largest" if index == 0 else f"number {index} by size"
         notes.append(f"note: {len(faces)} faces found in {src.name}; solving face {index} ({which}, box "
                      f"{l},{t_} to {r},{b}); use --face N (0 to {len(faces) - 1}) to pick another")
-    return face.landmarks, time.perf_counter() - t, notes
+    return face.landmarks, time.perf_counter() - t, notes, problems
 
 
 def _full_photo(d):
@@ -485,19 +507,23 @@ def _full_photo(d):
     return working.to_full(d.landmarks), working.shape
 
 
-def _plausibility_notes(d, src: Path, args) -> list[str]:
-    """The warning of an implausible fit (:func:`solver.fit.fit_plausibility`), one line; with
-    ``--strict`` a :class:`CLIError` with exit code 3 instead."""
+def _plausibility_notes(d, src: Path, args, problems=()) -> list[str]:
+    """The warning of an implausible fit (:func:`solver.fit.fit_plausibility`, and ``problems`` found
+    before), one line; with ``--strict`` a :class:`CLIError` with exit code 3 instead."""
     from solver.fit import fit_plausibility
 
     landmarks, shape = _full_photo(d)
-    problems = fit_plausibility(d.pose_fit, landmarks, shape)
+    problems = list(problems) + fit_plausibility(d.pose_fit, landmarks, shape)
     if not problems:
         return []
-    if getattr(args, "strict", False):
-        raise CLIError(f"implausible face fit: {'; '.join(problems)} (--strict)", EXIT_NO_FACE)
+    _refuse_if_strict(problems, args)
     return [f"warning: implausible face fit in {src.name}: {'; '.join(problems)}; the result may be wrong "
             "(--strict makes this an error)"]
+
+
+def _refuse_if_strict(problems, args) -> None:
+    if problems and getattr(args, "strict", False):
+        raise CLIError(f"implausible face fit: {'; '.join(problems)} (--strict)", EXIT_NO_FACE)
 
 
 def _image_shape(src: Path) -> tuple[int, int]:
@@ -522,9 +548,7 @@ def _strict_precheck(src: Path, args, model, landmarks) -> None:
     from solver.fit import fit_face, fit_plausibility
 
     shape = _image_shape(src)
-    problems = fit_plausibility(fit_face(landmarks, model.ict_mesh()), landmarks, shape)
-    if problems:
-        raise CLIError(f"implausible face fit: {'; '.join(problems)} (--strict)", EXIT_NO_FACE)
+    _refuse_if_strict(fit_plausibility(fit_face(landmarks, model.ict_mesh()), landmarks, shape), args)
 
 
 def _solve(src: Path, args, model, landmarks):
@@ -532,15 +556,16 @@ def _solve(src: Path, args, model, landmarks):
     on which face and on an implausible fit (:func:`_pick_face`, :func:`_plausibility_notes`)."""
     from solver.decompose import decompose
 
-    notes, t_detect = [], 0.0
+    notes, t_detect, problems = [], 0.0, []
     if landmarks is None:
-        landmarks, t_detect, notes = _pick_face(src, args)
+        landmarks, t_detect, notes, problems = _pick_face(src, args)
     if getattr(args, "strict", False):      # refuse before the solve (the fit is decompose's own, ~0.3 s)
+        _refuse_if_strict(problems, args)
         _strict_precheck(src, args, model, landmarks)
     d = decompose(src, model=model, method=args.method, landmarks=landmarks, rasterizer=_rasterizer(args))
     if t_detect:
         d.timings["landmarks"] = d.timings.get("landmarks", 0.0) + t_detect
-    return d, notes + _plausibility_notes(d, src, args)
+    return d, notes + _plausibility_notes(d, src, args, problems)
 
 
 def _process_one(job: _Job, args, model, light, landmarks, protect):
@@ -782,7 +807,9 @@ def _add_output_options(p) -> None:
     p.add_argument("-o", "--output", required=True, metavar="OUT",
                    help="output image (suffix picks the format), or folder when IN is a folder")
     p.add_argument("--save-maps", metavar="DIR", help="also write albedo, normals, shading, mask, lighting, "
-                   "landmarks and the textured face mesh (OBJ) into DIR (DIR/<name>/ for a folder IN)")
+                   "landmarks and the textured face mesh (OBJ) into DIR (DIR/<name>/ for a folder IN); for a photo "
+                   "above 2.5 MP these are the maps of the working copy it was solved on (at most 1.2 MP, "
+                   "landmarks in its pixels)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs (never the input)")
     p.add_argument("--quality", type=_quality, default=95, metavar="Q",
                    help="JPEG/WebP quality 1-100 (default 95)")
