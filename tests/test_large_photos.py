@@ -154,3 +154,33 @@ def test_memory_error_is_one_line_and_exit_1(cli, portrait, tmp_path, monkeypatc
         assert "Unable to allocate" in r.stderr
     assert [p for p in outdir.rglob("*") if p.is_file()] == []
     assert [p.name for p in folder.iterdir()] == ["big.jpg"]
+
+
+@pytest.mark.parametrize("layout", ["gray", "rgba", "la", "rgb16"])
+def test_layouts_kept_through_the_working_copy(cli, portrait, tmp_path, layout):
+    """A 3.6 MP gray, RGBA, gray + alpha or 16-bit photo relit and delit through a working copy: the output
+    has the photo's size, mode, bit depth and its alpha channel unchanged, and the face is relit."""
+    from PIL import Image
+
+    big = cv2.resize(portrait, (1900, 1900), interpolation=cv2.INTER_AREA)
+    gray = cv2.cvtColor(big, cv2.COLOR_RGB2GRAY)
+    alpha = np.full(big.shape[:2], 200, np.uint8)
+    alpha[:100] = 0
+    src = tmp_path / f"{layout}.png"
+    if layout == "rgb16":
+        cv2.imwrite(str(src), big[..., ::-1].astype(np.uint16) * 257)
+    else:
+        {"gray": lambda: Image.fromarray(gray), "rgba": lambda: Image.fromarray(np.dstack([big, alpha])),
+         "la": lambda: Image.fromarray(np.dstack([gray, alpha]), "LA")}[layout]().save(src)
+    photo, info = read_samples(src)
+    for command in ("run", "delight"):
+        out = tmp_path / f"{command}.png"
+        r = cli(command, src, "-o", out, "--method", "shbmm")
+        assert r.returncode == 0, r.stderr
+        result, out_info = read_samples(out)
+        assert result.shape == photo.shape and result.dtype == photo.dtype
+        assert (out_info.mode, out_info.bit_depth) == (info.mode, info.bit_depth)
+        if photo.ndim == 3 and photo.shape[2] == 4:
+            np.testing.assert_array_equal(result[..., 3], photo[..., 3])
+        colour = (lambda a: a[..., :3] if a.ndim == 3 else a)
+        assert np.mean(colour(result) != colour(photo)) > 0.2
