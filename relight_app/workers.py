@@ -68,7 +68,10 @@ def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *
         kw["model"] = model
     rasterizer = make_rasterizer(renderer)
     try:
-        d = decompose(image, landmarks=landmarks, progress=progress, rasterizer=rasterizer, **kw)
+        # at the photo's own size: the app's views and landmarks are in its pixels (a working copy of a large
+        # photo, solver.working, would need them mapped through d.working; relight_app.export handles one)
+        d = decompose(image, landmarks=landmarks, progress=progress, rasterizer=rasterizer, direct_pixels=None,
+                      **kw)
     finally:
         if rasterizer is not None:
             rasterizer.release()

@@ -184,3 +184,16 @@ def test_layouts_kept_through_the_working_copy(cli, portrait, tmp_path, layout):
             np.testing.assert_array_equal(result[..., 3], photo[..., 3])
         colour = (lambda a: a[..., :3] if a.ndim == 3 else a)
         assert np.mean(colour(result) != colour(photo)) > 0.2
+
+
+def test_app_solves_at_the_photos_own_size(portrait):
+    """The desktop app's solve keeps a large photo at its own size (its views and landmarks are in the photo's
+    pixels; a working copy showed the relit frame at the working copy's size in a corner of the view)."""
+    from relight_app import workers
+
+    big = cv2.resize(portrait, (1700, 1700), interpolation=cv2.INTER_AREA)       # 2.9 MP
+    assert working.needs_working_copy(big.shape)
+    lm = solver.decompose(big, method="shbmm").full_landmarks
+    d, maps = workers.solve(big, lm, method="shbmm", renderer="numpy")
+    assert d.working is None and maps.shape == (1700, 1700)
+    np.testing.assert_array_equal(d.landmarks, lm)
