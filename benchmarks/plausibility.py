@@ -10,7 +10,10 @@ warnings test (residual in inter-ocular units, roll, yaw, pitch, handedness, lan
 distance over the longer side) and the warnings are recorded: every warning on these ordinary photos is a
 false alarm. Then, on each portrait, the hostile landmark sets: mirrored (x -> W-1-x, labels kept),
 flipped (y -> H-1-y), the photo turned upside down (both, i.e. the landmarks of the rotated photo) and the
-landmarks 20x too large; each should warn. Writes benchmarks/results/plausibility.json.
+landmarks 20x too large; each should warn. And each portrait turned upside down and flipped as a photo:
+no face found, or a warning (the fit's, or :func:`solver.landmarks.looks_upside_down`, which the CLI asks
+of every face it solves, as it is asked here of the ordinary photos too).
+Writes benchmarks/results/plausibility.json.
 """
 
 from __future__ import annotations
@@ -32,7 +35,9 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from solver.decompose import NoFaceError, find_landmarks, load_image  # noqa: E402
+from solver.decompose import CROP_SCORE, WEAK_SCORE  # noqa: E402
 from solver.fit import _handedness, fit_face, fit_plausibility  # noqa: E402
+from solver.landmarks import find_faces, looks_upside_down, orientation_scores  # noqa: E402
 from solver.model import load_model  # noqa: E402
 
 
@@ -84,13 +89,18 @@ def main() -> None:
         try:
             img, _, _ = load_image(path)
             lm = find_landmarks(img)
+            face = find_faces(img, weak_score=WEAK_SCORE, crop_score=CROP_SCORE)[0]
         except NoFaceError:
             ordinary.append({"group": group, "photo": path.name, "no_face": True})
             continue
         except Exception as exc:  # noqa: BLE001 - unreadable photo: recorded
             ordinary.append({"group": group, "photo": path.name, "error": str(exc)})
             continue
-        rec = {"group": group, "photo": path.name, **check(mesh, lm, img.shape)}
+        rec = {"group": group, "photo": path.name, "score": round(face.score, 3), **check(mesh, lm, img.shape)}
+        up, down = orientation_scores(img, face)
+        rec["orientation_scores"] = [round(up, 3), round(down, 3)]
+        if looks_upside_down(img, face):
+            rec["warnings"] = rec.get("warnings", []) + ["upside-down photo"]
         ordinary.append(rec)
         if rec.get("warnings"):
             print(f"FALSE ALARM {group}/{path.name}: {rec['warnings']}", flush=True)
@@ -102,6 +112,23 @@ def main() -> None:
                 r = {"photo": path.name, "case": case, **check(mesh, pts, img.shape)}
                 hostile.append(r)
                 print(f"{case:12s} {path.name}: {r.get('warnings')}", flush=True)
+            # the photo itself upside down (and flipped): no face, or a detection that looks upside down
+            for case, turned in (("photo_upside_down", img[::-1, ::-1]), ("photo_flipped", img[::-1])):
+                faces = find_faces(np.ascontiguousarray(turned), weak_score=WEAK_SCORE, crop_score=CROP_SCORE)
+                r = {"photo": path.name, "case": case, "faces": len(faces)}
+                if faces:
+                    f = faces[0]
+                    lmt = f.landmarks
+                    r.update(score=round(f.score, 3), **check(mesh, lmt, turned.shape))
+                    up, down = orientation_scores(turned, f)
+                    r["orientation_scores"] = [round(up, 3), round(down, 3)]
+                    if looks_upside_down(turned, f):
+                        r["warnings"] = r.get("warnings", []) + ["upside-down photo"]
+                    r["warned_or_no_face"] = bool(r.get("warnings"))
+                else:
+                    r["warned_or_no_face"] = True
+                hostile.append(r)
+                print(f"{case:18s} {path.name}: {r}", flush=True)
     fitted = [r for r in ordinary if "warnings" in r]
     summary = {
         "ordinary_fitted": len(fitted),
@@ -111,6 +138,11 @@ def main() -> None:
         "fitted_per_group": {g: sum(1 for r in fitted if r["group"] == g) for g in ("portraits", "yalefaces", "CroppedYale")},
         "hostile_warned": {c: f"{sum(1 for r in hostile if r['case'] == c and r.get('warnings'))} of "
                               f"{sum(1 for r in hostile if r['case'] == c)}" for c in ("mirrored", "flipped", "upside_down", "20x")},
+        "photos_turned_warned_or_no_face": {c: f"{sum(1 for r in hostile if r['case'] == c and r['warned_or_no_face'])} of "
+                                               f"{sum(1 for r in hostile if r['case'] == c)}"
+                                            for c in ("photo_upside_down", "photo_flipped")},
+        "ordinary_max_turned_minus_upright": float(max(r["orientation_scores"][1] - r["orientation_scores"][0]
+                                                       for r in fitted if "orientation_scores" in r)),
         "ordinary_max": {k: float(max(abs(r[k]) for r in fitted)) for k in
                          ("residual_iod", "roll_deg", "yaw_deg", "pitch_deg", "outside_fraction", "iod_over_side")},
         "ordinary_min": {"handedness": float(min(r["handedness"] for r in fitted)),

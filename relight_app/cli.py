@@ -466,9 +466,9 @@ def _render_relit(d, L, args):
 def _pick_face(src: Path, args):
     """``(landmarks, seconds, notes, problems)`` of face ``--face N`` (default 0, the largest) of
     :func:`solver.landmarks.find_faces` in ``src`` (the detection :func:`solver.decompose.decompose` does);
-    when there are several faces a note says which one is relit. ``problems``: a weak detection (score < 0)
-    that :func:`solver.landmarks.looks_upside_down` (the landmarks of an upside-down face look upright, so
-    only the photo tells). Raises :class:`NoFaceError` when there is none, a :class:`CLIError` (exit 2)
+    when there are several faces a note says which one is relit. ``problems``: the face
+    :func:`solver.landmarks.looks_upside_down` (the landmarks of an upside-down face look upright, so only
+    the photo tells; two detections of a small crop, ~0.1-0.3 s). Raises :class:`NoFaceError` when there is none, a :class:`CLIError` (exit 2)
     when N is out of range."""
     from solver.decompose import CROP_SCORE, WEAK_SCORE, NoFaceError, load_image
     from solver.errors import RelightError
@@ -485,7 +485,7 @@ def _pick_face(src: Path, args):
     except RelightError as exc:
         raise CLIError(f"{src}: --face {index}: {one_line(exc)}", EXIT_USAGE) from None
     problems = []
-    if face.score < 0 and looks_upside_down(img, face):
+    if looks_upside_down(img, face):
         problems.append("the face looks upside down (the detector finds it more clearly in the photo turned "
                         "180 degrees)")
     del img

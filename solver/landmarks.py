@@ -36,7 +36,7 @@ from .errors import RelightError
 __all__ = [
     "Face", "detect_faces", "landmarks_in_box", "read_pts", "write_pts", "normalized_mean_error",
     "N_LANDMARKS", "PREDICTOR_ENV", "as_landmarks", "check_landmark_geometry", "find_faces", "pick_face",
-    "WEAK_SCORE", "CROP_SCORE", "CROP_AREA",
+    "WEAK_SCORE", "CROP_SCORE", "CROP_AREA", "orientation_scores", "turned_score", "looks_upside_down", "UPSIDE_DOWN_MARGIN",
 ]
 
 N_LANDMARKS = 68
@@ -364,6 +364,88 @@ def find_faces(image, *, weak_score: float = WEAK_SCORE, crop_score: float = CRO
     H, W = np.asarray(image).shape[:2]
     return [f for f in detect_faces(image, threshold=crop_score)
             if f.score >= weak_score or (f.box[2] - f.box[0]) * (f.box[3] - f.box[1]) >= CROP_AREA * H * W]
+
+
+#: :func:`looks_upside_down`: the face's region, turned 180 degrees, must score this much more with the
+#: detector than as it is (calibrated by ``benchmarks/plausibility.py``).
+UPSIDE_DOWN_MARGIN = 0.3
+#: :func:`orientation_scores` detects in a crop of the face's box widened by this fraction of its size on
+#: every side, scaled so that the box is :data:`ORIENTATION_FACE_PX` pixels wide (dlib's window is 80).
+ORIENTATION_MARGIN = 0.5
+ORIENTATION_FACE_PX = 120
+
+
+def _overlap(a, b) -> float:
+    """The intersection of boxes ``a`` and ``b`` over the smaller one's area (0 when apart)."""
+    ix = min(a[2], b[2]) - max(a[0], b[0])
+    iy = min(a[3], b[3]) - max(a[1], b[1])
+    if ix <= 0 or iy <= 0:
+        return 0.0
+    small = min((a[2] - a[0]) * (a[3] - a[1]), (b[2] - b[0]) * (b[3] - b[1]))
+    return ix * iy / max(small, 1e-9)
+
+
+def orientation_scores(image, face: Face, *, threshold: float = -2.0) -> tuple[float, float]:
+    """``(upright, turned)``: the best detector scores (dlib's, as :attr:`Face.score`) of a face at
+    ``face``'s place in a crop around it as it is and turned 180 degrees (``-inf``: none down to
+    ``threshold``). Both on the same small crop (:data:`ORIENTATION_MARGIN`, :data:`ORIENTATION_FACE_PX`),
+    so they compare like with like and cost two detections of a few hundred pixels.
+
+    The shape predictor puts its 68 points in upright order inside any box, so the landmarks of an
+    upside-down face look upright and fit the model well: only the photo tells. An upright face scores
+    higher as it is; an upside-down one higher turned."""
+    img = _to_uint8(image)
+    H, W = img.shape[:2]
+    left, top, right, bottom = face.box
+    side = max(right - left, bottom - top, 1.0)
+    m = ORIENTATION_MARGIN * side
+    x0, y0 = max(0, int(np.floor(left - m))), max(0, int(np.floor(top - m)))
+    x1, y1 = min(W, int(np.ceil(right + m)) + 1), min(H, int(np.ceil(bottom + m)) + 1)
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return float("-inf"), float("-inf")
+    crop = np.ascontiguousarray(img[y0:y1, x0:x1])
+    h, w = crop.shape[:2]
+    detect_side = max(1, int(round(max(h, w) * min(1.0, ORIENTATION_FACE_PX / side))))
+    box = (left - x0, top - y0, right - x0, bottom - y0)
+    scores = []
+    for turned in (False, True):
+        work = np.ascontiguousarray(crop[::-1, ::-1]) if turned else crop
+        best = float("-inf")
+        for (l, t, r, b), score in _detect_once(work, detect_side, 0, threshold):
+            if turned:
+                l, t, r, b = w - 1 - r, h - 1 - b, w - 1 - l, h - 1 - t
+            if _overlap((l, t, r, b), box) > 0.5:
+                best = max(best, score)
+        scores.append(best)
+    return scores[0], scores[1]
+
+
+def turned_score(image, face: Face, *, threshold: float = CROP_SCORE) -> float:
+    """The best detector score of a face at ``face``'s place (boxes overlapping by half the smaller) in the
+    whole ``image`` turned 180 degrees, or ``-inf`` when there is none down to ``threshold``: one detection
+    of the photo (:func:`detect_faces`' resolution). For a weak detection (score < 0), which may be a box
+    around an upside-down face too small within it for :func:`orientation_scores`' crop."""
+    img = _to_uint8(image)
+    H, W = img.shape[:2]
+    best = float("-inf")
+    for (l, t, r, b), score in _detect_once(np.ascontiguousarray(img[::-1, ::-1]), 800, 1, threshold):
+        if _overlap((W - 1 - r, H - 1 - b, W - 1 - l, H - 1 - t), face.box) > 0.5:
+            best = max(best, score)
+    return best
+
+
+def looks_upside_down(image, face: Face) -> bool:
+    """Whether ``face`` of ``image`` is upside down: :func:`orientation_scores`' turned score beats the
+    upright one by :data:`UPSIDE_DOWN_MARGIN`; or, for a weak detection (score < 0, what
+    :func:`find_faces` accepts when nothing is found at dlib's threshold), :func:`turned_score` reaches
+    dlib's threshold (0) and beats the face's own score by the margin."""
+    upright, turned = orientation_scores(image, face)
+    if np.isfinite(turned) and turned > upright + UPSIDE_DOWN_MARGIN:
+        return True
+    if face.score < 0:
+        whole = turned_score(image, face)
+        return bool(whole >= 0.0 and whole > face.score + UPSIDE_DOWN_MARGIN)
+    return False
 
 
 def pick_face(faces: list[Face], index: int) -> Face:

@@ -81,3 +81,18 @@ def test_pick_face_out_of_range(obama_photo):
             pick_face(faces, bad)
     with pytest.raises(RelightError, match="out of range"):
         find_landmarks(img, face=99)
+
+
+def test_upside_down_photo_is_told_by_the_photo(portraits_dir):
+    """The shape predictor gives an upside-down face upright-looking landmarks (their fit is plausible), so
+    the photo itself is asked: the face's crop scores higher with the detector turned 180 degrees."""
+    from solver.landmarks import looks_upside_down, orientation_scores
+
+    for name in ("ffhq_00104.png", "obama.jpg"):
+        img, _, _ = load_image(portraits_dir / name)
+        face = find_faces(img)[0]
+        upright, turned = orientation_scores(img, face)
+        assert upright > turned and not looks_upside_down(img, face)
+        turned_img = np.ascontiguousarray(img[::-1, ::-1])
+        faces = find_faces(turned_img)
+        assert faces and looks_upside_down(turned_img, faces[0]), name
