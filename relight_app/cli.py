@@ -4,10 +4,10 @@ Commands::
 
     relight run IN -o OUT [--light PRESET | --light FILE.json | --light-from REF] [--method M]
                 [--landmarks FILE] [--save-maps DIR] [--overwrite] [--no-detail] [--relight-mode M] [--quality Q]
-                [--match-exposure | --no-match-exposure] [--model FILE.npz]
+                [--match-exposure | --no-match-exposure] [--model FILE.npz] [--face N] [--strict]
     relight delight IN -o OUT [--method M] [--landmarks FILE] [--save-maps DIR] [--overwrite]
-                [--quality Q] [--model FILE.npz]
-    relight estimate IN [--json] [--method M] [--landmarks FILE] [--model FILE.npz]
+                [--quality Q] [--model FILE.npz] [--face N] [--strict]
+    relight estimate IN [--json] [--method M] [--landmarks FILE] [--model FILE.npz] [--face N] [--strict]
     relight presets [--json]
     relight model info|build ...,  relight demo ...
 
@@ -28,14 +28,27 @@ file (``{"coefficients": [[...], ...]}`` with 9 rows of 1 or 3 values, or a plai
 another photo (``--light-from REF``, the paper's lighting transfer) are applied as they are, so the
 result takes the reference's exposure too. ``--match-exposure`` / ``--no-match-exposure`` override either
 default. ``--landmarks`` reads ``{"landmarks": [[x, y], ...68]}`` (the demo's, ``--save-maps``' and
-``estimate --json``'s format) or an iBUG ``.pts`` file (1-based).
+``estimate --json``'s format) or an iBUG ``.pts`` file (1-based); collinear points or coinciding eye
+corners are a usage error. A lighting or landmark file holding ``true``/``false`` is refused, one with a
+UTF-8 byte-order mark is read.
+
+Faces: the largest detected face is solved; when there are several, a ``relight: note:`` line on stderr
+names the one solved (its index, box and how many were found) and ``--face N`` picks another (0 = the
+largest; out of range: exit 2). Implausible fits (:func:`solver.fit.fit_plausibility`: landmarks that fit
+no face, an upside-down or mirrored face -- also told from the photo by
+:func:`solver.landmarks.looks_upside_down` --, a pose beyond the model's range, a face out of scale with
+the photo) give one ``relight: warning:`` line and the result (exit 0); ``--strict`` makes them an error,
+exit 3, before the solve. Outputs are checked before any work: their suffix, their folder (it must
+accept a new file), and that none is an input (IN, REF, the lighting and the landmark files).
 
 Exit codes: 0 success, 2 usage error (bad arguments, unknown preset, unreadable lighting or landmark
 file, an output that exists without ``--overwrite``, an output that is an input -- refused even with
-``--overwrite``), 3 no face found, 4 unreadable image (IN or REF missing, not an image, corrupt),
-5 model error, 1 anything else (e.g. an output that cannot be written). For a folder IN: 0 when every
-image succeeded, else the code of the first image that failed (in name order). Errors are one line on
-stderr; ``--debug`` shows the traceback.
+``--overwrite``, ``--face N`` beyond the faces found), 3 no face found (or, with ``--strict``, an
+implausible fit), 4 unreadable image (IN or REF missing, not an image, corrupt), 5 model error, 1
+anything else (e.g. an output folder that cannot be written), 141 stdout closed by its reader (``relight
+presets --json | head``; nothing printed). For a folder IN: 0 when every image succeeded, else the code
+of the first image that failed (in name order). Errors are one line on stderr; ``--debug`` shows the
+traceback.
 """
 
 from __future__ import annotations
