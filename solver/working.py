@@ -241,20 +241,22 @@ def _full_resolution(d, wc: WorkingCopy, result, band_rows: int) -> np.ndarray:
         rows = ratio[s0:s1]
         if w != Wc:                                  # the horizontal pass: row by row, so band-exact
             rows = cv2.resize(rows, (Wc, s1 - s0), interpolation=cv2.INTER_LINEAR).reshape(s1 - s0, Wc, C)
-        rows = rows[:, c0:c1]
-        a, b = rows[i0[j0:j1] - s0], rows[i1[j0:j1] - s0]
-        b -= a
-        b *= wy[j0:j1, None, None]
-        a += b                                       # the vertical pass: q = a + (b - a) t
-        P = src_view[y0 + j0:y0 + j1, x0 + c0:x0 + c1].astype(np.float32)
-        if top:
-            P /= np.float32(top)
-        P += eps
-        P *= a
-        P -= eps
-        np.clip(P, 0.0, 1.0, out=P)
-        if top:
-            P *= np.float32(top)
-            P = np.rint(P, out=P).astype(photo.dtype)
-        dst_view[y0 + j0:y0 + j1, x0 + c0:x0 + c1] = P
+        rows = np.ascontiguousarray(rows[:, c0:c1])
+        q = np.empty((j1 - j0,) + rows.shape[1:], np.float32)
+        for j in range(j0, j1):                      # the vertical pass, one row at a time: q = a (1 - t) + b t
+            t = float(wy[j])
+            a, b = rows[i0[j] - s0], rows[i1[j] - s0]
+            q[j - j0] = a if t == 0.0 else cv2.addWeighted(a, 1.0 - t, b, t, 0.0)
+        band = src_view[y0 + j0:y0 + j1, x0 + c0:x0 + c1]
+        dst = dst_view[y0 + j0:y0 + j1, x0 + c0:x0 + c1]
+        if top:                                      # (I + eps) q - eps in sample units, rounded and clipped
+            c = float(eps) * top
+            if C != band.shape[-1]:                  # one ratio for the equal channels of gray + alpha
+                q = np.repeat(q, band.shape[-1], axis=-1)
+            v = cv2.multiply(np.ascontiguousarray(band), q, dtype=cv2.CV_32F)
+            v = cv2.scaleAdd(q, c, v)
+            depth = cv2.CV_8U if photo.dtype == np.uint8 else cv2.CV_16U
+            dst[...] = cv2.add(v, (-c,) * 4, dtype=depth).reshape(dst.shape)     # a Scalar: every channel
+        else:
+            dst[...] = np.clip((band.astype(np.float32) + eps) * q - eps, 0.0, 1.0)
     return out
