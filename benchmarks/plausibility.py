@@ -28,17 +28,22 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from solver.decompose import NoFaceError, find_landmarks, load_image  # noqa: E402
-from solver.decompose import CROP_SCORE, WEAK_SCORE  # noqa: E402
-from solver.fit import _handedness, fit_face, fit_plausibility  # noqa: E402
-from solver.landmarks import find_faces, looks_upside_down, orientation_scores  # noqa: E402
-from solver.model import load_model  # noqa: E402
+from solver.decompose import (
+    CROP_SCORE,
+    WEAK_SCORE,
+    NoFaceError,
+    find_landmarks,
+    load_image,
+)
+from solver.fit import _handedness, fit_face, fit_plausibility
+from solver.landmarks import find_faces, looks_upside_down, orientation_scores
+from solver.model import load_model
 
 
 def quantities(fit, lm, shape) -> dict:
@@ -56,7 +61,7 @@ def quantities(fit, lm, shape) -> dict:
 def check(mesh, lm, shape) -> dict:
     try:
         fit = fit_face(lm, mesh)
-    except Exception as exc:  # noqa: BLE001 - degenerate landmarks: recorded
+    except Exception as exc:            # degenerate landmarks: recorded
         return {"error": str(exc)}
     return {**quantities(fit, lm, shape), "warnings": fit_plausibility(fit, lm, shape)}
 
@@ -93,7 +98,7 @@ def main() -> None:
         except NoFaceError:
             ordinary.append({"group": group, "photo": path.name, "no_face": True})
             continue
-        except Exception as exc:  # noqa: BLE001 - unreadable photo: recorded
+        except Exception as exc:        # an unreadable photo: recorded
             ordinary.append({"group": group, "photo": path.name, "error": str(exc)})
             continue
         rec = {"group": group, "photo": path.name, "score": round(face.score, 3), **check(mesh, lm, img.shape)}

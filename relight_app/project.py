@@ -29,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
+from relight_app.render.views import VIEWS
+from relight_app.state.lighting import read_record
 from solver.decompose import RELIGHT_MODES
 from solver.errors import LightingError, RelightError
 from solver.io import atomic_write_bytes, same_file
-from relight_app.render.views import VIEWS
-from relight_app.state.lighting import read_record
 
 __all__ = ["Project", "SUFFIX", "FORMAT", "VERSION", "save_project", "load_project", "project_path"]
 

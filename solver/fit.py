@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from .errors import RelightError
 from .landmarks import as_landmarks, check_landmark_geometry
 from .model.warp import similarity_fit
 

@@ -7,8 +7,13 @@ import json
 
 import numpy as np
 import pytest
-from test_app_support import (  # noqa: F401 - fixtures
-    open_and_solve, private_settings, wait_idle, warnings_shown, window, yale,
+from test_app_support import (
+    open_and_solve,
+    private_settings,
+    wait_idle,
+    warnings_shown,
+    window,
+    yale,
 )
 
 from relight_app import gui
@@ -92,7 +97,7 @@ def test_fit_banner_shows_an_implausible_fit(qtbot, window, yale, yale_faces, tm
     assert window.state.solved and window.state.fit_warnings == []
     assert window.fit_banner.text() == ""                                 # an ordinary photo: no banner
     img, faces = yale_faces
-    H, W = img.shape[:2]
+    W = img.shape[1]
     lm = faces[0].landmarks
     mirrored = np.c_[W - 1 - lm[:, 0], lm[:, 1]]
     proj = _project(tmp_path / f"mirrored{SUFFIX}", yale, landmarks=mirrored, face=-1)

@@ -12,8 +12,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from helpers import one_line_error
+
 from solver.decompose import find_landmarks, load_image
 from solver.io import read_image, write_image
 from solver.landmarks import detect_faces
@@ -35,7 +35,7 @@ def _stderr_lines(r):
 
 
 def test_mirrored_landmarks_warn_and_strict_exits_3(cli, yale_frontal, yale_landmarks, tmp_path):
-    (H, W), lm = yale_landmarks
+    (_, W), lm = yale_landmarks
     mirrored = _landmark_file(tmp_path / "mirrored.json", np.c_[W - 1 - lm[:, 0], lm[:, 1]])
     out = tmp_path / "out.png"
     r = cli("run", yale_frontal, "-o", out, "--landmarks", mirrored, "--method", "shbmm")
@@ -188,7 +188,7 @@ def test_closed_stdout_is_quiet():
         os.close(read_end)
         try:
             p = subprocess.run([sys.executable, "-m", "relight_app.cli", *args], stdout=write_end,
-                               stderr=subprocess.PIPE, text=True)
+                               stderr=subprocess.PIPE, text=True, check=False)
         finally:
             os.close(write_end)
         assert p.returncode == 141 and p.stderr == "", (args, p.stderr)

@@ -59,7 +59,7 @@ def test_landmarks_of_another_face_shape_warn_by_residual(portrait):
 
 
 def test_warnings_are_one_line_each(portrait):
-    (H, W, _), lm, _ = portrait
+    (H, _, _), lm, _ = portrait
     for m in warnings_for(portrait, np.c_[lm[:, 0], H - 1 - lm[:, 1]]):
         assert "\n" not in m and m
 

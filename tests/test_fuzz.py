@@ -23,10 +23,10 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import fuzz_corpus
 import numpy as np
 import pytest
 
-import fuzz_corpus
 from solver.io import read_image
 
 FAST = ("--method", "shbmm")
@@ -162,7 +162,9 @@ def _check_outputs(out: Path, code: int) -> None:
     for p in files:
         assert not p.name.startswith("."), p          # no temporary left behind
         if p.suffix == ".json":
-            json.loads(p.read_text(), parse_constant=lambda c: pytest.fail(f"{p} holds {c}"))
+            bad = []
+            json.loads(p.read_text(), parse_constant=bad.append)
+            assert bad == [], f"{p} holds {bad}"
         elif p.suffix in (".png", ".tif", ".jpg"):
             a, _ = read_image(p)
             assert np.all(np.isfinite(a)), p
