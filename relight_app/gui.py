@@ -380,8 +380,9 @@ class MainWindow(QMainWindow):
         return self.faces_label.text()
 
     def inputs(self) -> list[Path]:
-        """The files the window has read: the photo and the project file (what no output may replace)."""
-        return [p for p in (self.state.path, self.project_file) if p is not None]
+        """The files the window has read: the photo, the project file and the photos whose lighting was
+        matched (what no output may replace)."""
+        return [p for p in (self.state.path, self.project_file, *self.panel.references) if p is not None]
 
     def refuse_input(self, path) -> None:
         """Raise :class:`RelightError` (one line) when ``path`` is one of :meth:`inputs`."""

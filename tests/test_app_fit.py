@@ -109,3 +109,20 @@ def test_fit_banner_shows_an_implausible_fit(qtbot, window, yale, yale_faces, tm
     window.state.set_landmarks(lm)                                        # dragged back onto the face
     wait_idle(window)
     assert window.state.solved and window.fit_banner.text() == ""
+
+
+def test_a_matched_reference_photo_is_an_input(qtbot, window, yale, tmp_path, warnings_shown):
+    """The photo read by "Match lighting of another photo..." is protected from the exports and the
+    screenshot, as the photo and the project are."""
+    from solver.io import write_image
+
+    open_and_solve(qtbot, window, yale)
+    ref = tmp_path / "reference.png"
+    write_image(ref, read_image(yale)[0][:, ::-1])
+    before = ref.read_bytes()
+    window.panel.match_photo(ref)
+    assert window.panel.wait_for_match()
+    for write in (window.export_relit, lambda p: gui.save_screenshot(window, p)):
+        with pytest.raises(RelightError, match="refusing to overwrite an input"):
+            write(ref)
+    assert ref.read_bytes() == before and ref.resolve() in [p.resolve() for p in window.inputs()]

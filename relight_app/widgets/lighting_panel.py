@@ -217,6 +217,7 @@ class LightingPanel(QWidget):
         super().__init__(parent)
         self.state = state
         self._matching = 0
+        self.references: list[Path] = []   # photos read by "Match lighting of another photo": inputs
         # "Match lighting of another photo": a background job of relight_app.workers (its own pool, made
         # before the Jobs object so that the pool, deleted first, waits for a running job)
         self._jobs = jobs if jobs is not None else workers.Jobs(workers.thread_pool(self), self)
@@ -542,6 +543,7 @@ class LightingPanel(QWidget):
             self.match_done.emit()
             return
         self._matching += 1
+        self.references.append(Path(path))
         self.match_button.setEnabled(False)
         self._jobs.submit((self.state.generation, Path(path).name), workers.estimate, str(path))
 
