@@ -651,7 +651,7 @@ def _new_file_mode(target: Path) -> int:
     return 0o666 & ~umask
 
 
-def _tiff16_bytes(path: Path, data: np.ndarray, layout: str) -> bytes:
+def _tiff16_bytes(path: Path, data: np.ndarray, layout: str) -> bytes | memoryview:
     """16-bit TIFF (gray, RGB or RGBA) by ``tifffile.imwrite``: deflate with the horizontal predictor, a
     fourth channel tagged as unassociated (straight) alpha in ExtraSamples, which OpenCV's encoder leaves
     out. 16-bit gray + alpha is written as RGBA (``layout`` "LA"), which every reader opens."""
@@ -664,10 +664,10 @@ def _tiff16_bytes(path: Path, data: np.ndarray, layout: str) -> bytes:
                          predictor=True, metadata=None)
     except Exception as exc:
         raise ImageError(f"cannot write {path}: tifffile could not encode it ({one_line(exc)})") from None
-    return buf.getvalue()
+    return buf.getbuffer()                             # no copy of a large payload
 
 
-def _encode(path: Path, fmt: str, data: np.ndarray, layout: str, quality: int) -> bytes:
+def _encode(path: Path, fmt: str, data: np.ndarray, layout: str, quality: int) -> bytes | memoryview:
     """Encode uint8/uint16 samples (layout "L", "LA", "RGB" or "RGBA") to file bytes."""
     sixteen = data.dtype == np.uint16
     if sixteen and fmt == "TIFF":
@@ -702,7 +702,7 @@ def _encode(path: Path, fmt: str, data: np.ndarray, layout: str, quality: int) -
         Image.fromarray(np.ascontiguousarray(data)).save(buf, format=pil_format, **options)
     except Exception as exc:
         raise ImageError(f"cannot write {path}: could not encode {layout} as {fmt} ({exc})") from None
-    return buf.getvalue()
+    return buf.getbuffer()                             # no copy of a large payload
 
 
 def _integer_samples(image, bit_depth: int) -> np.ndarray | None:
