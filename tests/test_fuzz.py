@@ -240,3 +240,22 @@ def test_fuzz_project_files(qapp, corpus, tmp_path, capsys):
         assert len(err.splitlines()) == 1 and "Traceback" not in err and message in err, (name, err)
         assert not shot.exists()
     assert _snapshot(corpus.root) == before
+
+
+def test_fuzz_library_lighting(corpus, shipped_model):
+    """``solver.relight`` with hostile lighting arrays: one-line LightingError (was a bare ValueError for
+    strings), and the decomposition is left as it was."""
+    import solver
+    from solver.errors import LightingError
+
+    lm = np.asarray(json.loads(corpus.good_lm.read_text())["landmarks"])
+    d = solver.decompose(corpus.img["good.png"], model=shipped_model, method="shbmm", landmarks=lm)
+    image = d.image.copy()
+    for bad in (np.array([["a"] * 3] * 9), [["1"] * 3] * 9, np.ones((9, 3), bool), np.full((9, 3), np.nan),
+                np.full(9, np.inf), np.full((9, 2), 0.5), [[1e300] * 3] * 9, "front", None):
+        with pytest.raises(LightingError) as info:
+            solver.relight(d, bad)
+        assert "\n" not in str(info.value) and "lighting" in str(info.value)
+    np.testing.assert_array_equal(d.image, image)
+    out = solver.relight(d, np.r_[1.0, [0.0] * 8])                   # a valid lighting still relights
+    assert np.all(np.isfinite(out))
