@@ -965,6 +965,11 @@ def main(argv=None) -> int:
             raise
         print(f"relight: error: {one_line(exc)}", file=sys.stderr)
         return exit_code(exc)
+    except MemoryError as exc:          # numpy's _ArrayMemoryError anywhere: one line, exit 1 (exit_code)
+        if args.debug:
+            raise
+        print(f"relight: error: not enough memory ({one_line(exc)})", file=sys.stderr)
+        return exit_code(exc)
     except KeyboardInterrupt:
         print("relight: interrupted", file=sys.stderr)
         return 130

@@ -122,10 +122,11 @@ def _huge(*_args, **_kwargs):
     return np.empty((1 << 40,), dtype=np.float64)
 
 
-@pytest.mark.parametrize("where", ["make_working_copy", "fit_shbmm", "full_resolution"])
+@pytest.mark.parametrize("where", ["find_faces", "make_working_copy", "fit_shbmm", "full_resolution"])
 def test_memory_error_is_one_line_and_exit_1(cli, portrait, tmp_path, monkeypatch, where):
-    """Out of memory inside the pipeline (before the solve, or while relighting the full photo): one line on
-    stderr, exit 1, no output file (nor a temporary one) left; for run, delight and a folder."""
+    """Out of memory inside the pipeline (the command line's face pick, the working copy, the solve, or while
+    relighting the full photo): one line on stderr, exit 1, no output file (nor a temporary one) left; for
+    run, delight and a folder."""
     big = cv2.resize(portrait, (1900, 1900), interpolation=cv2.INTER_AREA)    # 3.6 MP: a working copy
     folder = tmp_path / "in"
     folder.mkdir()
@@ -133,6 +134,10 @@ def test_memory_error_is_one_line_and_exit_1(cli, portrait, tmp_path, monkeypatc
     write_image(src, big)
     if where == "full_resolution":
         monkeypatch.setattr(working, "_full_resolution", _huge)
+    elif where == "find_faces":
+        import solver.landmarks
+
+        monkeypatch.setattr(solver.landmarks, "find_faces", _huge)
     else:
         monkeypatch.setattr(dec, where, _huge)
     with pytest.raises(MemoryError):
