@@ -41,9 +41,21 @@ import numpy as np
 from .errors import RelightError, one_line
 from .relighting import DETAIL_EPS
 
-__all__ = ["DIRECT_PIXELS", "WORK_PIXELS", "CROP_MARGIN", "BAND_ROWS", "RATIO_EPS", "OutOfMemory", "WorkingCopy",
-           "needs_working_copy", "crop_box", "make_working_copy", "samples_to_float", "full_resolution",
-           "out_of_memory"]
+__all__ = [
+    "BAND_ROWS",
+    "CROP_MARGIN",
+    "DIRECT_PIXELS",
+    "RATIO_EPS",
+    "WORK_PIXELS",
+    "OutOfMemory",
+    "WorkingCopy",
+    "crop_box",
+    "full_resolution",
+    "make_working_copy",
+    "needs_working_copy",
+    "out_of_memory",
+    "samples_to_float",
+]
 
 #: Largest photo (width x height) solved at its own size (about 750 MB for the solve); every 1 and 2 MP photo
 #: (the FFHQ portraits, 1024 x 1024; a 1920 x 1080 frame) is solved as before.

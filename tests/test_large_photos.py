@@ -27,7 +27,7 @@ def psnr(a, b, top=255.0) -> float:
 @pytest.fixture(scope="module")
 def portrait(portraits_dir):
     """The 1024 x 1024 portrait as uint8 RGB."""
-    img, info = read_samples(portraits_dir / "ffhq_00104.png")
+    img, _ = read_samples(portraits_dir / "ffhq_00104.png")
     assert img.dtype == np.uint8 and img.shape == (1024, 1024, 3)
     return img
 
@@ -104,7 +104,7 @@ def test_canvas_photo_cli(cli, portrait, full_res, tmp_path):
     out = tmp_path / "out.png"
     r = cli("run", src, "-o", out, "--light", "left", "--renderer", "numpy")
     assert r.returncode == 0, r.stderr
-    relit, info = read_image(out)
+    relit, _ = read_image(out)
     assert relit.shape == (H, W, 3)
     relit8 = np.rint(relit * 255).astype(np.uint8)
     x0, y0, x1, y1 = working.crop_box(full_res[0].landmarks + (ox, oy), (H, W))   # the crop, within a few px
