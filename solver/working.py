@@ -12,7 +12,8 @@ than :data:`DIRECT_PIXELS` pixels is not solved at its own size. :func:`solver.d
 3. solves that copy as any photo, so its :class:`solver.decompose.Decomposition` (``image``, maps,
    ``landmarks``, ``pose``) is in working-copy pixels; ``d.working`` says how they map to the photo.
 
-Photos up to :data:`DIRECT_PIXELS` (every 1 and 2 MP photo) are solved as before, bit for bit.
+Photos up to :data:`DIRECT_PIXELS` (every 1 and 2 MP photo) are solved as before, bit for bit; so is every
+photo given ``direct_pixels=None`` (the desktop app's solve, whose views and landmarks are in photo pixels).
 
 :func:`full_resolution` then carries a working-copy result (a relit or delit photo) to the full photo: the
 low-frequency ratio of the result to the working copy,
@@ -60,8 +61,9 @@ __all__ = [
 #: Largest photo (width x height) solved at its own size (about 750 MB for the solve); every 1 and 2 MP photo
 #: (the FFHQ portraits, 1024 x 1024; a 1920 x 1080 frame) is solved as before.
 DIRECT_PIXELS = 2_500_000
-#: A larger photo is solved on a working copy of at most this many pixels: the face's crop, as large as a
-#: 1 MP portrait's face or larger (the solve then costs what a 1 MP photo's does, whatever the photo's size).
+#: A larger photo is solved on a working copy of at most this many pixels: the face's crop (a face that fills
+#: the frame then is about as large as in a 1 MP portrait, a smaller face in a large photo larger), so the
+#: solve costs what a 1 MP photo's does, whatever the photo's size.
 WORK_PIXELS = 1_200_000
 #: Margin of the working copy's crop around the landmarks' bounding box, in eye distances (outer corners):
 #: the forehead above the brows (about 0.9) plus the halo's reach and smoothing (0.8), with room to spare.
