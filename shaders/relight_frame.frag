@@ -10,6 +10,8 @@
 //   u_blur    rgb = G(I), the Gaussian-blurred photo (computed once at upload by blur.frag)
 //   u_ratio   rgb = K = I / (max(b.l_s, 0) + eps) (the source-lighting part of Eq. 16, constant per
 //             upload, computed at upload), a = b9
+//   u_den     r = w.max(E(n; l_s), 0) + w.neps, the source part of the shading ratio on the normals
+//             (constant per upload, computed at upload)
 // Modes: 0 = ratio (Eq. 16: I (max(b.l_t,0) + eps) / (max(b.l_s,0) + eps) = K (max(b.l_t,0) + eps);
 //                   b.l_t without detail),
 //        1 = eq22  (rho sum_i h_i(n) l_i, times clip((I + e) / (G + e), 0, max) with detail).
@@ -25,10 +27,10 @@ uniform sampler2D u_b1;
 uniform sampler2D u_normals;
 uniform sampler2D u_blur;
 uniform sampler2D u_ratio;
+uniform sampler2D u_den;
 
 uniform vec3 u_light[9];     // target lighting, per channel (the only per-frame data)
 uniform vec3 u_eps;          // the ratio's guard (ratio mode)
-uniform vec3 u_source[9];    // the photo's raw per-channel lighting (the shading ratio on the normals)
 uniform vec3 u_neps;         // that ratio's guard
 uniform vec3 u_tscale;       // per-channel scale of the target irradiance in that ratio (chroma in eq22)
 uniform float u_ratio_max;   // its upper cap (solver.relighting.RATIO_MAX)
@@ -37,8 +39,15 @@ uniform vec3 u_tint;         // ... times the light's colour change (solver.reli
 uniform float u_detail_eps;
 uniform float u_detail_max;
 
-// MODE, DETAIL and VIEW are compile-time constants: the renderer inserts `#define`s after the
-// #version line and keeps one program per combination (llvmpipe then drops the unused branches).
+// MODE, DETAIL, VIEW, PATH, RESAMPLE, FLIP, EXPOSURE and GAMMA are compile-time constants: the renderer
+// inserts `#define`s after the #version line and keeps one program per combination. On llvmpipe every
+// `if` runs both sides for every pixel (masked SIMD, uniform conditions included), so only the code a
+// draw needs is compiled into its program:
+//   PATH 1: no ratio weight > 0 in the drawn pixels (eq22 / Eq. 16 alone), 2: the ratio weight is 1 on
+//   every face pixel drawn (the shading ratio on the normals alone), 3: both, blended per pixel; the
+//   renderer classifies blocks of texels at upload and draws each block with its program;
+//   RESAMPLE 1: the output size differs from the maps' (nearest source texel); FLIP 1: output row 0 at
+//   the top of the framebuffer (on screen); EXPOSURE / GAMMA 1: the display transfer is applied.
 #ifndef MODE
 #define MODE 0
 #endif
@@ -48,14 +57,26 @@ uniform float u_detail_max;
 #ifndef VIEW
 #define VIEW 0
 #endif
+#ifndef PATH
+#define PATH 3
+#endif
+#ifndef RESAMPLE
+#define RESAMPLE 1
+#endif
+#ifndef FLIP
+#define FLIP 0
+#endif
+#ifndef EXPOSURE
+#define EXPOSURE 1
+#endif
+#ifndef GAMMA
+#define GAMMA 1
+#endif
 uniform int u_split_col;     // split view: output columns < this show the photo
 uniform ivec2 u_src_size;    // maps (W, H)
 uniform ivec2 u_out_size;    // output (w, h)
 uniform ivec2 u_origin;      // this tile's first output pixel
-uniform int u_flip;          // 1: output row 0 at the top of the framebuffer (on screen)
-uniform int u_use_exposure;
 uniform float u_exposure_scale;
-uniform int u_use_gamma;
 uniform float u_inv_gamma;
 
 out vec4 f_color;
@@ -68,14 +89,12 @@ const float C20 = PI / 4.0 * 0.31539156525252005;      // (pi / 4) (1/2) sqrt(5 
 const float C21 = PI / 4.0 * 1.0925484305920792;       // (pi / 4) sqrt(15 / (4 pi))
 const float C22 = PI / 4.0 * 0.5462742152960396;       // (pi / 4) (1/2) sqrt(15 / (4 pi))
 
-vec3 irradiance_of(vec3 n, vec3 L[9]) {
+vec3 irradiance(vec3 n) {    // E(n; l_t) = sum_i h_i(n) l_i (Eq. 4), per channel
     float x = n.x, y = n.y, z = n.z;
-    return C0 * L[0] + C1 * z * L[1] + C1 * y * L[2] + C1 * x * L[3]
-         + C20 * (3.0 * z * z - 1.0) * L[4] + C21 * y * z * L[5]
-         + C21 * x * z * L[6] + C21 * x * y * L[7] + C22 * (x * x - y * y) * L[8];
+    return C0 * u_light[0] + C1 * z * u_light[1] + C1 * y * u_light[2] + C1 * x * u_light[3]
+         + C20 * (3.0 * z * z - 1.0) * u_light[4] + C21 * y * z * u_light[5]
+         + C21 * x * z * u_light[6] + C21 * x * y * u_light[7] + C22 * (x * x - y * y) * u_light[8];
 }
-
-vec3 irradiance(vec3 n) { return irradiance_of(n, u_light); }
 
 vec3 shade(vec4 b0, vec4 b1, float b8) {
     return b0.x * u_light[0] + b0.y * u_light[1] + b0.z * u_light[2] + b0.w * u_light[3]
@@ -90,11 +109,16 @@ vec3 composite(vec3 o, vec3 face, float m) {
 
 void main() {
     ivec2 q = ivec2(gl_FragCoord.xy) + u_origin;
-    if (u_flip == 1) q.y = u_out_size.y - 1 - q.y;
-    // nearest source texel (exact); the identity at the maps' own size (a uniform branch: the vector
-    // integer division is slow on llvmpipe, ~1/3 of a photo-copy pixel)
+#if FLIP
+    q.y = u_out_size.y - 1 - q.y;
+#endif
+    // nearest source texel (exact, relight_app.render.views.sample_index); the identity at the maps'
+    // own size (the vector integer division is slow on llvmpipe, ~1/3 of a photo-copy pixel)
+#if RESAMPLE
+    ivec2 p = ((2 * q + 1) * u_src_size) / (2 * u_out_size);
+#else
     ivec2 p = q;
-    if (u_out_size != u_src_size) p = ((2 * q + 1) * u_src_size) / (2 * u_out_size);
+#endif
 
     vec4 im = texelFetch(u_image, p, 0);
     vec3 I = im.rgb;
@@ -116,7 +140,14 @@ void main() {
     } else {
         vec3 face = vec3(0.0);
         vec4 nk = texelFetch(u_normals, p, 0);
+#if PATH == 1
+        float kw = 0.0;
+#elif PATH == 2
+        float kw = 1.0;
+#else
         float kw = (view == 5) ? 0.0 : nk.a;   // the ratio weight; 1 (most of a hybrid face): the ratio alone
+#endif
+#if PATH != 2
         if (kw < 1.0) {
             if (MODE == 0) {
                 vec4 b0 = texelFetch(u_b0, p, 0);
@@ -141,21 +172,28 @@ void main() {
                 }
             }
         }
+#endif
+#if PATH != 1
         if (kw > 0.0) {
             vec3 Et = max(irradiance(nk.rgb) * u_tscale, 0.0);
-            vec3 Es = max(irradiance_of(nk.rgb, u_source), 0.0);
-            float ew = dot(u_neps, u_lum);
-            float r = (dot(Et, u_lum) + ew) / (dot(Es, u_lum) + ew);
+            float r = (dot(Et, u_lum) + dot(u_neps, u_lum)) / texelFetch(u_den, p, 0).r;
             vec3 ratio = I * min(r * u_tint, vec3(u_ratio_max));
+#if PATH == 2
+            face = ratio;
+#else
             face = (kw < 1.0) ? mix(face, ratio, kw) : ratio;
+#endif
         }
+#endif
         outc = composite(I, face, m);
     }
-    if (u_use_exposure == 1) outc = clamp(outc * u_exposure_scale, 0.0, 1.0);
-    if (u_use_gamma == 1) {
-        outc = vec3(outc.r > 0.0 ? pow(outc.r, u_inv_gamma) : 0.0,
-                    outc.g > 0.0 ? pow(outc.g, u_inv_gamma) : 0.0,
-                    outc.b > 0.0 ? pow(outc.b, u_inv_gamma) : 0.0);
-    }
+#if EXPOSURE
+    outc = clamp(outc * u_exposure_scale, 0.0, 1.0);
+#endif
+#if GAMMA
+    outc = vec3(outc.r > 0.0 ? pow(outc.r, u_inv_gamma) : 0.0,
+                outc.g > 0.0 ? pow(outc.g, u_inv_gamma) : 0.0,
+                outc.b > 0.0 ? pow(outc.b, u_inv_gamma) : 0.0);
+#endif
     f_color = vec4(outc, 1.0);
 }

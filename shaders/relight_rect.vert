@@ -1,13 +1,14 @@
 #version 330 core
-// One axis-aligned rectangle of the viewport for the frame passes (relight_app.render.renderer):
-// u_rect = (x0, y0, x1, y1) in normalised device coordinates, drawn as a 4-vertex triangle strip.
-// The renderer draws the expensive relight program only over the face's bounding box and the cheap
-// photo-copy program over the rest of the frame (up to 4 rectangles). No vertex attributes; the
-// fragment shaders address texels with texelFetch from gl_FragCoord, as with relight.vert.
+// Rectangles of the viewport for the frame passes (relight_app.render.renderer): each vertex is a
+// rectangle corner in viewport pixels (integers, so no pixel centre lies on an edge and rectangles
+// that share an edge cover every pixel once), two triangles a rectangle. The renderer draws each block
+// of the face with the program its pixels need (the relight program's paths, the cheap photo copy
+// outside the face). No other attributes; the fragment shaders address texels with texelFetch from
+// gl_FragCoord, as with relight.vert.
 
-uniform vec4 u_rect;
+in vec2 in_pos;
+uniform vec2 u_vsize;        // the viewport's size in pixels
 
 void main() {
-    vec2 c = vec2(float(gl_VertexID & 1), float((gl_VertexID >> 1) & 1));
-    gl_Position = vec4(mix(u_rect.xy, u_rect.zw, c), 0.0, 1.0);
+    gl_Position = vec4(2.0 * in_pos / u_vsize - 1.0, 0.0, 1.0);
 }

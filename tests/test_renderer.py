@@ -259,37 +259,52 @@ def test_degenerate_inputs_give_the_photo(renderer):
 
 
 def _boxed_maps(seed=21):
-    maps = random_maps(41, 57, seed=seed)
+    """Random maps whose face fills rows 6..22, columns 9..39, with a ratio weight of 0 on its left
+    part, 1 on its right part and random values between (the three kinds of face blocks)."""
+    maps = random_maps(41, 57, seed=seed, ratio_weight=True)
     keep = np.zeros(maps.mask.shape, bool)
     keep[6:23, 9:40] = True                      # the face's box: the relight program's only pixels
     maps.mask[~keep] = 0.0
+    maps.ratio_weight[:, :20] = 0.0
+    maps.ratio_weight[:, 28:] = 1.0
     return maps
 
 
-def test_gl_face_box_matches_reference(renderer):
-    """Only the face's bounding box runs the relight program; the rest is the photo (every view, every
-    output size and tiling, exposure/gamma included)."""
-    from relight_app.render.renderer import Renderer
+def test_gl_blocks_match_reference(renderer):
+    """Each block of texels is drawn by the program its face pixels need (none outside the face, Eq. 22 /
+    Eq. 16 alone, the normal ratio alone, both); the frame equals the reference in every view, output
+    size, tiling and flip, exposure/gamma included, whichever blocks the output pixels fall in."""
+    from relight_app.render.renderer import (MIXED, MODEL_ONLY, NO_FACE, RATIO_ONLY, Renderer,
+                                             classify_blocks)
 
     maps = _boxed_maps()
-    renderer.upload(maps)
-    assert renderer._face_box == (6, 23, 9, 40)
+    cls = classify_blocks(maps.mask, maps.ratio_weight, 4)
+    assert cls.shape == (11, 15)
+    assert (cls[:1] == NO_FACE).all() and (cls[6:] == NO_FACE).all() and (cls[:, 10:] == NO_FACE).all()
+    assert cls[2, 3] == MODEL_ONLY and cls[2, 5] == MIXED and cls[2, 8] == RATIO_ONLY
+    assert set(np.unique(cls)) == {NO_FACE, MODEL_ONLY, RATIO_ONLY, MIXED}
     L = random_lighting(22)
-    tiled = Renderer(renderer.ctx, max_tile=13)
-    tiled.upload(maps)
+    small = Renderer(renderer.ctx, block=4)
+    tiled = Renderer(renderer.ctx, max_tile=13, block=3)
+    for r in (renderer, small, tiled):
+        r.upload(maps)
     for kw in ({}, {"size": (23, 17)}, {"size": (130, 97)}, {"exposure": 0.5, "gamma": 2.0}):
         for mode in rr.MODES:
             for view in views.VIEWS:
                 want = reference.render(maps, L, mode=mode, view=view, split=0.3, **kw)
-                for r in (renderer, tiled):
+                for r in (renderer, small, tiled):
                     got = r.render(L, mode=mode, view=view, split=0.3, **kw)
                     assert got.shape == want.shape
-                    assert np.abs(got - want).max() <= TOL, (kw, mode, view, r.max_tile)
+                    assert np.abs(got - want).max() <= TOL, (kw, mode, view, r.max_tile, r.block)
+    small.release()
     tiled.release()
 
 
 def test_gl_render_to_with_face_box(renderer):
+    from relight_app.render.renderer import Renderer
+
     maps = _boxed_maps(seed=23)
+    renderer = Renderer(renderer.ctx, block=4)
     renderer.upload(maps)
     L = random_lighting(24)
     ctx = renderer.ctx

@@ -7,14 +7,21 @@ RGBA32F textures, sanitised as the reference does (:func:`solver.relighting.sani
 * ``b0``, ``b1`` SH basis values b1..b4, b5..b8;  ``normals`` rgb;
 * ``blur``    the Gaussian-blurred photo G(I) of the detail ratio (Sec. 7.1), computed at upload by two
   1-D passes of ``shaders/blur.frag`` (rows, then columns) into float textures;
-* ``ratio``   rgb K = I / (max(b.l_s, 0) + eps), the per-upload source part of Eq. 16, a = b9.
+* ``ratio``   rgb K = I / (max(b.l_s, 0) + eps), the per-upload source part of Eq. 16, a = b9;
+* ``den``     the per-upload source part of the shading ratio on the normals,
+  ``w . max(E(n; l_s), 0) + w . eps`` (:func:`solver.relighting.relight_normal_ratio`), one channel.
 
-A frame (:meth:`Renderer.render`) runs ``shaders/relight_frame.frag`` only over the face's bounding box
-(the mask's bbox, found at upload, mapped to output pixels; ``shaders/relight_rect.vert`` draws
-rectangles) and the same shader's cheap photo variant (the ``original`` view) over the rest of the frame
-(up to four rectangles), which is what every view but ``mask`` shows outside the face;
-the target lighting is its only per-frame data (27 floats of uniforms), so relighting never touches a
-texture (``upload_count`` counts texture uploads). Frames render offscreen into an RGBA32F framebuffer
+A frame (:meth:`Renderer.render`) draws ``shaders/relight_frame.frag`` block by block: at upload the
+maps are cut into square blocks of texels (:func:`classify_blocks`), each classed by what its face
+pixels need -- none (outside the face: the shader's cheap photo variant, the ``original`` view, which
+is what every view but ``mask`` shows there), Eq. 22 / Eq. 16 alone (ratio weight 0), the shading ratio
+on the normals alone (ratio weight 1, most of a hybrid face) or both -- and every frame draws each class's
+blocks, mapped to output pixels and merged into rectangles (``shaders/relight_rect.vert``), with a
+program compiled for that class only (llvmpipe runs both sides of every ``if``, so a program holding
+all paths costs their sum on every pixel; compile-time variants also drop the resampling, the flip and
+the display transfer when a frame does not need them). The pixels are those of one program over the
+whole frame. The target lighting is the only per-frame data (27 floats of uniforms, 3 of tint), so
+relighting never touches a texture (``upload_count`` counts texture uploads). Frames render offscreen into an RGBA32F framebuffer
 and are read back as H x W x 3 float32 (rows top first), or are drawn into a caller's framebuffer
 (:meth:`Renderer.render_to`, e.g. Qt's ``ctx.detect_framebuffer()``; rows flipped so the photo's top
 is at the top of the screen).
@@ -36,6 +43,7 @@ import numpy as np
 
 from solver.errors import RelightError
 from solver import relighting as rl
+from solver.sh import sh_basis
 
 from . import reference
 from .gl import load_shader, standalone_context
@@ -43,6 +51,37 @@ from .views import VIEWS, sample_index, split_column
 
 #: Default largest side of the offscreen framebuffer tile.
 DEFAULT_MAX_TILE = 4096
+#: Smallest side of the blocks of texels classified at upload (larger maps get larger blocks, at most
+#: :data:`MAX_BLOCKS` a side).
+BLOCK = 16
+MAX_BLOCKS = 256
+#: Block classes (:func:`classify_blocks`): no face pixel; ratio weight 0 on all face pixels; 1 on all; mixed.
+NO_FACE, MODEL_ONLY, RATIO_ONLY, MIXED = 0, 1, 2, 3
+
+
+def classify_blocks(mask: np.ndarray, ratio_weight: np.ndarray, block: int) -> np.ndarray:
+    """Class of each ``block`` x ``block`` square of texels (the last row/column of blocks may be
+    smaller): :data:`NO_FACE` when no pixel has ``mask > 0``; else :data:`MODEL_ONLY` when
+    ``ratio_weight`` is 0 on all its face pixels, :data:`RATIO_ONLY` when it is 1 on all of them, and
+    :data:`MIXED` otherwise. Returns an int8 array of ceil(H / block) x ceil(W / block)."""
+    H, W = mask.shape
+    nr, nc = -(-H // block), -(-W // block)
+    face = np.zeros((nr * block, nc * block), bool)
+    face[:H, :W] = mask > 0
+    k = np.zeros(face.shape, np.float32)
+    k[:H, :W] = ratio_weight
+
+    def per_block(a):
+        return a.reshape(nr, block, nc, block).any(axis=(1, 3))
+
+    has_face = per_block(face)
+    some_model = per_block(face & (k < 1.0))
+    some_ratio = per_block(face & (k > 0.0))
+    cls = np.full((nr, nc), NO_FACE, np.int8)
+    cls[has_face & ~some_ratio] = MODEL_ONLY
+    cls[has_face & ~some_model] = RATIO_ONLY
+    cls[has_face & some_model & some_ratio] = MIXED
+    return cls
 _MODES = {m: i for i, m in enumerate(rl.MODES)}
 _VIEWS = {v: i for i, v in enumerate(VIEWS)}
 
@@ -57,12 +96,15 @@ class Renderer:
         thread's standalone EGL context when None.
     max_tile : int, optional
         Largest side of an offscreen tile (capped by the context's viewport/texture limits).
+    block : int, optional
+        Smallest side of the blocks of texels classified at upload (:func:`classify_blocks`; default
+        :data:`BLOCK`); maps over ``block * MAX_BLOCKS`` a side get larger blocks.
 
     Use it in the thread whose context it holds. Calls leave the context's framebuffer binding and
     enable flags as they found them (``ctx.scope``).
     """
 
-    def __init__(self, ctx=None, *, max_tile: int | None = None):
+    def __init__(self, ctx=None, *, max_tile: int | None = None, block: int = BLOCK):
         import moderngl
 
         self._mgl = moderngl
@@ -75,6 +117,9 @@ class Renderer:
         if want < 1:
             raise ValueError(f"max_tile must be >= 1, got {max_tile}")
         self.max_tile = min(want, self._fb_limit)
+        if int(block) < 1:
+            raise ValueError(f"block must be >= 1, got {block}")
+        self.block = int(block)
         vert = load_shader("relight.vert")
         with self.ctx:
             self._blur = self.ctx.program(vertex_shader=vert, fragment_shader=load_shader("blur.frag"))
@@ -84,29 +129,39 @@ class Renderer:
         self._tex: dict = {}
         self._target = None            # (size, texture, framebuffer) of the offscreen tile
         self._units = {"u_image": 0, "u_albedo": 1, "u_b0": 2, "u_b1": 3, "u_normals": 4, "u_blur": 5,
-                       "u_ratio": 6}
+                       "u_ratio": 6, "u_den": 7}
         self._vert = load_shader("relight_rect.vert")
-        self._face_box = None          # (r0, r1, c0, c1) source rows/cols with mask > 0, half-open
-        self._spans = {}               # (axis, n_out) -> output span covering the face box
+        self._blocks = None            # (block size, classes) of the uploaded maps (classify_blocks)
+        self._geometry = {}            # draw key -> (vertex bytes, [(class, first, count)])
+        self._vbo = None               # the rectangles' vertex buffer (sized at upload) ...
+        self._vbo_key = None           # ... and the draw key whose rectangles it holds
         self._frag = load_shader("relight_frame.frag")
-        self._variants = {}            # (mode, detail, view) -> (program, vertex array)
-        self._constants = {}           # (mode, detail, view) -> the maps whose constants it holds
+        self._variants = {}            # program key (see _variant) -> program
+        self._vaos = {}                # program key -> vertex array over self._vbo
+        self._constants = {}           # program key -> the maps whose constants it holds
         self._prog = None
-        self._vao = None
         with self.ctx:
-            self._variant(0, 1, 0)
+            self._variant((0, 1, 0, 3, 1, 0, 1, 1))
 
     # ------------------------------------------------------------------ helpers
-    def _variant(self, mode: int, detail: int, view: int):
-        """Select (compiling on first use) the frame program for one mode/detail/view combination."""
-        key = (mode, detail, view)
+    _DEFINES = ("MODE", "DETAIL", "VIEW", "PATH", "RESAMPLE", "FLIP", "EXPOSURE", "GAMMA")
+
+    def _variant(self, key: tuple):
+        """Select (compiling on first use) the frame program of ``key``: the values of
+        :attr:`_DEFINES` (see ``shaders/relight_frame.frag``)."""
         if key not in self._variants:
             head, sep, rest = self._frag.partition("\n")
-            src = head + sep + f"#define MODE {mode}\n#define DETAIL {detail}\n#define VIEW {view}\n" + rest
-            prog = self.ctx.program(vertex_shader=self._vert, fragment_shader=src)   # caller holds ctx
-            self._variants[key] = (prog, self.ctx.vertex_array(prog, []))
-        self._prog, self._vao = self._variants[key]
+            defines = "".join(f"#define {n} {int(v)}\n" for n, v in zip(self._DEFINES, key))
+            self._variants[key] = self.ctx.program(vertex_shader=self._vert,       # caller holds ctx
+                                                   fragment_shader=head + sep + defines + rest)
+        self._prog = self._variants[key]
         return self._prog
+
+    def _vao(self, key: tuple):
+        """The vertex array of program ``key`` over the rectangles' vertex buffer."""
+        if key not in self._vaos:
+            self._vaos[key] = self.ctx.vertex_array(self._variants[key], [(self._vbo, "2f", "in_pos")])
+        return self._vaos[key]
 
     def fits(self, maps_or_shape) -> bool:
         """Whether maps (or an ``(H, W)`` shape) fit this context's size limits (else :meth:`upload` raises)."""
@@ -125,9 +180,10 @@ class Renderer:
             prog[name].write(np.ascontiguousarray(array, dtype=np.float32).tobytes())
 
     def _texture(self, data):
-        """A new RGBA32F texture holding ``data`` (H x W x 4 float32, row 0 = photo top); one upload."""
+        """A new float32 texture holding ``data`` (H x W x 4 or H x W, row 0 = photo top); one upload."""
         H, W = data.shape[:2]
-        t = self.ctx.texture((W, H), 4, np.ascontiguousarray(data, dtype=np.float32).tobytes(), dtype="f4")
+        t = self.ctx.texture((W, H), 4 if data.ndim == 3 else 1,
+                             np.ascontiguousarray(data, dtype=np.float32).tobytes(), dtype="f4")
         t.filter = (self._mgl.NEAREST, self._mgl.NEAREST)
         t.repeat_x = t.repeat_y = False
         self.upload_count += 1
@@ -137,6 +193,15 @@ class Renderer:
         for t in self._tex.values():
             t.release()
         self._tex = {}
+        self._release_vbo()
+
+    def _release_vbo(self):
+        for vao in self._vaos.values():
+            vao.release()
+        self._vaos = {}
+        if self._vbo is not None:
+            self._vbo.release()
+            self._vbo = self._vbo_key = None
 
     def _release_target(self):
         if self._target is not None:
@@ -149,8 +214,7 @@ class Renderer:
         with self.ctx:
             self._release_textures()
             self._release_target()
-            for prog, vao in self._variants.values():
-                vao.release()
+            for prog in self._variants.values():
                 prog.release()
             self._variants = {}
             for o in (self._blur_vao, self._blur):
@@ -172,8 +236,8 @@ class Renderer:
         source = mp.b.reshape(-1, 9) @ mp.source_lighting
         K = (mp.image.reshape(-1, 3) / (np.maximum(source, 0.0) + mp.eps[None, :])).astype(np.float32)
         K = np.where(np.isfinite(K), K, 0.0).reshape(H, W, 3)
-        rows, cols = np.flatnonzero((mp.mask > 0).any(axis=1)), np.flatnonzero((mp.mask > 0).any(axis=0))
-        face_box = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1) if rows.size else None
+        block = max(self.block, -(-max(H, W) // MAX_BLOCKS))
+        classes = classify_blocks(mp.mask, mp.ratio_weight, block)
         with self.ctx:
             self._release_textures()
             tex = {
@@ -183,6 +247,7 @@ class Renderer:
                 "u_b1": self._texture(mp.b[..., 4:8]),
                 "u_normals": self._texture(np.concatenate([mp.normals, mp.ratio_weight[..., None]], axis=2)),
                 "u_ratio": self._texture(np.concatenate([K, mp.b[..., 8:9]], axis=2)),
+                "u_den": self._texture(_source_shading(mp)),
             }
             # Gaussian of the detail ratio: rows into tmp, columns into blur (float textures)
             sigma, radius = rl.detail_kernel(mp.face_width)
@@ -210,38 +275,50 @@ class Renderer:
                 tmp.release()
             tex["u_blur"] = blur
             self._tex = tex
+            # every rectangle of a frame is a block or a merged run of blocks: 6 vertices of 2 floats
+            self._vbo = self.ctx.buffer(reserve=classes.size * 6 * 2 * 4)
         self.maps = mp
         self.detail_kernel = (sigma, radius)
-        self._face_box = face_box
-        self._spans = {}
+        self._blocks = (block, classes)
+        self._geometry = {}
 
     # ------------------------------------------------------------------ frames
     def _prepare(self, lighting, mode, detail, view, split, exposure, gamma, out_size, flip):
+        """Set up the programs of one frame; returns ``{block class: program key}``."""
         if self.maps is None:
             raise RelightError("no maps uploaded (call Renderer.upload first)")
         reference.check_options(mode, view)
         L = rl.target_lighting(self.maps, lighting, mode)
-        key = (_MODES[mode], int(bool(detail)), _VIEWS[view])
-        # the cheap program of the pixels outside the face's bounding box: the photo (the "original"
-        # view, with the same exposure/gamma); every view but "mask" shows the photo there
-        cheap = None
-        if view not in ("original", "mask") and self._face_box is not None:
-            cheap = (_MODES[mode], 0, _VIEWS["original"])
-            self._setup(cheap, L, split, exposure, gamma, out_size, flip)
-        self._setup(key, L, split, exposure, gamma, out_size, flip)
-        return self._variants[cheap] if cheap is not None else None
+        w, h = out_size
+        tail = (int((w, h) != (self.maps.shape[1], self.maps.shape[0])), int(bool(flip)),
+                int(exposure != 0), int(gamma != 1))
+        m, d, v = _MODES[mode], int(bool(detail)), _VIEWS[view]
+        if view in ("original", "mask"):          # the same code on every pixel
+            programs = dict.fromkeys((NO_FACE, MODEL_ONLY, RATIO_ONLY, MIXED), (m, d, v, MIXED) + tail)
+        else:
+            # outside the face every other view shows the photo: the cheap "original" program
+            cheap = (m, 0, _VIEWS["original"], MIXED) + tail
+            if view in ("relit", "split"):
+                programs = {NO_FACE: cheap, MODEL_ONLY: (m, d, v, MODEL_ONLY) + tail,
+                            RATIO_ONLY: (m, d, v, RATIO_ONLY) + tail, MIXED: (m, d, v, MIXED) + tail}
+            else:                                 # shading: no ratio weight; albedo, normals: no relight
+                face = (m, d, v, MODEL_ONLY) + tail
+                programs = {NO_FACE: cheap, MODEL_ONLY: face, RATIO_ONLY: face, MIXED: face}
+        present = np.unique(self._blocks[1]) if len(set(programs.values())) > 1 else [NO_FACE]
+        for key in dict.fromkeys(programs[int(c)] for c in present):
+            self._setup(key, L, split, exposure, gamma, out_size)
+        return programs
 
-    def _setup(self, key, L, split, exposure, gamma, out_size, flip):
+    def _setup(self, key, L, split, exposure, gamma, out_size):
         """Select the program of ``key`` and set its uniforms and textures for one frame."""
         w, h = out_size
-        self._variant(*key)
+        self._variant(key)
         if self._constants.get(key) is not self.maps:     # per-upload constants, once a program
             mp = self.maps
             self._set("u_src_size", (mp.shape[1], mp.shape[0]))
             self._write("u_eps", mp.eps)
             self._write("u_neps", mp.normal_eps)
             self._set("u_ratio_max", float(rl.RATIO_MAX))
-            self._write("u_source", mp.source_lighting)
             self._write("u_tscale", mp.chroma if key[0] == _MODES["eq22"] else np.ones(3))
             self._write("u_lum", rl.LUMINANCE)
             self._set("u_detail_eps", float(rl.DETAIL_EPS))
@@ -253,68 +330,78 @@ class Renderer:
         self._write("u_tint", rl.ratio_tint(mp.mean_basis, raw, mp.source_lighting))   # ... and 3 of tint
         self._set("u_split_col", split_column(split, w))
         self._set("u_out_size", (int(w), int(h)))
-        self._set("u_flip", int(flip))
-        self._set("u_use_exposure", int(exposure != 0))
         self._set("u_exposure_scale", float(2.0 ** exposure))
-        self._set("u_use_gamma", int(gamma != 1))
         self._set("u_inv_gamma", float(1.0 / gamma) if gamma != 0 else 1.0)
         for name, unit in self._units.items():
             if name in self._prog:
                 self._prog[name].value = unit
-                self._tex[name].use(location=unit)
 
-    def _span(self, axis: int, n_out: int):
-        """Output pixels ``[a, b)`` along ``axis`` (0 rows, 1 columns) that sample the face's box."""
-        key = (axis, n_out)
-        if key not in self._spans:
-            lo, hi = self._face_box[2 * axis:2 * axis + 2]
-            idx = sample_index(n_out, self.maps.shape[axis])
-            sel = np.flatnonzero((idx >= lo) & (idx < hi))
-            self._spans[key] = (int(sel[0]), int(sel[-1]) + 1) if sel.size else None
-        return self._spans[key]
-
-    def _face_rect(self, out_size, tile, flip):
-        """The face's box in viewport pixels ``(x0, y0, x1, y1)`` of the tile ``(x, y, w, h)`` (output
-        pixels, row 0 = the photo's top), or None when the tile holds none of it."""
+    def _rectangles(self, out_size, tile, flip, programs):
+        """The frame's rectangles in viewport pixels of ``tile = (x, y, w, h)`` (output pixels, row 0 =
+        the photo's top): ``(vertex bytes, [(program key, first vertex, count)])``, cached per frame
+        geometry. Block edges map to output pixels by :func:`~relight_app.render.views.sample_index`, the
+        shader's own nearest-texel rule, so each output pixel is drawn by its texel's block."""
         w, h = out_size
-        xs, ys = self._span(1, w), self._span(0, h)
-        if xs is None or ys is None:
-            return None
         tx, ty, tw, th = tile
-        x0, x1 = max(xs[0] - tx, 0), min(xs[1] - tx, tw)
-        if flip:
-            ys = (h - ys[1], h - ys[0])
-        y0, y1 = max(ys[0] - ty, 0), min(ys[1] - ty, th)
-        if x0 >= x1 or y0 >= y1:
-            return None
-        return x0, y0, x1, y1
+        key = (w, h, tile, flip, tuple(sorted(programs.items())))
+        if key in self._geometry:
+            return self._geometry[key]
+        if len(set(programs.values())) == 1:
+            rects = {programs[NO_FACE]: np.array([[0, 0, tw, th]], np.int64)}
+        else:
+            block, classes = self._blocks
+            H, W = self.maps.shape
+            oy = np.searchsorted(sample_index(h, H), np.minimum(np.arange(classes.shape[0] + 1) * block, H))
+            ox = np.searchsorted(sample_index(w, W), np.minimum(np.arange(classes.shape[1] + 1) * block, W))
+            order = list(dict.fromkeys(programs.values()))
+            label = np.array([order.index(programs[c]) for c in range(4)])[classes]
+            out = {k: [] for k in order}
+            for i in range(classes.shape[0]):
+                y0, y1 = oy[i], oy[i + 1]
+                if y0 == y1:
+                    continue
+                row = label[i]
+                cut = np.flatnonzero(np.diff(row)) + 1          # runs of blocks of one program
+                starts = np.concatenate([[0], cut])
+                ends = np.concatenate([cut, [row.size]])
+                for s0, e0 in zip(starts, ends):
+                    if ox[s0] < ox[e0]:
+                        out[order[row[s0]]].append((ox[s0], y0, ox[e0], y1))
+            rects = {}
+            for k, r in out.items():
+                r = np.array(r, np.int64).reshape(-1, 4) - np.array([tx, ty, tx, ty])
+                r = np.stack([np.clip(r[:, 0], 0, tw), np.clip(r[:, 1], 0, th),
+                              np.clip(r[:, 2], 0, tw), np.clip(r[:, 3], 0, th)], axis=1)
+                r = r[(r[:, 0] < r[:, 2]) & (r[:, 1] < r[:, 3])]
+                if flip:
+                    r = np.stack([r[:, 0], th - r[:, 3], r[:, 2], th - r[:, 1]], axis=1)
+                if len(r):
+                    rects[k] = r
+        verts, groups, first = [], [], 0
+        for k, r in rects.items():
+            x0, y0, x1, y1 = r.T
+            v = np.stack([x0, y0, x1, y0, x0, y1, x1, y0, x1, y1, x0, y1], axis=1).reshape(-1, 2)
+            verts.append(v.astype(np.float32))
+            groups.append((k, first, len(v)))
+            first += len(v)
+        data = np.concatenate(verts).tobytes() if verts else b""
+        self._geometry[key] = (key, data, groups)
+        return self._geometry[key]
 
-    def _rect(self, prog, vao, vw, vh, rect):
-        x0, y0, x1, y1 = rect
-        if x0 < x1 and y0 < y1:
-            prog["u_rect"].value = (2.0 * x0 / vw - 1.0, 2.0 * y0 / vh - 1.0,
-                                    2.0 * x1 / vw - 1.0, 2.0 * y1 / vh - 1.0)
-            vao.render(self._mgl.TRIANGLE_STRIP, vertices=4)
-
-    def _draw(self, cheap, vw, vh, rect, origin):
-        """Draw one viewport (``vw`` x ``vh``): the frame program over ``rect`` (the face's box; all of
-        it when ``cheap`` is None) and the cheap photo program over the rest."""
-        prog, vao = self._prog, self._vao
-        if "u_origin" in prog:
-            prog["u_origin"].value = origin
-        if cheap is None:
-            self._rect(prog, vao, vw, vh, (0, 0, vw, vh))
-            return
-        cprog, cvao = cheap
-        if "u_origin" in cprog:
-            cprog["u_origin"].value = origin
-        if rect is None:
-            self._rect(cprog, cvao, vw, vh, (0, 0, vw, vh))
-            return
-        x0, y0, x1, y1 = rect
-        for r in ((0, 0, vw, y0), (0, y1, vw, vh), (0, y0, x0, y1), (x1, y0, vw, y1)):
-            self._rect(cprog, cvao, vw, vh, r)
-        self._rect(prog, vao, vw, vh, rect)
+    def _draw(self, geometry, vw, vh, origin):
+        """Draw one viewport (``vw`` x ``vh``): each program over its rectangles (:meth:`_rectangles`)."""
+        key, data, groups = geometry
+        if self._vbo_key != key:
+            self._vbo.write(data)
+            self._vbo_key = key
+        for name, unit in self._units.items():
+            self._tex[name].use(location=unit)
+        for pk, first, count in groups:
+            prog = self._variant(pk)
+            prog["u_vsize"].value = (float(vw), float(vh))
+            if "u_origin" in prog:
+                prog["u_origin"].value = origin
+            self._vao(pk).render(self._mgl.TRIANGLES, vertices=count, first=first)
 
     def _tile_target(self, size):
         if self._target is not None and self._target[0] == size:
@@ -350,7 +437,7 @@ class Renderer:
         tw, th = min(w, self.max_tile), min(h, self.max_tile)
         out = np.empty((h, w, 3), np.float32) if read else None
         with self.ctx:
-            cheap = self._prepare(lighting, mode, detail, view, split, exposure, gamma, (w, h), False)
+            programs = self._prepare(lighting, mode, detail, view, split, exposure, gamma, (w, h), False)
             _, _, fb = self._tile_target((tw, th))
             with self.ctx.scope(fb, enable_only=mgl.NOTHING):
                 for y0 in range(0, h, th):
@@ -358,8 +445,8 @@ class Renderer:
                     for x0 in range(0, w, tw):
                         cw = min(tw, w - x0)
                         fb.viewport = (0, 0, cw, ch)
-                        rect = self._face_rect((w, h), (x0, y0, cw, ch), False) if cheap else None
-                        self._draw(cheap, cw, ch, rect, (x0, y0))
+                        tile = self._rectangles((w, h), (x0, y0, cw, ch), False, programs)
+                        self._draw(tile, cw, ch, (x0, y0))
                         if read:
                             data = fb.read(viewport=(0, 0, cw, ch), components=3, dtype="f4")
                             out[y0:y0 + ch, x0:x0 + cw] = np.frombuffer(data, np.float32).reshape(ch, cw, 3)
@@ -379,11 +466,24 @@ class Renderer:
             viewport = (0, 0) + tuple(fbo.size)
         x, y, w, h = (int(v) for v in viewport)
         with self.ctx:
-            cheap = self._prepare(lighting, mode, detail, view, split, exposure, gamma, (w, h), True)
-            rect = self._face_rect((w, h), (0, 0, w, h), True) if cheap else None
+            programs = self._prepare(lighting, mode, detail, view, split, exposure, gamma, (w, h), True)
+            geometry = self._rectangles((w, h), (0, 0, w, h), True, programs)
             with self.ctx.scope(fbo, enable_only=mgl.NOTHING):
                 fbo.viewport = (x, y, w, h)
-                self._draw(cheap, w, h, rect, (-x, -y))
+                self._draw(geometry, w, h, (-x, -y))
+
+
+def _source_shading(mp: rl.RenderMaps, rows: int = 256) -> np.ndarray:
+    """H x W float32: ``w . max(E(n; l_s), 0) + w . eps`` over the maps' normals, the denominator of
+    :func:`solver.relighting.relight_normal_ratio` (constant per upload), in bands of ``rows`` rows."""
+    w = rl.LUMINANCE
+    ew = float(np.dot(mp.normal_eps, w))
+    H, W = mp.shape
+    out = np.empty((H, W), np.float32)
+    for y in range(0, H, rows):
+        n = mp.normals[y:y + rows].astype(np.float64)
+        out[y:y + rows] = np.maximum(sh_basis(n) @ mp.source_lighting, 0.0) @ w + ew
+    return out
 
 
 RENDERERS = ("auto", "gl", "numpy")
