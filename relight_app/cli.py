@@ -483,12 +483,15 @@ def _pick_face(src: Path, args):
     :func:`solver.landmarks.looks_upside_down` (the landmarks of an upside-down face look upright, so only
     the photo tells; two detections of a small crop, ~0.1-0.3 s). Raises :class:`NoFaceError` when there is none, a :class:`CLIError` (exit 2)
     when N is out of range."""
-    from solver.decompose import CROP_SCORE, WEAK_SCORE, NoFaceError, load_image
+    from solver.decompose import CROP_SCORE, WEAK_SCORE, NoFaceError
     from solver.errors import RelightError
+    from solver.io import read_samples
     from solver.landmarks import find_faces, looks_upside_down, pick_face
 
     t = time.perf_counter()
-    img, _, _ = load_image(src)
+    # the file's own samples (uint8 for 8-bit photos; the detector takes them as they are): a float copy
+    # of a 48 MP photo is 576 MB and seconds more
+    img, _ = read_samples(src)
     faces = find_faces(img, weak_score=WEAK_SCORE, crop_score=CROP_SCORE)
     if not faces:
         raise NoFaceError("no face found in the image")

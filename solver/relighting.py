@@ -90,7 +90,7 @@ def as_lighting(lighting, *, name: str = "lighting") -> np.ndarray:
         raise LightingError(f"{name} must be finite (it holds NaN or infinity)")
     big = float(np.abs(a).max())
     if big > MAX_COEFFICIENT:
-        raise LightingError(f"{name} coefficients must be at most {MAX_COEFFICIENT:g} in magnitude, got {big:g} "
+        raise LightingError(f"{name} must be at most {MAX_COEFFICIENT:g} in magnitude, got {big:g} "
                             f"(an exposure-matched light is about 1)")
     return np.ascontiguousarray(a)
 
