@@ -318,7 +318,10 @@ class MainWindow(QMainWindow):
         self.addToolBar(tools)
 
     def about_text(self) -> str:
-        return f"relight {__version__}\n\nRelight a human face from a single photograph.\n\n{ATTRIBUTIONS}"
+        working = self.state.working_text()
+        shown = f"This photo is shown as a {working}.\n\n" if working else ""
+        return (f"relight {__version__}\n\nRelight a human face from a single photograph.\n\n{shown}"
+                f"{ATTRIBUTIONS}")
 
     def show_about(self) -> None:
         QMessageBox.about(self, "About relight", self.about_text())
@@ -395,17 +398,19 @@ class MainWindow(QMainWindow):
     def load(self, path) -> None:
         """Read ``path`` and show it, starting detection. Raises :class:`ImageError`; on error the
         previous image stays."""
-        from solver.io import read_image
+        from relight_app.state.viewer import read_photo
 
         path = Path(path)
-        image, info = read_image(path)
+        image, info, working = read_photo(path)
         self._last_dir = str(path.parent)
         self.project_file = None
-        self.set_image(image, path, info)
+        self.set_image(image, path, info, working=working)
 
-    def set_image(self, image: np.ndarray, path=None, info=None, name: str | None = None) -> int:
-        """Show an in-memory image (float [0, 1]) and start detecting its faces; returns the generation."""
-        return self.state.set_image(image, path, info, name)
+    def set_image(self, image: np.ndarray, path=None, info=None, name: str | None = None, *, working=None) -> int:
+        """Show an in-memory image (float [0, 1]) and start detecting its faces; returns the generation.
+        ``working``: ``image`` is that working copy of a large photo (:func:`relight_app.state.viewer.read_photo`:
+        the whole photo scaled down; the views, landmarks and solve are in its pixels, exports at full size)."""
+        return self.state.set_image(image, path, info, name, working=working)
 
     def load_sample(self) -> int:
         from relight_app.demo import sample_portrait
@@ -535,8 +540,10 @@ class MainWindow(QMainWindow):
     # project files -------------------------------------------------------------------------------------------
 
     def project(self) -> Project:
+        """The project of the window (landmarks in the photo's own pixels, also for a large photo shown as a
+        working copy: ``relight run --landmarks PROJECT`` reads them)."""
         st = self.state
-        return Project(image=st.path, landmarks=st.landmarks, face=st.face_index,
+        return Project(image=st.path, landmarks=st.full_landmarks, face=st.face_index,
                        lighting=st.lighting_dict() or {}, view=st.view, split=st.split,
                        relight_mode=st.relight_mode)
 
@@ -595,15 +602,15 @@ class MainWindow(QMainWindow):
         if proj.image is None:
             from relight_app.demo import sample_portrait
 
-            image, info, name = sample_portrait(), None, SAMPLE_NAME
+            image, info, name, working = sample_portrait(), None, SAMPLE_NAME, None
         else:
-            from solver.io import read_image
+            from relight_app.state.viewer import read_photo
 
-            image, info = read_image(proj.image)
+            image, info, working = read_photo(proj.image)
             name = None
-        self.set_image(image, proj.image, info, name)
+        self.set_image(image, proj.image, info, name, working=working)
         st = self.state
-        st.pending_landmarks = proj.landmarks
+        st.pending_landmarks = st.to_view(proj.landmarks)      # saved in the photo's pixels
         st.pending_face = proj.face
         st.pending_lighting = proj.lighting or None
         st.set_view(proj.view)

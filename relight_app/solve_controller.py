@@ -111,11 +111,12 @@ class SolveController(QObject):
             return
         gen, sid, image, landmarks = args
         self.job = self.solves.submit((gen, sid, st.relight_mode), workers.solve, image, landmarks, st.method,
-                                      self.renderer, progress=True, model=st.model, relight_mode=st.relight_mode)
+                                      self.renderer, progress=True, model=st.model, relight_mode=st.relight_mode,
+                                      working=st.working)
 
     def _on_image(self, event) -> None:
         self._stop()
-        self.detections.submit(event.value, workers.detect, self.state.image)
+        self.detections.submit(event.value, workers.detect, self.state.image, self.state.working)
 
     # results -------------------------------------------------------------------------------------------------
 

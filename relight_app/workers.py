@@ -27,11 +27,13 @@ from __future__ import annotations
 
 import threading
 
+import numpy as np
 from PySide6.QtCore import QCoreApplication, QDeadlineTimer, QEventLoop, QObject, QRunnable, QThreadPool, Signal
 
 from solver import Cancelled, decompose
 from solver.errors import one_line
 from solver.relighting import maps_from_decomposition
+from solver.working import DIRECT_PIXELS
 
 __all__ = ["Job", "Jobs", "thread_pool", "detect", "solve", "relight_maps", "render_frame", "estimate"]
 
@@ -46,32 +48,55 @@ def thread_pool(parent: QObject | None = None, threads: int = 1) -> QThreadPool:
 # --------------------------------------------------------------------------------------------------------------
 # the job functions (plain Python; run in a pool thread)
 
-def detect(image):
-    """The faces of ``image``, largest first (:func:`solver.landmarks.detect_faces`)."""
+def detect(image, working=None):
+    """The faces of ``image``, largest first (:func:`solver.landmarks.detect_faces`). ``working``: ``image``
+    is that working copy of a large photo (:func:`relight_app.state.viewer.read_photo`); the faces are then
+    found on the photo's own samples, as ``relight run`` finds them, and returned in ``image``'s pixels."""
+    from dataclasses import replace
+
     from solver.landmarks import detect_faces
 
-    return detect_faces(image)
+    if working is None:
+        return detect_faces(image)
+    faces = detect_faces(working.photo)
+    out = []
+    for f in faces:
+        corners = working.to_work(np.array(f.box, dtype=np.float64).reshape(2, 2)).ravel()
+        out.append(replace(f, box=tuple(float(v) for v in corners), landmarks=working.to_work(f.landmarks)))
+    return out
 
 
 def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *, progress=None, model=None,
-          relight_mode: str | None = None):
+          relight_mode: str | None = None, working=None):
     """``(Decomposition, RenderMaps)`` of ``image`` with ``landmarks``; ``method=None`` leaves the method to
     :func:`solver.decompose`'s default, ``model=None`` the model. ``progress`` is passed to it (it may
     raise :class:`Cancelled`). The maps are those of ``relight_mode``
     (:func:`relight_app.state.viewer.relight_mode_for`: None, or a mode the decomposition cannot relight
-    in, gives its default)."""
+    in, gives its default).
+
+    ``working``: ``image`` is that working copy of a large photo (the whole photo scaled down,
+    :func:`relight_app.state.viewer.read_photo`) and ``landmarks`` are in its pixels. The photo's samples are
+    then solved by :func:`solver.decompose` on the same working copy (``crop=False``, at most
+    :data:`relight_app.state.viewer.VIEW_PIXELS`): the decomposition is in ``image``'s pixels, and its
+    ``d.working`` carries exports to the full photo (:mod:`relight_app.export`)."""
     from relight_app.export import make_rasterizer
-    from relight_app.state.viewer import relight_mode_for
+    from relight_app.state.viewer import VIEW_PIXELS, relight_mode_for
 
     kw = {} if method is None else {"method": method}
     if model is not None:
         kw["model"] = model
     rasterizer = make_rasterizer(renderer)
     try:
-        # at the photo's own size: the app's views and landmarks are in its pixels (a working copy of a large
-        # photo, solver.working, would need them mapped through d.working; relight_app.export handles one)
-        d = decompose(image, landmarks=landmarks, progress=progress, rasterizer=rasterizer, direct_pixels=None,
-                      **kw)
+        if working is None:            # at the photo's own size: the app's views and landmarks are in its pixels
+            d = decompose(image, landmarks=landmarks, progress=progress, rasterizer=rasterizer, direct_pixels=None,
+                          **kw)
+        else:                          # the whole photo scaled down: the view's working copy, solved
+            d = decompose(working.photo, landmarks=working.to_full(landmarks), progress=progress,
+                          rasterizer=rasterizer, direct_pixels=DIRECT_PIXELS, work_pixels=VIEW_PIXELS, crop=False,
+                          **kw)
+            if d.working is None or tuple(d.working.size) != tuple(working.size) or d.working.box != working.box:
+                raise RuntimeError(f"the solve's working copy {None if d.working is None else d.working.size} "
+                                   f"is not the view's {working.size}")
     finally:
         if rasterizer is not None:
             rasterizer.release()

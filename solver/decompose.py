@@ -760,7 +760,8 @@ def _mrf_on_skin(face_values, region: FaceRegion, model, R, fit: ShbmmFit, *, oc
 
 def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None, rasterizer=None,
               prior: float = 1e-3, progress=None, occlusion: bool = True, face: int = 0,
-              direct_pixels: int | None = DIRECT_PIXELS, work_pixels: int = WORK_PIXELS) -> Decomposition:
+              direct_pixels: int | None = DIRECT_PIXELS, work_pixels: int = WORK_PIXELS,
+              crop: bool = True) -> Decomposition:
     """Recover lighting, SH basis parameters, albedo and normals of the face in ``image``.
 
     Parameters
@@ -784,6 +785,8 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
         working copy of at most ``work_pixels`` (:mod:`solver.working`: the face's crop, scaled down; the
         decomposition is then in its pixels, ``d.working`` maps it to the photo; ``landmarks`` are given
         in the photo's pixels)
+    crop : for a working copy: the face's crop (True, the default; the command line's) or the whole photo
+        scaled down to at most ``work_pixels`` (False; the desktop app's, so its views show the whole photo)
 
     Raises :class:`NoFaceError` when no face is found, :class:`solver.errors.ImageError` for an
     unreadable image, :class:`RelightError` for an unknown method or bad landmarks, and
@@ -794,7 +797,7 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
     try:
         return _decompose(image, model=model, method=method, landmarks=landmarks, rasterizer=rasterizer,
                           prior=prior, progress=progress, occlusion=occlusion, face=face,
-                          direct_pixels=direct_pixels, work_pixels=work_pixels)
+                          direct_pixels=direct_pixels, work_pixels=work_pixels, crop=crop)
     except MemoryError as exc:
         raise out_of_memory(exc, "to solve this photo") from None
 
@@ -824,7 +827,7 @@ def _large_photo(image, direct_pixels):
 
 
 def _decompose(image, *, model, method, landmarks, rasterizer, prior, progress, occlusion, face, direct_pixels,
-               work_pixels):
+               work_pixels, crop=True):
     from .landmarks import as_landmarks
 
     stage = Stages(progress, STAGES if method == "mrf" else tuple(s for s in STAGES if s != "mrf"))
@@ -841,7 +844,7 @@ def _decompose(image, *, model, method, landmarks, rasterizer, prior, progress, 
         else:                                        # the face on the full photo, solved on a working copy
             samples, info = big
             lm_full = find_landmarks(samples, face) if landmarks is None else as_landmarks(landmarks)
-            working, pixels = make_working_copy(samples, lm_full, work_pixels)
+            working, pixels = make_working_copy(samples, lm_full, work_pixels, crop=crop)
             img, alpha, _ = load_image(pixels)
             if info is not None and info.mode == "LA" and img.ndim == 3:
                 img = np.ascontiguousarray(img[..., 0])

@@ -13,7 +13,10 @@ than :data:`DIRECT_PIXELS` pixels is not solved at its own size. :func:`solver.d
    ``landmarks``, ``pose``) is in working-copy pixels; ``d.working`` says how they map to the photo.
 
 Photos up to :data:`DIRECT_PIXELS` (every 1 and 2 MP photo) are solved as before, bit for bit; so is every
-photo given ``direct_pixels=None`` (the desktop app's solve, whose views and landmarks are in photo pixels).
+photo given ``direct_pixels=None``. ``decompose(..., crop=False)`` makes the working copy of the **whole**
+photo scaled down to at most ``work_pixels`` instead of the face's crop (``box`` = the photo): the desktop
+app's solve of a large photo, whose views (relit, original, split, maps, mask) and landmark editor then show
+the whole photo at the working copy's resolution, its exports still carried to full size here.
 
 :func:`full_resolution` then carries a working-copy result (a relit or delit photo) to the full photo: the
 low-frequency ratio of the result to the working copy,
@@ -170,11 +173,20 @@ def samples_to_float(samples) -> np.ndarray:
     return np.clip(a.astype(np.float32, copy=False), 0.0, 1.0)
 
 
-def make_working_copy(photo, landmarks, work_pixels: int = WORK_PIXELS) -> tuple[WorkingCopy, np.ndarray]:
+def make_working_copy(photo, landmarks, work_pixels: int = WORK_PIXELS, *,
+                      crop: bool = True) -> tuple[WorkingCopy, np.ndarray]:
     """The :class:`WorkingCopy` of ``photo`` (samples, H x W [x C]) around the face with full-photo
     ``landmarks`` (68, 2), and its pixels as float32 in [0, 1] (h x w [x C]): the :func:`crop_box`, scaled
-    by area averaging to at most ``work_pixels`` pixels (never enlarged)."""
-    x0, y0, x1, y1 = crop_box(landmarks, photo.shape)
+    by area averaging to at most ``work_pixels`` pixels (never enlarged).
+
+    ``crop=False``: the whole photo scaled down instead (``box`` = the photo; ``landmarks`` are not needed
+    and may be None): every map of the decomposition then covers the whole photo at a lower resolution --
+    the desktop app's view of a large photo (:data:`relight_app.state.viewer.VIEW_PIXELS`). The command line
+    keeps the crop, whose face gets more of the working copy's pixels."""
+    if crop:
+        x0, y0, x1, y1 = crop_box(landmarks, photo.shape)
+    else:
+        x0, y0, x1, y1 = 0, 0, int(photo.shape[1]), int(photo.shape[0])
     crop = photo[y0:y1, x0:x1]
     hc, wc = crop.shape[:2]
     s = min(1.0, float(np.sqrt(float(work_pixels) / (hc * wc))))

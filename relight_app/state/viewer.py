@@ -36,7 +36,15 @@ with events of its own. The Qt side subscribes: the window's widgets redraw, and
 :class:`relight_app.solve_controller.SolveController` re-solves after landmark edits.
 
 Landmark coordinates are the package's pixel coordinates: ``(x, y)`` = (column, row), 0-based, the
-centre of the top-left pixel at (0, 0), iBUG 68-point order.
+centre of the top-left pixel at (0, 0), iBUG 68-point order, in the pixels of :attr:`ViewerState.image`.
+
+**Large photos.** A photo of more than :data:`solver.working.DIRECT_PIXELS` pixels is shown and solved on a
+working copy (:func:`read_photo`): the whole photo scaled down by area averaging to at most
+:data:`VIEW_PIXELS` (:func:`solver.working.make_working_copy` with ``crop=False``). :attr:`ViewerState.image`,
+the landmarks, the faces and every view are then in the working copy's pixels; :attr:`ViewerState.working`
+(a :class:`solver.working.WorkingCopy` holding the photo's own samples) maps them to the photo
+(:meth:`ViewerState.to_full`, :meth:`ViewerState.to_view`): project files keep full-photo landmarks, and
+exports are carried to the full photo (:mod:`relight_app.export`).
 """
 
 from __future__ import annotations
@@ -49,13 +57,14 @@ from relight_app.render.views import VIEWS
 from solver.decompose import DEFAULT_METHOD, RELIGHT_MODES
 from solver.errors import RelightError
 from solver.landmarks import as_landmarks
+from solver.working import DIRECT_PIXELS, WorkingCopy, make_working_copy, needs_working_copy
 
 from .events import Evented
 from .lighting import LightingState
 
 __all__ = ["ViewerState", "place_template", "SOLVE_STATES", "NO_FACE_TEXT", "DETECTING_TEXT",
            "SOLVING_TEXT", "CANCELLED_TEXT", "TEMPLATE_FRACTION", "TEMPLATE_FACE", "RELIGHT_MODES",
-           "MODE_NAMES", "check_relight_mode", "relight_mode_for"]
+           "MODE_NAMES", "check_relight_mode", "relight_mode_for", "VIEW_PIXELS", "read_photo"]
 
 NO_FACE_TEXT = "no face found \u2014 the solver needs a face"
 DETECTING_TEXT = "detecting\u2026"
@@ -73,6 +82,35 @@ MODE_NAMES = {"hybrid": "hybrid", "eq22": "Eq. 22", "ratio": "Eq. 16 ratio"}
 TEMPLATE_FRACTION = 0.4
 #: ``face_index`` of landmarks that come from the placed template (or a project file), not a detection.
 TEMPLATE_FACE = -1
+
+
+#: A photo of more than :data:`solver.working.DIRECT_PIXELS` pixels is shown, edited and solved in the app on
+#: the whole photo scaled down to at most this many pixels (the largest photo solved at its own size, so a
+#: photo just above the bound looks as sharp as one just below); exports are at full size.
+VIEW_PIXELS = DIRECT_PIXELS
+
+
+def read_photo(path):
+    """``(image, info, working)``: the photo at ``path`` as the app shows it. Up to
+    :data:`solver.working.DIRECT_PIXELS` pixels: :func:`solver.io.read_image` (float32 in [0, 1]) and
+    ``working`` None. Larger: its samples (:func:`solver.io.read_samples`, no float copy of the photo), the
+    whole photo scaled down to at most :data:`VIEW_PIXELS` as ``image``, and the
+    :class:`solver.working.WorkingCopy` mapping it to the photo. Raises :class:`solver.errors.ImageError`."""
+    from solver.io import image_pixels, read_image, read_samples
+
+    n = image_pixels(path)
+    if n is None or n <= DIRECT_PIXELS:
+        image, info = read_image(path)
+        return image, info, None
+    samples, info = read_samples(path)
+    if samples.ndim == 3 and samples.shape[2] == 1:
+        samples = samples[..., 0]
+    if not needs_working_copy(samples.shape, DIRECT_PIXELS):      # the header said more than the pixels hold
+        from solver.working import samples_to_float
+
+        return samples_to_float(samples), info, None
+    working, image = make_working_copy(samples, None, VIEW_PIXELS, crop=False)
+    return image, info, working
 
 
 def place_template(template, size, fraction: float = TEMPLATE_FRACTION) -> np.ndarray:
@@ -140,6 +178,7 @@ class ViewerState(Evented):
     def __init__(self) -> None:
         super().__init__()
         self.image: np.ndarray | None = None
+        self.working: WorkingCopy | None = None   # a large photo's working copy: image is its pixels
         self.info = None
         self.path: Path | None = None
         self.name: str = ""
@@ -195,9 +234,15 @@ class ViewerState(Evented):
             return None
         return int(self.image.shape[1]), int(self.image.shape[0])
 
-    def set_image(self, image: np.ndarray, path: Path | None, info=None, name: str | None = None) -> int:
-        """Replace the image; faces are unknown until :meth:`set_faces`. Returns the new generation."""
+    def set_image(self, image: np.ndarray, path: Path | None, info=None, name: str | None = None,
+                  working: WorkingCopy | None = None) -> int:
+        """Replace the image; faces are unknown until :meth:`set_faces`. Returns the new generation.
+        ``working``: ``image`` is that working copy of a large photo (:func:`read_photo`)."""
+        if working is not None and tuple(working.size) != (int(image.shape[1]), int(image.shape[0])):
+            raise RelightError(f"the image is {image.shape[1]} x {image.shape[0]}, its working copy "
+                               f"{working.size[0]} x {working.size[1]}")
         self.image = image
+        self.working = working
         self.info = info
         self.path = None if path is None else Path(path)
         self.name = name if name is not None else (self.path.name if self.path is not None else "")
@@ -211,6 +256,33 @@ class ViewerState(Evented):
         self.lighting.set_source(None)
         self.events.image.emit(self.generation)
         return self.generation
+
+    def to_full(self, landmarks) -> np.ndarray | None:
+        """Landmarks (68, 2) of the view (:attr:`image`'s pixels) in the photo's own pixels (the same unless
+        the photo is shown as a working copy); None stays None."""
+        if landmarks is None:
+            return None
+        lm = np.asarray(landmarks, dtype=np.float64)
+        return lm.copy() if self.working is None else self.working.to_full(lm)
+
+    def to_view(self, landmarks) -> np.ndarray | None:
+        """Full-photo landmarks (68, 2) in the view's pixels (the inverse of :meth:`to_full`)."""
+        if landmarks is None:
+            return None
+        lm = np.asarray(landmarks, dtype=np.float64)
+        return lm.copy() if self.working is None else self.working.to_work(lm)
+
+    @property
+    def full_landmarks(self) -> np.ndarray | None:
+        """The landmarks being solved, in the photo's own pixels (what a project file keeps)."""
+        return self.to_full(self.landmarks)
+
+    @property
+    def full_size(self) -> tuple[int, int] | None:
+        """``(width, height)`` of the photo itself (of the working copy's photo for a large one), or None."""
+        if self.working is not None:
+            return int(self.working.shape[1]), int(self.working.shape[0])
+        return self.size
 
     def set_faces(self, generation: int, faces: list) -> bool:
         """Record a detection result and take the largest face's landmarks (or those of a project file);
@@ -576,7 +648,17 @@ class ViewerState(Evented):
             return ""
         w, h = self.size
         kind = {2: "gray"}.get(self.image.ndim) or {3: "RGB", 4: "RGBA"}.get(self.image.shape[2], "")
+        if self.working is not None:
+            return f"{self.working_text()} {kind}".rstrip()
         return f"{w} \u00d7 {h} px {kind}".rstrip()
+
+    def working_text(self) -> str:
+        """For a large photo shown as a working copy: ``"working copy 1826 × 1369 of 8000 × 6000 px; exports at
+        full size"``; else ""."""
+        if self.working is None or self.image is None:
+            return ""
+        (w, h), (W, H) = self.size, self.full_size
+        return f"working copy {w} \u00d7 {h} of {W} \u00d7 {H} px; exports at full size"
 
     def faces_text(self) -> str:
         if self.image is None:
