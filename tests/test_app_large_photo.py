@@ -2,7 +2,8 @@
 working copy of the whole photo scaled down (every view covers the whole photo), projects kept in the
 photo's own pixels, exports at full size and close to ``relight run``'s.
 
-The big photo is ffhq_00104.png (1024 x 1024) upscaled with OpenCV to 2048 x 2048 (4.2 MP) in tmp_path;
+The big photo is ffhq_00104.png (1024 x 1024) scaled with OpenCV and pasted off centre into a 2400 x 1400
+canvas (3.4 MP) in tmp_path;
 nothing binary is committed. The levels asserted are the measured ones less a margin (``pytest -s``
 prints them).
 """
@@ -18,10 +19,14 @@ import numpy as np
 import pytest
 from test_app_support import make_window, open_and_solve, wait_idle, warnings_shown  # noqa: F401 - fixtures
 
+from relight_app.state.viewer import VIEW_PIXELS
 from solver import working
 from solver.io import read_samples, write_image
 
-SIZE = 2048
+#: The big photo: the portrait upscaled to FACE x FACE, pasted at OFFSET into a gray canvas of CANVAS (w, h)
+#: (3.4 MP), so the face is off centre and the command line's crop (the face with 2 eye distances of margin)
+#: is not the whole photo.
+FACE, OFFSET, CANVAS = 640, (1500, 600), (2400, 1400)
 
 
 def psnr(a, b, top=255.0) -> float:
@@ -31,9 +36,12 @@ def psnr(a, b, top=255.0) -> float:
 
 @pytest.fixture(scope="module")
 def big_photo(portraits_dir, tmp_path_factory):
-    """ffhq_00104.png upscaled to 2048 x 2048 (above the 2.5 MP bound), as an 8-bit PNG."""
+    """ffhq_00104.png scaled to 640 x 640 and pasted off centre into a 2400 x 1400 canvas (above the 2.5 MP
+    bound), as an 8-bit PNG."""
     img, _ = read_samples(portraits_dir / "ffhq_00104.png")
-    big = cv2.resize(img, (SIZE, SIZE), interpolation=cv2.INTER_CUBIC)
+    big = np.full((CANVAS[1], CANVAS[0], 3), 128, np.uint8)
+    x, y = OFFSET
+    big[y:y + FACE, x:x + FACE] = cv2.resize(img, (FACE, FACE), interpolation=cv2.INTER_CUBIC)
     path = tmp_path_factory.mktemp("big") / "big.png"
     write_image(path, big)
     assert working.needs_working_copy(big.shape)
@@ -56,8 +64,8 @@ def test_app_solves_a_big_photo_on_the_whole_photo_scaled_down(qtbot, big_photo,
     d = st.decomposition
     assert st.working is not None and d.working is not None
     w, h = st.size
-    assert w * h <= working.DIRECT_PIXELS and (w, h) == d.working.size
-    assert d.working.box == (0, 0, SIZE, SIZE)                     # the whole photo, no crop
+    assert w * h <= VIEW_PIXELS and (w, h) == d.working.size
+    assert d.working.box == (0, 0) + CANVAS                        # the whole photo, no crop
     assert d.image.shape[:2] == st.image.shape[:2] == (h, w)
     for name in ("albedo", "normals"):                             # every map at the working size
         assert getattr(d, name).shape[:2] == (h, w)
@@ -76,7 +84,7 @@ def test_app_solves_a_big_photo_on_the_whole_photo_scaled_down(qtbot, big_photo,
     assert xs.min() <= lm[:, 0].min() + 20 and xs.max() >= lm[:, 0].max() - 20
     assert ys.min() <= lm[:, 1].min() + 80 and ys.max() >= lm[:, 1].max() - 20
     text = window.size_label.text()
-    assert f"working copy {w} \u00d7 {h} of {SIZE} \u00d7 {SIZE}" in text and "exports at full size" in text
+    assert f"working copy {w} \u00d7 {h} of {CANVAS[0]} \u00d7 {CANVAS[1]} px" in text and "exports at full size" in text
     assert "working copy" in window.about_text()
     assert not warnings_shown
 
@@ -114,7 +122,10 @@ def test_big_photo_project_keeps_full_photo_landmarks_and_export_is_full_size(qt
                         "--method", "shbmm"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     b, _ = read_samples(tmp_path / "cli.png")
-    level, changed = psnr(a, b), psnr(a, photo)
-    print(f"\napp export vs relight run: {level:.1f} dB (vs the photo itself: {changed:.1f} dB)")
-    assert level > 40.0 and level > changed + 20.0                 # measured: 44.6 dB (13.4 dB)
+    relit = np.any(b != photo, axis=2)                             # where relight run changed the photo
+    level, changed = psnr(a[relit], b[relit]), psnr(a[relit], photo[relit])
+    print(f"\napp export vs relight run on the {relit.mean():.1%} of the photo it relit: {level:.1f} dB (vs the "
+          f"photo itself: {changed:.1f} dB); whole photo {psnr(a, b):.1f} dB")
+    assert relit.mean() > 0.05
+    assert level > 38.0 and level > changed + 15.0                 # measured: 43.1 dB (12.6 dB)
     assert not warnings_shown

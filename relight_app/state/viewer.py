@@ -57,7 +57,7 @@ from relight_app.render.views import VIEWS
 from solver.decompose import DEFAULT_METHOD, RELIGHT_MODES
 from solver.errors import RelightError
 from solver.landmarks import as_landmarks
-from solver.working import DIRECT_PIXELS, WorkingCopy, make_working_copy, needs_working_copy
+from solver.working import DIRECT_PIXELS, WORK_PIXELS, WorkingCopy, make_working_copy, needs_working_copy
 
 from .events import Evented
 from .lighting import LightingState
@@ -85,9 +85,10 @@ TEMPLATE_FACE = -1
 
 
 #: A photo of more than :data:`solver.working.DIRECT_PIXELS` pixels is shown, edited and solved in the app on
-#: the whole photo scaled down to at most this many pixels (the largest photo solved at its own size, so a
-#: photo just above the bound looks as sharp as one just below); exports are at full size.
-VIEW_PIXELS = DIRECT_PIXELS
+#: the whole photo scaled down to at most this many pixels (the command line's working-copy size,
+#: :data:`solver.working.WORK_PIXELS`); exports are at full size. The app's peak memory on a 48 MP photo
+#: (``relight-app PHOTO --screenshot OUT.png``): 1.54 GB with 1.2 MP, 2.26 GB with 2.5 MP.
+VIEW_PIXELS = WORK_PIXELS
 
 
 def read_photo(path):
@@ -649,16 +650,17 @@ class ViewerState(Evented):
         w, h = self.size
         kind = {2: "gray"}.get(self.image.ndim) or {3: "RGB", 4: "RGBA"}.get(self.image.shape[2], "")
         if self.working is not None:
-            return f"{self.working_text()} {kind}".rstrip()
+            return self.working_text(kind)
         return f"{w} \u00d7 {h} px {kind}".rstrip()
 
-    def working_text(self) -> str:
-        """For a large photo shown as a working copy: ``"working copy 1826 × 1369 of 8000 × 6000 px; exports at
-        full size"``; else ""."""
+    def working_text(self, kind: str = "") -> str:
+        """For a large photo shown as a working copy: ``"working copy 1264 × 948 of 8000 × 6000 px RGB; exports
+        at full size"`` (``kind``: the channels, e.g. ``"RGB"``); else ""."""
         if self.working is None or self.image is None:
             return ""
         (w, h), (W, H) = self.size, self.full_size
-        return f"working copy {w} \u00d7 {h} of {W} \u00d7 {H} px; exports at full size"
+        px = f"{W} \u00d7 {H} px {kind}".rstrip()
+        return f"working copy {w} \u00d7 {h} of {px}; exports at full size"
 
     def faces_text(self) -> str:
         if self.image is None:
