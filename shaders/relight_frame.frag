@@ -132,7 +132,7 @@ void main() {
     } else if (view == 6) {
         outc = vec3(m);
     } else if (view == 3) {
-        outc = composite(I, texelFetch(u_albedo, p, 0).rgb, m);
+        outc = composite(I, clamp(texelFetch(u_albedo, p, 0).rgb, 0.0, 1.0), m);   // Decomposition.albedo
     } else if (view == 4) {
         outc = composite(I, texelFetch(u_normals, p, 0).rgb * 0.5 + 0.5, m);
     } else if (m <= 0.0) {

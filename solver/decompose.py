@@ -170,7 +170,13 @@ class Decomposition:
 
     Assembled from them: ``image`` H x W or H x W x C float32 (colour channels only; ``alpha`` kept
     aside), ``albedo`` (same shape as ``image``: the MRF's ``rho`` of Eq. 20 or the delit face of Eq. 13,
-    white-balanced, 0 outside the face), ``normals`` H x W x 3 camera-space unit normals (0 outside),
+    white-balanced, 0 outside the face, **clipped to [0, 1]** like every image of the package: what
+    :func:`delight`, ``--save-maps``' albedo.png and the app's albedo view show; a value of 1 means "at
+    least 1": the reflectance the photo implies is brighter than white there, mostly on the non-skin parts,
+    whose albedo is the photo over the shading, ``I / E(n; l)``, where that shading is small, and in Eq. 13's
+    division by a small shading), ``reflectance`` (the same, unclipped: what Eq. 22 renders with,
+    :func:`solver.relighting.maps_from_decomposition`'s albedo map, so relit pixels never depend on the
+    clipping; None for a decomposition made without it: ``albedo`` then), ``normals`` H x W x 3 camera-space unit normals (0 outside),
     ``lighting`` (9, C) white-balanced lighting, ``chroma`` (C,), ``shb`` the fitted SH basis values
     (n, 9) at the face pixels, ``timings`` seconds per stage, ``source`` the ImageInfo of a file input,
     ``ratio_weight`` (n,) in [0, 1] or None: where the face is relit by the shading ratio on its normals
@@ -200,6 +206,8 @@ class Decomposition:
     #: (:class:`solver.working.WorkingCopy`; :func:`solver.working.full_resolution` relights the full photo);
     #: None when the photo was solved at its own size.
     working: "WorkingCopy | None" = None
+    #: The white-balanced reflectance before ``albedo``'s clipping to [0, 1] (see the class text; None: ``albedo``).
+    reflectance: np.ndarray | None = None
     #: What relighting derives from the decomposition alone, computed once (:meth:`_derived`); not compared.
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
@@ -610,12 +618,14 @@ def assemble(img, landmarks, pose_fit, region: FaceRegion, fit: ShbmmFit, mrf: M
     albedo[face_index] = face_albedo
     normals = np.zeros((H * W, 3), dtype=np.float32)
     normals[face_index] = nrm
-    albedo = albedo.reshape(H, W, C)
+    reflectance = albedo.reshape(H, W, C)
+    reflectance = reflectance if img.ndim == 3 else reflectance[..., 0]
+    clipped = np.clip(reflectance, 0.0, 1.0)          # an image in [0, 1] (the package's convention)
     return Decomposition(
         image=img, landmarks=landmarks, pose_fit=pose_fit, region=region, shbmm=fit, mrf=mrf, method=method,
-        albedo=albedo if img.ndim == 3 else albedo[..., 0], normals=normals.reshape(H, W, 3),
+        albedo=clipped, normals=normals.reshape(H, W, 3),
         lighting=raw / chroma[None, :], chroma=chroma, shb=shb.astype(np.float32), ratio_weight=ratio_weight,
-        halo=halo)
+        halo=halo, reflectance=reflectance)
 
 
 #: Width of the ratio weight's ramp from the non-skin parts into the skin, as a fraction of the

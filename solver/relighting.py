@@ -270,7 +270,8 @@ def composite(original, face, mask) -> np.ndarray:
 class RenderMaps:
     """Full-size maps a frame is rendered from (all float32, H x W x ...).
 
-    image H x W x 3 (gray replicated), albedo H x W x 3, normals H x W x 3 camera space (0 outside the
+    image H x W x 3 (gray replicated), albedo H x W x 3 (Eq. 22's albedo: the decomposition's unclipped
+    ``reflectance``; the albedo view shows it clipped to [0, 1]), normals H x W x 3 camera space (0 outside the
     face), b H x W x 9 (SH basis values of the fitted model, 0 outside), mask H x W (feathered, in
     [0, 1]), source_lighting (9, 3) the photo's raw per-channel lighting, eps (3,) the ratio's guard,
     chroma (3,) the face's colour (multiplies a target lighting in the ratio mode), gray whether the
@@ -355,7 +356,10 @@ def maps_from_decomposition(d, mode: str | None = None) -> RenderMaps:
         mask.reshape(-1)[halo.index] = halo.weight
         weight.reshape(-1)[halo.index] = 1.0
         normals.reshape(-1, 3)[halo.index] = halo.normals
-    return RenderMaps(image=_rgb(d.image), albedo=_rgb(d.albedo), normals=normals,
+    # Eq. 22's albedo: the unclipped reflectance (d.albedo is clipped to [0, 1]), as solver.relight renders it
+    reflectance = getattr(d, "reflectance", None)
+    albedo = d.albedo if reflectance is None else reflectance
+    return RenderMaps(image=_rgb(d.image), albedo=_rgb(albedo), normals=normals,
                       b=b.reshape(H, W, 9), mask=mask, source_lighting=src, eps=eps, chroma=chroma,
                       gray=(C == 1), face_width=fw, mode="ratio" if mode == "ratio" else "eq22",
                       ratio_weight=weight, normal_eps=neps, mean_basis=d.mean_basis())

@@ -65,7 +65,7 @@ def render(maps: RenderMaps, lighting, *, mode: str = "ratio", detail: bool = Tr
     elif view == "mask":
         out = np.repeat(m[..., None], 3, axis=2)
     elif view == "albedo":
-        out = composite(I, mp.albedo, m)
+        out = composite(I, np.clip(mp.albedo, 0.0, 1.0), m)      # Decomposition.albedo: in [0, 1]
     elif view == "normals":
         out = composite(I, mp.normals * 0.5 + 0.5, m)
     else:
