@@ -234,6 +234,7 @@ class MainWindow(QMainWindow):
         file_menu.addSeparator()
         self.export_action = self._action(file_menu, "&Export relit image\u2026", self.export_relit_dialog,
                                           "Ctrl+E")
+        self.export_delit_action = self._action(file_menu, "Export &delit image\u2026", self.export_delit_dialog)
         self.export_maps_action = self._action(file_menu, "Export &maps\u2026", self.export_maps_dialog,
                                                "Ctrl+Shift+E")
         file_menu.addSeparator()
@@ -376,7 +377,7 @@ class MainWindow(QMainWindow):
         self.place_action.setEnabled(st.has_image and st.faces is not None)
         for act in (self.solve_action, self.save_action, self.save_as_action):
             act.setEnabled(st.landmarks is not None)
-        for act in (self.export_action, self.export_maps_action, self.reset_lighting_action):
+        for act in (self.export_action, self.export_delit_action, self.export_maps_action, self.reset_lighting_action):
             act.setEnabled(st.solved)
 
     def status_text(self) -> str:
@@ -628,9 +629,10 @@ class MainWindow(QMainWindow):
         this lighting, these landmarks and the relight mode in use (:attr:`ViewerState.effective_relight_mode`;
         :func:`relight_app.export.render_relit`, the input's layout and bit depth via
         :func:`relight_app.export.write_output`). Refuses to overwrite the photo or the project file
-        (:meth:`inputs`). Raises :class:`RelightError`."""
-        from relight_app.export import render_relit, write_output
-        from solver.io import write_image
+        (:meth:`inputs`). A large photo shown as a working copy is exported at its full size (the working copy's
+        relit frame carried to the photo band by band, :func:`solver.working.full_resolution`). Raises
+        :class:`RelightError`."""
+        from relight_app.export import render_relit
 
         st = self.state
         if not st.solved:
@@ -638,8 +640,29 @@ class MainWindow(QMainWindow):
         path = Path(path)
         self.refuse_input(path)
         image = render_relit(st.decomposition, st.coefficients, renderer="auto", mode=st.effective_relight_mode)
-        if st.info is not None:
-            for note in write_output(path, image, st.info, quality=95, overwrite=True, protect=self.inputs()):
+        return self._write_export(path, image)
+
+    def export_delit(self, path) -> Path:
+        """Write the delit photo at full resolution: what ``relight delight`` writes for these landmarks
+        (:func:`relight_app.export.render_delit`; a large photo's working copy carried to the full photo),
+        atomically, in the input's layout and bit depth; never over an input (:meth:`inputs`). Raises
+        :class:`RelightError`."""
+        from relight_app.export import render_delit
+
+        st = self.state
+        if not st.solved:
+            raise RelightError("nothing to export: no face has been solved yet")
+        path = Path(path)
+        self.refuse_input(path)
+        return self._write_export(path, render_delit(st.decomposition))
+
+    def _write_export(self, path: Path, image) -> Path:
+        from relight_app.export import write_output
+        from solver.io import write_image
+
+        if self.state.info is not None:
+            for note in write_output(path, image, self.state.info, quality=95, overwrite=True,
+                                     protect=self.inputs()):
                 self.statusBar().showMessage(note, 6000)
         else:
             write_image(path, image, overwrite=True, protect=self.inputs())
@@ -664,6 +687,14 @@ class MainWindow(QMainWindow):
         start = str(Path(self._last_dir) / f"{stem}_relit{suffix}")
         path, _ = QFileDialog.getSaveFileName(self, "Export relit image", start, EXPORT_FILTER)
         return bool(path) and self._attempt(self.export_relit, path)
+
+    def export_delit_dialog(self) -> bool:
+        st = self.state
+        stem = st.path.stem if st.path is not None else "sample"
+        suffix = st.path.suffix if st.path is not None else ".png"
+        start = str(Path(self._last_dir) / f"{stem}_delit{suffix}")
+        path, _ = QFileDialog.getSaveFileName(self, "Export delit image", start, EXPORT_FILTER)
+        return bool(path) and self._attempt(self.export_delit, path)
 
     def export_maps_dialog(self) -> bool:
         from relight_app.maps import MAP_NAMES

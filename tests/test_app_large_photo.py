@@ -112,7 +112,7 @@ def test_big_photo_project_keeps_full_photo_landmarks_and_export_is_full_size(qt
 
     # the export: full size, and close to relight run with the project's landmarks and this lighting
     exported = window.export_relit(tmp_path / "app.png")
-    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("app")] == ["app.png"]   # atomic
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("app")] == ["app.png"]   # atomic: no temporary
     a, _ = read_samples(exported)
     photo, _ = read_samples(big_photo)
     assert a.shape == photo.shape and a.dtype == np.uint8
@@ -128,4 +128,18 @@ def test_big_photo_project_keeps_full_photo_landmarks_and_export_is_full_size(qt
           f"photo itself: {changed:.1f} dB); whole photo {psnr(a, b):.1f} dB")
     assert relit.mean() > 0.05
     assert level > 38.0 and level > changed + 15.0                 # measured: 43.1 dB (12.6 dB)
+
+    # the delit photo (File > Export delit image): full size, what relight delight writes
+    delit = window.export_delit(tmp_path / "app_delit.png")
+    a, _ = read_samples(delit)
+    r = subprocess.run([sys.executable, "-m", "relight_app.cli", "delight", str(big_photo), "-o",
+                        str(tmp_path / "cli_delit.png"), "--landmarks", str(out), "--method", "shbmm"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    b, _ = read_samples(tmp_path / "cli_delit.png")
+    assert a.shape == photo.shape
+    relit = np.any(b != photo, axis=2)
+    level = psnr(a[relit], b[relit])
+    print(f"app delit export vs relight delight on the {relit.mean():.1%} it changed: {level:.1f} dB")
+    assert level > 35.0                                            # measured: 39.8 dB
     assert not warnings_shown
