@@ -18,8 +18,10 @@ an image suffix (png jpg jpeg tif tiff bmp gif webp pgm ppm), or whose first byt
 signature whatever its name (e.g. the Yale Face Database's ``subject01.happy``; not recursive, hidden
 files skipped), is processed into the folder OUT (created if missing) under its own name (``.gif`` becomes ``.png``, which
 relight can write), with ``--save-maps DIR`` writing each image's maps into ``DIR/<image stem>/``. A
-failing file is reported as ``name: message`` and the others go on. Progress (``[i/n] name``) is shown
-on stderr when it is a terminal.
+failing file is reported as ``name: message`` and the others go on; the report keeps the name order.
+``--jobs N`` runs N worker processes, ``--dask ADDRESS`` a Dask distributed cluster
+(:mod:`relight_app.batch`); a tqdm progress bar is shown on stderr when it is a terminal (``--progress`` /
+``--no-progress``). Ctrl-C leaves only whole files (exit 130).
 
 Lighting for ``run`` (default ``--light front``): a preset name (``relight presets``) is scaled by
 :func:`solver.presets.match_exposure` so the face keeps the photo's exposure; coefficients from a JSON
@@ -52,8 +54,7 @@ from solver.errors import one_line
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_FACE, EXIT_IMAGE, EXIT_MODEL = 0, 1, 2, 3, 4, 5
 
-#: Files a folder IN contributes, by suffix (case-insensitive).
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".gif", ".webp", ".pgm", ".ppm")
+from relight_app.batch import IMAGE_SUFFIXES, Job as _Job  # noqa: F401 (the folder machinery: relight_app.batch)
 
 
 class CLIError(Exception):
@@ -151,6 +152,16 @@ def _quality(text: str) -> int:
     return q
 
 
+def _jobs(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"--jobs must be a positive integer, not {text!r}")
+    return n
+
+
 def _read_json(path: Path, what: str):
     try:
         return json.loads(path.read_text(encoding="utf-8"))
@@ -211,49 +222,6 @@ def read_landmarks_file(path):
         raise CLIError(f"{path}: {one_line(exc)}", EXIT_USAGE) from None
 
 
-class _Progress:
-    """``\\r[i/n] name`` on stderr when it is a terminal; cleared before any other message."""
-
-    def __init__(self, total: int):
-        self.total = total
-        self.enabled = total > 1 and sys.stderr.isatty()
-        self.width = 0
-
-    def show(self, i: int, name: str) -> None:
-        if self.enabled:
-            text = f"[{i}/{self.total}] {name}"
-            sys.stderr.write("\r" + text.ljust(self.width))
-            sys.stderr.flush()
-            self.width = len(text)
-
-    def clear(self) -> None:
-        if self.enabled and self.width:
-            sys.stderr.write("\r" + " " * self.width + "\r")
-            sys.stderr.flush()
-            self.width = 0
-
-
-class _Job:
-    def __init__(self, src: Path, out: Path, maps: Path | None):
-        self.src, self.out, self.maps = src, out, maps
-
-
-def _output_name(src: Path, taken: set) -> str:
-    from solver.io import WRITE_SUFFIXES
-
-    suffix = src.suffix.lower()
-    if suffix in WRITE_SUFFIXES:
-        name = src.name
-    elif suffix in IMAGE_SUFFIXES:                # readable but not writable (.gif)
-        name = src.stem + ".png"
-    else:                                         # no image suffix (subject01.happy): keep the whole name
-        name = src.name + ".png"
-    if name.lower() in taken:                     # e.g. a.gif beside a.png
-        name = src.name + ".png"
-    taken.add(name.lower())
-    return name
-
-
 def _plan(args) -> tuple[list[_Job], bool]:
     """The (input, output, maps folder) of every image to process, and whether IN is a folder."""
     from solver.io import WRITE_SUFFIXES, same_file
@@ -271,20 +239,16 @@ def _plan(args) -> tuple[list[_Job], bool]:
         if out.exists() and not out.is_dir():
             raise CLIError(f"the input {src} is a folder, so the output must be a folder, but {out} is a file",
                            EXIT_USAGE)
-        from solver.io import looks_like_image
+        from relight_app.batch import folder_jobs
 
-        files = sorted((p for p in src.iterdir() if not p.name.startswith(".") and p.is_file()
-                        and (p.suffix.lower() in IMAGE_SUFFIXES or looks_like_image(p))), key=lambda p: p.name)
-        if not files:
+        jobs = folder_jobs(src, out, maps)
+        if not jobs:
             raise CLIError(f"no image files in {src} (looked for {' '.join(IMAGE_SUFFIXES)})", EXIT_USAGE)
-        taken: set = set()
-        stems = [p.stem.lower() for p in files]
-        jobs = [_Job(p, out / _output_name(p, taken),
-                     None if maps is None else maps / (p.stem if stems.count(p.stem.lower()) == 1 else p.name))
-                for p in files]
         return jobs, True
     if out.is_dir():
-        out = out / _output_name(src, set())
+        from relight_app.batch import output_name
+
+        out = out / output_name(src, set(), WRITE_SUFFIXES)
     elif out.suffix.lower() not in WRITE_SUFFIXES:
         raise CLIError(f"cannot write {out}: unknown image type {out.suffix or '(no suffix)'!r}; use one of "
                        f"{', '.join(sorted(WRITE_SUFFIXES))}", EXIT_USAGE)
@@ -450,43 +414,32 @@ def _process_file(job: _Job, args, model, light, landmarks, inputs, what: str) -
     return EXIT_OK
 
 
+def _folder_task(args, light, refs, job: _Job, model) -> list[str]:
+    """One image of a folder IN, in whichever process runs it (:mod:`relight_app.batch`): its notes. Its output
+    never replaces its own input or the ``--light-from`` reference (the other inputs were checked up front)."""
+    return _process_one(job, args, model, light, None, [job.src, *refs])[1]
+
+
 def _process_folder(jobs: list[_Job], args, model, light, inputs, what: str) -> int:
-    """Every image of a folder IN; a failing one is reported as ``name: message`` and the rest go on."""
-    import traceback
+    """Every image of a folder IN (:func:`relight_app.batch.process_folder`: serially, ``--jobs N`` worker
+    processes or ``--dask ADDRESS``); a failing one is reported as ``name: message`` and the rest go on."""
+    import functools
+
+    from relight_app import batch
 
     try:
         Path(args.output).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CLIError(f"cannot create the output folder {args.output}: {exc.strerror or exc}") from None
-    progress = _Progress(len(jobs))
-    failures: list[tuple[str, int]] = []
-    for i, job in enumerate(jobs, 1):
-        progress.show(i, job.src.name)
-        try:
-            _, notes = _process_one(job, args, model, light, None, inputs)
-        except KeyboardInterrupt:
-            progress.clear()
-            raise
-        except Exception as exc:            # one bad file does not stop the batch (code 1 if unexpected)
-            progress.clear()
-            if args.debug:
-                traceback.print_exc()
-            print(f"{job.src.name}: {one_line(exc)}", file=sys.stderr)
-            failures.append((job.src.name, exit_code(exc)))
-            continue
-        progress.clear()
-        for n in notes:
-            print(n, file=sys.stderr)
-        print(f"{what} {job.src.name} -> {job.out}", flush=True)
-    progress.clear()
-    ok = len(jobs) - len(failures)
-    maps_note = f" (maps in {args.save_maps}/<name>/)" if args.save_maps else ""
-    print(f"{what} {ok} of {len(jobs)} images into {args.output}/{maps_note}")
-    if failures:
-        print(f"relight: error: {len(failures)} of {len(jobs)} images failed (first: {failures[0][0]})",
-              file=sys.stderr)
-        return failures[0][1]
-    return EXIT_OK
+    refs = [Path(args.light_from).absolute()] if light is not None and args.light_from else []
+    task = functools.partial(_folder_task, args, light, refs)
+    try:
+        return batch.process_folder(
+            jobs, task, classify=exit_code, what=what, output=args.output, save_maps=args.save_maps,
+            model_path=str(Path(args.model).absolute()) if args.model else None, model=model,
+            n_jobs=args.jobs, dask=args.dask, progress=args.progress, debug=args.debug)
+    except batch.BatchError as exc:
+        raise CLIError(str(exc), EXIT_FAIL) from None
 
 
 def _cmd_run(args) -> int:
@@ -622,6 +575,14 @@ def _add_output_options(p) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs (never the input)")
     p.add_argument("--quality", type=_quality, default=95, metavar="Q",
                    help="JPEG/WebP quality 1-100 (default 95)")
+    b = p.add_argument_group("folder IN (relight_app.batch)")
+    g = b.add_mutually_exclusive_group()
+    g.add_argument("--jobs", type=_jobs, default=1, metavar="N",
+                   help="worker processes, each loading the model and the landmark detector once (default 1)")
+    g.add_argument("--dask", metavar="ADDRESS", help="run on the Dask distributed cluster whose scheduler is at "
+                   "ADDRESS (tcp://host:port); its workers need relight installed and the paths shared")
+    b.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="a progress bar on stderr (default: when stderr is a terminal)")
 
 
 def _add_commands(sub) -> None:

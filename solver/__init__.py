@@ -13,15 +13,24 @@ Array conventions, used by every module of the package:
 * Light directions point from the surface toward the light, in the same camera space.
 """
 
+import sys
+import types
+
 from ._version import __version__
-from .errors import RelightError, ImageError, ModelError, Cancelled
-from .sh import (sh_basis, sh_basis_jacobian, irradiance, lighting_from_direction, ambient_lighting,
-                 rotate_lighting, sh_rotation)
-from .model import load_model
-from .landmarks import detect_faces
-from .fit import fit_face
-from .shbmm import shbmm_fit
-from .decompose import Decomposition, NoFaceError, decompose, relight, delight, estimate_lighting
+
+#: Where each public name lives. The submodules load on first use (PEP 562), so ``import solver`` -- and a
+#: command like ``relight --help`` -- does not pay for numpy, scipy, OpenCV and dlib it does not use.
+_EXPORTS = {
+    "RelightError": "errors", "ImageError": "errors", "ModelError": "errors", "Cancelled": "errors",
+    "sh_basis": "sh", "sh_basis_jacobian": "sh", "irradiance": "sh", "lighting_from_direction": "sh",
+    "ambient_lighting": "sh", "rotate_lighting": "sh", "sh_rotation": "sh",
+    "load_model": "model",
+    "detect_faces": "landmarks",
+    "fit_face": "fit",
+    "shbmm_fit": "shbmm",
+    "Decomposition": "decompose", "NoFaceError": "decompose", "decompose": "decompose", "relight": "decompose",
+    "delight": "decompose", "estimate_lighting": "decompose",
+}
 
 __all__ = [
     "__version__",
@@ -31,3 +40,32 @@ __all__ = [
     "load_model", "detect_faces", "fit_face", "shbmm_fit",
     "Decomposition", "decompose", "relight", "delight", "estimate_lighting",
 ]
+
+
+def __getattr__(name: str):
+    """``solver.X`` for the names of ``__all__``: imported from their submodule on first use, then cached."""
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'solver' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
+
+class _Package(types.ModuleType):
+    """``solver``'s module type: ``solver.decompose`` stays the function (as when this package imported
+    everything eagerly) even after the import system binds the submodule of the same name to it."""
+
+    def __setattr__(self, name, value):
+        if isinstance(value, types.ModuleType) and value.__name__ == f"{__name__}.{name}" and name in _EXPORTS:
+            value = getattr(value, name)
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

@@ -35,7 +35,7 @@ from .errors import RelightError
 
 __all__ = [
     "Face", "detect_faces", "landmarks_in_box", "read_pts", "write_pts", "normalized_mean_error",
-    "N_LANDMARKS", "PREDICTOR_ENV", "as_landmarks",
+    "N_LANDMARKS", "PREDICTOR_ENV", "as_landmarks", "load_detector",
 ]
 
 N_LANDMARKS = 68
@@ -164,6 +164,13 @@ def _get_predictor():
                     raise RelightError(f"cannot load landmark model {path}: {exc}") from exc
                 _predictor = predictor
     return _predictor
+
+
+def load_detector() -> None:
+    """Load dlib's face detector and the 68-point shape predictor now rather than on the first
+    :func:`detect_faces` (a batch worker's start-up: about 2 s, paid once per process)."""
+    _get_detector()
+    _get_predictor()
 
 
 # --------------------------------------------------------------------------------------------------------------
