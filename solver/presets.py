@@ -15,12 +15,14 @@ that the face keeps the photo's exposure (the ``relight`` command line applies p
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from .errors import RelightError
-from .sh import lighting_from_direction
+
+if TYPE_CHECKING:       # numpy loads with the first preset_lighting: `relight presets` lists them without it
+    import numpy as np
 
 __all__ = ["Preset", "PRESETS", "UnknownPresetError", "direction_from_angles", "preset_lighting",
            "match_exposure"]
@@ -32,8 +34,8 @@ class UnknownPresetError(RelightError):
 
 def direction_from_angles(azimuth_deg: float, elevation_deg: float) -> tuple[float, float, float]:
     """Unit camera-space direction toward a light at azimuth ``A`` (+ = picture right) and elevation ``E``."""
-    a, e = np.radians(azimuth_deg), np.radians(elevation_deg)
-    v = (np.cos(e) * np.sin(a), np.sin(e), np.cos(e) * np.cos(a))
+    a, e = math.radians(azimuth_deg), math.radians(elevation_deg)
+    v = (math.cos(e) * math.sin(a), math.sin(e), math.cos(e) * math.cos(a))
     return tuple(float(round(c, 12)) + 0.0 for c in v)
 
 
@@ -89,6 +91,8 @@ def get_preset(name: str) -> Preset:
 
 def preset_lighting(name: str) -> np.ndarray:
     """SH lighting coefficients (9, 1) of the preset ``name`` (white light, the paper's convention)."""
+    from .sh import lighting_from_direction
+
     p = get_preset(name)
     return lighting_from_direction(p.direction, color=(1.0,), intensity=p.intensity, ambient=p.ambient)
 
@@ -102,6 +106,8 @@ def match_exposure(decomposition, lighting) -> np.ndarray:
     keeps its colour. The result has the shape of ``lighting``. Raises :class:`RelightError` when the
     target leaves the face (almost) unlit, e.g. a light from behind the head with no ambient.
     """
+    import numpy as np
+
     d = decomposition
     L = np.asarray(lighting, dtype=np.float64)
     w = np.asarray(d.mask, dtype=np.float64).ravel()[d.face_index]

@@ -152,14 +152,15 @@ def test_start_up_commands_import_no_numpy():
     assert r.returncode == 0, r.stderr
 
 
-def test_run_json_presets_stay_quick_to_import():
-    """``relight presets`` needs numpy for the directions, nothing heavier."""
+def test_presets_list_without_numpy():
+    """``relight presets`` (and ``--json``) list the presets without loading numpy or anything heavier."""
     code = ("import sys, contextlib, io\n"
             "from relight_app.cli import main\n"
             "with contextlib.redirect_stdout(io.StringIO()) as f:\n"
             "    assert main(['presets', '--json']) == 0\n"
+            "    assert main(['presets']) == 0\n"
             "assert 'rembrandt-left' in f.getvalue()\n"
-            "heavy = sorted(m for m in ('scipy', 'cv2', 'dlib', 'PIL', 'moderngl') if m in sys.modules)\n"
+            "heavy = sorted(m for m in ('numpy', 'scipy', 'cv2', 'dlib', 'PIL', 'moderngl') if m in sys.modules)\n"
             "assert not heavy, heavy\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
