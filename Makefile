@@ -35,6 +35,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/transfer.py
 	$(PY) benchmarks/stress.py
 	$(PY) benchmarks/invariance.py
+	$(PY) benchmarks/startup.py
+	$(PY) benchmarks/batch.py
 
 # Rebuild the shipped model from ../shared/data/CroppedYale and ../shared/data/ict-facekit (deterministic).
 model: $(STAMP)

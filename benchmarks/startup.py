@@ -8,7 +8,8 @@ first on ``sys.path``), ``--runs`` times (default 10) for ``relight --help``, ``
 ``relight run portraits/ffhq_00104.png -o OUT.jpg --light left --overwrite`` (the default method, mrf, and
 renderer, auto). For the photo run it also reports the solve's own stage times (``in X s`` of the command's
 report: read, landmarks, pose, rasterize, shbmm, mrf, composite) and the rest: interpreter start, imports, the
-face model and dlib models, the relight render and the write.
+face model and dlib models, the relight render and the write; and the one-off costs among them, each timed once
+in a fresh process in the order a run meets them (:data:`ONE_OFFS`).
 
 Goals (issue 13): ``--help`` and ``presets`` <= 0.3 s, the 1 MP photo <= 2 s. Writes
 ``benchmarks/results/startup.json`` (with the load average: on the shared 2-core machine the figures are noisy).
@@ -43,6 +44,36 @@ def _time(argv: list[str], env: dict) -> tuple[float, str]:
     return wall, r.stdout
 
 
+#: The one-off costs of a photo run, each timed in one fresh process in the order a run meets them.
+ONE_OFFS = r"""
+import json, sys, time
+t0 = time.perf_counter(); out = {}
+def lap(name):
+    global t0
+    t = time.perf_counter(); out[name] = round(t - t0, 3); t0 = t
+import relight_app.cli; lap("import relight_app.cli")
+import numpy; lap("import numpy")
+import scipy.optimize, scipy.ndimage, scipy.sparse; lap("import scipy (optimize, ndimage, sparse)")
+import cv2, PIL.Image; lap("import cv2, PIL")
+import solver.decompose, relight_app.export, relight_app.maps; lap("import solver.decompose, relight_app.export (the rest)")
+from solver.model import load_model; m = load_model(); lap("load_model (resources/face_model.npz)")
+import dlib; lap("import dlib")
+from solver.landmarks import _get_detector, _get_predictor
+_get_detector(); lap("dlib frontal face detector")
+_get_predictor(); lap("dlib 68-point predictor (99 MB .dat)")
+import moderngl; lap("import moderngl")
+from relight_app.render.gl import standalone_context; standalone_context(); lap("EGL context")
+print(json.dumps(out))
+"""
+
+
+def one_offs(env: dict) -> dict:
+    r = subprocess.run([sys.executable, "-c", ONE_OFFS], cwd=ROOT, env=env, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise SystemExit(f"one-off timing failed: {r.stderr.strip()}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10)
@@ -71,6 +102,9 @@ def main(argv=None) -> int:
                            "rest_median_s": round(med - med_solve, 3)}
     print(f"relight run 1 MP  median {med:.3f} s: solve stages {med_solve:.3f} s, the rest (start, imports, "
           f"models, render, write) {med - med_solve:.3f} s")
+    costs = one_offs(env)
+    results["run 1 MP"]["one_off_costs_s"] = costs
+    print("one-off costs of a run (one process, in order): " + ", ".join(f"{k} {v:.3f} s" for k, v in costs.items()))
     for name, goal in GOALS_S.items():
         results[name]["goal_s"] = goal
         results[name]["goal_met"] = results[name]["median_s"] <= goal

@@ -4,9 +4,10 @@ Commands::
 
     relight run IN -o OUT [--light PRESET | --light FILE.json | --light-from REF] [--method M]
                 [--landmarks FILE] [--save-maps DIR] [--overwrite] [--no-detail] [--relight-mode M] [--quality Q]
-                [--match-exposure | --no-match-exposure] [--model FILE.npz]
+                [--match-exposure | --no-match-exposure] [--model FILE.npz] [--jobs N | --dask ADDRESS]
+                [--progress | --no-progress]
     relight delight IN -o OUT [--method M] [--landmarks FILE] [--save-maps DIR] [--overwrite]
-                [--quality Q] [--model FILE.npz]
+                [--quality Q] [--model FILE.npz] [--jobs N | --dask ADDRESS] [--progress | --no-progress]
     relight estimate IN [--json] [--method M] [--landmarks FILE] [--model FILE.npz]
     relight presets [--json]
     relight model info|build ...,  relight demo ...
@@ -50,11 +51,10 @@ import time
 import warnings
 from pathlib import Path
 
+from relight_app.batch import IMAGE_SUFFIXES, Job as _Job  # the folder machinery (imports neither numpy nor solver)
 from solver.errors import one_line
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_FACE, EXIT_IMAGE, EXIT_MODEL = 0, 1, 2, 3, 4, 5
-
-from relight_app.batch import IMAGE_SUFFIXES, Job as _Job  # noqa: F401 (the folder machinery: relight_app.batch)
 
 
 class CLIError(Exception):
