@@ -220,17 +220,10 @@ def _pool(jobs, task, model_path, classify, debug, on_done, n_jobs):
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    saved = {k: os.environ.get(k) for k in WORKER_ENV}
-    _set_worker_env()           # inherited by the spawned workers before they import numpy
-    try:
-        executor = ProcessPoolExecutor(max_workers=n_jobs, mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_init_pool_worker, initargs=(model_path,))
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    # spawn: a fresh interpreter per worker, which imports this module (no numpy) and runs the initializer,
+    # so the thread limits are set before numpy loads
+    executor = ProcessPoolExecutor(max_workers=n_jobs, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_init_pool_worker, initargs=(model_path,))
     todo = iter(enumerate(jobs))
     running: dict = {}
     try:
