@@ -164,3 +164,13 @@ def test_presets_list_without_numpy():
             "assert not heavy, heavy\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_progress_bar_on_request_keeps_the_report(cli, serial, folder, tmp_path):
+    """``--progress`` draws tqdm's bar on stderr even when it is not a terminal; the per-file lines stay."""
+    out = tmp_path / "out"
+    r = cli("run", folder, "-o", out, *RUN[:-1], "--progress")
+    assert r.returncode == 4
+    assert r.stdout.splitlines() == [line.replace(str(folder.parent / "out_serial"), str(out))
+                                     for line in serial[0].stdout.splitlines()]
+    assert "4/4" in r.stderr and "photo" in r.stderr and "b_corrupt.png: " in r.stderr
