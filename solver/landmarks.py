@@ -36,7 +36,8 @@ from .errors import RelightError
 __all__ = [
     "Face", "detect_faces", "landmarks_in_box", "read_pts", "write_pts", "normalized_mean_error",
     "N_LANDMARKS", "PREDICTOR_ENV", "as_landmarks", "check_landmark_geometry", "find_faces", "pick_face",
-    "WEAK_SCORE", "CROP_SCORE", "CROP_AREA", "orientation_scores", "turned_score", "looks_upside_down", "UPSIDE_DOWN_MARGIN",
+    "load_detector", "WEAK_SCORE", "CROP_SCORE", "CROP_AREA", "orientation_scores", "turned_score",
+    "looks_upside_down", "UPSIDE_DOWN_MARGIN",
 ]
 
 N_LANDMARKS = 68
@@ -177,6 +178,13 @@ def _get_predictor():
                     raise RelightError(f"cannot load landmark model {path}: {exc}") from exc
                 _predictor = predictor
     return _predictor
+
+
+def load_detector() -> None:
+    """Load dlib's face detector and the 68-point shape predictor now rather than on the first
+    :func:`detect_faces` (a batch worker's start-up: about 2 s, paid once per process)."""
+    _get_detector()
+    _get_predictor()
 
 
 # --------------------------------------------------------------------------------------------------------------
