@@ -469,8 +469,10 @@ def evaluate(decomposition, face: SyntheticFace, damage=None, *, changed=None, r
     inside, outside = region & dmg, region & ~chg
     if not outside.any():
         raise RelightError("no undamaged face pixels to fit the albedo scale on")
-    k = albedo_scale(d.albedo, face.albedo, outside)
-    est = np.asarray(d.albedo, dtype=np.float64)
+    # the estimate as recovered (up to the gain k): the unclipped reflectance, not the [0, 1] image ``albedo``
+    estimate = d.albedo if getattr(d, "reflectance", None) is None else d.reflectance
+    k = albedo_scale(estimate, face.albedo, outside)
+    est = np.asarray(estimate, dtype=np.float64)
     est = (est[..., None] if est.ndim == 2 else est) * k
     tru = np.asarray(face.albedo, dtype=np.float64)
     tru = tru[..., None] if tru.ndim == 2 else tru

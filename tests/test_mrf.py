@@ -207,7 +207,9 @@ def test_delight_returns_rho(portrait_mrf):
     out = solver.delight(d)
     inner = d.mask >= 1.0
     np.testing.assert_allclose(out[inner], np.clip(d.albedo[inner], 0, 1), atol=1e-6)
-    albedo = d.albedo.reshape(-1, 3)[d.face_index]
+    # the albedo is the reflectance clipped to [0, 1] (issue 13: 1.1 % of this face's skin is above 1)
+    np.testing.assert_array_equal(d.albedo, np.clip(d.reflectance, 0.0, 1.0))
+    albedo = d.reflectance.reshape(-1, 3)[d.face_index]
     skin = d.region.skin
     np.testing.assert_allclose(albedo[skin], d.rho[skin] * d.chroma, rtol=1e-5, atol=1e-6)
     # off the skin (eyes, brows, lips, the inner mouth) the albedo is the photo over its shading under the
