@@ -176,8 +176,8 @@ class Decomposition:
     whose albedo is the photo over the shading, ``I / E(n; l)``, where that shading is small, and in Eq. 13's
     division by a small shading), ``reflectance`` (the same, unclipped: what Eq. 22 renders with,
     :func:`solver.relighting.maps_from_decomposition`'s albedo map, so relit pixels never depend on the
-    clipping; None for a decomposition made without it: ``albedo`` then), ``normals`` H x W x 3 camera-space unit normals (0 outside),
-    ``lighting`` (9, C) white-balanced lighting, ``chroma`` (C,), ``shb`` the fitted SH basis values
+    clipping; None for a decomposition made without it: ``albedo`` then), ``normals`` H x W x 3
+    camera-space unit normals (0 outside), ``lighting`` (9, C) white-balanced lighting, ``chroma`` (C,), ``shb`` the fitted SH basis values
     (n, 9) at the face pixels, ``timings`` seconds per stage, ``source`` the ImageInfo of a file input,
     ``ratio_weight`` (n,) in [0, 1] or None: where the face is relit by the shading ratio on its normals
     (:func:`solver.relighting.relight_normal_ratio`: the photo's own texture under the new shading, for
