@@ -23,6 +23,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")       # the relight-app cases (qapp), run alone too
+
 import fuzz_corpus
 import numpy as np
 import pytest
