@@ -14,8 +14,12 @@ frame:
 * ``numpy_ms``: :func:`relight_app.render.reference.render` of the same frame (the Gaussian ratio precomputed,
   as the GL renderer does at upload).
 
-Median over the frames after one warm-up frame; all ratios come from the same run. Goals: GL relit
-view <= 8 / 30 / 115 ms at 512^2 / 1024^2 / 2048^2 and >= 3x faster than numpy.
+Median over the frames after one warm-up frame. The shared 2-core host's llvmpipe throughput drifts by
+up to 2x over seconds (the same build measured 5.9 and 10.3 ms at 512^2 a minute apart), so the GL figures
+are measured in ``--rounds`` rounds (default 5), each round timing every size and mode once (uploading
+again), and the reported ``gl_ms`` / ``gl_read_ms`` are the median over the rounds (each round's figure,
+min and max in the JSON); numpy is timed in the first round. Goals: GL relit view <= 8 / 30 / 115 ms at
+512^2 / 1024^2 / 2048^2 and >= 3x faster than numpy.
 """
 
 from __future__ import annotations
@@ -98,35 +102,54 @@ def main(argv=None):
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "render.json"))
     ap.add_argument("--frames", type=int, default=10)
     ap.add_argument("--numpy-frames", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args(argv)
 
     from relight_app.render.renderer import Renderer
 
     r = Renderer()
     info = r.ctx.info
+    modes = (("ratio", "ratio"), ("eq22", "eq22"), ("hybrid", "eq22"))
+    rounds = {(n, name): {"gl_ms": [], "gl_read_ms": [], "upload_ms": []} for n in SIZES for name, _ in modes}
+    numpy_ms = {}
+    for k_round in range(args.rounds):
+        for n in SIZES:
+            for name, mode in modes:
+                maps = synthetic_maps(n, hybrid=name == "hybrid")
+                t0 = time.perf_counter()
+                r.upload(maps)
+                r.ctx.finish()
+                got = rounds[(n, name)]
+                got["upload_ms"].append(1000.0 * (time.perf_counter() - t0))
+                got["gl_ms"].append(_median_ms(lambda k: r.render(lighting(k), mode=mode, read=False), args.frames))
+                got["gl_read_ms"].append(_median_ms(lambda k: r.render(lighting(k), mode=mode), args.frames))
+                if k_round == 0:
+                    sigma, radius = rr.detail_kernel(maps.face_width)
+                    detail = rr.gaussian_detail(rr.sanitize(maps).image, sigma, radius)
+                    numpy_ms[(n, name)] = _median_ms(
+                        lambda k: reference.render(maps, lighting(k), mode=mode, detail_ratio=detail),
+                        args.numpy_frames)
+        print(f"round {k_round + 1}/{args.rounds}: " + "  ".join(
+            f"{n} {name} {rounds[(n, name)]['gl_ms'][-1]:.1f}" for n in SIZES for name, _ in modes), flush=True)
     results = []
     all_met = True
     for n in SIZES:
         row = {"size": n}
-        for name, mode in (("ratio", "ratio"), ("eq22", "eq22"), ("hybrid", "eq22")):
-            maps = synthetic_maps(n, hybrid=name == "hybrid")
-            t0 = time.perf_counter()
-            r.upload(maps)
-            r.ctx.finish()
-            upload_ms = 1000.0 * (time.perf_counter() - t0)
-            sigma, radius = rr.detail_kernel(maps.face_width)
-            detail = rr.gaussian_detail(rr.sanitize(maps).image, sigma, radius)
-            gl = _median_ms(lambda k: r.render(lighting(k), mode=mode, read=False), args.frames)
-            gl_read = _median_ms(lambda k: r.render(lighting(k), mode=mode), args.frames)
-            npy = _median_ms(lambda k: reference.render(maps, lighting(k), mode=mode, detail_ratio=detail),
-                             args.numpy_frames)
+        for name, _ in modes:
+            got = rounds[(n, name)]
+            gl, gl_read = float(np.median(got["gl_ms"])), float(np.median(got["gl_read_ms"]))
+            npy = numpy_ms[(n, name)]
             met_time = gl <= GOALS_MS[n]
             met_speed = npy / gl >= SPEEDUP_GOAL
             row[name] = {"gl_ms": gl, "gl_read_ms": gl_read, "numpy_ms": npy, "speedup": npy / gl,
-                         "speedup_with_read": npy / gl_read, "goal_ms": GOALS_MS[n], "upload_ms": upload_ms,
+                         "speedup_with_read": npy / gl_read, "goal_ms": GOALS_MS[n],
+                         "upload_ms": float(np.median(got["upload_ms"])),
+                         "gl_ms_rounds": [round(v, 2) for v in got["gl_ms"]],
+                         "gl_ms_min": min(got["gl_ms"]), "gl_ms_max": max(got["gl_ms"]),
                          "time_goal_met": met_time, "speedup_goal_met": met_speed}
             all_met &= met_time and met_speed
-            print(f"{n:5d}^2 {name:6s} GL {gl:8.2f} ms  GL+read {gl_read:8.2f} ms  numpy {npy:9.1f} ms  "
+            print(f"{n:5d}^2 {name:6s} GL {gl:8.2f} ms ({min(got['gl_ms']):.1f}-{max(got['gl_ms']):.1f})  "
+                  f"GL+read {gl_read:8.2f} ms  numpy {npy:9.1f} ms  "
                   f"x{npy / gl:6.1f}  goal <= {GOALS_MS[n]:.0f} ms: {'met' if met_time else 'NOT met'}; "
                   f">= {SPEEDUP_GOAL:.0f}x: {'met' if met_speed else 'NOT met'}", flush=True)
         results.append(row)
@@ -137,7 +160,7 @@ def main(argv=None):
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                     "gl_renderer": info.get("GL_RENDERER"), "gl_version": info.get("GL_VERSION"),
                     "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()]},
-        "frames": args.frames, "numpy_frames": args.numpy_frames, "view": "relit, detail on",
+        "frames": args.frames, "numpy_frames": args.numpy_frames, "rounds": args.rounds, "view": "relit, detail on",
         "goals": {"gl_ms": GOALS_MS, "speedup": SPEEDUP_GOAL}, "all_goals_met": bool(all_met),
         "results": results,
     }

@@ -6,18 +6,20 @@
 //   u_image   rgb = photo (gray replicated), a = effective mask (0 where the normal is unusable)
 //   u_albedo  rgb = albedo, a = b9 (the ninth SH basis value)
 //   u_b0      b1..b4, u_b1 b5..b8 (per-pixel fitted SH basis values b of Eq. 16, 0 outside the face)
-//   u_normals rgb = camera-space normal, a = ratio weight k (1: relit by the shading ratio on the normals)
+//   u_normals rgb = camera-space normal, a = max(E(n; w.l_s), 0) + w.neps, the source part of the shading
+//             ratio on the normals (constant per upload, computed at upload; one fetch gives all that
+//             ratio needs, where most of a face is relit by it alone)
 //   u_blur    rgb = G(I), the Gaussian-blurred photo (computed once at upload by blur.frag)
 //   u_ratio   rgb = K = I / (max(b.l_s, 0) + eps) (the source-lighting part of Eq. 16, constant per
 //             upload, computed at upload), a = b9
-//   u_den     r = w.max(E(n; l_s), 0) + w.neps, the source part of the shading ratio on the normals
-//             (constant per upload, computed at upload)
+//   u_weight  r = ratio weight k (1: relit by the shading ratio on the normals)
 // Modes: 0 = ratio (Eq. 16: I (max(b.l_t,0) + eps) / (max(b.l_s,0) + eps) = K (max(b.l_t,0) + eps);
 //                   b.l_t without detail),
 //        1 = eq22  (rho sum_i h_i(n) l_i, times clip((I + e) / (G + e), 0, max) with detail).
 // The face is then mixed toward the shading ratio on the normals by k (with or without detail):
-//   I min(tint (w.max(E(n; l_t) tscale, 0) + w.neps) / (w.max(E(n; l_s), 0) + w.neps), max)
-//   (w the luminance weights, tscale = chroma in eq22 mode; solver.relighting.relight_normal_ratio).
+//   I min(tint (max(E(n; w.(l_t tscale)), 0) + w.neps) / (max(E(n; w.l_s), 0) + w.neps), max)
+//   (w the luminance weights, so w.l is the luminance light (9,); tscale = chroma in eq22 mode;
+//   solver.relighting.relight_normal_ratio).
 // Views: 0 relit, 1 original, 2 split, 3 albedo, 4 normals, 5 shading, 6 mask.
 
 uniform sampler2D u_image;
@@ -27,15 +29,15 @@ uniform sampler2D u_b1;
 uniform sampler2D u_normals;
 uniform sampler2D u_blur;
 uniform sampler2D u_ratio;
-uniform sampler2D u_den;
+uniform sampler2D u_weight;
 
 uniform vec3 u_light[9];     // target lighting, per channel (the only per-frame data)
 uniform vec3 u_eps;          // the ratio's guard (ratio mode)
-uniform vec3 u_neps;         // that ratio's guard
-uniform vec3 u_tscale;       // per-channel scale of the target irradiance in that ratio (chroma in eq22)
+uniform float u_lum_light[9];  // the target's luminance light w.(l_t tscale) of that ratio (per frame)
+uniform float u_neps;        // that ratio's guard, w.neps
 uniform float u_ratio_max;   // its upper cap (solver.relighting.RATIO_MAX)
-uniform vec3 u_lum;          // luminance weights: that ratio is one for all channels ...
-uniform vec3 u_tint;         // ... times the light's colour change (solver.relighting.ratio_tint, per frame)
+uniform vec3 u_tint;         // that ratio is one for all channels, times the light's colour change
+                             // (solver.relighting.ratio_tint, per frame)
 uniform float u_detail_eps;
 uniform float u_detail_max;
 
@@ -96,6 +98,13 @@ vec3 irradiance(vec3 n) {    // E(n; l_t) = sum_i h_i(n) l_i (Eq. 4), per channe
          + C21 * x * z * u_light[6] + C21 * x * y * u_light[7] + C22 * (x * x - y * y) * u_light[8];
 }
 
+float luminance_irradiance(vec3 n) {   // E(n; w.l_t): one channel, the luminance light
+    float x = n.x, y = n.y, z = n.z;
+    return C0 * u_lum_light[0] + C1 * z * u_lum_light[1] + C1 * y * u_lum_light[2] + C1 * x * u_lum_light[3]
+         + C20 * (3.0 * z * z - 1.0) * u_lum_light[4] + C21 * y * z * u_lum_light[5]
+         + C21 * x * z * u_lum_light[6] + C21 * x * y * u_lum_light[7] + C22 * (x * x - y * y) * u_lum_light[8];
+}
+
 vec3 shade(vec4 b0, vec4 b1, float b8) {
     return b0.x * u_light[0] + b0.y * u_light[1] + b0.z * u_light[2] + b0.w * u_light[3]
          + b1.x * u_light[4] + b1.y * u_light[5] + b1.z * u_light[6] + b1.w * u_light[7]
@@ -145,7 +154,7 @@ void main() {
 #elif PATH == 2
         float kw = 1.0;
 #else
-        float kw = (view == 5) ? 0.0 : nk.a;   // the ratio weight; 1 (most of a hybrid face): the ratio alone
+        float kw = (view == 5) ? 0.0 : texelFetch(u_weight, p, 0).r;   // the ratio weight; 1 (most of a hybrid face): the ratio alone
 #endif
 #if PATH != 2
         if (kw < 1.0) {
@@ -175,8 +184,7 @@ void main() {
 #endif
 #if PATH != 1
         if (kw > 0.0) {
-            vec3 Et = max(irradiance(nk.rgb) * u_tscale, 0.0);
-            float r = (dot(Et, u_lum) + dot(u_neps, u_lum)) / texelFetch(u_den, p, 0).r;
+            float r = (max(luminance_irradiance(nk.rgb), 0.0) + u_neps) / nk.a;
             vec3 ratio = I * min(r * u_tint, vec3(u_ratio_max));
 #if PATH == 2
             face = ratio;

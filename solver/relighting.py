@@ -206,9 +206,10 @@ def relight_eq22(albedo, normals, lighting, detail=None) -> np.ndarray:
 def relight_normal_ratio(image, normals, target, source, eps, tint=None) -> np.ndarray:
     """The shading ratio on the recovered geometry: ``I r(n) t`` with the luminance ratio
 
-        r(n) = (w . max(E(n; l_t), 0) + w . eps) / (w . max(E(n; l_s), 0) + w . eps),
+        r(n) = (max(E(n; w . l_t), 0) + w . eps) / (max(E(n; w . l_s), 0) + w . eps),
 
-    ``E(n; l) = sum_i h_i(n) l_i`` (Eq. 4) per channel, ``w`` = :data:`LUMINANCE` (1 for one channel),
+    ``E(n; l) = sum_i h_i(n) l_i`` (Eq. 4) of the luminance light ``w . l`` (9,), ``w`` = :data:`LUMINANCE`
+    (1 for one channel),
     and the per-channel tint ``t`` (:func:`ratio_tint`; None: 1). ``image`` (..., C), ``normals`` (..., 3),
     ``target`` and ``source`` (9, C) raw per-channel lighting, ``eps`` (C,) the guard. It keeps the photo's
     own texture and changes only its shading, which is how parts without a statistical albedo (eyes,
@@ -218,14 +219,18 @@ def relight_normal_ratio(image, normals, target, source, eps, tint=None) -> np.n
     facing the camera differently in each channel (over a face's normals h1 and h3 are nearly
     collinear), so per-channel ratios agree on the face but part where the geometry turns away (ears,
     the halo, grazing edges), where they tinted the relit photo blue or red. The light's colour change is
-    the tint. The ratio is capped at :data:`RATIO_MAX`: where the recovered geometry faces away from the
+    the tint. The irradiance is that of the luminance light, clamped once (for a light of one shape in
+    every channel, a preset's, the same as the luminance of the clamped channels; one SH sum a pixel
+    instead of three in the renderer). The ratio is capped at :data:`RATIO_MAX`: where the recovered geometry faces away from the
     photo's light the source shading is small and would turn sensor noise into specks."""
     I = np.asarray(image)
     C = I.shape[-1]
     h = sh_basis(np.asarray(normals, dtype=np.float64))
     w = LUMINANCE if C == 3 else np.full(C, 1.0 / C)
     ew = float((np.asarray(eps, dtype=np.float64).reshape(-1)[-C:] * w).sum())
-    r = ((np.maximum(h @ target, 0.0) @ w + ew) / (np.maximum(h @ source, 0.0) @ w + ew))[..., None]
+    lt = np.asarray(target, dtype=np.float64) @ w
+    ls = np.asarray(source, dtype=np.float64) @ w
+    r = ((np.maximum(h @ lt, 0.0) + ew) / (np.maximum(h @ ls, 0.0) + ew))[..., None]
     t = np.ones(C) if tint is None else np.asarray(tint, dtype=np.float64)
     return I * np.minimum(r * t, RATIO_MAX)
 

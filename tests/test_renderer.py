@@ -203,10 +203,10 @@ def test_ratio_weight_relights_by_the_shading_ratio_on_the_normals(renderer, whi
     I = d.image.reshape(-1, 3)[d.face_index[eyes]]
     ratio = out.reshape(-1, 3)[d.face_index[eyes]] / np.maximum(I, 1e-3)
     n = d.normals.reshape(-1, 3)[d.face_index[eyes]]
-    E = lambda lt: np.maximum(solver.sh_basis(n) @ lt, 0.0)          # noqa: E731
-    w, ew = rr.LUMINANCE, float(d.normal_ratio_eps() @ rr.LUMINANCE)     # one luminance ratio, tinted
+    w, ew = rr.LUMINANCE, float(d.normal_ratio_eps() @ rr.LUMINANCE)     # one luminance ratio, tinted:
+    E = lambda lt: np.maximum(solver.sh_basis(n) @ (lt @ w), 0.0)    # noqa: E731  (the luminance light's)
     tint = rr.ratio_tint(d.mean_basis(), d.target(L), d.raw_lighting)
-    want = np.minimum(((E(d.target(L)) @ w + ew) / (E(d.raw_lighting) @ w + ew))[:, None] * tint, rr.RATIO_MAX)
+    want = np.minimum(((E(d.target(L)) + ew) / (E(d.raw_lighting) + ew))[:, None] * tint, rr.RATIO_MAX)
     bright = (I > 0.1).all(1) & (out.reshape(-1, 3)[d.face_index[eyes]] < 0.99).all(1)
     m = d.mask.ravel()[d.face_index[eyes]][:, None]
     np.testing.assert_allclose((ratio[bright] - 1) / m[bright] + 1, want[bright], rtol=2e-3)

@@ -4,12 +4,13 @@ The maps (:class:`solver.relighting.RenderMaps`) are uploaded once (:meth:`Rende
 RGBA32F textures, sanitised as the reference does (:func:`solver.relighting.sanitize`):
 
 * ``image``   rgb photo, a = effective mask;   ``albedo`` rgb albedo, a = b9;
-* ``b0``, ``b1`` SH basis values b1..b4, b5..b8;  ``normals`` rgb;
+* ``b0``, ``b1`` SH basis values b1..b4, b5..b8;
+* ``normals`` rgb, a = the per-upload source part of the shading ratio on the normals,
+  ``max(E(n; w . l_s), 0) + w . eps`` (:func:`solver.relighting.relight_normal_ratio`);
 * ``blur``    the Gaussian-blurred photo G(I) of the detail ratio (Sec. 7.1), computed at upload by two
   1-D passes of ``shaders/blur.frag`` (rows, then columns) into float textures;
 * ``ratio``   rgb K = I / (max(b.l_s, 0) + eps), the per-upload source part of Eq. 16, a = b9;
-* ``den``     the per-upload source part of the shading ratio on the normals,
-  ``w . max(E(n; l_s), 0) + w . eps`` (:func:`solver.relighting.relight_normal_ratio`), one channel.
+* ``weight``  the ratio weight (one channel).
 
 A frame (:meth:`Renderer.render`) draws ``shaders/relight_frame.frag`` block by block: at upload the
 maps are cut into square blocks of texels (:func:`classify_blocks`), each classed by what its face
@@ -20,7 +21,7 @@ blocks, mapped to output pixels and merged into rectangles (``shaders/relight_re
 program compiled for that class only (llvmpipe runs both sides of every ``if``, so a program holding
 all paths costs their sum on every pixel; compile-time variants also drop the resampling, the flip and
 the display transfer when a frame does not need them). The pixels are those of one program over the
-whole frame. The target lighting is the only per-frame data (27 floats of uniforms, 3 of tint), so
+whole frame. The target lighting is the only per-frame data (27 floats of uniforms, 9 of its luminance, 3 of tint), so
 relighting never touches a texture (``upload_count`` counts texture uploads). Frames render offscreen into an RGBA32F framebuffer
 and are read back as H x W x 3 float32 (rows top first), or are drawn into a caller's framebuffer
 (:meth:`Renderer.render_to`, e.g. Qt's ``ctx.detect_framebuffer()``; rows flipped so the photo's top
@@ -129,7 +130,7 @@ class Renderer:
         self._tex: dict = {}
         self._target = None            # (size, texture, framebuffer) of the offscreen tile
         self._units = {"u_image": 0, "u_albedo": 1, "u_b0": 2, "u_b1": 3, "u_normals": 4, "u_blur": 5,
-                       "u_ratio": 6, "u_den": 7}
+                       "u_ratio": 6, "u_weight": 7}
         self._vert = load_shader("relight_rect.vert")
         self._blocks = None            # (block size, classes) of the uploaded maps (classify_blocks)
         self._geometry = {}            # draw key -> (vertex bytes, [(class, first, count)])
@@ -245,9 +246,9 @@ class Renderer:
                 "u_albedo": self._texture(np.concatenate([mp.albedo, mp.b[..., 8:9]], axis=2)),
                 "u_b0": self._texture(mp.b[..., 0:4]),
                 "u_b1": self._texture(mp.b[..., 4:8]),
-                "u_normals": self._texture(np.concatenate([mp.normals, mp.ratio_weight[..., None]], axis=2)),
+                "u_normals": self._texture(np.concatenate([mp.normals, _source_shading(mp)[..., None]], axis=2)),
                 "u_ratio": self._texture(np.concatenate([K, mp.b[..., 8:9]], axis=2)),
-                "u_den": self._texture(_source_shading(mp)),
+                "u_weight": self._texture(mp.ratio_weight),
             }
             # Gaussian of the detail ratio: rows into tmp, columns into blur (float textures)
             sigma, radius = rl.detail_kernel(mp.face_width)
@@ -317,16 +318,15 @@ class Renderer:
             mp = self.maps
             self._set("u_src_size", (mp.shape[1], mp.shape[0]))
             self._write("u_eps", mp.eps)
-            self._write("u_neps", mp.normal_eps)
+            self._set("u_neps", float(np.dot(mp.normal_eps, rl.LUMINANCE)))
             self._set("u_ratio_max", float(rl.RATIO_MAX))
-            self._write("u_tscale", mp.chroma if key[0] == _MODES["eq22"] else np.ones(3))
-            self._write("u_lum", rl.LUMINANCE)
             self._set("u_detail_eps", float(rl.DETAIL_EPS))
             self._set("u_detail_max", float(rl.DETAIL_MAX))
             self._constants[key] = mp
         self._write("u_light", L)                       # the per-frame data: 27 floats ...
         mp = self.maps
         raw = L * (mp.chroma if key[0] == _MODES["eq22"] else np.ones(3))[None, :]
+        self._write("u_lum_light", raw @ rl.LUMINANCE)                                 # ... its luminance ...
         self._write("u_tint", rl.ratio_tint(mp.mean_basis, raw, mp.source_lighting))   # ... and 3 of tint
         self._set("u_split_col", split_column(split, w))
         self._set("u_out_size", (int(w), int(h)))
@@ -474,15 +474,16 @@ class Renderer:
 
 
 def _source_shading(mp: rl.RenderMaps, rows: int = 256) -> np.ndarray:
-    """H x W float32: ``w . max(E(n; l_s), 0) + w . eps`` over the maps' normals, the denominator of
+    """H x W float32: ``max(E(n; w . l_s), 0) + w . eps`` over the maps' normals, the denominator of
     :func:`solver.relighting.relight_normal_ratio` (constant per upload), in bands of ``rows`` rows."""
     w = rl.LUMINANCE
     ew = float(np.dot(mp.normal_eps, w))
+    ls = mp.source_lighting @ w
     H, W = mp.shape
     out = np.empty((H, W), np.float32)
     for y in range(0, H, rows):
         n = mp.normals[y:y + rows].astype(np.float64)
-        out[y:y + rows] = np.maximum(sh_basis(n) @ mp.source_lighting, 0.0) @ w + ew
+        out[y:y + rows] = np.maximum(sh_basis(n) @ ls, 0.0) + ew
     return out
 
 
