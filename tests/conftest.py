@@ -41,6 +41,20 @@ def data_dir() -> Path:
     return DATA
 
 
+#: The small model's subjects and UV texel frame (the shipped one is built from all 38 on 176 texels).
+SMALL_MODEL_SUBJECTS = ["yaleB11", "yaleB15", "yaleB22"]
+SMALL_MODEL_RESOLUTION = 96
+
+
+@pytest.fixture(scope="session")
+def small_model(data_dir):
+    """A face model built by the builder from three Yale subjects on a reduced texel frame (built once)."""
+    from solver.model.build import build_model
+
+    return build_model(data_dir / "CroppedYale", data_dir / "ict-facekit", subjects=SMALL_MODEL_SUBJECTS,
+                       resolution=SMALL_MODEL_RESOLUTION)
+
+
 @pytest.fixture(scope="session")
 def portraits_dir(data_dir) -> Path:
     """The portrait photos (obama.jpg, ffhq_*.png, ...)."""

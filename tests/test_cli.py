@@ -59,7 +59,7 @@ def test_model_build_small_and_refusals(cli, data_dir, tmp_path):
     shipped = shipped_model_path()
     before = shipped.stat().st_mtime_ns
     r = cli("model", "build", "--data", data_dir / "CroppedYale", "--subjects", "yaleB11", "yaleB15",
-            "--no-loso", cwd=tmp_path)
+            "--no-loso", "--resolution", "64", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     out = tmp_path / "face_model.npz"            # the default output is in the working folder
     assert load_model(out).subjects == ["yaleB11", "yaleB15"]

@@ -177,15 +177,12 @@ def test_screenshot_with_preset_shows_the_relit_face(qapp, obama, tmp_path, caps
     assert "unknown preset" in capsys.readouterr().err
 
 
-def test_screenshot_with_another_model(qapp, obama, data_dir, tmp_path, capsys):
-    """--model: another model file (here a small one built from two Yale subjects, on a 96-texel UV frame)
-    solves in the app and relights the face otherwise; a missing model file is exit 5, one line."""
-    from solver.model.build import build_model
+def test_screenshot_with_another_model(qapp, obama, small_model, tmp_path, capsys):
+    """--model: another model file (here the small one built from three Yale subjects, on a 96-texel UV
+    frame) solves in the app and relights the face otherwise; a missing model file is exit 5, one line."""
     from solver.model.face_model import save_model
 
-    small = save_model(build_model(data_dir / "CroppedYale", data_dir / "ict-facekit",
-                                   subjects=["yaleB11", "yaleB15"], resolution=96, loso=False),
-                       tmp_path / "small.npz")
+    small = save_model(small_model, tmp_path / "small.npz")
     shipped, other = tmp_path / "shipped.png", tmp_path / "other.png"
     assert gui.main([str(obama), "--screenshot", str(shipped), "--preset", "left", *FAST]) == 0
     assert gui.main([str(obama), "--screenshot", str(other), "--preset", "left", *FAST,

@@ -163,11 +163,11 @@ def test_memory_error_is_one_line_and_exit_1(cli, portrait, tmp_path, monkeypatc
 
 @pytest.mark.parametrize("layout", ["gray", "rgba", "la", "rgb16"])
 def test_layouts_kept_through_the_working_copy(cli, portrait, tmp_path, layout):
-    """A 3.6 MP gray, RGBA, gray + alpha or 16-bit photo relit and delit through a working copy: the output
+    """A 2.7 MP gray, RGBA, gray + alpha or 16-bit photo relit and delit through a working copy: the output
     has the photo's size, mode, bit depth and its alpha channel unchanged, and the face is relit."""
     from PIL import Image
 
-    big = cv2.resize(portrait, (1900, 1900), interpolation=cv2.INTER_AREA)
+    big = cv2.resize(portrait, (1650, 1650), interpolation=cv2.INTER_AREA)     # just above DIRECT_PIXELS
     gray = cv2.cvtColor(big, cv2.COLOR_RGB2GRAY)
     alpha = np.full(big.shape[:2], 200, np.uint8)
     alpha[:100] = 0

@@ -12,19 +12,13 @@ from solver.model.ict import load_ict
 from solver.model.uv import (DEFAULT_RESOLUTION, REGION_NAMES, landmark_uv, region_labels, render_mesh,
                              texel_frame, uv_to_texel, vertex_normals)
 
-SUBJECTS = ["yaleB11", "yaleB15", "yaleB22"]
-RESOLUTION = 96          # reduced texel frame for the 3-subject build (the shipped one is 176)
+from conftest import SMALL_MODEL_RESOLUTION as RESOLUTION, SMALL_MODEL_SUBJECTS as SUBJECTS
 
 
 @pytest.fixture(scope="module")
 def ict(data_dir):
     return load_ict(data_dir / "ict-facekit")
 
-
-@pytest.fixture(scope="module")
-def small_model(data_dir):
-    return build_model(data_dir / "CroppedYale", data_dir / "ict-facekit", subjects=SUBJECTS,
-                          resolution=RESOLUTION)
 
 
 def test_texel_frame_at_the_shipped_resolution(ict):
