@@ -4,7 +4,7 @@ Commands::
 
     relight run IN -o OUT [--light PRESET | --light FILE.json | --light-from REF] [--method M]
                 [--landmarks FILE] [--save-maps DIR] [--overwrite] [--no-detail] [--relight-mode M] [--quality Q]
-                [--match-exposure | --no-match-exposure] [--model FILE.npz] [--face N] [--strict]
+                [--scope face|person] [--match-exposure | --no-match-exposure] [--model FILE.npz] [--face N] [--strict]
                 [--jobs N | --dask ADDRESS] [--progress | --no-progress]
     relight delight IN -o OUT [--method M] [--landmarks FILE] [--save-maps DIR] [--overwrite]
                 [--quality Q] [--model FILE.npz] [--face N] [--strict] [--jobs N | --dask ADDRESS]
@@ -293,7 +293,7 @@ def _plan(args) -> tuple[list[_Job], bool]:
 
 def _check_targets(jobs: list[_Job], args, inputs: list[Path]) -> None:
     """Usage errors, before any work: outputs that are inputs, or exist without --overwrite."""
-    from relight_app.maps import MAP_NAMES
+    from relight_app.maps import ALL_MAP_NAMES as MAP_NAMES
     from solver.io import same_file
 
     existing = []
@@ -532,6 +532,10 @@ def _strict_precheck(src: Path, args, model, landmarks) -> None:
     _refuse_if_strict(fit_plausibility(fit_face(landmarks, model.ict_mesh()), landmarks, shape), args)
 
 
+#: ``relight run --scope`` (solver.person.SCOPES, spelled here so --help imports no numpy).
+SCOPE_CHOICES = ("face", "person")
+
+
 def _solve(src: Path, args, model, landmarks):
     """``(decomposition, notes)``: the face ``--face`` picks (or ``landmarks``), decomposed, with the notes
     on which face and on an implausible fit (:func:`_pick_face`, :func:`_plausibility_notes`)."""
@@ -543,9 +547,21 @@ def _solve(src: Path, args, model, landmarks):
     if getattr(args, "strict", False):      # refuse before the solve (the fit is decompose's own, ~0.3 s)
         _refuse_if_strict(problems, args)
         _strict_precheck(src, args, model, landmarks)
-    d = decompose(src, model=model, method=args.method, landmarks=landmarks, rasterizer=_rasterizer(args))
+    person = getattr(args, "scope", "face") == "person"
+    # the person scope needs the whole person in the working copy of a large photo: the whole photo
+    # scaled down, not the face's crop (whose edge would show where the person goes on)
+    d = decompose(src, model=model, method=args.method, landmarks=landmarks, rasterizer=_rasterizer(args),
+                  crop=not person)
     if t_detect:
         d.timings["landmarks"] = d.timings.get("landmarks", 0.0) + t_detect
+    if person:
+        import time
+
+        from solver.person import with_scope
+
+        t = time.perf_counter()
+        d = with_scope(d, "person", model=model, rasterizer=_rasterizer(args))
+        d.timings["person"] = time.perf_counter() - t
     return d, notes + _plausibility_notes(d, src, args, problems)
 
 
@@ -818,6 +834,11 @@ def _add_commands(sub) -> None:
                     "recovered geometry, Eq. 22 only where the photo lost the face: cast shadows, highlights "
                     "and occluders inside it, attached shadows), eq22 (the paper's Eq. 22 with the Gaussian "
                     "ratio detail on all the skin), ratio (Eq. 16; shbmm's only mode)")
+    pr.add_argument("--scope", choices=SCOPE_CHOICES, default="person",
+                    help="what takes the new light: person (the default: the face, and hair, ears, neck and "
+                    "shoulders inside an automatic matte of the person, by the shading ratio on an "
+                    "approximate geometry; the background keeps its light) or face (the face, fading out "
+                    "just beyond it)")
     _add_decompose_options(pr)
     pr.set_defaults(func=_cmd_run)
 

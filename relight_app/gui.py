@@ -697,7 +697,7 @@ class MainWindow(QMainWindow):
         return bool(path) and self._attempt(self.export_delit, path)
 
     def export_maps_dialog(self) -> bool:
-        from relight_app.maps import MAP_NAMES
+        from relight_app.maps import ALL_MAP_NAMES as MAP_NAMES
 
         folder = QFileDialog.getExistingDirectory(self, "Export maps into folder", self._last_dir)
         if not folder:

@@ -19,6 +19,12 @@
 ``landmarks.json``
     The 68 landmarks used, in the format of the demo (``image``, ``convention``, ``landmarks``);
     ``relight run --landmarks landmarks.json`` reads it back.
+``scope.json``
+    What the relight changed: ``{"scope": "face" | "person", "matte_strokes": [...]}`` (the user's brush
+    strokes on the person's matte, :func:`solver.person.as_strokes`, in the photo's pixels).
+``matte.png``, ``person_normals.png`` (scope ``person`` only)
+    The person's alpha matte (the strokes painted on it), 8-bit gray; the normals the person is relit
+    with (the face's own, and beyond it those of :func:`solver.person.person_halo`), as ``normals.png``.
 ``face.obj``, ``face.mtl``, ``face_albedo.png``
     The posed, fitted face mesh: the face part of the fitted ICT mesh (identity and expression) with the
     ICT UVs, written with trimesh, textured with the delit photo laid out in that UV layout
@@ -40,7 +46,11 @@ import numpy as np
 
 #: The files :func:`save_maps` writes, in order.
 MAP_NAMES = ("albedo.png", "normals.png", "shading.png", "mask.png", "lighting.json", "landmarks.json",
-             "face.obj", "face.mtl", "face_albedo.png")
+             "scope.json", "face.obj", "face.mtl", "face_albedo.png")
+#: The files it adds for a decomposition of scope ``person``.
+PERSON_MAP_NAMES = ("matte.png", "person_normals.png")
+#: Every file it may write (what is checked against the inputs and existing files).
+ALL_MAP_NAMES = MAP_NAMES + PERSON_MAP_NAMES
 
 #: The SH basis of :mod:`solver.sh` (the paper's Eq. 5 order) as Python expressions in a unit normal
 #: ``(x, y, z)``; ``h_i = K_i * Y_i`` with ``K = (1, 2pi/3 x 3, pi/4 x 5)`` (the paper's bare h1).
@@ -193,7 +203,7 @@ def save_maps(decomposition, model, folder, *, overwrite: bool = False, image_na
 
     d = decomposition
     folder = Path(folder)
-    targets = [folder / n for n in MAP_NAMES]
+    targets = [folder / n for n in ALL_MAP_NAMES]
     for t in targets:
         for p in ([protect] if isinstance(protect, (str, Path)) else protect):
             if same_file(t, p):
@@ -226,13 +236,26 @@ def save_maps(decomposition, model, folder, *, overwrite: bool = False, image_na
     image("mask.png", np.clip(d.mask, 0.0, 1.0), 8)
     text("lighting.json", _json_bytes(lighting_record(d, image_name)))
     text("landmarks.json", _json_bytes(landmarks_record(d, image_name)))
+    text("scope.json", _json_bytes({"image": image_name, "scope": d.scope,
+                                    "matte_strokes": [dict(s) for s in d.matte_strokes]}))
+    if d.scope == "person" and d.matte is not None:
+        image("matte.png", np.clip(d.person_alpha, 0.0, 1.0), 8)
+        nrm = np.asarray(d.normals, dtype=np.float32).reshape(-1, 3).copy()
+        seen = np.asarray(d.coverage, dtype=bool).reshape(-1).copy()
+        if d.halo is not None:
+            nrm[d.halo.index] = d.halo.normals
+            seen[d.halo.index] = True
+        nrm[~seen] = 0.0
+        H, W = d.image.shape[:2]
+        image("person_normals.png", np.clip((nrm.reshape(H, W, 3) + 1.0) / 2.0, 0.0, 1.0)
+              * seen.reshape(H, W, 1), 8)
 
     positions, faces, uv = face_mesh(d, model)
     texture = delight(d)
     if texture.ndim == 3 and texture.shape[2] == 4:
         texture = texture[..., :3]
     texture = uv_albedo(d, model, texture)          # the fitted ICT face with its own UVs: the albedo in UV
-    stem = Path(MAP_NAMES[-1]).stem
+    stem = Path("face_albedo.png").stem
     # trimesh names the texture after the material and writes its own copy of the image; a 1 x 1
     # placeholder is enough for it to emit ``map_Kd face_albedo.png``: the texture itself is written
     # below with write_image (atomic, 8-bit, gray or RGB like the photo).

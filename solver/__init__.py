@@ -30,6 +30,7 @@ _EXPORTS = {
     "shbmm_fit": "shbmm",
     "Decomposition": "decompose", "NoFaceError": "decompose", "decompose": "decompose", "relight": "decompose",
     "delight": "decompose", "estimate_lighting": "decompose",
+    "with_scope": "person", "person_matte": "person",
 }
 
 __all__ = [
@@ -38,7 +39,7 @@ __all__ = [
     "sh_basis", "sh_basis_jacobian", "irradiance", "lighting_from_direction", "ambient_lighting",
     "rotate_lighting", "sh_rotation",
     "load_model", "detect_faces", "fit_face", "shbmm_fit",
-    "Decomposition", "decompose", "relight", "delight", "estimate_lighting",
+    "Decomposition", "decompose", "relight", "delight", "estimate_lighting", "with_scope", "person_matte",
 ]
 
 

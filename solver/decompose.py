@@ -208,8 +208,29 @@ class Decomposition:
     working: "WorkingCopy | None" = None
     #: The white-balanced reflectance before ``albedo``'s clipping to [0, 1] (see the class text; None: ``albedo``).
     reflectance: np.ndarray | None = None
+    #: What is relit: ``"face"`` (the face and the :class:`Halo` fading beyond it) or ``"person"`` (the whole
+    #: person in ``matte``; ``halo`` then covers the person outside the face, :func:`solver.person.with_scope`).
+    scope: str = "face"
+    #: The person's automatic alpha matte (H x W float32 in [0, 1], :func:`solver.person.person_matte`), or
+    #: None before the person scope was asked for; ``matte_strokes`` the user's brush strokes painted on it
+    #: (:func:`solver.person.apply_strokes`, in this image's pixels); :attr:`person_alpha` the result.
+    matte: np.ndarray | None = None
+    matte_strokes: tuple = ()
+    #: The face's own fading halo while ``scope`` is ``"person"`` (so the face scope comes back without a solve).
+    face_halo: "Halo | None" = None
     #: What relighting derives from the decomposition alone, computed once (:meth:`_derived`); not compared.
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    @property
+    def person_alpha(self) -> np.ndarray | None:
+        """The person's matte with the user's strokes (H x W float32), or None without a matte."""
+        if self.matte is None:
+            return None
+        if not self.matte_strokes:
+            return self.matte
+        from .person import apply_strokes
+
+        return self._derived("person_alpha", lambda: apply_strokes(self.matte, list(self.matte_strokes)))
 
     def _derived(self, key, compute):
         """``compute()`` once per ``key``: the relight weights, the ratio's guard and tint basis depend on the

@@ -29,8 +29,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["MATTE_PIXELS", "HeadRegion", "geometry_scale", "head_region", "inflated_normals", "person_matte",
-           "person_normals"]
+__all__ = ["MATTE_PIXELS", "SCOPES", "HeadRegion", "apply_strokes", "as_strokes", "geometry_scale", "head_region",
+           "inflated_normals", "person_halo", "person_matte", "person_normals", "with_scope"]
+
+#: What a relight changes: the face (and the halo fading beyond it), or the whole person in the matte.
+SCOPES = ("face", "person")
 
 #: GrabCut runs on a copy of the photo with at most this many pixels (its cost grows with the pixels).
 MATTE_PIXELS = 224 * 224
@@ -181,6 +184,9 @@ def person_matte(image, face_mask, head_mask=None, *, pixels: int = MATTE_PIXELS
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     if (seeds == cv2.GC_BGD).any() or (seeds == cv2.GC_PR_BGD).any():
         src = np.clip(small * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        # GrabCut's colour models start from k-means on OpenCV's RNG: seeded, so a photo gives the same
+        # matte in any process and after any earlier call (batches compare bytes across workers)
+        cv2.setRNGSeed(0)
         cv2.grabCut(src, seeds, None, bgd, fgd, int(iterations), cv2.GC_INIT_WITH_MASK)
     fg = (seeds == cv2.GC_FGD) | (seeds == cv2.GC_PR_FGD)
     # keep what is connected to the face
@@ -248,3 +254,155 @@ def person_normals(alpha, head: HeadRegion, *, face_width: float, blend: float =
     n = cv2.resize(n.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
     n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
     return n.astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# The user's corrections of the matte: brush strokes
+
+#: The largest brush radius accepted, as a multiple of the photo's long side (anything larger is a typo).
+MAX_STROKE_RADIUS = 1.0
+
+
+def as_strokes(strokes) -> list[dict]:
+    """Validated brush strokes: a list of ``{"mode": "add" | "remove", "radius": r, "points": [[x, y], ...]}``
+    (pixels of the photo, x right, y down, ``r`` > 0 the brush radius in pixels). Raises ``ValueError``
+    with one line naming the first bad stroke; points off the photo are allowed (they paint nothing)."""
+    if strokes is None:
+        return []
+    if not isinstance(strokes, (list, tuple)):
+        raise ValueError("matte strokes must be a list of {mode, radius, points}")
+    out = []
+    for i, st in enumerate(strokes):
+        if not isinstance(st, dict):
+            raise ValueError(f"matte stroke {i}: not an object with mode, radius and points")
+        mode = st.get("mode")
+        if mode not in ("add", "remove"):
+            raise ValueError(f"matte stroke {i}: mode must be 'add' or 'remove', got {mode!r}")
+        r = st.get("radius")
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not np.isfinite(r) or r <= 0:
+            raise ValueError(f"matte stroke {i}: radius must be a positive number of pixels, got {r!r}")
+        pts = st.get("points")
+        try:
+            a = np.asarray(pts, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"matte stroke {i}: points must be [[x, y], ...] numbers") from None
+        if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] < 1 or any(isinstance(v, bool) for p in pts for v in p):
+            raise ValueError(f"matte stroke {i}: points must be [[x, y], ...] numbers (at least one point)")
+        if not np.isfinite(a).all():
+            raise ValueError(f"matte stroke {i}: points must be finite")
+        out.append({"mode": mode, "radius": float(r), "points": a.tolist()})
+    return out
+
+
+def apply_strokes(matte, strokes) -> np.ndarray:
+    """The matte (H x W float32 in [0, 1]) with brush ``strokes`` (:func:`as_strokes`) painted in order:
+    ``add`` sets 1, ``remove`` sets 0 along each stroke's polyline, a disc of its radius at every point of
+    it (``cv2.line`` / ``cv2.circle``, anti-aliased edges blended). Parts off the photo paint nothing."""
+    import cv2
+
+    out = np.array(matte, dtype=np.float32, copy=True)
+    H, W = out.shape
+    limit = MAX_STROKE_RADIUS * max(H, W)
+    shift = 4                                        # sub-pixel coordinates for cv2's drawing (1/16 px)
+    for st in as_strokes(strokes):
+        r = min(st["radius"], limit)
+        pts = np.asarray(st["points"], dtype=np.float64)
+        # far-off points are clipped to a frame a radius beyond the photo (cv2 needs int32 coordinates)
+        pts = np.clip(pts, -r - 2.0, np.array([W, H]) + r + 2.0)
+        cover = np.zeros((H, W), np.uint8)
+        p = np.round(pts * (1 << shift)).astype(np.int64)
+        rad = max(1, int(round(r * (1 << shift))))
+        if len(p) == 1:
+            cv2.circle(cover, (int(p[0, 0]), int(p[0, 1])), rad, 255, -1, cv2.LINE_AA, shift)
+        else:
+            thick = max(1, int(round(2 * r)))
+            for a, b in zip(p[:-1], p[1:]):
+                cv2.line(cover, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), 255, thick, cv2.LINE_AA, shift)
+            for a in p:
+                cv2.circle(cover, (int(a[0]), int(a[1])), rad, 255, -1, cv2.LINE_AA, shift)
+        c = cover.astype(np.float32) / 255.0
+        target = 1.0 if st["mode"] == "add" else 0.0
+        out += c * (target - out)
+    return np.clip(out, 0.0, 1.0)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# The person scope of a decomposition
+
+def _head(d, model, rasterizer=None):
+    """The :class:`HeadRegion` of decomposition ``d``'s fitted mesh (at :func:`geometry_scale`) and the face's
+    width in pixels."""
+    H, W = d.image.shape[:2]
+    cols = np.flatnonzero(d.region.coverage.any(axis=0))
+    fw = float(cols[-1] - cols[0] + 1)
+    fit = d.pose_fit
+    head = head_region(model, fit.pose, fit.mesh_vertices(model.ict_mesh()), (H, W), geometry_scale(fw),
+                       rasterizer)
+    return head, fw
+
+
+def person_halo(d, alpha, model, *, head=None, rasterizer=None):
+    """The :class:`solver.decompose.Halo` of the whole person: the pixels of ``alpha`` (H x W matte of the
+    decomposition's image) outside the face, their normals (:func:`person_normals`, joined to the face's
+    own: near the face the normals of its fading halo, which carry the recovered normals outward, blended
+    into the person's by that halo's weight) and their weight, the matte's alpha (so the new shading fades
+    out with the matte and the background keeps its light). ``head``: :func:`head_region` of ``d``'s fit
+    (computed when None); None when the matte holds nothing beyond the face."""
+    from .decompose import Halo
+
+    if head is None:
+        head, fw = _head(d, model, rasterizer)
+    else:
+        cols = np.flatnonzero(d.region.coverage.any(axis=0))
+        fw = float(cols[-1] - cols[0] + 1)
+    cov = d.region.coverage
+    n = person_normals(alpha, head, face_width=fw).reshape(-1, 3)
+    face_halo = d.face_halo if d.scope == "person" else d.halo
+    if face_halo is not None:                         # continuous with the face's recovered normals
+        w = face_halo.weight[:, None].astype(np.float64)
+        mix = w * face_halo.normals + (1.0 - w) * n[face_halo.index]
+        n[face_halo.index] = mix / np.maximum(np.linalg.norm(mix, axis=1, keepdims=True), 1e-12)
+    weight = np.asarray(alpha, dtype=np.float32).copy()
+    weight[cov] = 0.0
+    sel = np.flatnonzero(weight.ravel() > 1e-3)
+    if sel.size == 0:
+        return None
+    return Halo(index=sel, normals=n[sel].astype(np.float64), weight=weight.ravel()[sel])
+
+
+def with_scope(d, scope: str, *, model=None, matte=None, strokes=None, rasterizer=None):
+    """The decomposition ``d`` set to relight ``scope`` (:data:`SCOPES`), a new object (``d`` is unchanged).
+
+    ``"person"``: the person's automatic matte (``matte``, else ``d.matte``, else :func:`person_matte`
+    seeded by the face and the posed model's head and neck) with the user's brush ``strokes``
+    (:func:`as_strokes`; None: ``d.matte_strokes``) painted on it (``d.person_alpha``), and
+    :func:`person_halo` over that: :func:`solver.relight` and the renderer then relight the person outside
+    the face by the shading ratio on those normals, under the lighting estimated on the face. ``"face"``:
+    the face and its fading halo only (the matte and strokes are kept, so going back costs nothing).
+    ``model``: the decomposition's face model (default: the shipped one)."""
+    from dataclasses import replace
+
+    if scope not in SCOPES:
+        raise ValueError(f"scope must be one of {', '.join(SCOPES)}, got {scope!r}")
+    face_halo = d.face_halo if d.scope == "person" else d.halo
+    strokes = tuple(as_strokes(strokes)) if strokes is not None else tuple(d.matte_strokes)
+    base = replace(d, scope="face", halo=face_halo, face_halo=None, matte_strokes=strokes)
+    if scope == "face":
+        return base
+    if model is None:
+        from .decompose import _shipped_model
+
+        model = _shipped_model()
+    head = None
+    if matte is None:
+        matte = d.matte
+    if matte is None:
+        head, _ = _head(d, model, rasterizer)
+        matte = person_matte(d.image, d.region.coverage, head.coverage)
+    matte = np.asarray(matte, dtype=np.float32)
+    if matte.shape != d.image.shape[:2]:
+        raise ValueError(f"the matte is {matte.shape[1]} x {matte.shape[0]}, the image "
+                         f"{d.image.shape[1]} x {d.image.shape[0]}")
+    base = replace(base, matte=matte)
+    halo = person_halo(base, base.person_alpha, model, head=head, rasterizer=rasterizer)
+    return replace(base, scope="person", halo=halo, face_halo=face_halo)

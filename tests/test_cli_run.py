@@ -104,12 +104,43 @@ def test_run_writes_output_like_the_input_and_every_map(obama, shipped_model):
     assert -box[:, 1].max() - 50 < mesh.vertices[:, 1].mean() < -box[:, 1].min() + 50
 
 
-def test_run_changes_the_face_only(obama):
+def test_run_relights_the_person_and_keeps_the_background(obama):
+    """The default scope, person: the face and the person in the matte take the new light, the background
+    outside the matte keeps the photo's pixels; the matte, its normals and the scope are in the maps."""
+    src, out, maps, _ = obama
+    photo, _ = read_image(src)
+    relit, _ = read_image(out)
+    mask, _ = read_image(maps / "mask.png")
+    matte, info = read_image(maps / "matte.png")
+    assert (info.bit_depth, info.channels) == (8, 1)
+    assert json.loads((maps / "scope.json").read_text())["scope"] == "person"
+    lm = np.array(json.loads((maps / "landmarks.json").read_text())["landmarks"])
+    background = matte == 0
+    assert background.mean() > 0.1 and np.array_equal(relit[background], photo[background])
+    person = (matte == 1) & (mask == 0)                     # beyond the face: hair, neck, clothes
+    assert person.mean() > 0.1
+    assert np.abs(relit[person] - photo[person]).max(axis=1).mean() > 0.01
+    nrm, _ = read_image(maps / "person_normals.png")
+    assert nrm[person].max(axis=1).min() > 0                  # normals wherever the person is relit
+    inside = mask > 0.99
+    assert np.abs(relit[inside] - photo[inside]).mean() > 0.02
+    left, right = halves(relit, mask, lm)
+    p_left, p_right = halves(photo, mask, lm)
+    assert left / right > 1.3 * p_left / p_right             # rembrandt-left lights the picture's left
+
+
+def test_run_scope_face_changes_the_face_only(cli, obama, tmp_path):
     from scipy.ndimage import distance_transform_edt
 
     from solver.decompose import HALO_REACH
 
-    src, out, maps, _ = obama
+    src, _, maps, _ = obama
+    out = tmp_path / "face.png"
+    r = cli("run", src, "-o", out, "--light", "rembrandt-left", "--scope", "face", "--landmarks",
+            maps / "landmarks.json", "--save-maps", tmp_path / "maps")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "maps" / "scope.json").read_text())["scope"] == "face"
+    assert not (tmp_path / "maps" / "matte.png").exists()
     photo, _ = read_image(src)
     relit, _ = read_image(out)
     mask, _ = read_image(maps / "mask.png")
@@ -123,9 +154,6 @@ def test_run_changes_the_face_only(obama):
     assert np.abs(relit[near] - photo[near]).mean() > 0.005
     inside = mask > 0.99
     assert np.abs(relit[inside] - photo[inside]).mean() > 0.02
-    left, right = halves(relit, mask, lm)
-    p_left, p_right = halves(photo, mask, lm)
-    assert left / right > 1.3 * p_left / p_right             # rembrandt-left lights the picture's left
 
 
 def test_estimate_json_round_trip_on_16bit_gray(cli, gray16, tmp_path):

@@ -92,7 +92,8 @@ def test_just_above_the_bound_matches_the_full_resolution_relight(portrait, full
 
 
 def test_canvas_photo_cli(cli, portrait, full_res, tmp_path):
-    """A 4.7 MP photo (the portrait on a plain canvas) through ``relight run``: full size out, the canvas
+    """A 4.7 MP photo (the portrait on a plain canvas) through ``relight run --scope face`` (the face's crop
+    as the working copy): full size out, the canvas
     beyond the face's crop untouched, the face close to the 1 MP photo's relight: measured 31.5 dB, of which
     the canvas itself accounts for most (the canvas solved at its own size: 32.3 dB against the 1 MP
     relight, a slightly different fit; 37.9 dB between its working-copy and full-size relights)."""
@@ -102,7 +103,7 @@ def test_canvas_photo_cli(cli, portrait, full_res, tmp_path):
     src = tmp_path / "canvas.png"
     write_image(src, canvas)
     out = tmp_path / "out.png"
-    r = cli("run", src, "-o", out, "--light", "left", "--renderer", "numpy")
+    r = cli("run", src, "-o", out, "--light", "left", "--renderer", "numpy", "--scope", "face")
     assert r.returncode == 0, r.stderr
     relit, _ = read_image(out)
     assert relit.shape == (H, W, 3)

@@ -106,3 +106,100 @@ def test_person_normals_follow_the_mesh_and_are_continuous(scene):
     soft_seam, hard_seam = np.percentile(across(n), 90), np.percentile(across(hard), 90)
     assert soft_seam < 0.25 * hard_seam, (soft_seam, hard_seam)
     assert across(n).max() < 0.25
+
+
+# ---------------------------------------------------------------------------------------------- the scope
+
+@pytest.fixture(scope="module")
+def scene_decomposition(shipped_model, scene):
+    """The scene decomposed (the face's exact landmarks, shbmm: fast) and set to the person scope."""
+    import solver
+
+    face, _, img = scene
+    d = solver.decompose(img, model=shipped_model, method="shbmm", landmarks=face.landmarks)
+    return d, person.with_scope(d, "person", model=shipped_model)
+
+
+def test_scope_person_relights_head_and_neck_and_keeps_the_background(scene, scene_decomposition):
+    """A rendered head on a flat backdrop relit with scope person: the head and neck beyond the face
+    change, the backdrop away from the head is identical; scope face changes nothing beyond the halo."""
+    import solver
+    from scipy import ndimage
+
+    face, head, img = scene
+    d, dp = scene_decomposition
+    assert dp.scope == "person" and dp.matte.shape == SHAPE and d.scope == "face" and d.matte is None
+    L = solver.lighting_from_direction([-0.8, 0.3, 0.5], ambient=0.1)
+    relit_p, relit_f = solver.relight(dp, L), solver.relight(d, L)
+    beyond = head.head & ~ndimage.binary_dilation(face.coverage, iterations=25)   # scalp, ears, neck
+    assert beyond.sum() > 500
+    changed = np.abs(relit_p - img).max(axis=2) > 2 / 255
+    assert changed[beyond].mean() > 0.8
+    assert (np.abs(relit_f - img).max(axis=2) > 2 / 255)[beyond].mean() < 0.05
+    far = ndimage.distance_transform_edt(~head.coverage) > 8
+    far &= ndimage.distance_transform_edt(~(dp.person_alpha > 0)) > 0     # the backdrop outside the matte
+    assert far.mean() > 0.2
+    np.testing.assert_array_equal(relit_p[far], img[far])
+    # the light from the picture's left brightens the head's left side against its right
+    cols = np.arange(SHAPE[1])[None, :]
+    cx = face.landmarks[30, 0]
+    gain = relit_p.mean(axis=2) / np.maximum(img.mean(axis=2), 1e-3)
+    assert gain[beyond & (cols < cx)].mean() > 1.2 * gain[beyond & (cols > cx)].mean()
+    # its own lighting gives the photo back, the person included; going back to face costs no matte
+    np.testing.assert_allclose(solver.relight(dp, dp.lighting), img, atol=2e-6)
+    back = person.with_scope(dp, "face")
+    assert back.scope == "face" and back.matte is dp.matte
+    np.testing.assert_array_equal(solver.relight(back, L), relit_f)
+
+
+def test_scope_person_gl_matches_the_numpy_reference(scene_decomposition):
+    import solver
+    from relight_app.render.renderer import render_image
+    from solver.relighting import maps_from_decomposition
+
+    pytest.importorskip("moderngl")
+    _, dp = scene_decomposition
+    L = solver.lighting_from_direction([-0.8, 0.3, 0.5], ambient=0.1)
+    maps = maps_from_decomposition(dp, "ratio")
+    gl = render_image(maps, L, renderer="gl", mode="ratio")
+    ref = render_image(maps, L, renderer="numpy", mode="ratio")
+    assert np.abs(gl - ref).max() <= 1 / 255
+    np.testing.assert_allclose(ref, solver.relight(dp, L), atol=1e-5)
+
+
+def test_strokes_add_and_remove_and_round_trip(scene_decomposition):
+    import json
+
+    _, dp = scene_decomposition
+    H, W = SHAPE
+    strokes = [{"mode": "add", "radius": 6, "points": [[10, 10], [60, 12]]},
+               {"mode": "remove", "radius": 4.5, "points": [[W / 2, H / 2]]},
+               {"mode": "add", "radius": 3, "points": [[-500, -500], [-400, -450]]}]    # off the photo
+    edited = person.with_scope(dp, "person", strokes=strokes)
+    a = edited.person_alpha
+    assert (a[8:13, 15:55] == 1).all() and dp.person_alpha[8:13, 15:55].max() < 0.5
+    assert a[H // 2, W // 2] == 0 and edited.matte is dp.matte          # the automatic matte is kept
+    off = np.ones(SHAPE, bool)
+    off[:20, :70] = False
+    off[H // 2 - 6:H // 2 + 7, W // 2 - 6:W // 2 + 7] = False
+    np.testing.assert_array_equal(a[off], dp.person_alpha[off])          # nothing else moved
+    # the strokes are plain JSON and come back as they went
+    again = person.as_strokes(json.loads(json.dumps(list(edited.matte_strokes))))
+    np.testing.assert_array_equal(person.apply_strokes(dp.matte, again), a)
+
+
+@pytest.mark.parametrize("bad", [
+    "abc", [1], [{"mode": "paint", "radius": 3, "points": [[1, 2]]}], [{"mode": "add", "radius": -1, "points": [[1, 2]]}],
+    [{"mode": "add", "radius": True, "points": [[1, 2]]}], [{"mode": "add", "radius": 3, "points": []}],
+    [{"mode": "add", "radius": 3, "points": [[1, float("nan")]]}], [{"mode": "add", "radius": 3, "points": "xy"}],
+    [{"mode": "add", "radius": float("inf"), "points": [[1, 2]]}], [{"mode": "add", "radius": 3, "points": [[1, 2, 3]]}]])
+def test_bad_strokes_are_one_line_errors(bad):
+    with pytest.raises(ValueError) as e:
+        person.as_strokes(bad)
+    assert "\n" not in str(e.value) and "stroke" in str(e.value)
+
+
+def test_huge_strokes_are_harmless():
+    m = np.zeros((50, 40), np.float32)
+    out = person.apply_strokes(m, [{"mode": "add", "radius": 1e9, "points": [[1e12, -1e12], [5, 5]]}])
+    assert out.shape == m.shape and np.isfinite(out).all() and out.min() >= 0 and out.max() <= 1
