@@ -155,10 +155,12 @@ def _font(size: int):
         return ImageFont.load_default()
 
 
-def write_sheet(path: Path, rows: list[tuple[str, list[np.ndarray]]], method: str) -> int:
-    """The contact sheet: a title bar with the column names, each row labelled with its photo; returns the
-    bits per channel it was stored with."""
-    titles = ["photo", *(f"{p} ({method}{', ' + MODE if MODE else ''})" for p in PRESETS), "reference (Hou et al. 2022)"]
+def write_sheet(path: Path, rows: list[tuple[str, list[np.ndarray]]], method: str, titles=None) -> int:
+    """The contact sheet: a title bar with the column names (``titles``; default: this benchmark's), each
+    row labelled with its photo; returns the bits per channel it was stored with."""
+    if titles is None:
+        titles = ["photo", *(f"{p} ({method}{', ' + MODE if MODE else ''})" for p in PRESETS),
+                  "reference (Hou et al. 2022)"]
     head, label = 28, 20
     W = THUMB * len(titles)
     canvas = Image.new("RGB", (W, head + len(rows) * (THUMB + label)), (255, 255, 255))

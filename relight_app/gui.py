@@ -275,6 +275,12 @@ class MainWindow(QMainWindow):
             self.mode_group.addAction(act)
             self.mode_actions[mode] = act
         self.mode_menu.setToolTipsVisible(True)
+        self.scope_action = self._action(view_menu, "Relight the whole &person",
+                                         lambda: self.choose_scope("person" if self.scope_action.isChecked()
+                                                                   else "face"))
+        self.scope_action.setCheckable(True)
+        self.scope_action.setStatusTip("on: the hair, ears, neck and shoulders in the person's matte take the new "
+                                       "light too; off: the face only (solved again)")
         view_menu.addSeparator()
         self.zoom_in_action = self._action(view_menu, "Zoom &in", lambda: self.frames.zoom(ZOOM_STEP), K.ZoomIn)
         self.zoom_out_action = self._action(view_menu, "Zoom &out", lambda: self.frames.zoom(1 / ZOOM_STEP),
@@ -355,6 +361,7 @@ class MainWindow(QMainWindow):
         title = st.name if self.project_file is None else f"{self.project_file.name} ({st.name})"
         self.setWindowTitle(f"{title} \u2014 relight" if st.has_image and st.name else "relight")
         self.cancel_action.setEnabled(st.solving)
+        self.scope_action.setChecked(st.scope == "person")
         self.view_combo.blockSignals(True)
         self.view_combo.setCurrentText(st.view)
         self.view_combo.blockSignals(False)
@@ -496,6 +503,17 @@ class MainWindow(QMainWindow):
             self._update_actions()            # the menu and combo back to the mode in use
             return False
 
+    def choose_scope(self, scope: str) -> bool:
+        """Relight ``scope`` (View > Relight the whole person: ``"person"`` or ``"face"``;
+        :meth:`ViewerState.set_scope`): the photo is solved again for it."""
+        try:
+            return self.state.set_scope(scope)
+        except ValueError as exc:
+            self.warn(one_line(exc))
+            return False
+        finally:
+            self._update_actions()
+
     # waiting (tests, --screenshot) ---------------------------------------------------------------------------
 
     def wait_for_detection(self, timeout_ms: int = 120_000) -> bool:
@@ -546,7 +564,8 @@ class MainWindow(QMainWindow):
         st = self.state
         return Project(image=st.path, landmarks=st.full_landmarks, face=st.face_index,
                        lighting=st.lighting_dict() or {}, view=st.view, split=st.split,
-                       relight_mode=st.relight_mode)
+                       relight_mode=st.relight_mode, scope=st.scope,
+                       matte_strokes=st.strokes_between(st.matte_strokes, "full"))
 
     def save_project(self, path) -> Path:
         """Write the project (image path, landmarks, lighting, view, relight mode) to ``path`` (``.relight.json``).
@@ -617,6 +636,7 @@ class MainWindow(QMainWindow):
         st.set_view(proj.view)
         st.set_split(proj.split)
         st.set_relight_mode(proj.relight_mode)
+        st.set_scope(proj.scope, st.strokes_between(proj.matte_strokes, "view"))
         self.project_file = Path(path)
         self._last_dir = str(Path(path).parent)
         self.recent.add(path)

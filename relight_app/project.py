@@ -9,8 +9,11 @@ Contents (JSON object)::
      "lighting": {...},                     # the lighting (LightingState.to_dict, relight_app.state.lighting)
      "view": "relit",
      "split": 0.5,                          # the split view's divider, fraction of the width
-     "relight_mode": "eq22"}                # View > Relight mode: eq22, ratio or hybrid; null or absent:
+     "relight_mode": "eq22",                # View > Relight mode: eq22, ratio or hybrid; null or absent:
                                             # the decomposition's default
+     "scope": "person",                     # View > Relight the whole person: person or face (absent: person)
+     "matte_strokes": [...]}                # brush strokes on the person's matte (solver.person.as_strokes),
+                                            # in the photo's own pixels (absent: none)
 
 The image path is stored absolute and relative to the project's folder; on reading, the relative one is
 tried first (a project moved with its photo still opens). Written atomically
@@ -34,6 +37,7 @@ from relight_app.state.lighting import read_record
 from solver.decompose import RELIGHT_MODES
 from solver.errors import LightingError, RelightError
 from solver.io import atomic_write_bytes, same_file
+from solver.person import SCOPES, as_strokes
 
 __all__ = ["Project", "SUFFIX", "FORMAT", "VERSION", "save_project", "load_project", "project_path"]
 
@@ -51,6 +55,8 @@ class Project:
     view: str = "relit"
     split: float = 0.5
     relight_mode: str | None = None         # None: the decomposition's default
+    scope: str = "person"                   # solver.person.SCOPES
+    matte_strokes: tuple = ()               # solver.person.as_strokes, photo pixels
 
 
 def project_path(path) -> Path:
@@ -82,6 +88,8 @@ def save_project(path, project: Project, *, overwrite: bool = True) -> Path:
         "view": project.view,
         "split": float(project.split),
         "relight_mode": project.relight_mode,
+        "scope": project.scope,
+        "matte_strokes": [dict(st) for st in project.matte_strokes],
     }
     payload = (json.dumps(obj, indent=1) + "\n").encode("utf-8")
     atomic_write_bytes(path, payload, overwrite=overwrite, error=RelightError)
@@ -141,5 +149,12 @@ def load_project(path) -> Project:
     mode = obj.get("relight_mode")
     if mode is not None and (not isinstance(mode, str) or mode not in RELIGHT_MODES):
         raise RelightError(f"{path}: unknown relight mode {mode!r} (one of {', '.join(RELIGHT_MODES)}, or null)")
+    scope = obj.get("scope", "person")
+    if scope not in SCOPES:
+        raise RelightError(f"{path}: unknown scope {scope!r} (one of {', '.join(SCOPES)})")
+    try:
+        strokes = tuple(as_strokes(obj.get("matte_strokes")))
+    except ValueError as exc:
+        raise RelightError(f"{path}: \"matte_strokes\": {exc}") from None
     return Project(image=image, landmarks=landmarks, face=face, lighting=lighting, view=view, split=float(split),
-                   relight_mode=mode)
+                   relight_mode=mode, scope=scope, matte_strokes=strokes)

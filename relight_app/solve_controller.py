@@ -77,6 +77,7 @@ class SolveController(QObject):
         state.events.image.connect(self._on_image)
         state.events.landmarks.connect(lambda event: self.request())
         state.events.relight_mode.connect(lambda event: self.refresh_maps())
+        state.events.scope.connect(lambda event: self.state.solved and self.request(0))     # solved again
 
     # requests ------------------------------------------------------------------------------------------------
 
@@ -112,7 +113,7 @@ class SolveController(QObject):
         gen, sid, image, landmarks = args
         self.job = self.solves.submit((gen, sid, st.relight_mode), workers.solve, image, landmarks, st.method,
                                       self.renderer, progress=True, model=st.model, relight_mode=st.relight_mode,
-                                      working=st.working)
+                                      working=st.working, scope=st.scope, strokes=st.matte_strokes)
 
     def _on_image(self, event) -> None:
         self._stop()

@@ -67,7 +67,7 @@ def detect(image, working=None):
 
 
 def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *, progress=None, model=None,
-          relight_mode: str | None = None, working=None):
+          relight_mode: str | None = None, working=None, scope: str = "face", strokes=()):
     """``(Decomposition, RenderMaps)`` of ``image`` with ``landmarks``; ``method=None`` leaves the method to
     :func:`solver.decompose`'s default, ``model=None`` the model. ``progress`` is passed to it (it may
     raise :class:`Cancelled`). The maps are those of ``relight_mode``
@@ -78,7 +78,10 @@ def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *
     :func:`relight_app.state.viewer.read_photo`) and ``landmarks`` are in its pixels. The photo's samples are
     then solved by :func:`solver.decompose` on the same working copy (``crop=False``, at most
     :data:`relight_app.state.viewer.VIEW_PIXELS`): the decomposition is in ``image``'s pixels, and its
-    ``d.working`` carries exports to the full photo (:mod:`relight_app.export`)."""
+    ``d.working`` carries exports to the full photo (:mod:`relight_app.export`).
+
+    ``scope``: ``"person"`` sets the decomposition to relight the whole person (:func:`solver.person.with_scope`,
+    the matte with the brush ``strokes``, in ``image``'s pixels)."""
     from relight_app.export import make_rasterizer
     from relight_app.state.viewer import VIEW_PIXELS, relight_mode_for
 
@@ -97,6 +100,10 @@ def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *
             if d.working is None or tuple(d.working.size) != tuple(working.size) or d.working.box != working.box:
                 raise RuntimeError(f"the solve's working copy {None if d.working is None else d.working.size} "
                                    f"is not the view's {working.size}")
+        if scope == "person":
+            from solver.person import with_scope
+
+            d = with_scope(d, "person", model=model, strokes=list(strokes), rasterizer=rasterizer)
     finally:
         if rasterizer is not None:
             rasterizer.release()

@@ -14,7 +14,7 @@ from test_app_support import (  # noqa: F401 - fixtures
 )
 
 from relight_app import gui
-from relight_app.maps import MAP_NAMES
+from relight_app.maps import ALL_MAP_NAMES, MAP_NAMES
 from relight_app.project import SUFFIX, load_project
 from solver.errors import RelightError
 from solver.io import read_image, write_image
@@ -135,7 +135,7 @@ def test_export_maps_writes_the_save_maps_files(qtbot, window, yale, tmp_path, w
     open_and_solve(qtbot, window, yale)
     folder = tmp_path / "maps"
     written = window.export_maps(folder)
-    assert sorted(p.name for p in written) == sorted(MAP_NAMES)
+    assert sorted(p.name for p in written) == sorted(ALL_MAP_NAMES)          # the app relights the person
     rec = json.loads((folder / "lighting.json").read_text())
     np.testing.assert_allclose(rec["coefficients"], window.state.decomposition.lighting, atol=1e-7)
     lm = json.loads((folder / "landmarks.json").read_text())

@@ -174,7 +174,7 @@ class ViewerState(Evented):
     mode ``maps`` were built for. Events and the relight mode: see the module text.
     """
 
-    EVENTS = ("image", "faces", "landmarks", "solve", "progress", "view", "relight_mode", "maps")
+    EVENTS = ("image", "faces", "landmarks", "solve", "progress", "view", "relight_mode", "maps", "scope")
 
     def __init__(self) -> None:
         super().__init__()
@@ -194,6 +194,8 @@ class ViewerState(Evented):
         self.split = 0.5                   # split view: the fraction of the width showing the photo
         self.relight_mode: str | None = None   # the chosen relight mode; None: the decomposition's default
         self.background_maps = False       # True: a controller builds the maps of a new mode (set_maps)
+        self.scope = "person"              # what is relit (solver.person.SCOPES): set_scope
+        self.matte_strokes: tuple = ()     # brush strokes on the person's matte, in the view's pixels
         self.lighting = LightingState()
         self._clear_landmarks()
         self._clear_solve()
@@ -272,6 +274,20 @@ class ViewerState(Evented):
             return None
         lm = np.asarray(landmarks, dtype=np.float64)
         return lm.copy() if self.working is None else self.working.to_work(lm)
+
+    def strokes_between(self, strokes, to: str) -> tuple:
+        """Brush strokes (:func:`solver.person.as_strokes`) carried ``to="full"`` (the photo's own pixels, a
+        project's) or ``to="view"`` (the view's), points and radius (the same unless a working copy)."""
+        from solver.person import as_strokes
+
+        strokes = as_strokes(strokes)
+        if self.working is None:
+            return tuple(strokes)
+        move = self.to_full if to == "full" else self.to_view
+        a, b = move(np.array([[0.0, 0.0], [1.0, 0.0]]))
+        scale = float(np.linalg.norm(b - a))
+        return tuple({**st, "points": move(np.asarray(st["points"], dtype=np.float64)).tolist(),
+                      "radius": st["radius"] * scale} for st in strokes)
 
     @property
     def full_landmarks(self) -> np.ndarray | None:
@@ -567,6 +583,22 @@ class ViewerState(Evented):
     def maps_stale(self) -> bool:
         """Whether the maps are not (yet) those of :attr:`effective_relight_mode`."""
         return self.decomposition is not None and self.maps_mode != self.effective_relight_mode
+
+    def set_scope(self, scope: str, strokes=None) -> bool:
+        """Relight ``scope`` (:data:`solver.person.SCOPES`: the whole person in its matte, or the face) from the
+        next solve on, with the brush ``strokes`` on the matte (:func:`solver.person.as_strokes`, the view's
+        pixels; None: those kept). A ``scope`` event (a controller solves again); ValueError (one line,
+        nothing changes) for an unknown scope or bad strokes. False when nothing changed."""
+        from solver.person import SCOPES, as_strokes
+
+        if scope not in SCOPES:
+            raise ValueError(f"scope must be one of {', '.join(SCOPES)}, got {scope!r}")
+        strokes = self.matte_strokes if strokes is None else tuple(as_strokes(strokes))
+        if scope == self.scope and strokes == self.matte_strokes:
+            return False
+        self.scope, self.matte_strokes = scope, strokes
+        self.events.scope.emit(scope)
+        return True
 
     def set_relight_mode(self, mode: str | None) -> bool:
         """Relight in ``mode`` (:data:`RELIGHT_MODES`; None: the decomposition's default) from now on, also
