@@ -11,6 +11,10 @@ frame:
 
 * ``gl_ms``: render + ``ctx.finish()``, no read-back (what an on-screen frame costs);
 * ``gl_read_ms``: render + read-back of the H x W x 3 float32 frame;
+The fourth case, ``person``, is the hybrid face with the person scope on (issue 14): hair around the
+head and the shoulders below it relit by the shading ratio too, with the matte as the mask (97 % of the
+frame relit).
+
 * ``numpy_ms``: :func:`relight_app.render.reference.render` of the same frame (the Gaussian ratio precomputed,
   as the GL renderer does at upload).
 
@@ -46,7 +50,7 @@ GOALS_MS = {512: 8.0, 1024: 30.0, 2048: 115.0}
 SPEEDUP_GOAL = 3.0
 
 
-def synthetic_maps(n: int, seed: int = 0, hybrid: bool = False) -> rr.RenderMaps:
+def synthetic_maps(n: int, seed: int = 0, hybrid: bool = False, person: bool = False) -> rr.RenderMaps:
     rng = np.random.default_rng(seed)
     y, x = np.mgrid[0:n, 0:n].astype(np.float64)
     u, v = (x - n / 2) / (0.35 * n), (n / 2 - y) / (0.45 * n)
@@ -72,6 +76,14 @@ def synthetic_maps(n: int, seed: int = 0, hybrid: bool = False) -> rr.RenderMaps
                        nrm)
         weight = np.where(ring, 1.0, weight).astype(np.float32)
         mask = np.where(ring, 0.5 * (1.0 - (np.sqrt(r2) - 1.0) / 0.2), mask)
+        if person:
+            # the person scope: hair around the head and the shoulders below it, relit by the shading ratio
+            # (weight 1) with the matte as mask -- 97 % of the frame (a heavy case)
+            body = ((r2 >= 1.0) & (r2 < 2.4)) | ((v < -0.7) & (np.abs(u) < 1.4 + 0.8 * (-0.7 - v)))
+            nb = np.dstack([0.4 * u, 0.4 * v, np.ones_like(u)])
+            nrm = np.where(body[..., None], nb / np.linalg.norm(nb, axis=-1, keepdims=True), nrm)
+            weight = np.where(body, 1.0, weight).astype(np.float32)
+            mask = np.where(body, 1.0, mask)
         neps = np.full(3, 0.02)
     return rr.RenderMaps(image=img, albedo=np.repeat(rho, 3, 2).astype(np.float32),
                          normals=nrm.astype(np.float32), b=b, mask=np.clip(mask, 0, 1).astype(np.float32),
@@ -109,13 +121,13 @@ def main(argv=None):
 
     r = Renderer()
     info = r.ctx.info
-    modes = (("ratio", "ratio"), ("eq22", "eq22"), ("hybrid", "eq22"))
+    modes = (("ratio", "ratio"), ("eq22", "eq22"), ("hybrid", "eq22"), ("person", "eq22"))
     rounds = {(n, name): {"gl_ms": [], "gl_read_ms": [], "upload_ms": []} for n in SIZES for name, _ in modes}
     numpy_ms = {}
     for k_round in range(args.rounds):
         for n in SIZES:
             for name, mode in modes:
-                maps = synthetic_maps(n, hybrid=name == "hybrid")
+                maps = synthetic_maps(n, hybrid=name in ("hybrid", "person"), person=name == "person")
                 t0 = time.perf_counter()
                 r.upload(maps)
                 r.ctx.finish()
