@@ -41,7 +41,7 @@ from PySide6.QtCore import QEventLoop, QSettings, Qt, QTimer, Signal, Slot
 from PySide6.QtGui import QAction, QActionGroup, QKeySequence
 from PySide6.QtWidgets import (
     QApplication, QComboBox, QDockWidget, QFileDialog, QFrame, QLabel, QMainWindow, QMessageBox, QScrollArea,
-    QSlider, QToolBar, QVBoxLayout, QWidget,
+    QSlider, QSpinBox, QToolBar, QVBoxLayout, QWidget,
 )
 
 from relight_app.render.views import VIEWS
@@ -162,6 +162,8 @@ class MainWindow(QMainWindow):
         self.view.fileDropped.connect(self.open_path)
         self.view.landmarkMoved.connect(self.move_landmark, Qt.ConnectionType.QueuedConnection)
         self.view.faceClicked.connect(self.pick_face, Qt.ConnectionType.QueuedConnection)
+        self.view.strokePainted.connect(self.paint_stroke, Qt.ConnectionType.QueuedConnection)
+        st.events.solve.connect(lambda event: event.value == "done" and self._show_matte())
         self._build_dock()
         self._build_menus()
         self._build_toolbar()
@@ -241,14 +243,26 @@ class MainWindow(QMainWindow):
         self.quit_action = self._action(file_menu, "&Quit", self.close, ["Ctrl+Q", K.Quit])
 
         edit_menu = bar.addMenu("&Edit")
-        self.undo_action = self._action(edit_menu, "&Undo landmark edit", self.undo, K.Undo)
-        self.redo_action = self._action(edit_menu, "&Redo landmark edit", self.redo,
-                                        ["Ctrl+Shift+Z", K.Redo])
+        self.undo_action = self._action(edit_menu, "&Undo edit", self.undo, K.Undo)
+        self.redo_action = self._action(edit_menu, "&Redo edit", self.redo, ["Ctrl+Shift+Z", K.Redo])
         edit_menu.addSeparator()
         self.reset_landmarks_action = self._action(edit_menu, "Reset landmarks to &detected",
                                                    self.reset_landmarks, "Ctrl+Shift+R")
         self.place_action = self._action(edit_menu, "&Place landmark template", self.place_template)
         self.face_menu = edit_menu.addMenu("Pick &face")
+        edit_menu.addSeparator()
+        self.brush_group = QActionGroup(self)
+        self.brush_group.setExclusionPolicy(QActionGroup.ExclusionPolicy.ExclusiveOptional)
+        self.brush_actions: dict[str, QAction] = {}
+        for mode, label, key in (("add", "Matte brush: &add to the person", "B"),
+                                 ("remove", "Matte brush: &remove from the person", "Shift+B")):
+            act = self._action(edit_menu, label, lambda: self.set_brush(self._checked_brush()), key)
+            act.setCheckable(True)
+            act.setStatusTip("paint on the photo (the background is tinted red) to correct the person's matte; "
+                             "Undo takes a stroke back")
+            self.brush_group.addAction(act)
+            self.brush_actions[mode] = act
+        self.clear_strokes_action = self._action(edit_menu, "&Clear matte strokes", self.clear_strokes)
         edit_menu.addSeparator()
         self.solve_action = self._action(edit_menu, "&Solve again", lambda: self.solver.request(0), "Ctrl+R")
         self.cancel_action = self._action(edit_menu, "&Cancel solve", self.solver.cancel, "Esc")
@@ -322,6 +336,19 @@ class MainWindow(QMainWindow):
         tools.addAction(self.undo_action)
         tools.addAction(self.redo_action)
         tools.addAction(self.reset_landmarks_action)
+        tools.addSeparator()
+        self.brush_actions["add"].setIconText("Brush +")
+        self.brush_actions["remove"].setIconText("Brush −")
+        tools.addAction(self.brush_actions["add"])
+        tools.addAction(self.brush_actions["remove"])
+        self.brush_size = QSpinBox()
+        self.brush_size.setRange(1, 2000)
+        self.brush_size.setValue(12)
+        self.brush_size.setSuffix(" px")
+        self.brush_size.setToolTip("matte brush radius, in the photo's pixels (of the view's working copy for a "
+                                   "large photo)")
+        self.brush_size.valueChanged.connect(lambda v: self.view.set_brush(self.view.brush_mode, v))
+        tools.addWidget(self.brush_size)
         self.addToolBar(tools)
 
     def about_text(self) -> str:
@@ -362,6 +389,9 @@ class MainWindow(QMainWindow):
         self.setWindowTitle(f"{title} \u2014 relight" if st.has_image and st.name else "relight")
         self.cancel_action.setEnabled(st.solving)
         self.scope_action.setChecked(st.scope == "person")
+        self.clear_strokes_action.setEnabled(bool(st.matte_strokes))
+        for act in self.brush_actions.values():
+            act.setEnabled(st.has_image)
         self.view_combo.blockSignals(True)
         self.view_combo.setCurrentText(st.view)
         self.view_combo.blockSignals(False)
@@ -502,6 +532,39 @@ class MainWindow(QMainWindow):
             self.warn(one_line(exc))
             self._update_actions()            # the menu and combo back to the mode in use
             return False
+
+    def _checked_brush(self) -> str | None:
+        act = self.brush_group.checkedAction()
+        return next((m for m, a in self.brush_actions.items() if a is act), None)
+
+    def set_brush(self, mode: str | None) -> None:
+        """The matte brush (Edit ▸ Matte brush, B / Shift+B): ``"add"`` or ``"remove"`` paints strokes on the
+        photo view over the person's matte (shown tinted; the view switches to the original photo), None
+        ends it."""
+        for m, act in self.brush_actions.items():
+            act.setChecked(m == mode)
+        self.view.set_brush(mode, self.brush_size.value())
+        if mode is not None:
+            self.choose_view("original")
+            self._show_matte()
+
+    def _show_matte(self) -> None:
+        d = self.state.decomposition
+        alpha = None if d is None else d.person_alpha
+        self.view.set_matte(alpha if alpha is not None and alpha.shape == self.state.image.shape[:2] else None)
+
+    def paint_stroke(self, mode: str, radius: float, points: list) -> bool:
+        """One brush stroke on the matte (:meth:`ViewerState.add_stroke`; one undo step): the person is relit
+        with it (no new solve). A bad stroke is a one-line warning."""
+        try:
+            return self.state.add_stroke({"mode": mode, "radius": float(radius), "points": points})
+        except ValueError as exc:
+            self.warn(one_line(exc))
+            return False
+
+    def clear_strokes(self) -> bool:
+        """Edit ▸ Clear matte strokes: the automatic matte again (one undo step)."""
+        return self.state.clear_strokes()
 
     def choose_scope(self, scope: str) -> bool:
         """Relight ``scope`` (View > Relight the whole person: ``"person"`` or ``"face"``;

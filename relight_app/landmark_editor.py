@@ -7,15 +7,21 @@ the view emits ``landmarkMoved(index, x, y)`` (image pixels) once. The other det
 are drawn in another colour; clicking one emits ``faceClicked(face)``. The view holds no state of its
 own beyond what it draws: the window applies the edit to :class:`relight_app.state.viewer.ViewerState`,
 whose ``landmarks`` event makes the frame view redraw.
+
+The matte brush (:meth:`ImageView.set_brush`): while a brush mode is on (``"add"`` or ``"remove"``), the
+left button paints a stroke (drawn as it goes) instead of panning and the landmarks are hidden; when the
+button is released the view emits ``strokePainted(mode, radius, points)`` (image pixels) once. The
+person's matte is shown over the photo (:meth:`ImageView.set_matte`: the background tinted) while brushing.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from PySide6.QtCore import QPointF, QRectF, Qt, Signal
-from PySide6.QtGui import QBrush, QColor, QImage, QPainter, QPen, QPixmap
+from PySide6.QtGui import QBrush, QColor, QImage, QPainter, QPainterPath, QPen, QPixmap
 from PySide6.QtWidgets import (
-    QGraphicsEllipseItem, QGraphicsItem, QGraphicsPixmapItem, QGraphicsRectItem, QGraphicsScene, QGraphicsView,
+    QGraphicsEllipseItem, QGraphicsItem, QGraphicsPathItem, QGraphicsPixmapItem, QGraphicsRectItem, QGraphicsScene,
+    QGraphicsView,
 )
 
 __all__ = ["ImageView", "LandmarkItem", "to_qimage", "dropped_path", "accept_file_drag", "take_dropped_file",
@@ -140,6 +146,7 @@ class ImageView(QGraphicsView):
     fileDropped = Signal(str)
     landmarkMoved = Signal(int, float, float)     # landmark index, x, y (image pixels), at the end of a drag
     faceClicked = Signal(int)                     # a dot of another detected face was clicked
+    strokePainted = Signal(str, float, list)      # brush mode, radius, [[x, y], ...] (image pixels)
 
     def __init__(self, parent=None):
         super().__init__(parent)
@@ -157,12 +164,20 @@ class ImageView(QGraphicsView):
         self._qimage: QImage | None = None
         self._buffer: np.ndarray | None = None
         self._auto_fit = True
+        self.brush_mode: str | None = None          # None, "add" or "remove" (set_brush)
+        self.brush_radius = 12.0                    # image pixels
+        self._stroke: list | None = None            # the points of the stroke being painted
+        self._stroke_item: QGraphicsPathItem | None = None
+        self.matte_item: QGraphicsPixmapItem | None = None
+        self._matte_buffer: np.ndarray | None = None
 
     # content -------------------------------------------------------------------------------------------------
 
     def set_image(self, image: np.ndarray | None) -> None:
         """Show ``image`` (float [0, 1]) without landmarks and fit it to the window."""
         self.clear_faces()
+        self.set_matte(None)
+        self._cancel_stroke()
         if self.pixmap_item is not None:
             self.scene().removeItem(self.pixmap_item)
             self.pixmap_item = None
@@ -182,6 +197,96 @@ class ImageView(QGraphicsView):
         self.scene().setSceneRect(QRectF(-0.5, -0.5, w, h))
         self.bounds = QRectF(-0.5, -0.5, w, h)
         self.fit()
+
+    # the matte brush ---------------------------------------------------------------------------------------
+
+    def set_brush(self, mode: str | None, radius: float | None = None) -> None:
+        """Paint strokes on the matte (``mode`` ``"add"`` / ``"remove"``) or pan again (None)."""
+        if mode not in (None, "add", "remove"):
+            raise ValueError(f"brush mode must be add, remove or None, got {mode!r}")
+        self.brush_mode = mode
+        if radius is not None:
+            self.brush_radius = max(0.5, float(radius))
+        self._cancel_stroke()
+        self.setDragMode(QGraphicsView.DragMode.NoDrag if mode else QGraphicsView.DragMode.ScrollHandDrag)
+        self.viewport().setCursor(Qt.CursorShape.CrossCursor if mode else Qt.CursorShape.OpenHandCursor)
+        if self.matte_item is not None:
+            self.matte_item.setVisible(mode is not None)
+
+    def set_matte(self, alpha: np.ndarray | None) -> None:
+        """Show the person's matte (H x W in [0, 1], the photo's size) over the photo while brushing: the
+        background (alpha 0) tinted red, the person clear. None removes it."""
+        if self.matte_item is not None:
+            self.scene().removeItem(self.matte_item)
+            self.matte_item = self._matte_buffer = None
+        if alpha is None or self.pixmap_item is None:
+            return
+        a = np.clip(np.asarray(alpha, dtype=np.float32), 0.0, 1.0)
+        rgba = np.zeros(a.shape + (4,), np.uint8)
+        rgba[..., 0] = 255
+        rgba[..., 3] = np.rint(150.0 * (1.0 - a)).astype(np.uint8)
+        self._matte_buffer = np.ascontiguousarray(rgba)
+        h, w = a.shape
+        img = QImage(self._matte_buffer.data, w, h, 4 * w, QImage.Format.Format_RGBA8888)
+        item = QGraphicsPixmapItem(QPixmap.fromImage(img))
+        item.setOffset(-0.5, -0.5)
+        item.setZValue(1)
+        item.setVisible(self.brush_mode is not None)
+        self.scene().addItem(item)
+        self.matte_item = item
+
+    def _cancel_stroke(self) -> None:
+        self._stroke = None
+        if self._stroke_item is not None:
+            self.scene().removeItem(self._stroke_item)
+            self._stroke_item = None
+
+    def _stroke_point(self, event) -> list[float]:
+        p = self.mapToScene(event.position().toPoint())
+        return [float(p.x()), float(p.y())]
+
+    def _draw_stroke(self) -> None:
+        path = QPainterPath(QPointF(*self._stroke[0]))
+        for x, y in self._stroke[1:]:
+            path.lineTo(x, y)
+        if len(self._stroke) == 1:
+            path.lineTo(self._stroke[0][0] + 0.01, self._stroke[0][1])
+        if self._stroke_item is None:
+            colour = QColor(40, 255, 80, 120) if self.brush_mode == "add" else QColor(255, 40, 40, 120)
+            pen = QPen(colour, 2.0 * self.brush_radius, Qt.PenStyle.SolidLine, Qt.PenCapStyle.RoundCap,
+                       Qt.PenJoinStyle.RoundJoin)
+            self._stroke_item = QGraphicsPathItem()
+            self._stroke_item.setPen(pen)
+            self._stroke_item.setZValue(4)
+            self.scene().addItem(self._stroke_item)
+        self._stroke_item.setPath(path)
+
+    def mousePressEvent(self, event) -> None:
+        if self.brush_mode and self.pixmap_item is not None and event.button() == Qt.MouseButton.LeftButton:
+            self._stroke = [self._stroke_point(event)]
+            self._draw_stroke()
+            event.accept()
+            return
+        super().mousePressEvent(event)
+
+    def mouseMoveEvent(self, event) -> None:
+        if self._stroke is not None:
+            pt = self._stroke_point(event)
+            if pt != self._stroke[-1]:
+                self._stroke.append(pt)
+                self._draw_stroke()
+            event.accept()
+            return
+        super().mouseMoveEvent(event)
+
+    def mouseReleaseEvent(self, event) -> None:
+        if self._stroke is not None and event.button() == Qt.MouseButton.LeftButton:
+            points, mode = self._stroke, self.brush_mode
+            self._cancel_stroke()
+            self.strokePainted.emit(mode, float(self.brush_radius), points)
+            event.accept()
+            return
+        super().mouseReleaseEvent(event)
 
     def set_frame(self, image: np.ndarray) -> None:
         """Replace the shown pixels by ``image`` (float [0, 1], the photo's size); keeps the landmarks,

@@ -31,6 +31,8 @@ warning, so nothing waits for it.
 
 from __future__ import annotations
 
+import numpy as np
+
 from PySide6.QtCore import QObject, QTimer, Signal
 
 from relight_app import workers
@@ -111,6 +113,12 @@ class SolveController(QObject):
         if args is None:
             return
         gen, sid, image, landmarks = args
+        d = st.decomposition
+        if d is not None and np.array_equal(d.landmarks, landmarks) and d.image.shape[:2] == image.shape[:2]:
+            # the same photo and landmarks: only the scope or the matte's strokes changed, no new solve
+            self.job = self.solves.submit((gen, sid, st.relight_mode), workers.rescope, d, st.scope,
+                                          st.matte_strokes, model=st.model, relight_mode=st.relight_mode)
+            return
         self.job = self.solves.submit((gen, sid, st.relight_mode), workers.solve, image, landmarks, st.method,
                                       self.renderer, progress=True, model=st.model, relight_mode=st.relight_mode,
                                       working=st.working, scope=st.scope, strokes=st.matte_strokes)

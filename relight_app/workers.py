@@ -110,6 +110,17 @@ def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *
     return d, maps_from_decomposition(d, relight_mode_for(d, relight_mode))
 
 
+def rescope(decomposition, scope: str, strokes=(), *, model=None, relight_mode: str | None = None):
+    """``(Decomposition, RenderMaps)``: ``decomposition`` set to ``scope`` with the matte's brush ``strokes``
+    (:func:`solver.person.with_scope`; its matte is kept, so a stroke costs the person's geometry, not a
+    solve), and its maps for ``relight_mode`` (as :func:`solve`)."""
+    from relight_app.state.viewer import relight_mode_for
+    from solver.person import with_scope
+
+    d = with_scope(decomposition, scope, model=model, strokes=list(strokes))
+    return d, maps_from_decomposition(d, relight_mode_for(d, relight_mode))
+
+
 def relight_maps(decomposition, mode: str | None):
     """The :class:`solver.render_ref.RenderMaps` of ``decomposition`` for the relight ``mode``."""
     return maps_from_decomposition(decomposition, mode)

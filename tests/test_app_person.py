@@ -7,8 +7,9 @@ import json
 
 import numpy as np
 import pytest
+from PySide6.QtCore import QEvent, QPointF, Qt
 from test_app_support import (  # noqa: F401 - fixtures
-    make_window, open_and_solve, private_settings, wait_idle, warnings_shown, window,
+    _mouse, make_window, open_and_solve, private_settings, wait_idle, warnings_shown, window,
 )
 
 from relight_app.project import load_project, save_project
@@ -89,3 +90,53 @@ def test_bad_scope_or_strokes_in_a_project_are_one_line_errors(obama_photo, tmp_
         load_project(path)
     msg = str(e.value)
     assert "\n" not in msg and field in msg
+
+
+def test_matte_brush_paints_undoes_and_relights_without_a_solve(qtbot, window, obama_photo, tmp_path,
+                                                               warnings_shown):
+    """Edit > Matte brush: a stroke dragged on the photo view takes the person there out of the matte (the
+    relight follows, without a new solve); Undo / Redo step through it; strokes off the photo or with
+    bad points are harmless."""
+    open_and_solve(qtbot, window, obama_photo)
+    st = window.state
+    d0 = st.decomposition
+    alpha0 = d0.person_alpha.copy()
+    ys, xs = np.nonzero((alpha0 > 0.99) & (np.asarray(d0.mask) == 0))
+    x, y = float(xs[len(xs) // 2]), float(ys[len(ys) // 2])
+    window.brush_size.setValue(10)
+    window.brush_actions["remove"].trigger()
+    assert window.view.brush_mode == "remove" and st.view == "original"
+    assert window.view.matte_item is not None and window.view.matte_item.isVisible()
+    solves = []
+    st.events.progress.connect(lambda event: solves.append(event.value))
+    vp = window.view.viewport()
+    start = QPointF(window.view.mapFromScene(QPointF(x, y)))
+    _mouse(vp, QEvent.Type.MouseButtonPress, start, Qt.MouseButton.LeftButton)
+    for k in range(1, 4):
+        _mouse(vp, QEvent.Type.MouseMove, start + QPointF(2.0 * k, 0.0), Qt.MouseButton.LeftButton)
+    _mouse(vp, QEvent.Type.MouseButtonRelease, start + QPointF(6.0, 0.0), Qt.MouseButton.NoButton)
+    wait_idle(window)
+    assert len(st.matte_strokes) == 1 and st.matte_strokes[0]["mode"] == "remove"
+    assert st.matte_strokes[0]["radius"] == 10.0
+    d1 = st.decomposition
+    assert d1.person_alpha[int(round(y)), int(round(x))] == 0 and d1.matte is d0.matte      # no new matte
+    assert not solves                                             # relit with the stroke, not solved again
+    assert np.array_equal(d1.landmarks, d0.landmarks)
+    assert window.clear_strokes_action.isEnabled()
+
+    assert window.undo()
+    wait_idle(window)
+    assert st.matte_strokes == () and np.array_equal(st.decomposition.person_alpha, alpha0)
+    assert window.redo()
+    wait_idle(window)
+    np.testing.assert_array_equal(st.decomposition.person_alpha, d1.person_alpha)
+
+    # off the photo: nothing changes but the history; bad points: one warning, nothing changes
+    assert window.paint_stroke("add", 20.0, [[-500.0, -500.0], [-300.0, -400.0]])
+    wait_idle(window)
+    np.testing.assert_array_equal(st.decomposition.person_alpha, d1.person_alpha)
+    n = len(st.matte_strokes)
+    assert not window.paint_stroke("add", 5.0, [[float("nan"), 3.0]])
+    assert len(st.matte_strokes) == n and len(warnings_shown) == 1 and "stroke" in warnings_shown[0][2]
+    window.set_brush(None)
+    assert window.view.brush_mode is None and not window.view.matte_item.isVisible()

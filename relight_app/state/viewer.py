@@ -20,7 +20,12 @@ an image or a landmark set that was replaced since is recognised and dropped.
 * ``relight_mode`` -- the chosen relight mode changed (:meth:`ViewerState.set_relight_mode`, or a new solve
   that cannot relight in it; value: the new choice, None for the decomposition's default);
 * ``maps`` -- new :attr:`ViewerState.maps` of the same decomposition, for another relight mode (value: the
-  mode); a solve's own maps come with its ``solve`` event.
+  mode); a solve's own maps come with its ``solve`` event;
+* ``scope`` -- what is relit changed: :attr:`ViewerState.scope` (``"person"`` or ``"face"``,
+  :meth:`ViewerState.set_scope`) or the brush strokes on the person's matte (:meth:`ViewerState.add_stroke`,
+  :meth:`ViewerState.clear_strokes`, an undo or redo of a stroke; strokes share the landmarks' undo history);
+  a controller relights with it (value: the scope). The app's controller then re-scopes the decomposition
+  it has (:func:`relight_app.workers.rescope`) when the landmarks are those it was solved with.
 
 **Relight mode** (:data:`solver.decompose.RELIGHT_MODES`): :attr:`ViewerState.relight_mode` is the user's
 choice (None: the decomposition's default, ``"hybrid"`` for mrf, ``"ratio"`` for shbmm), kept across photos
@@ -195,7 +200,6 @@ class ViewerState(Evented):
         self.relight_mode: str | None = None   # the chosen relight mode; None: the decomposition's default
         self.background_maps = False       # True: a controller builds the maps of a new mode (set_maps)
         self.scope = "person"              # what is relit (solver.person.SCOPES): set_scope
-        self.matte_strokes: tuple = ()     # brush strokes on the person's matte, in the view's pixels
         self.lighting = LightingState()
         self._clear_landmarks()
         self._clear_solve()
@@ -206,6 +210,7 @@ class ViewerState(Evented):
         self._reset_to: np.ndarray | None = None
         self._undo: list = []
         self._redo: list = []
+        self.matte_strokes: tuple = ()     # brush strokes on the person's matte (the photo's), view pixels
         self.pending_landmarks: np.ndarray | None = None   # from a project file, used instead of detection
         self.pending_face: int | None = None               # ... and the face they belong to
         self.pending_lighting: dict | None = None          # from a project file, applied after the solve
@@ -352,11 +357,44 @@ class ViewerState(Evented):
 
     def _snapshot(self):
         return (self.face_index, None if self.landmarks is None else self.landmarks.copy(),
-                None if self._reset_to is None else self._reset_to.copy())
+                None if self._reset_to is None else self._reset_to.copy(), self.matte_strokes)
 
     def _restore(self, snap) -> None:
-        self.face_index, self.landmarks, self._reset_to = snap
-        self.events.landmarks.emit(self.landmarks)
+        landmarks_before = self.landmarks
+        self.face_index, self.landmarks, self._reset_to, strokes = snap
+        if strokes != self.matte_strokes:
+            self.matte_strokes = strokes
+            self.events.scope.emit(self.scope)
+        if not (landmarks_before is not None and self.landmarks is not None
+                and np.array_equal(landmarks_before, self.landmarks)):
+            self.events.landmarks.emit(self.landmarks)
+
+    def add_stroke(self, stroke: dict) -> bool:
+        """Paint one brush stroke on the person's matte (:func:`solver.person.as_strokes`: ``mode`` add or
+        remove, ``radius`` and ``points`` in the view's pixels); one undo step, shared with the landmark edits.
+        The scope becomes ``person``; a ``scope`` event (a controller relights with it). ValueError (one line,
+        nothing changes) for a bad stroke; False when there is no image."""
+        from solver.person import as_strokes
+
+        if self.image is None:
+            return False
+        (stroke,) = as_strokes([stroke])
+        self._undo.append(self._snapshot())
+        self._redo.clear()
+        self.matte_strokes = self.matte_strokes + (stroke,)
+        self.scope = "person"
+        self.events.scope.emit(self.scope)
+        return True
+
+    def clear_strokes(self) -> bool:
+        """Take every brush stroke off the matte (one undo step); False when there were none."""
+        if not self.matte_strokes:
+            return False
+        self._undo.append(self._snapshot())
+        self._redo.clear()
+        self.matte_strokes = ()
+        self.events.scope.emit(self.scope)
+        return True
 
     def _edit(self, face_index, landmarks, reset_to=None) -> bool:
         new = as_landmarks(landmarks)
