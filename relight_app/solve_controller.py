@@ -63,6 +63,7 @@ class SolveController(QObject):
         self.maps_job: workers.Job | None = None        # the maps being waited for
         self._maps_n = 0                                # key of the maps jobs: (n, decomposition, mode)
         self.job: workers.Job | None = None             # the solve being waited for
+        self._rescope = False                           # the wanted solve is a re-scope (request)
         self.timer = QTimer(self)
         self.timer.setSingleShot(True)
         self.timer.setInterval(SOLVE_DELAY_MS)
@@ -79,14 +80,17 @@ class SolveController(QObject):
         state.events.image.connect(self._on_image)
         state.events.landmarks.connect(lambda event: self.request())
         state.events.relight_mode.connect(lambda event: self.refresh_maps())
-        state.events.scope.connect(lambda event: self.state.solved and self.request(0))     # solved again
+        state.events.scope.connect(lambda event: self.state.solved and self.request(0, rescope=True))
 
     # requests ------------------------------------------------------------------------------------------------
 
-    def request(self, delay_ms: int | None = None) -> bool:
+    def request(self, delay_ms: int | None = None, *, rescope: bool = False) -> bool:
         """Solve the current landmarks after ``delay_ms`` (default :data:`SOLVE_DELAY_MS`); a running solve
-        is cancelled. False when there is nothing to solve."""
+        is cancelled. False when there is nothing to solve. ``rescope``: only the scope or the matte's strokes
+        changed, so the decomposition in hand is re-scoped (:func:`relight_app.workers.rescope`) when it was
+        solved with these landmarks; any other request in the meantime makes it a full solve."""
         self._stop()
+        self._rescope = bool(rescope)
         if self.state.request_solve() is None:
             return False
         self.timer.start(SOLVE_DELAY_MS if delay_ms is None else int(delay_ms))
@@ -114,7 +118,8 @@ class SolveController(QObject):
             return
         gen, sid, image, landmarks = args
         d = st.decomposition
-        if d is not None and np.array_equal(d.landmarks, landmarks) and d.image.shape[:2] == image.shape[:2]:
+        if (self._rescope and d is not None and np.array_equal(d.landmarks, landmarks)
+                and d.image.shape[:2] == image.shape[:2]):
             # the same photo and landmarks: only the scope or the matte's strokes changed, no new solve
             self.job = self.solves.submit((gen, sid, st.relight_mode), workers.rescope, d, st.scope,
                                           st.matte_strokes, model=st.model, relight_mode=st.relight_mode)

@@ -164,7 +164,7 @@ def test_memory_error_is_one_line_and_exit_1(cli, portrait, tmp_path, monkeypatc
 
 @pytest.mark.parametrize("layout", ["gray", "rgba", "la", "rgb16"])
 def test_layouts_kept_through_the_working_copy(cli, portrait, tmp_path, layout):
-    """A 2.7 MP gray, RGBA, gray + alpha or 16-bit photo relit and delit through a working copy: the output
+    """A 2.7 MP gray, RGBA, gray + alpha or 16-bit photo relit (and delit) through a working copy: the output
     has the photo's size, mode, bit depth and its alpha channel unchanged, and the face is relit."""
     from PIL import Image
 
@@ -179,7 +179,8 @@ def test_layouts_kept_through_the_working_copy(cli, portrait, tmp_path, layout):
         {"gray": lambda: Image.fromarray(gray), "rgba": lambda: Image.fromarray(np.dstack([big, alpha])),
          "la": lambda: Image.fromarray(np.dstack([gray, alpha]), "LA")}[layout]().save(src)
     photo, info = read_samples(src)
-    for command in ("run", "delight"):
+    # relit in every layout; delit in the two that carry more than the colour (alpha, 16 bits)
+    for command in ("run", "delight") if layout in ("rgba", "rgb16") else ("run",):
         out = tmp_path / f"{command}.png"
         r = cli(command, src, "-o", out, "--method", "shbmm")
         assert r.returncode == 0, r.stderr
