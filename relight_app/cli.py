@@ -962,4 +962,10 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # ``python -m relight_app.cli``: run the main of the module imported by its name, so the functions a
+    # ``--dask`` batch sends (the folder task, the exit-code classifier, the cached model loader) pickle by
+    # reference to ``relight_app.cli``, which a scheduler and its workers can import; as ``__main__``'s
+    # they cannot be found there (``Can't get attribute '_cached_model' on <module '__main__'>``)
+    from relight_app.cli import main as _main
+
+    sys.exit(_main())

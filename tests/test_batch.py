@@ -73,13 +73,17 @@ def test_jobs_2_gives_the_same_bytes_and_report(cli, serial, folder, tmp_path):
     assert {p.name: p.read_bytes() for p in out.iterdir()} == serial[1]
 
 
-def test_dask_local_cluster_gives_the_same_bytes_and_report(cli, serial, folder, tmp_path):
+def test_dask_local_cluster_gives_the_same_bytes_and_report(serial, folder, tmp_path):
+    """``python -m relight_app.cli run DIR --dask ADDRESS`` (a whole process, as a user runs it: the tasks it
+    sends must unpickle on the scheduler and the workers, which cannot import its ``__main__``)."""
+    from helpers import run_cli
+
     distributed = pytest.importorskip("distributed")
 
     out = tmp_path / "out"
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                   silence_logs=40) as cluster:
-        r = cli("run", folder, "-o", out, *RUN, "--dask", cluster.scheduler_address)
+        r = run_cli("run", folder, "-o", out, *RUN, "--dask", cluster.scheduler_address)
         with distributed.Client(cluster.scheduler_address) as client:   # each worker loaded the model once
             loaded = client.run(lambda: sorted(map(str, __import__("relight_app.batch").batch._models)))
     _check_report(r, out)
