@@ -386,7 +386,7 @@ def with_scope(d, scope: str, *, model=None, matte=None, strokes=None, rasterize
         raise ValueError(f"scope must be one of {', '.join(SCOPES)}, got {scope!r}")
     face_halo = d.face_halo if d.scope == "person" else d.halo
     strokes = tuple(as_strokes(strokes)) if strokes is not None else tuple(d.matte_strokes)
-    base = replace(d, scope="face", halo=face_halo, face_halo=None, matte_strokes=strokes)
+    base = _carry_cache(d, replace(d, scope="face", halo=face_halo, face_halo=None, matte_strokes=strokes))
     if scope == "face":
         return base
     if model is None:
@@ -403,6 +403,15 @@ def with_scope(d, scope: str, *, model=None, matte=None, strokes=None, rasterize
     if matte.shape != d.image.shape[:2]:
         raise ValueError(f"the matte is {matte.shape[1]} x {matte.shape[0]}, the image "
                          f"{d.image.shape[1]} x {d.image.shape[0]}")
-    base = replace(base, matte=matte)
+    base = _carry_cache(d, replace(base, matte=matte))
     halo = person_halo(base, base.person_alpha, model, head=head, rasterizer=rasterizer)
-    return replace(base, scope="person", halo=halo, face_halo=face_halo)
+    return _carry_cache(d, replace(base, scope="person", halo=halo, face_halo=face_halo))
+
+
+def _carry_cache(src, dst):
+    """``dst`` with ``src``'s derived values (:meth:`solver.decompose.Decomposition._derived`: the relight
+    weights, the ratio's guard and tint basis, the detail ratio): they depend on the face's decomposition,
+    which a change of scope keeps, so a stroke costs no recomputation of them; the matte with strokes is
+    recomputed."""
+    dst._cache.update({k: v for k, v in src._cache.items() if k != "person_alpha"})
+    return dst
