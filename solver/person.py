@@ -333,8 +333,7 @@ def _head(d, model, rasterizer=None):
     """The :class:`HeadRegion` of decomposition ``d``'s fitted mesh (at :func:`geometry_scale`) and the face's
     width in pixels."""
     H, W = d.image.shape[:2]
-    cols = np.flatnonzero(d.region.coverage.any(axis=0))
-    fw = float(cols[-1] - cols[0] + 1)
+    fw = _face_width(d.region.coverage)
     fit = d.pose_fit
     head = head_region(model, fit.pose, fit.mesh_vertices(model.ict_mesh()), (H, W), geometry_scale(fw),
                        rasterizer)
@@ -350,11 +349,7 @@ def person_halo(d, alpha, model, *, head=None, rasterizer=None):
     (computed when None); None when the matte holds nothing beyond the face."""
     from .decompose import Halo
 
-    if head is None:
-        head, fw = _head(d, model, rasterizer)
-    else:
-        cols = np.flatnonzero(d.region.coverage.any(axis=0))
-        fw = float(cols[-1] - cols[0] + 1)
+    head, fw = _head(d, model, rasterizer) if head is None else (head, _face_width(d.region.coverage))
     cov = d.region.coverage
     n = person_normals(alpha, head, face_width=fw).reshape(-1, 3)
     face_halo = d.face_halo if d.scope == "person" else d.halo
