@@ -294,7 +294,7 @@ class MainWindow(QMainWindow):
                                                                    else "face"))
         self.scope_action.setCheckable(True)
         self.scope_action.setStatusTip("on: the hair, ears, neck and shoulders in the person's matte take the new "
-                                       "light too; off: the face only (solved again)")
+                                       "light too; off: the face only (no new solve)")
         view_menu.addSeparator()
         self.zoom_in_action = self._action(view_menu, "Zoom &in", lambda: self.frames.zoom(ZOOM_STEP), K.ZoomIn)
         self.zoom_out_action = self._action(view_menu, "Zoom &out", lambda: self.frames.zoom(1 / ZOOM_STEP),
@@ -568,7 +568,7 @@ class MainWindow(QMainWindow):
 
     def choose_scope(self, scope: str) -> bool:
         """Relight ``scope`` (View > Relight the whole person: ``"person"`` or ``"face"``;
-        :meth:`ViewerState.set_scope`): the photo is solved again for it."""
+        :meth:`ViewerState.set_scope`): the decomposition in hand is re-scoped (no new solve)."""
         try:
             return self.state.set_scope(scope)
         except ValueError as exc:
