@@ -555,8 +555,6 @@ def _solve(src: Path, args, model, landmarks):
     if t_detect:
         d.timings["landmarks"] = d.timings.get("landmarks", 0.0) + t_detect
     if person:
-        import time
-
         from solver.person import with_scope
 
         t = time.perf_counter()

@@ -255,7 +255,7 @@ def save_maps(decomposition, model, folder, *, overwrite: bool = False, image_na
     if texture.ndim == 3 and texture.shape[2] == 4:
         texture = texture[..., :3]
     texture = uv_albedo(d, model, texture)          # the fitted ICT face with its own UVs: the albedo in UV
-    stem = Path("face_albedo.png").stem
+    stem = "face_albedo"
     # trimesh names the texture after the material and writes its own copy of the image; a 1 x 1
     # placeholder is enough for it to emit ``map_Kd face_albedo.png``: the texture itself is written
     # below with write_image (atomic, 8-bit, gray or RGB like the photo).

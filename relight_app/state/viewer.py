@@ -360,13 +360,11 @@ class ViewerState(Evented):
                 None if self._reset_to is None else self._reset_to.copy(), self.matte_strokes)
 
     def _restore(self, snap) -> None:
-        landmarks_before = self.landmarks
         self.face_index, self.landmarks, self._reset_to, strokes = snap
-        if strokes != self.matte_strokes:
+        if strokes != self.matte_strokes:             # a stroke's step: the landmarks are as they were
             self.matte_strokes = strokes
             self.events.scope.emit(self.scope)
-        if not (landmarks_before is not None and self.landmarks is not None
-                and np.array_equal(landmarks_before, self.landmarks)):
+        else:                                         # a landmark edit's step
             self.events.landmarks.emit(self.landmarks)
 
     def add_stroke(self, stroke: dict) -> bool:
@@ -625,7 +623,7 @@ class ViewerState(Evented):
     def set_scope(self, scope: str, strokes=None) -> bool:
         """Relight ``scope`` (:data:`solver.person.SCOPES`: the whole person in its matte, or the face) from the
         next solve on, with the brush ``strokes`` on the matte (:func:`solver.person.as_strokes`, the view's
-        pixels; None: those kept). A ``scope`` event (a controller solves again); ValueError (one line,
+        pixels; None: those kept). A ``scope`` event (a controller relights with it); ValueError (one line,
         nothing changes) for an unknown scope or bad strokes. False when nothing changed."""
         from solver.person import SCOPES, as_strokes
 
