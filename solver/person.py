@@ -38,7 +38,7 @@ SCOPES = ("face", "person")
 #: GrabCut runs on a copy of the photo with at most this many pixels (its cost grows with the pixels).
 MATTE_PIXELS = 224 * 224
 #: GrabCut iterations.
-MATTE_ITERATIONS = 3
+MATTE_ITERATIONS = 2
 #: The geometry (:func:`head_region`, :func:`person_normals`) is computed where the face is about this
 #: many pixels wide (:func:`geometry_scale`) and scaled up: it is smooth by construction.
 GEOMETRY_FACE_WIDTH = 96
@@ -229,8 +229,9 @@ def inflated_normals(alpha, *, face_width: float, threshold: float = 0.5) -> np.
     return n.astype(np.float32)
 
 
-def person_normals(alpha, head: HeadRegion, *, face_width: float, blend: float = 0.1) -> np.ndarray:
-    """Normals of the person (H x W x 3 at ``alpha``'s size, camera space).
+def person_normals(alpha, head: HeadRegion, *, face_width: float, blend: float = 0.1, index=None) -> np.ndarray:
+    """Normals of the person (H x W x 3 at ``alpha``'s size, camera space; with ``index``, flat indices
+    into H x W, only those pixels' (n, 3)).
 
     Computed at ``head``'s resolution (:func:`head_region`'s ``scale``; ``face_width`` in photo pixels)
     and scaled up bilinearly: the posed mesh's normals where it projects (:attr:`HeadRegion.coverage`:
@@ -252,8 +253,19 @@ def person_normals(alpha, head: HeadRegion, *, face_width: float, blend: float =
                   0.0, 1.0)[..., None]
     n = wgt * head.normals + (1.0 - wgt) * inflated
     n = cv2.resize(n.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
-    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
-    return n.astype(np.float32)
+    if index is not None:
+        n = np.take(n.reshape(-1, 3), np.asarray(index), axis=0)
+    return _unit(n)
+
+
+def _unit(n):
+    """``n`` (..., 3) scaled to unit length in place (zero vectors stay zero) and returned. The lengths
+    from the three components in the array's own precision: a fifth of ``np.linalg.norm``'s time."""
+    x, y, z = n[..., 0], n[..., 1], n[..., 2]
+    length = x * x + y * y + z * z
+    np.sqrt(np.maximum(length, 1e-24, out=length), out=length)
+    n /= length[..., None]
+    return n
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -350,19 +362,28 @@ def person_halo(d, alpha, model, *, head=None, rasterizer=None):
     from .decompose import Halo
 
     head, fw = _head(d, model, rasterizer) if head is None else (head, _face_width(d.region.coverage))
-    cov = d.region.coverage
-    n = person_normals(alpha, head, face_width=fw).reshape(-1, 3)
-    face_halo = d.face_halo if d.scope == "person" else d.halo
-    if face_halo is not None:                         # continuous with the face's recovered normals
-        w = face_halo.weight[:, None].astype(np.float64)
-        mix = w * face_halo.normals + (1.0 - w) * n[face_halo.index]
-        n[face_halo.index] = mix / np.maximum(np.linalg.norm(mix, axis=1, keepdims=True), 1e-12)
     weight = np.asarray(alpha, dtype=np.float32).copy()
-    weight[cov] = 0.0
-    sel = np.flatnonzero(weight.ravel() > 1e-3)
+    weight[d.region.coverage] = 0.0
+    weight = weight.ravel()
+    sel = np.flatnonzero(weight > 1e-3)
     if sel.size == 0:
         return None
-    return Halo(index=sel, normals=n[sel].astype(np.float64), weight=weight.ravel()[sel])
+    n = person_normals(alpha, head, face_width=fw, index=sel)
+    face_halo = d.face_halo if d.scope == "person" else d.halo
+    if face_halo is not None:                         # continuous with the face's recovered normals
+        pos = np.full(weight.size, -1, np.int64)      # where each pixel is in sel
+        pos[sel] = np.arange(sel.size)
+        at = pos[face_halo.index]
+        both = at >= 0
+        at = at[both]
+        w = face_halo.weight[both, None].astype(np.float32)
+        mix = face_halo.normals[both].astype(np.float32)
+        own = n[at]
+        mix -= own                                    # own + w (halo - own), in place
+        mix *= w
+        mix += own
+        n[at] = _unit(mix)
+    return Halo(index=sel, normals=n.astype(np.float64), weight=weight[sel])
 
 
 def with_scope(d, scope: str, *, model=None, matte=None, strokes=None, rasterizer=None):

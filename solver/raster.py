@@ -121,15 +121,23 @@ def rasterize(xy, depth, triangles, shape, attributes=None, *, chunk: int = 100_
     best_tri = np.full(H * W, np.iinfo(np.int64).max, dtype=np.int64)
 
     P = xy[tri]                                                   # (T, 3, 2)
-    xmin, xmax = P[..., 0].min(1), P[..., 0].max(1)
-    y0 = np.clip(np.ceil(P[..., 1].min(1) - 1e-9), 0, H)
-    y1 = np.clip(np.floor(P[..., 1].max(1) + 1e-9), -1, H - 1)
+    # extents over the three corners pairwise (a reduction over an axis of length 3 is ~4x slower)
+    X, Y = P[..., 0], P[..., 1]
+    xmin = np.minimum(np.minimum(X[:, 0], X[:, 1]), X[:, 2])
+    xmax = np.maximum(np.maximum(X[:, 0], X[:, 1]), X[:, 2])
+    y0 = np.clip(np.ceil(np.minimum(np.minimum(Y[:, 0], Y[:, 1]), Y[:, 2]) - 1e-9), 0, H)
+    y1 = np.clip(np.floor(np.maximum(np.maximum(Y[:, 0], Y[:, 1]), Y[:, 2]) + 1e-9), -1, H - 1)
     bh = np.maximum(y1 - y0 + 1, 0).astype(np.int64)
     M = np.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]], axis=-1)   # (T, 2, 2)
     det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
     good = (np.abs(det) > 1e-12) & (bh > 0) & (xmax >= -1e-9) & (xmin <= W - 1 + 1e-9)
+    # the inverse of each 2 x 2 edge matrix in closed form (np.linalg.inv of a stack of them is ~10x slower)
     Minv = np.zeros_like(M)
-    Minv[good] = np.linalg.inv(M[good])
+    inv_det = 1.0 / det[good]
+    Minv[good, 0, 0] = M[good, 1, 1] * inv_det
+    Minv[good, 0, 1] = -M[good, 0, 1] * inv_det
+    Minv[good, 1, 0] = -M[good, 1, 0] * inv_det
+    Minv[good, 1, 1] = M[good, 0, 0] * inv_det
     ids = np.flatnonzero(good)
     # chunks of triangles of at most about `chunk` candidates (rows x (bounding width + 2))
     cum = np.cumsum(bh[ids] * (np.clip(xmax[ids] - xmin[ids], 0, W) + 3).astype(np.int64))

@@ -62,10 +62,11 @@ def vertex_normals(vertices, triangles) -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
     fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])       # 2 x area, outward
-    n = np.zeros_like(v)
-    for k in range(3):
-        # np.add.at scatters the triangle normals onto their corners (repeated indices accumulate)
-        np.add.at(n, t[:, k], fn)
+    # each triangle's normal onto its three corners: a weighted bincount per axis accumulates repeated
+    # indices (np.add.at does the same ~10x slower)
+    corners = t.ravel()
+    n = np.stack([np.bincount(corners, weights=np.repeat(fn[:, a], 3), minlength=v.shape[0])
+                  for a in range(3)], axis=1)
     norm = np.linalg.norm(n, axis=1, keepdims=True)
     out = np.where(norm > 1e-12, n / np.maximum(norm, 1e-12), [0.0, 0.0, 1.0])
     return out
