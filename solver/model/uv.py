@@ -212,9 +212,13 @@ class RenderMesh:
 def render_mesh(mesh, resolution: int = DEFAULT_RESOLUTION, parts=MODEL_PARTS) -> RenderMesh:
     """One render vertex per distinct (vertex, UV) corner pair of the triangles of ``parts``."""
     keep = np.nonzero(mesh.part_mask(*parts))[0]
-    tv = mesh.triangles[keep].ravel()
-    tu = mesh.triangle_uv[keep].ravel()
-    pairs, inverse = np.unique(np.stack([tv, tu], axis=1), axis=0, return_inverse=True)
+    tv = mesh.triangles[keep].ravel().astype(np.int64)
+    tu = mesh.triangle_uv[keep].ravel().astype(np.int64)
+    # the distinct (vertex, UV) pairs in lexicographic order, by one int64 key a pair (np.unique's
+    # axis=0 sorts rows as opaque records, ~10x slower)
+    base = int(tu.max()) + 1 if tu.size else 1
+    key, inverse = np.unique(tv * base + tu, return_inverse=True)
+    pairs = np.stack(np.divmod(key, base), axis=1)
     return RenderMesh(vertex=pairs[:, 0].astype(np.int64),
                       texel=uv_to_texel(mesh.uv[pairs[:, 1]], resolution),
                       triangles=inverse.reshape(-1, 3).astype(np.int64),
