@@ -358,3 +358,29 @@ def test_refusals(portrait):
     # landmarks far outside the photo: the posed face covers no pixel of it
     with pytest.raises(NoFaceError, match="fewer than 50"):
         solver.decompose(portrait.image, landmarks=portrait.landmarks + 5000.0, method="shbmm")
+
+
+def test_binary_opening_is_scipys_at_the_borders_too():
+    # the hybrid relight's re-synthesized set opens its masks with OpenCV; outside the image counts as False,
+    # as in scipy.ndimage.binary_opening
+    from scipy.ndimage import binary_opening
+
+    from solver.decompose import _binary_opening
+
+    rng = np.random.default_rng(3)
+    m = ndimage_blobs(rng, (120, 97))
+    m[:4] = True
+    m[:, -2:] = True
+    for r in (1, 3, 6):
+        yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+        disk = (xx * xx + yy * yy) <= r * r
+        assert (_binary_opening(m, disk) == binary_opening(m, structure=disk)).all()
+
+
+def ndimage_blobs(rng, shape):
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
+    m = np.zeros(shape, bool)
+    for _ in range(12):
+        y, x, r = rng.integers(0, shape[0]), rng.integers(0, shape[1]), rng.integers(2, 15)
+        m |= (yy - y) ** 2 + (xx - x) ** 2 < r * r
+    return m ^ (rng.random(shape) < 0.03)

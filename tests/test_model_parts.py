@@ -128,3 +128,13 @@ def test_region_statistics():
         np.testing.assert_allclose(c @ c.T, np.eye(7), atol=1e-8)
     # the shared first mode makes neighbouring first coefficients agree: small sigma for k = 1
     assert np.all(sigma[:, 0] < 0.2 * coeffs[:, :, 0].std())
+
+
+def test_grid_labels_number_the_cells_row_by_row():
+    rng = np.random.default_rng(5)
+    mask = rng.random((50, 70)) < 0.6
+    labels, cells = grid_labels(mask, 8)
+    r, c = np.nonzero(mask)
+    np.testing.assert_array_equal(cells[labels], np.stack([r // 8, c // 8], axis=1))   # each pixel's cell
+    order = cells[:, 0] * 1000 + cells[:, 1]
+    assert (np.diff(order) > 0).all()                                                  # row-major, distinct

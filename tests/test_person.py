@@ -203,3 +203,16 @@ def test_huge_strokes_are_harmless():
     m = np.zeros((50, 40), np.float32)
     out = person.apply_strokes(m, [{"mode": "add", "radius": 1e9, "points": [[1e12, -1e12], [5, 5]]}])
     assert out.shape == m.shape and np.isfinite(out).all() and out.min() >= 0 and out.max() <= 1
+
+
+def test_person_normals_at_given_pixels_are_the_map_there(scene):
+    from scipy import ndimage
+
+    face, head, _ = scene
+    alpha = ndimage.binary_dilation(head.coverage, iterations=20).astype(np.float32)
+    fw = float(face.coverage.any(0).sum())
+    full = person.person_normals(alpha, head, face_width=fw)
+    index = np.flatnonzero(alpha.ravel() > 0.5)[::7]
+    some = person.person_normals(alpha, head, face_width=fw, index=index)
+    assert some.shape == (index.size, 3)
+    assert np.allclose(some, full.reshape(-1, 3)[index], atol=1e-6)
