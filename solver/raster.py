@@ -121,7 +121,7 @@ def rasterize(xy, depth, triangles, shape, attributes=None, *, chunk: int = 100_
     best_tri = np.full(H * W, np.iinfo(np.int64).max, dtype=np.int64)
 
     P = xy[tri]                                                   # (T, 3, 2)
-    # extents over the three corners pairwise (a reduction over an axis of length 3 is ~4x slower)
+    # extents over the three corners pairwise (a reduction over an axis of length 3 is ~10x slower)
     X, Y = P[..., 0], P[..., 1]
     xmin = np.minimum(np.minimum(X[:, 0], X[:, 1]), X[:, 2])
     xmax = np.maximum(np.maximum(X[:, 0], X[:, 1]), X[:, 2])
@@ -131,7 +131,7 @@ def rasterize(xy, depth, triangles, shape, attributes=None, *, chunk: int = 100_
     M = np.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]], axis=-1)   # (T, 2, 2)
     det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
     good = (np.abs(det) > 1e-12) & (bh > 0) & (xmax >= -1e-9) & (xmin <= W - 1 + 1e-9)
-    # the inverse of each 2 x 2 edge matrix in closed form (np.linalg.inv of a stack of them is ~10x slower)
+    # the inverse of each 2 x 2 edge matrix in closed form (np.linalg.inv of a stack of them is ~7x slower)
     Minv = np.zeros_like(M)
     inv_det = 1.0 / det[good]
     Minv[good, 0, 0] = M[good, 1, 1] * inv_det
