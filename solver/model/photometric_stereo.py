@@ -10,8 +10,6 @@ samples the current normal predicts to be in attached shadow (``n . w <= 0``) ar
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 from scipy.ndimage import shift as nd_shift
 
@@ -50,11 +48,13 @@ def photometric_stereo(images, lights, *, low: float = LOW, high: float = HIGH, 
     K, H, W = I.shape
     X = I.reshape(K, -1)                               # (K, P)
     w = ((X >= low) & (X <= high)).astype(np.float64)  # (K, P) sample weights
-    LL = np.einsum("ki,kj->kij", Lw, Lw)               # (K, 3, 3)
+    LL = np.einsum("ki,kj->kij", Lw, Lw).reshape(K, 9)  # (K, 9): the 3 x 3 outer products
 
     def solve(weights):
-        M = np.einsum("kp,kij->pij", weights, LL)
-        r = np.einsum("kp,kp,ki->pi", weights, X, Lw)
+        # the normal equations of every pixel: sum_k w_k l_k l_k^T and sum_k w_k I_k l_k, as matrix
+        # products (np.einsum of the same sums is ~3x slower)
+        M = (weights.T @ LL).reshape(-1, 3, 3)
+        r = (weights * X).T @ Lw
         cnt = (weights > 0).sum(axis=0)
         ok = (cnt >= 3) & (np.linalg.det(M) > 1e-6)
         return _solve3(M, r, ok), ok
@@ -68,9 +68,7 @@ def photometric_stereo(images, lights, *, low: float = LOW, high: float = HIGH, 
         lit = base * (pred > 1e-3)
         # robust scale per pixel from the median absolute residual of the lit samples
         absr = np.where(lit > 0, np.abs(res), np.nan)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)   # pixels with no lit sample left
-            mad = np.nanmedian(absr, axis=0)
+        mad = _nanmedian_columns(absr)
         sigma = np.maximum(1.4826 * np.nan_to_num(mad, nan=1.0), 2.0 / 255.0)
         u = res / (4.685 * sigma)
         tukey = np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
@@ -88,6 +86,17 @@ def photometric_stereo(images, lights, *, low: float = LOW, high: float = HIGH, 
     rho = np.where(valid, rho, 0.0)
     return (rho.reshape(H, W).astype(np.float32), n.reshape(H, W, 3).astype(np.float32),
             valid.reshape(H, W), used.reshape(H, W))
+
+
+def _nanmedian_columns(a) -> np.ndarray:
+    """``np.nanmedian(a, axis=0)`` of a (K, P) array, NaN for a column of NaNs (without the warning): the
+    same values, ~9x faster for the photo stacks here (numpy takes masked arrays below 600 rows)."""
+    s = np.sort(a.T, axis=1)                           # NaNs sort last
+    n = np.count_nonzero(~np.isnan(s), axis=1)
+    rows = np.arange(s.shape[0])
+    out = (s[rows, np.maximum((n - 1) // 2, 0)] + s[rows, np.maximum(n // 2, 0)]) / 2.0
+    out[n == 0] = np.nan
+    return out
 
 
 def render_lambertian(albedo, normals, light) -> np.ndarray:
