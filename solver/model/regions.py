@@ -13,17 +13,14 @@ from __future__ import annotations
 import numpy as np
 
 from .pca import pca
+from .uv import unique_pairs
 
 
 def grid_labels(mask, region_size: int):
     """Label each mask pixel (row-major) with its grid cell; returns (labels (N,), cells (Q, 2) row/col)."""
     mask = np.asarray(mask, dtype=bool)
     r, c = np.nonzero(mask)
-    cr, cc = (r // region_size).astype(np.int64), (c // region_size).astype(np.int64)
-    # the cells in row-major order by one int64 key a cell (np.unique's axis=0 is ~10x slower)
-    base = int(cc.max()) + 1 if cc.size else 1
-    key, labels = np.unique(cr * base + cc, return_inverse=True)
-    cells = np.stack(np.divmod(key, base), axis=1)
+    cells, labels = unique_pairs(r // region_size, c // region_size)      # row-major cells
     return labels.reshape(-1).astype(np.int64), cells
 
 

@@ -27,7 +27,7 @@ from ..raster import rasterize
 
 __all__ = ["DEFAULT_RESOLUTION", "REGION_NAMES", "TexelFrame", "texel_frame", "uv_to_texel",
            "texel_to_uv", "vertex_normals", "landmark_uv", "region_labels", "RenderMesh", "render_mesh",
-           "MODEL_PARTS"]
+           "MODEL_PARTS", "unique_pairs"]
 
 #: Texels per side of the face tile. Measured on the ICT face part: 160 -> 24,492 face texels,
 #: 176 -> 29,628, 192 -> 35,257, 256 -> 62,684 (issue 11 asks >= 20,000). 176 keeps the v2 model file
@@ -209,16 +209,21 @@ class RenderMesh:
     part: np.ndarray
 
 
+def unique_pairs(a, b) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(np.stack([a, b], 1), axis=0, return_inverse=True)`` of two equal-length arrays of
+    non-negative integers: the distinct ``(a, b)`` pairs (P, 2) int64 in lexicographic order and each
+    input's index among them. By one int64 key a pair: ``axis=0`` sorts rows as opaque records, ~10x slower."""
+    a = np.asarray(a, dtype=np.int64).ravel()
+    b = np.asarray(b, dtype=np.int64).ravel()
+    base = int(b.max()) + 1 if b.size else 1
+    key, inverse = np.unique(a * base + b, return_inverse=True)
+    return np.stack(np.divmod(key, base), axis=1), inverse.ravel()
+
+
 def render_mesh(mesh, resolution: int = DEFAULT_RESOLUTION, parts=MODEL_PARTS) -> RenderMesh:
     """One render vertex per distinct (vertex, UV) corner pair of the triangles of ``parts``."""
     keep = np.nonzero(mesh.part_mask(*parts))[0]
-    tv = mesh.triangles[keep].ravel().astype(np.int64)
-    tu = mesh.triangle_uv[keep].ravel().astype(np.int64)
-    # the distinct (vertex, UV) pairs in lexicographic order, by one int64 key a pair (np.unique's
-    # axis=0 sorts rows as opaque records, ~10x slower)
-    base = int(tu.max()) + 1 if tu.size else 1
-    key, inverse = np.unique(tv * base + tu, return_inverse=True)
-    pairs = np.stack(np.divmod(key, base), axis=1)
+    pairs, inverse = unique_pairs(mesh.triangles[keep].ravel(), mesh.triangle_uv[keep].ravel())
     return RenderMesh(vertex=pairs[:, 0].astype(np.int64),
                       texel=uv_to_texel(mesh.uv[pairs[:, 1]], resolution),
                       triangles=inverse.reshape(-1, 3).astype(np.int64),
