@@ -68,6 +68,7 @@ from pathlib import Path
 
 from relight_app.batch import IMAGE_SUFFIXES, Job as _Job  # the folder machinery (imports neither numpy nor solver)
 from solver.errors import one_line
+from solver.relight import MODE_NAMES  # the relight modes' names (the registry; loads no numpy)
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_NO_FACE, EXIT_IMAGE, EXIT_MODEL = 0, 1, 2, 3, 4, 5
 
@@ -205,12 +206,12 @@ def _holds_boolean(obj) -> bool:
 
 
 def read_lighting_file(path):
-    """Lighting coefficients as a (9, C) array (:func:`solver.relighting.as_lighting`: 9 rows of 1 or 3
+    """Lighting coefficients as a (9, C) array (:func:`solver.lighting.as_lighting`: 9 rows of 1 or 3
     finite numbers, or a plain 9-vector) from ``{"coefficients": ...}`` or a bare JSON array.
 
     Any problem with the file is a :class:`CLIError` (exit code 2) whose one line names the file."""
     from solver.errors import LightingError
-    from solver.relighting import as_lighting
+    from solver.lighting import as_lighting
 
     path = Path(path)
     obj = _read_json(path, "lighting")
@@ -400,14 +401,17 @@ def _light_spec(args) -> _Light:
 
 
 def _reference_lighting(args, model):
-    from solver.decompose import NoFaceError, decompose
+    """The lighting of the ``--light-from`` reference photo (:func:`relight_app.pipeline.solve`, its face)."""
+    from relight_app.pipeline import RendererError, solve
+    from solver.decompose import NoFaceError
 
     ref = Path(args.light_from)
     try:
-        d = decompose(ref, model=model, method=args.method, rasterizer=_rasterizer(args))
+        return solve(ref, renderer=getattr(args, "renderer", "auto"), model=model, method=args.method).lighting
     except NoFaceError as exc:
         raise CLIError(f"{ref}: {exc} (the --light-from reference)", EXIT_NO_FACE) from None
-    return d.lighting
+    except RendererError as exc:
+        raise CLIError(f"--renderer gl: {one_line(exc)}", EXIT_FAIL) from None
 
 
 def _write_output(path: Path, image, info, args, protect) -> list[str]:
@@ -422,14 +426,15 @@ def _write_output(path: Path, image, info, args, protect) -> list[str]:
 
 
 def _render_relit(d, L, args):
-    """The relit photo of ``relight run``: :func:`relight_app.export.render_relit` for ``--renderer`` and
-    ``--no-detail``."""
-    from relight_app.export import render_relit
+    """The relit photo of ``relight run``: :func:`relight_app.pipeline.render_relit` for ``--renderer``,
+    ``--relight-mode`` and ``--no-detail``."""
+    from relight_app.pipeline import render_relit
     from solver.errors import RelightError
+    from solver.relight import check_mode
 
     mode = getattr(args, "relight_mode", None)
     try:
-        mode = d.check_mode(mode)
+        mode = check_mode(d, mode).name
     except RelightError as exc:     # e.g. --relight-mode hybrid with --method shbmm
         raise CLIError(f"--relight-mode: {one_line(exc)}", EXIT_USAGE) from None
     try:
@@ -494,7 +499,7 @@ def _plausibility_notes(d, src: Path, args, problems=()) -> list[str]:
     from solver.fit import fit_plausibility
 
     landmarks, shape = _full_photo(d)
-    problems = list(problems) + fit_plausibility(d.pose_fit, landmarks, shape)
+    problems = list(problems) + fit_plausibility(d.fit, landmarks, shape)
     if not problems:
         return []
     _refuse_if_strict(problems, args)
@@ -537,9 +542,11 @@ SCOPE_CHOICES = ("face", "person")
 
 
 def _solve(src: Path, args, model, landmarks):
-    """``(decomposition, notes)``: the face ``--face`` picks (or ``landmarks``), decomposed, with the notes
-    on which face and on an implausible fit (:func:`_pick_face`, :func:`_plausibility_notes`)."""
-    from solver.decompose import decompose
+    """``(decomposition, notes)``: the face ``--face`` picks (or ``landmarks``), solved by the pipeline
+    (:func:`relight_app.pipeline.solve`: decompose, then ``--scope``), with the notes on which face and on an
+    implausible fit (:func:`_pick_face`, :func:`_plausibility_notes`)."""
+    from relight_app.pipeline import RendererError, solve
+    from solver.decompose import with_timing
 
     notes, t_detect, problems = [], 0.0, []
     if landmarks is None:
@@ -547,24 +554,18 @@ def _solve(src: Path, args, model, landmarks):
     if getattr(args, "strict", False):      # refuse before the solve (the fit is decompose's own, ~0.3 s)
         _refuse_if_strict(problems, args)
         _strict_precheck(src, args, model, landmarks)
-    person = getattr(args, "scope", "face") == "person"
-    # the person scope needs the whole person in the working copy of a large photo: the whole photo
-    # scaled down, not the face's crop (whose edge would show where the person goes on)
-    d = decompose(src, model=model, method=args.method, landmarks=landmarks, rasterizer=_rasterizer(args),
-                  crop=not person)
+    try:
+        d = solve(src, renderer=getattr(args, "renderer", "auto"), model=model, method=args.method,
+                  landmarks=landmarks, scope=getattr(args, "scope", "face"))
+    except RendererError as exc:
+        raise CLIError(f"--renderer gl: {one_line(exc)}", EXIT_FAIL) from None
     if t_detect:
-        d.timings["landmarks"] = d.timings.get("landmarks", 0.0) + t_detect
-    if person:
-        from solver.person import with_scope
-
-        t = time.perf_counter()
-        d = with_scope(d, "person", model=model, rasterizer=_rasterizer(args))
-        d.timings["person"] = time.perf_counter() - t
+        d = with_timing(d, "landmarks", t_detect)
     return d, notes + _plausibility_notes(d, src, args, problems)
 
 
 def _process_one(job: _Job, args, model, light, landmarks, protect):
-    from relight_app.export import render_delit
+    from relight_app.pipeline import render_delit
     from relight_app.maps import save_maps
     from solver.errors import ImageError, RelightError
 
@@ -683,7 +684,7 @@ def _cmd_estimate(args) -> int:
     timings["total"] = round(sum(timings.values()), 4)
     fit = {"iterations": int(d.iterations), "converged": bool(d.converged),
            "fit_pixels": int(d.shbmm.fit_pixels),
-           "landmark_rms_px": round(float(d.pose_fit.info.get("rms_px", float("nan"))), 4),
+           "landmark_rms_px": round(float(d.fit.info.get("rms_px", float("nan"))), 4),
            "warnings": [n for n in notes if n.startswith("warning:")]}
     for n in notes:
         print(f"relight: {n}", file=sys.stderr)
@@ -776,17 +777,6 @@ def _add_decompose_options(p) -> None:
                         "size limit (default)")
 
 
-def _rasterizer(args):
-    """The rasterizer ``decompose`` should use for ``--renderer`` (:func:`relight_app.export.make_rasterizer`)."""
-    from relight_app.export import make_rasterizer
-    from solver.errors import RelightError
-
-    try:
-        return make_rasterizer(getattr(args, "renderer", "auto"))
-    except RelightError as exc:
-        raise CLIError(f"--renderer gl: {one_line(exc)}", EXIT_FAIL) from None
-
-
 def _add_output_options(p) -> None:
     p.add_argument("-o", "--output", required=True, metavar="OUT",
                    help="output image (suffix picks the format), or folder when IN is a folder")
@@ -827,7 +817,7 @@ def _add_commands(sub) -> None:
                     help="without the Gaussian ratio detail: Eq. 22's parts (all the skin with --relight-mode "
                     "eq22) rendered from the model alone; shbmm: the SHBMM rendering of Eq. 10 instead of the "
                     "ratio image")
-    pr.add_argument("--relight-mode", choices=("eq22", "ratio", "hybrid"), default=None,
+    pr.add_argument("--relight-mode", choices=MODE_NAMES, default=None,
                     help="hybrid (the default for mrf: the photo's own pixels under the shading ratio of the "
                     "recovered geometry, Eq. 22 only where the photo lost the face: cast shadows, highlights "
                     "and occluders inside it, attached shadows), eq22 (the paper's Eq. 22 with the Gaussian "

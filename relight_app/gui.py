@@ -49,6 +49,7 @@ from solver import __version__, load_model
 from solver.errors import ImageError, RelightError, one_line
 from solver.io import same_file
 from solver.presets import PRESETS
+from solver.relight import get_mode
 
 from .landmark_editor import (  # noqa: F401 - re-exported: the app's public names live here
     FACE_ROLE, INDEX_ROLE, LANDMARK_ROLE, ZOOM_STEP, ImageView, accept_file_drag, take_dropped_file, to_qimage,
@@ -88,19 +89,9 @@ WAIT_POLL_MS = 50
 #: Window size (width, height) on start and in ``--screenshot`` mode.
 DEFAULT_SIZE = (1024, 768)
 SAMPLE_NAME = "sample portrait (astronaut)"
-#: View > Relight mode, in the menu's order (:data:`solver.decompose.RELIGHT_MODES`).
-RELIGHT_MODE_LABELS = {
-    "hybrid": "Hybrid \u2014 keep the photo (default)",
-    "eq22": "Eq. 22 \u2014 re-synthesize (paper)",
-    "ratio": "Eq. 16 \u2014 SHBMM ratio",
-}
-RELIGHT_MODE_TIPS = {
-    "hybrid": "the photo's own pixels under the new shading; Eq. 22 only where the photo lost the face "
-              "(cast shadows, highlights, occluders)",
-    "eq22": "the paper's Eq. 22: the recovered albedo and normals under the new light, times the photo's "
-            "detail, on all the skin",
-    "ratio": "the ratio image of Eq. 16 (the only mode of --method shbmm)",
-}
+#: View > Relight mode, in the menu's order: the relight modes' labels and tips (:data:`solver.relight.REGISTRY`).
+RELIGHT_MODE_LABELS = {name: get_mode(name).label for name in RELIGHT_MODES}
+RELIGHT_MODE_TIPS = {name: get_mode(name).tip for name in RELIGHT_MODES}
 
 
 def settings() -> QSettings:
@@ -710,12 +701,12 @@ class MainWindow(QMainWindow):
     def export_relit(self, path) -> Path:
         """Write the relit photo at full resolution: the pixels ``relight run --relight-mode M`` writes for
         this lighting, these landmarks and the relight mode in use (:attr:`ViewerState.effective_relight_mode`;
-        :func:`relight_app.export.render_relit`, the input's layout and bit depth via
+        :func:`relight_app.pipeline.render_relit`, the input's layout and bit depth via
         :func:`relight_app.export.write_output`). Refuses to overwrite the photo or the project file
         (:meth:`inputs`). A large photo shown as a working copy is exported at its full size (the working copy's
         relit frame carried to the photo band by band, :func:`solver.working.full_resolution`). Raises
         :class:`RelightError`."""
-        from relight_app.export import render_relit
+        from relight_app.pipeline import render_relit
 
         st = self.state
         if not st.solved:
@@ -727,10 +718,10 @@ class MainWindow(QMainWindow):
 
     def export_delit(self, path) -> Path:
         """Write the delit photo at full resolution: what ``relight delight`` writes for these landmarks
-        (:func:`relight_app.export.render_delit`; a large photo's working copy carried to the full photo),
+        (:func:`relight_app.pipeline.render_delit`; a large photo's working copy carried to the full photo),
         atomically, in the input's layout and bit depth; never over an input (:meth:`inputs`). Raises
         :class:`RelightError`."""
-        from relight_app.export import render_delit
+        from relight_app.pipeline import render_delit
 
         st = self.state
         if not st.solved:

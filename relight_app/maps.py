@@ -122,7 +122,7 @@ def face_mesh(decomposition, model):
 
     d = decomposition
     mesh, rm = model.ict_mesh(), model.render_mesh()
-    xy, depth = d.pose.project(d.pose_fit.mesh_vertices(mesh))
+    xy, depth = d.pose.project(d.fit.mesh_vertices(mesh))
     tri = rm.triangles[rm.part == PART_NAMES.index("face")]
     used, faces = np.unique(tri, return_inverse=True)
     v = rm.vertex[used]
@@ -236,9 +236,9 @@ def save_maps(decomposition, model, folder, *, overwrite: bool = False, image_na
     image("mask.png", np.clip(d.mask, 0.0, 1.0), 8)
     text("lighting.json", _json_bytes(lighting_record(d, image_name)))
     text("landmarks.json", _json_bytes(landmarks_record(d, image_name)))
-    text("scope.json", _json_bytes({"image": image_name, "scope": d.scope,
-                                    "matte_strokes": [dict(s) for s in d.matte_strokes]}))
-    if d.scope == "person" and d.matte is not None:
+    text("scope.json", _json_bytes({"image": image_name, "scope": d.scope.name,
+                                    "matte_strokes": [dict(s) for s in d.scope.strokes]}))
+    if d.scope.name == "person" and d.scope.matte is not None:
         image("matte.png", np.clip(d.person_alpha, 0.0, 1.0), 8)
         nrm = np.asarray(d.normals, dtype=np.float32).reshape(-1, 3).copy()
         seen = np.asarray(d.coverage, dtype=bool).reshape(-1).copy()

@@ -19,7 +19,7 @@ The image path is stored absolute and relative to the project's folder; on readi
 tried first (a project moved with its photo still opens). Written atomically
 (:func:`solver.io.atomic_write_bytes`); a file that is not a valid project (its ``lighting`` checked by
 :func:`relight_app.state.lighting.read_record` too, ``relight_mode`` against
-:data:`solver.decompose.RELIGHT_MODES`) raises :class:`solver.errors.RelightError` with a
+:data:`solver.relight.REGISTRY`) raises :class:`solver.errors.RelightError` with a
 one-line message.
 """
 
@@ -34,7 +34,7 @@ import numpy as np
 
 from relight_app.render.views import VIEWS
 from relight_app.state.lighting import read_record
-from solver.decompose import RELIGHT_MODES
+from solver.relight import MODE_NAMES as RELIGHT_MODES
 from solver.errors import LightingError, RelightError
 from solver.io import atomic_write_bytes, same_file
 from solver.person import SCOPES, as_strokes

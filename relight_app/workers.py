@@ -12,11 +12,11 @@ that are stale. Messages are one line (:func:`solver.errors.one_line`).
 The job functions:
 
 * :func:`detect` -- :func:`solver.landmarks.detect_faces` on one image;
-* :func:`solve` -- :func:`solver.decompose` with given landmarks (the library's default method unless one
-  is named; the rasterizer ``relight run --renderer`` would use, :func:`relight_app.export.make_rasterizer`,
-  so that the GUI's result is the command line's), then :func:`solver.relighting.maps_from_decomposition`
+* :func:`solve` -- the pipeline's :func:`relight_app.pipeline.solve` with given landmarks (the library's
+  default method unless one is named; the rasterizer ``relight run --renderer`` would use, so that the GUI's
+  result is the command line's), then :func:`solver.relight.prepare`
   in the chosen relight mode (the decomposition's default when it cannot relight in it);
-* :func:`relight_maps` -- :func:`solver.relighting.maps_from_decomposition` of a solved decomposition in
+* :func:`relight_maps` -- :func:`solver.relight.prepare` of a solved decomposition in
   another relight mode (View > Relight mode);
 * :func:`render_frame` -- one frame by the numpy reference renderer (used where no GL view exists), so that
   a large photo's frame is not computed on the GUI thread;
@@ -26,14 +26,19 @@ The job functions:
 from __future__ import annotations
 
 import threading
+from dataclasses import replace
 
 import numpy as np
 from PySide6.QtCore import QCoreApplication, QDeadlineTimer, QEventLoop, QObject, QRunnable, QThreadPool, Signal
 
-from solver import Cancelled, decompose
+from relight_app import pipeline
+from relight_app.render.renderer import render_image
+from relight_app.state.viewer import VIEW_PIXELS, relight_mode_for
+from solver import Cancelled
+from solver.decompose import estimate_lighting
 from solver.errors import one_line
-from solver.relighting import maps_from_decomposition
-from solver.working import DIRECT_PIXELS
+from solver.landmarks import detect_faces
+from solver.relight import prepare
 
 __all__ = ["Job", "Jobs", "thread_pool", "detect", "solve", "relight_maps", "render_frame", "estimate"]
 
@@ -52,10 +57,6 @@ def detect(image, working=None):
     """The faces of ``image``, largest first (:func:`solver.landmarks.detect_faces`). ``working``: ``image``
     is that working copy of a large photo (:func:`relight_app.state.viewer.read_photo`); the faces are then
     found on the photo's own samples, as ``relight run`` finds them, and returned in ``image``'s pixels."""
-    from dataclasses import replace
-
-    from solver.landmarks import detect_faces
-
     if working is None:
         return detect_faces(image)
     faces = detect_faces(working.photo)
@@ -68,75 +69,45 @@ def detect(image, working=None):
 
 def solve(image, landmarks, method: str | None = None, renderer: str = "auto", *, progress=None, model=None,
           relight_mode: str | None = None, working=None, scope: str = "face", strokes=()):
-    """``(Decomposition, RenderMaps)`` of ``image`` with ``landmarks``; ``method=None`` leaves the method to
-    :func:`solver.decompose`'s default, ``model=None`` the model. ``progress`` is passed to it (it may
-    raise :class:`Cancelled`). The maps are those of ``relight_mode``
-    (:func:`relight_app.state.viewer.relight_mode_for`: None, or a mode the decomposition cannot relight
-    in, gives its default).
+    """``(Decomposition, RenderMaps)`` of ``image`` with ``landmarks`` by the pipeline
+    (:func:`relight_app.pipeline.solve`: decompose, then the ``scope`` with the matte's brush ``strokes``);
+    ``method=None`` leaves the method to :func:`solver.decompose`'s default, ``model=None`` the model.
+    ``progress`` is passed to it (it may raise :class:`Cancelled`). The maps are those of ``relight_mode``
+    (:func:`relight_app.state.viewer.relight_mode_for`: None, or a mode the decomposition cannot relight in,
+    gives its default).
 
     ``working``: ``image`` is that working copy of a large photo (the whole photo scaled down,
-    :func:`relight_app.state.viewer.read_photo`) and ``landmarks`` are in its pixels. The photo's samples are
-    then solved by :func:`solver.decompose` on the same working copy (``crop=False``, at most
-    :data:`relight_app.state.viewer.VIEW_PIXELS`): the decomposition is in ``image``'s pixels, and its
-    ``d.working`` carries exports to the full photo (:mod:`relight_app.export`).
-
-    ``scope``: ``"person"`` sets the decomposition to relight the whole person (:func:`solver.person.with_scope`,
-    the matte with the brush ``strokes``, in ``image``'s pixels)."""
-    from relight_app.export import make_rasterizer
-    from relight_app.state.viewer import VIEW_PIXELS, relight_mode_for
-
+    :func:`relight_app.state.viewer.read_photo`) and ``landmarks`` are in its pixels; the decomposition is then
+    in ``image``'s pixels too, and its ``d.working`` carries exports to the full photo. Otherwise the photo is
+    solved at its own size (the app's views and landmarks are in its pixels)."""
     kw = {} if method is None else {"method": method}
     if model is not None:
         kw["model"] = model
-    rasterizer = make_rasterizer(renderer)
-    try:
-        if working is None:            # at the photo's own size: the app's views and landmarks are in its pixels
-            d = decompose(image, landmarks=landmarks, progress=progress, rasterizer=rasterizer, direct_pixels=None,
-                          **kw)
-        else:                          # the whole photo scaled down: the view's working copy, solved
-            d = decompose(working.photo, landmarks=working.to_full(landmarks), progress=progress,
-                          rasterizer=rasterizer, direct_pixels=DIRECT_PIXELS, work_pixels=VIEW_PIXELS, crop=False,
-                          **kw)
-            if d.working is None or tuple(d.working.size) != tuple(working.size) or d.working.box != working.box:
-                raise RuntimeError(f"the solve's working copy {None if d.working is None else d.working.size} "
-                                   f"is not the view's {working.size}")
-        if scope == "person":
-            from solver.person import with_scope
-
-            d = with_scope(d, "person", model=model, strokes=list(strokes), rasterizer=rasterizer)
-    finally:
-        if rasterizer is not None:
-            rasterizer.release()
-    return d, maps_from_decomposition(d, relight_mode_for(d, relight_mode))
+    d = pipeline.solve(image, renderer=renderer, landmarks=landmarks, progress=progress, working=working,
+                       scope=scope, strokes=list(strokes), direct_pixels=None, work_pixels=VIEW_PIXELS, **kw)
+    return d, prepare(d, relight_mode_for(d, relight_mode))
 
 
 def rescope(decomposition, scope: str, strokes=(), *, model=None, relight_mode: str | None = None):
     """``(Decomposition, RenderMaps)``: ``decomposition`` set to ``scope`` with the matte's brush ``strokes``
-    (:func:`solver.person.with_scope`; its matte is kept, so a stroke costs the person's geometry, not a
+    (:func:`relight_app.pipeline.rescope`; its matte is kept, so a stroke costs the person's geometry, not a
     solve), and its maps for ``relight_mode`` (as :func:`solve`)."""
-    from relight_app.state.viewer import relight_mode_for
-    from solver.person import with_scope
-
-    d = with_scope(decomposition, scope, model=model, strokes=list(strokes))
-    return d, maps_from_decomposition(d, relight_mode_for(d, relight_mode))
+    d = pipeline.rescope(decomposition, scope, strokes, model=model)
+    return d, prepare(d, relight_mode_for(d, relight_mode))
 
 
 def relight_maps(decomposition, mode: str | None):
-    """The :class:`solver.render_ref.RenderMaps` of ``decomposition`` for the relight ``mode``."""
-    return maps_from_decomposition(decomposition, mode)
+    """The :class:`solver.relight.RenderMaps` of ``decomposition`` for the relight ``mode``."""
+    return prepare(decomposition, mode)
 
 
 def render_frame(maps, lighting, **options):
     """One frame by :func:`relight_app.render.renderer.render_image` with the numpy reference."""
-    from relight_app.render.renderer import render_image
-
     return render_image(maps, lighting, renderer="numpy", **options)
 
 
 def estimate(path):
     """The lighting of the photo at ``path`` (:func:`solver.estimate_lighting`, method shbmm)."""
-    from solver import estimate_lighting
-
     return estimate_lighting(str(path), method="shbmm")
 
 

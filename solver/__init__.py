@@ -28,7 +28,7 @@ _EXPORTS = {
     "detect_faces": "landmarks",
     "fit_face": "fit",
     "shbmm_fit": "shbmm",
-    "Decomposition": "decompose", "NoFaceError": "decompose", "decompose": "decompose", "relight": "decompose",
+    "Decomposition": "decomposition", "NoFaceError": "decompose", "decompose": "decompose", "relight": "relight",
     "delight": "decompose", "estimate_lighting": "decompose",
     "with_scope": "person", "person_matte": "person",
 }
@@ -60,12 +60,14 @@ def __dir__():
 
 
 class _Package(types.ModuleType):
-    """``solver``'s module type: ``solver.decompose`` stays the function (as when this package imported
-    everything eagerly) even after the import system binds the submodule of the same name to it."""
+    """``solver``'s module type: ``solver.decompose`` and ``solver.relight`` stay the functions even after the
+    import system binds the submodules of the same names (``solver/decompose.py``, ``solver/relight/``): the
+    binding is dropped, and the function is looked up on first use (:func:`__getattr__`), so importing the
+    submodule (``from solver.relight import MODE_NAMES``) loads nothing more."""
 
     def __setattr__(self, name, value):
         if isinstance(value, types.ModuleType) and value.__name__ == f"{__name__}.{name}" and name in _EXPORTS:
-            value = getattr(value, name)
+            return
         super().__setattr__(name, value)
 
 

@@ -1,6 +1,7 @@
-"""From a photo to albedo, normals and lighting, and back: the public API of Sec. 3.1, 4.2, 5.1 and 6.
+"""From a photo to albedo, normals and lighting: the paper's solve (Sec. 3.1, 4.2, 5.1 and 6).
 
-:func:`decompose` runs the paper's pipeline on one face, one named stage function each (:data:`STAGES`):
+:func:`decompose` runs the pipeline on one face, one named stage function each (:data:`STAGES`), each
+giving one part of the frozen :class:`solver.decomposition.Decomposition`:
 
 1. ``load`` -- :func:`load_image`: the photo as float32 (alpha kept aside);
 2. ``landmarks`` -- :func:`find_landmarks` (:func:`solver.landmarks.detect_faces`), or the given ones;
@@ -13,14 +14,12 @@
    (:func:`solver.shbmm.shbmm_fit`) on a subsample of the face pixels;
 6. ``mrf`` (``method="mrf"``, the default) -- Algorithm 2 (:func:`solver.mrf.mrf_refine`): per-pixel
    albedo, normals and lighting that survive cast shadows, saturation and occluders;
-7. ``composite`` -- :func:`assemble`: the full-size maps and the white-balanced lighting.
+7. ``composite`` -- :func:`assemble`: the full-size maps and the white-balanced lighting;
+8. ``scope`` (``scope="person"``) -- :func:`solver.person.with_scope`: the person's matte and geometry, so a
+   relight changes the whole person.
 
 :class:`Stages` reports each stage to a ``progress`` callback (which may cancel the solve) and times it.
-
-:func:`relight`, :func:`delight` then use the relight formulas of :mod:`solver.relighting`, composited into
-the whole photo through the face mask, the new shading fading out beyond it (:class:`Halo`): Eq. 22 with the
-Gaussian ratio detail for an MRF decomposition, the ratio image of Eq. 16 for an SHBMM one; the albedo
-``rho`` of Eq. 20 (MRF) or the delit face of Eq. 13 (SHBMM).
+:func:`solver.relight` relights the result (:mod:`solver.relight`), :func:`delight` gives its albedo.
 
 Colour: the model is gray, so the lighting estimated per channel also carries the face's colour. The
 estimate is split into ``chroma`` (C,), the face's mean shading per channel relative to their mean, and
@@ -31,53 +30,41 @@ to be white). A target lighting is multiplied by the face's ``chroma`` before it
 
 from __future__ import annotations
 
-import functools
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
+from .decomposition import Decomposition, FaceRegion, Halo, Recovered, ShbmmFit
 from .errors import RelightError
+from .filters import face_blur
 from .fit import FaceFit, Pose, fit_face
+from .io import as_float_image, image_pixels, read_image, read_samples
+from .landmarks import as_landmarks, find_faces, pick_face
+from .lighting import shading_floor
+from .model import shipped_model
+from .model.ict import PART_NAMES
+from .model.uv import REGION_NAMES, vertex_normals
 from .mrf import MrfResult, mrf_refine
+from .person import SCOPES, with_scope
 from .raster import CanonicalSampler, Raster, rasterize
-from .relighting import (SATURATION_LEVEL, SHADOW_LEVEL, blend_ratio, channel_lighting, composite, face_detail,
-                         ratio_tint, relight_eq22, relight_normal_ratio, relight_ratio, shading_floor)
+from .relight.core import with_alpha
+from .relight.maps import composite
 from .sh import sh_basis, sh_rotation
-from .shbmm import ShbmmResult, fit_weights, shbmm_fit
-from .working import DIRECT_PIXELS, WORK_PIXELS, WorkingCopy, make_working_copy, needs_working_copy, out_of_memory
+from .shbmm import fit_weights, shbmm_fit
+from .working import DIRECT_PIXELS, WORK_PIXELS, make_working_copy, needs_working_copy, out_of_memory
 
-__all__ = ["METHODS", "DEFAULT_METHOD", "STAGES", "NoFaceError", "FaceRegion", "ShbmmFit", "Decomposition",
-           "Stages", "load_image", "find_landmarks", "rasterize_face", "face_region", "fit_shbmm", "assemble", "decompose",
-           "relight", "delight", "estimate_lighting"]
+__all__ = ["METHODS", "DEFAULT_METHOD", "STAGES", "NoFaceError", "Decomposition", "Stages", "load_image",
+           "find_landmarks", "rasterize_face", "face_region", "fit_shbmm", "assemble", "decompose", "delight",
+           "estimate_lighting", "with_timing"]
 
 #: Decomposition methods: ``"mrf"`` (Algorithm 2, the default) refines the ``"shbmm"`` fit (Algorithm 1).
 METHODS = ("mrf", "shbmm")
 DEFAULT_METHOD = "mrf"
-#: Relight modes (:func:`relight`): ``"hybrid"`` (the default for ``"mrf"``: the shading ratio on the
-#: recovered geometry, Eq. 22 where the photo lost the face: :meth:`Decomposition.resynthesized`),
-#: ``"eq22"`` (the paper's Eq. 22 with the Gaussian ratio detail everywhere on the skin), ``"ratio"``
-#: (Eq. 16; the default and only mode for ``"shbmm"``).
-RELIGHT_MODES = ("eq22", "ratio", "hybrid")
-#: ``"hybrid"``: width of the transition between the shading ratio (W = 1) and Eq. 22 (W = 0), a Gaussian
-#: of this sigma as a fraction of the outer-eye-corner distance.
-HYBRID_FEATHER = 0.02
-#: ``"hybrid"``: a W = 0 piece of skin within this fraction of the eye distance of the face region's border
-#: frames the face (hair, a hat brim, background) and is not re-synthesized (:meth:`Decomposition.resynthesized`).
-HYBRID_BORDER = 0.1
-#: ``"hybrid"``: a W = 0 piece smaller than a square of this side (fraction of the eye distance) is no damage
-#: worth re-synthesizing (a nostril, a pore, a strand of hair).
-HYBRID_MIN_AREA = 0.1
-#: ``"hybrid"``: a dark pixel whose recovered face ``rho E(n; l)`` is below this share of the lit skin's
-#: median is in attached shadow, explained by the lighting, and re-synthesized wherever it is.
-HYBRID_ATTACHED = 0.3
-#: ``"hybrid"``: when more than this share of the skin has W = 0 the light is harsh, and all of it is
-#: re-synthesized (measured: 1.4-24 % on the six FFHQ portraits, 32-63 % on Yale B side lights beyond
-#: 35 degrees, 7-10 % on its near-frontal ones).
-HYBRID_HARSH = 0.3
 #: How far beyond the face the change of shading carries on into the hair, ears and neck before it
 #: has faded out, and the width of the Gaussian that extends the face's normals there (fractions of the
 #: outer-eye-corner distance).
@@ -94,349 +81,12 @@ SQRT_4PI = float(np.sqrt(4.0 * np.pi))
 #: The stages :func:`decompose` reports to its ``progress`` callback, in order, with their share of the
 #: work (for the progress fraction).
 STAGE_WEIGHTS = {"load": 0.02, "landmarks": 0.25, "pose": 0.05, "rasterize": 0.08, "shbmm": 0.3,
-                 "mrf": 0.25, "composite": 0.05}
+                 "mrf": 0.25, "composite": 0.05, "scope": 0.05}
 STAGES = tuple(STAGE_WEIGHTS)
 
 
 class NoFaceError(RelightError):
     """No face was found in the image."""
-
-
-@dataclass(frozen=True)
-class FaceRegion:
-    """Where the posed model covers the photo (the ``rasterize`` stage).
-
-    ``coverage`` H x W bool (pixels the model covers), ``mask`` H x W float32 (the relit region: the
-    coverage, relit to its edge; beyond it the :class:`Halo` fades the new shading out), ``face_index``
-    (n,) the covered pixels as flat indices into H x W, ``uv`` (n, 2) their texel coordinates, ``skin``
-    (n,) bool the pixels of the face's skin whose texels carry a statistical albedo (the rest -- eyes,
-    eyebrows, lips, the inner mouth and teeth -- is relit by its shading ratio), ``on_face`` (n,) bool
-    the pixels of the face part (skin, eyebrows, lips, eyelids: the model's normals reach them; the rest
-    -- eyeballs, the inner mouth, teeth -- takes the mesh's), and ``mesh_normals`` (n, 3) the posed
-    mesh's camera-space normals.
-    """
-
-    coverage: np.ndarray
-    mask: np.ndarray
-    face_index: np.ndarray
-    uv: np.ndarray
-    skin: np.ndarray
-    mesh_normals: np.ndarray
-    on_face: np.ndarray
-
-    @property
-    def skin_index(self) -> np.ndarray:
-        """Indices into the face pixels of the skin pixels."""
-        return np.flatnonzero(self.skin)
-
-
-@dataclass(frozen=True)
-class Halo:
-    """The pixels just beyond the face (``index``, flat into H x W) where the new shading fades out:
-    ``normals`` (m, 3) the face's normals carried outward (a normalized Gaussian convolution, then an
-    edge-aware guided filter with the photo as guide), ``weight`` (m,) in (0, 1], 1 at the face's edge
-    falling to 0 at :data:`HALO_REACH`. They are relit by the shading ratio on those normals, so no
-    edge shows where the model ends (:func:`halo_of`)."""
-
-    index: np.ndarray
-    normals: np.ndarray
-    weight: np.ndarray
-
-
-@dataclass(frozen=True)
-class ShbmmFit:
-    """Algorithm 1's result (the ``shbmm`` stage): ``result`` (gamma, raw lighting (9, C), iterations,
-    convergence, RMS history), ``sample`` the indices into the face pixels it was fitted on, ``shb``
-    (n, 9) the fitted basis ``b = b_mean + B gamma`` at every face pixel (camera space), ``normals``
-    (n, 3) the unit normals it implies."""
-
-    result: ShbmmResult
-    sample: np.ndarray
-    shb: np.ndarray
-    normals: np.ndarray
-
-    @property
-    def fit_pixels(self) -> int:
-        return int(self.sample.size)
-
-
-@dataclass
-class Decomposition:
-    """What :func:`decompose` recovers from one photo. Arrays are full-size unless noted.
-
-    The stage results: ``landmarks`` (68, 2), ``pose_fit`` (:class:`solver.fit.FaceFit`: pose, identity
-    and expression weights, landmark residuals), ``region`` (:class:`FaceRegion`), ``shbmm``
-    (:class:`ShbmmFit`), ``mrf`` (:class:`solver.mrf.MrfResult`, or None for ``method="shbmm"``).
-
-    Assembled from them: ``image`` H x W or H x W x C float32 (colour channels only; ``alpha`` kept
-    aside), ``albedo`` (same shape as ``image``: the MRF's ``rho`` of Eq. 20 or the delit face of Eq. 13,
-    white-balanced, 0 outside the face, **clipped to [0, 1]** like every image of the package: what
-    :func:`delight`, ``--save-maps``' albedo.png and the app's albedo view show; a value of 1 means "at
-    least 1": the reflectance the photo implies is brighter than white there, mostly on the non-skin parts,
-    whose albedo is the photo over the shading, ``I / E(n; l)``, where that shading is small, and in Eq. 13's
-    division by a small shading), ``reflectance`` (the same, unclipped: what Eq. 22 renders with,
-    :func:`solver.relighting.maps_from_decomposition`'s albedo map, so relit pixels never depend on the
-    clipping; None for a decomposition made without it: ``albedo`` then), ``normals`` H x W x 3
-    camera-space unit normals (0 outside), ``lighting`` (9, C) white-balanced lighting, ``chroma`` (C,), ``shb`` the fitted SH basis values
-    (n, 9) at the face pixels, ``timings`` seconds per stage, ``source`` the ImageInfo of a file input,
-    ``ratio_weight`` (n,) in [0, 1] or None: where the face is relit by the shading ratio on its normals
-    (:func:`solver.relighting.relight_normal_ratio`: the photo's own texture under the new shading, for
-    parts without a statistical albedo) instead of the method's formula.
-    """
-
-    image: np.ndarray
-    landmarks: np.ndarray
-    pose_fit: FaceFit
-    region: FaceRegion
-    shbmm: ShbmmFit
-    mrf: MrfResult | None
-    method: str
-    albedo: np.ndarray
-    normals: np.ndarray
-    lighting: np.ndarray
-    chroma: np.ndarray
-    shb: np.ndarray
-    timings: dict = field(default_factory=dict)
-    alpha: np.ndarray | None = None
-    source: object = None
-    ratio_weight: np.ndarray | None = None
-    halo: "Halo | None" = None
-    #: For a photo of more than :data:`solver.working.DIRECT_PIXELS` pixels: how the working copy it was solved on
-    #: (``image`` and every map here) maps to the full photo, with the photo's samples
-    #: (:class:`solver.working.WorkingCopy`; :func:`solver.working.full_resolution` relights the full photo);
-    #: None when the photo was solved at its own size.
-    working: "WorkingCopy | None" = None
-    #: The white-balanced reflectance before ``albedo``'s clipping to [0, 1] (see the class text; None: ``albedo``).
-    reflectance: np.ndarray | None = None
-    #: What is relit: ``"face"`` (the face and the :class:`Halo` fading beyond it) or ``"person"`` (the whole
-    #: person in ``matte``; ``halo`` then covers the person outside the face, :func:`solver.person.with_scope`).
-    scope: str = "face"
-    #: The person's automatic alpha matte (H x W float32 in [0, 1], :func:`solver.person.person_matte`), or
-    #: None before the person scope was asked for; ``matte_strokes`` the user's brush strokes painted on it
-    #: (:func:`solver.person.apply_strokes`, in this image's pixels); :attr:`person_alpha` the result.
-    matte: np.ndarray | None = None
-    matte_strokes: tuple = ()
-    #: The face's own fading halo while ``scope`` is ``"person"`` (so the face scope comes back without a solve).
-    face_halo: "Halo | None" = None
-    #: What relighting derives from the decomposition alone, computed once (:meth:`_derived`); not compared.
-    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
-
-    @property
-    def person_alpha(self) -> np.ndarray | None:
-        """The person's matte with the user's strokes (H x W float32), or None without a matte."""
-        if self.matte is None:
-            return None
-        if not self.matte_strokes:
-            return self.matte
-        from .person import apply_strokes
-
-        return self._derived("person_alpha", lambda: apply_strokes(self.matte, list(self.matte_strokes)))
-
-    def _derived(self, key, compute):
-        """``compute()`` once per ``key``: the relight weights, the ratio's guard and tint basis depend on the
-        decomposition only, not on the lighting, so a new light (a slider drag, a batch of presets) reuses
-        them. (``dataclasses.replace`` gives a fresh cache; a decomposition unpickled from before the
-        field existed gets one here.)"""
-        cache = self.__dict__.setdefault("_cache", {})
-        if key not in cache:
-            cache[key] = compute()
-        return cache[key]
-
-    @property
-    def pose(self) -> Pose:
-        return self.pose_fit.pose
-
-    @property
-    def full_landmarks(self) -> np.ndarray:
-        """The landmarks (68, 2) in the full photo's pixels (``landmarks`` itself unless solved on a working copy)."""
-        return self.landmarks if self.working is None else self.working.to_full(self.landmarks)
-
-    @property
-    def full_pose(self) -> Pose:
-        """The pose in the full photo's pixels (``pose`` itself unless solved on a working copy)."""
-        return self.pose if self.working is None else self.working.pose_to_full(self.pose)
-
-    @property
-    def mask(self) -> np.ndarray:
-        return self.region.mask
-
-    @property
-    def coverage(self) -> np.ndarray:
-        return self.region.coverage
-
-    @property
-    def face_index(self) -> np.ndarray:
-        return self.region.face_index
-
-    @property
-    def rho(self) -> np.ndarray | None:
-        """``"mrf"``: the albedo rho (n, C) of Eq. 20 as fitted (raw, not white-balanced), else None."""
-        return None if self.mrf is None else self.mrf.albedo
-
-    @property
-    def weights(self) -> np.ndarray | None:
-        """``"mrf"``: the weights W (n, C) it used (0: shadow, saturated, occluded), else None."""
-        return None if self.mrf is None else self.mrf.weights
-
-    @property
-    def iterations(self) -> int:
-        """Iterations of the method's fit: Algorithm 2's for ``"mrf"``, Algorithm 1's for ``"shbmm"``."""
-        return self.shbmm.result.iterations if self.mrf is None else self.mrf.iterations
-
-    @property
-    def converged(self) -> bool:
-        return self.shbmm.result.converged if self.mrf is None else self.mrf.converged
-
-    @property
-    def channels(self) -> int:
-        return 1 if self.image.ndim == 2 else self.image.shape[2]
-
-    @property
-    def raw_lighting(self) -> np.ndarray:
-        """The lighting as fitted per channel (``lighting * chroma``), which reproduces the photo."""
-        return self.lighting * self.chroma[None, :]
-
-    def target(self, lighting) -> np.ndarray:
-        """A target lighting as raw per-channel coefficients (9, C) for this face: validated and given
-        one column per channel by :func:`solver.relighting.channel_lighting`, then times ``chroma``."""
-        return channel_lighting(lighting, self.channels) * self.chroma[None, :]
-
-    def shading(self, lighting=None) -> np.ndarray:
-        """The face rendered without detail, per covered pixel (n, C), under the face's raw lighting or a
-        target lighting: ``b . l`` (Eq. 10) for ``"shbmm"``, ``rho h(n) . l`` (Eq. 22) for ``"mrf"``."""
-        L = self.raw_lighting if lighting is None else self.target(lighting)
-        if self.mrf is not None:
-            return relight_eq22(self.mrf.albedo, self.normals.reshape(-1, 3)[self.face_index], L)
-        return self.shb @ L
-
-    @property
-    def relight_mode(self) -> str:
-        """The default relight mode of the decomposition's method (:data:`RELIGHT_MODES`): ``"hybrid"`` for
-        ``"mrf"`` (the photo's own pixels under the new shading, Eq. 22 where the photo lost the face),
-        ``"ratio"`` (Eq. 16) for ``"shbmm"``."""
-        return "hybrid" if self.mrf is not None else "ratio"
-
-    def check_mode(self, mode: str | None) -> str:
-        """``mode`` (None: :attr:`relight_mode`) checked against the method; one-line RelightError."""
-        mode = self.relight_mode if mode is None else mode
-        if mode not in RELIGHT_MODES:
-            raise RelightError(f"unknown relight mode {mode!r}; available: {', '.join(RELIGHT_MODES)}")
-        if self.mrf is None and mode != "ratio":
-            raise RelightError(f"relight mode {mode!r} needs an mrf decomposition (shbmm relights by its "
-                               f"ratio, Eq. 16)")
-        return mode
-
-    def relight_weights(self, mode: str | None = None) -> np.ndarray | None:
-        """(n,) in [0, 1]: where a relight in ``mode`` uses the shading ratio on the normals
-        (:func:`solver.relighting.relight_normal_ratio`) instead of the mode's formula, or None for
-        nowhere: the non-skin parts (:attr:`ratio_weight`), and in ``"hybrid"`` every pixel but the damage
-        Eq. 22 re-synthesizes (:meth:`resynthesized`), with a Gaussian transition of :data:`HYBRID_FEATHER`
-        into it."""
-        mode = self.check_mode(mode)
-        if mode != "hybrid":
-            return self.ratio_weight
-        return self._derived(("relight_weights", mode), self._hybrid_weights)
-
-    def _hybrid_weights(self) -> np.ndarray:
-        keep = (~self.resynthesized()).astype(np.float64)
-        iod = float(np.linalg.norm(self.landmarks[36] - self.landmarks[45]))
-        sigma = HYBRID_FEATHER * iod
-        if sigma > 0.3 and keep.min() < 1.0:
-            blur = _face_blur(self.region, self.image.shape[:2], np.stack([keep, np.ones_like(keep)], axis=1),
-                              sigma)
-            keep = np.minimum(keep, blur[:, 0] / np.maximum(blur[:, 1], 1e-6))
-        k = np.clip(keep, 0.0, 1.0)
-        if self.ratio_weight is not None:
-            k = np.maximum(k, self.ratio_weight)
-        return k.astype(np.float32)
-
-    def resynthesized(self) -> np.ndarray:
-        """(n,) bool: the damage that ``"hybrid"`` relights by Eq. 22 (for ``"mrf"``; all False otherwise).
-
-        The skin pixels the MRF gave W = 0 by its thresholds in some channel (shadowed below 15/255 or
-        saturated above 240/255; not those only its occlusion test flags), less the specks (a binary
-        opening of :data:`HYBRID_FEATHER` radius), that are either
-
-        * *explained by the lighting*: a channel below 15/255 where the recovered face under the
-          estimated light, ``rho E(n; l)``, is below :data:`HYBRID_ATTACHED` of its median over the
-          reliable skin (an attached shadow: the dark side of a side-lit face, which the shading ratio
-          cannot bring back to light), or
-        * in a connected piece *inside* the face: at least :data:`HYBRID_MIN_AREA` squared, and not
-          within :data:`HYBRID_BORDER` of the face region's border (a cast shadow, a highlight or an
-          black occluder on the face).
-
-        When more than :data:`HYBRID_HARSH` of the skin lost its data, the light is harsh (a strong side or
-        top light, the Yale B subsets 4-5) and all of it is re-synthesized, as the paper's Eq. 22 does.
-        Otherwise the rest -- dark pieces that reach the border where the lit face says they should be bright:
-        hair over the forehead, a hat brim, a collar, the background below the jaw that the model's
-        region covers -- keeps its own texture under the shading ratio, and is never painted over with a
-        model albedo. Distances are fractions of the eye distance (outer corners)."""
-        return self._derived("resynthesized", self._resynthesized)
-
-    def _resynthesized(self) -> np.ndarray:
-        n = self.face_index.size
-        if self.mrf is None:
-            return np.zeros(n, dtype=bool)
-        from scipy.ndimage import binary_dilation, label
-
-        H, W = self.image.shape[:2]
-        C = self.channels
-        iod = float(np.linalg.norm(self.landmarks[36] - self.landmarks[45]))
-        I = self.image.reshape(-1, C)[self.face_index]
-        skin = self.region.skin
-        # the photo lost the face: below 15/255 or above 240/255 in some channel (the MRF's thresholds; what
-        # only its occlusion test flags is most likely an object in front of the face, a hand or a
-        # microphone, and is as often a false alarm on clean skin: 2-17 % of it; it keeps its texture)
-        unreliable = skin & ((I < SHADOW_LEVEL) | (I > SATURATION_LEVEL)).any(axis=1)
-        predicted = self.mrf.albedo * (sh_basis(self.normals.reshape(-1, 3)[self.face_index]) @ self.raw_lighting)
-        lit = skin & ~unreliable
-        level = np.median(predicted[lit], axis=0) if lit.any() else np.full(C, np.inf)
-        explained = unreliable & ((I < SHADOW_LEVEL) & (predicted < HYBRID_ATTACHED * level)).any(axis=1)
-        bad = np.zeros(H * W, dtype=bool)
-        bad[self.face_index] = unreliable
-        r = max(1, int(round(HYBRID_FEATHER * iod)))
-        yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
-        disk = (xx * xx + yy * yy) <= r * r
-        bad = _binary_opening(bad.reshape(H, W), disk)
-        out = np.zeros(H * W, dtype=bool)
-        if bad.any():
-            labels, count = label(bad, structure=np.ones((3, 3), dtype=bool))
-            reach = max(1, int(round(HYBRID_BORDER * iod)))
-            framing = np.unique(labels[binary_dilation(~self.coverage, iterations=reach) & bad])
-            sizes = np.bincount(labels.ravel(), minlength=count + 1)
-            small = np.flatnonzero(sizes < (HYBRID_MIN_AREA * iod) ** 2)
-            out = (bad & ~np.isin(labels, np.concatenate([framing[framing > 0], small]))).ravel()
-        ex = np.zeros(H * W, dtype=bool)
-        harsh = skin.any() and unreliable.sum() > HYBRID_HARSH * skin.sum()
-        ex[self.face_index] = unreliable if harsh else explained
-        ex = _binary_opening(ex.reshape(H, W), disk).ravel()
-        return (out | ex)[self.face_index]
-
-    def mean_basis(self) -> np.ndarray:
-        """(9,) the mean SH basis ``h(n)`` of the face's normals (the tint of the shading ratio,
-        :func:`solver.relighting.ratio_tint`)."""
-        return self._derived("mean_basis",
-                             lambda: sh_basis(self.normals.reshape(-1, 3)[self.face_index]).mean(axis=0))
-
-    def normal_ratio_eps(self) -> np.ndarray:
-        """(C,) guard of the shading ratio on the normals: 2 % of the 95th percentile of the source
-        irradiance ``E(n; l_s)`` over the face (the rule of Eq. 16's guard)."""
-        def compute():
-            n = self.normals.reshape(-1, 3)[self.face_index]
-            return shading_floor(sh_basis(n) @ self.raw_lighting, 0.02)[0]
-        return self._derived("normal_ratio_eps", compute)
-
-
-def _binary_opening(mask, structure) -> np.ndarray:
-    """``scipy.ndimage.binary_opening(mask, structure)`` (outside the image counts as False), by OpenCV's
-    erode and dilate: the same pixels, 40x faster for a disc of radius 8 at 1 MP (scipy's binary
-    morphology visits the whole structure at every pixel)."""
-    import cv2
-
-    k = np.asarray(structure, dtype=np.uint8)
-    m = np.ascontiguousarray(mask, dtype=bool).view(np.uint8)
-    border = {"borderType": cv2.BORDER_CONSTANT, "borderValue": 0}
-    return cv2.dilate(cv2.erode(m, k, **border), k, **border).astype(bool)
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -478,8 +128,6 @@ class Stages:
 def load_image(image):
     """``(colour float32 array H x W or H x W x 3, alpha H x W or None, ImageInfo or None)`` of a path
     (:func:`solver.io.read_image`) or an array (:func:`solver.io.as_float_image`)."""
-    from .io import as_float_image, read_image
-
     info = None
     try:
         if isinstance(image, (str, Path)):
@@ -504,8 +152,6 @@ def find_landmarks(img, face: int = 0) -> np.ndarray:
     detection is accepted: down to :data:`WEAK_SCORE` anywhere, and down to :data:`CROP_SCORE` when it
     fills a tight crop (Yale B). False detections on these photos score about -0.9 to -1.0 and are small.
     """
-    from .landmarks import find_faces, pick_face
-
     faces = find_faces(img, weak_score=WEAK_SCORE, crop_score=CROP_SCORE)
     if not faces:
         raise NoFaceError("no face found in the image")
@@ -533,9 +179,6 @@ def face_region(model, pose: Pose, vertices, shape, rasterizer=None) -> FaceRegi
     in an image of ``shape``: what :func:`rasterize_face` computes for a fit (and
     :func:`solver.synthetic.render_face` for a known shape). Its front-facing triangles but the head and
     neck's are rasterized with their texel coordinates and camera-space vertex normals."""
-    from .model.ict import PART_NAMES
-    from .model.uv import REGION_NAMES, vertex_normals
-
     mesh, rm = model.ict_mesh(), model.render_mesh()
     verts = np.asarray(vertices, dtype=np.float64)
     xy, depth = pose.project(verts)
@@ -608,9 +251,8 @@ def fit_shbmm(model, face_values, region: FaceRegion, R, width: int, *, prior: f
     return ShbmmFit(result=res, sample=sel, shb=shb, normals=nrm)
 
 
-def assemble(img, landmarks, pose_fit, region: FaceRegion, fit: ShbmmFit, mrf: MrfResult | None,
-             method: str) -> Decomposition:
-    """The :class:`Decomposition` of the stage results: white-balanced lighting and the full-size albedo
+def assemble(img, landmarks, region: FaceRegion, fit: ShbmmFit, mrf: MrfResult | None) -> Recovered:
+    """The :class:`solver.decomposition.Recovered` part of the stage results: white-balanced lighting and the full-size albedo
     (``rho`` of Eq. 20 for MRF, the delit face of Eq. 13 for SHBMM) and normals maps.
 
     Pixels outside the skin (eyes, eyebrows, lips, the inner mouth) take the posed mesh's normals,
@@ -654,11 +296,9 @@ def assemble(img, landmarks, pose_fit, region: FaceRegion, fit: ShbmmFit, mrf: M
     reflectance = albedo.reshape(H, W, C)
     reflectance = reflectance if img.ndim == 3 else reflectance[..., 0]
     clipped = np.clip(reflectance, 0.0, 1.0)          # an image in [0, 1] (the package's convention)
-    return Decomposition(
-        image=img, landmarks=landmarks, pose_fit=pose_fit, region=region, shbmm=fit, mrf=mrf, method=method,
-        albedo=clipped, normals=normals.reshape(H, W, 3),
-        lighting=raw / chroma[None, :], chroma=chroma, shb=shb.astype(np.float32), ratio_weight=ratio_weight,
-        halo=halo, reflectance=reflectance)
+    return Recovered(albedo=clipped, normals=normals.reshape(H, W, 3), lighting=raw / chroma[None, :],
+                     chroma=chroma, shb=shb.astype(np.float32), ratio_weight=ratio_weight, halo=halo,
+                     reflectance=reflectance)
 
 
 #: Width of the ratio weight's ramp from the non-skin parts into the skin, as a fraction of the
@@ -677,41 +317,9 @@ def _smooth_normals(region: FaceRegion, shape, landmarks) -> np.ndarray:
     if sigma <= 0.3:
         return region.mesh_normals
     values = np.concatenate([region.mesh_normals, np.ones((region.face_index.size, 1))], axis=1)
-    blur = _face_blur(region, shape, values, sigma)
+    blur = face_blur(region, shape, values, sigma)
     n = blur[:, :3] / np.maximum(blur[:, 3:], 1e-6)
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-
-
-def _face_blur(region: FaceRegion, shape, values, sigma: float) -> np.ndarray:
-    """Per face pixel values (n, K) Gaussian-blurred in the image (0 outside the face), back at the face
-    pixels. ``cv2.GaussianBlur`` on the face's bounding box plus 3 sigma (scipy.ndimage is several
-    times slower at these widths); a wide blur runs on a copy scaled down to about 4 pixels per sigma
-    (``cv2.resize``, area down, bilinear up), which keeps the low frequencies it passes."""
-    import cv2
-
-    H, W = shape
-    rows, cols = np.divmod(region.face_index, W)
-    m = int(np.ceil(3 * sigma))
-    y0, y1 = max(int(rows.min()) - m, 0), min(int(rows.max()) + m + 1, H)
-    x0, x1 = max(int(cols.min()) - m, 0), min(int(cols.max()) + m + 1, W)
-    K = values.shape[1]
-    h, w = y1 - y0, x1 - x0
-    img = np.zeros((h, w, K), dtype=np.float32)
-    img[rows - y0, cols - x0] = values
-    f = min(1.0, 4.0 / sigma)
-    if f < 0.5:
-        size = (max(2, int(round(w * f))), max(2, int(round(h * f))))
-        small = cv2.resize(img, size, interpolation=cv2.INTER_AREA).reshape(size[1], size[0], K)
-        s = sigma * small.shape[1] / w
-        k = 2 * int(np.ceil(3 * s)) + 1
-        blur = np.stack([cv2.GaussianBlur(small[..., j], (k, k), s, borderType=cv2.BORDER_CONSTANT)
-                         for j in range(K)], axis=-1)
-        out = cv2.resize(blur, (w, h), interpolation=cv2.INTER_LINEAR).reshape(h, w, K)
-    else:
-        k = 2 * m + 1
-        out = np.stack([cv2.GaussianBlur(img[..., j], (k, k), sigma, borderType=cv2.BORDER_CONSTANT)
-                        for j in range(K)], axis=-1)
-    return out[rows - y0, cols - x0].astype(np.float64)
 
 
 def _ratio_weight(region: FaceRegion, shape, landmarks) -> np.ndarray:
@@ -721,7 +329,7 @@ def _ratio_weight(region: FaceRegion, shape, landmarks) -> np.ndarray:
     sigma = RATIO_FEATHER * float(np.linalg.norm(landmarks[36] - landmarks[45]))
     if sigma <= 0.3:
         return other.astype(np.float32)
-    soft = _face_blur(region, shape, other[:, None], sigma)[:, 0]
+    soft = face_blur(region, shape, other[:, None], sigma)[:, 0]
     return np.clip(np.maximum(soft, other), 0.0, 1.0).astype(np.float32)
 
 
@@ -736,8 +344,6 @@ def halo_of(img, region: FaceRegion, normals, landmarks) -> Halo | None:
     low-frequency, so they are computed on a copy of the face's surroundings scaled to about
     :data:`HALO_IOD_PX` pixels between the eyes and brought back by bilinear interpolation.
     """
-    import cv2
-
     H, W = img.shape[:2]
     iod = float(np.linalg.norm(landmarks[36] - landmarks[45]))
     if HALO_REACH * iod < 2:
@@ -804,7 +410,7 @@ def _mrf_on_skin(face_values, region: FaceRegion, model, R, fit: ShbmmFit, *, oc
 def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None, rasterizer=None,
               prior: float = 1e-3, progress=None, occlusion: bool = True, face: int = 0,
               direct_pixels: int | None = DIRECT_PIXELS, work_pixels: int = WORK_PIXELS,
-              crop: bool = True) -> Decomposition:
+              crop: bool = True, scope: str = "face", strokes=()) -> Decomposition:
     """Recover lighting, SH basis parameters, albedo and normals of the face in ``image``.
 
     Parameters
@@ -828,8 +434,11 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
         working copy of at most ``work_pixels`` (:mod:`solver.working`: the face's crop, scaled down; the
         decomposition is then in its pixels, ``d.working`` maps it to the photo; ``landmarks`` are given
         in the photo's pixels)
-    crop : for a working copy: the face's crop (True, the default; the command line's) or the whole photo
-        scaled down to at most ``work_pixels`` (False; the desktop app's, so its views show the whole photo)
+    crop : for a working copy: the face's crop (True, the default) or the whole photo scaled down to at most
+        ``work_pixels`` (False; the desktop app's and the person scope's, so the whole person is in it)
+    scope : ``"face"`` (the default: the face and the halo fading beyond it) or ``"person"`` (the ``scope``
+        stage: the person's matte with the brush ``strokes`` and its geometry, :func:`solver.person.with_scope`,
+        so that :func:`solver.relight` changes the whole person)
 
     Raises :class:`NoFaceError` when no face is found, :class:`solver.errors.ImageError` for an
     unreadable image, :class:`RelightError` for an unknown method or bad landmarks, and
@@ -837,10 +446,13 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
     """
     if method not in METHODS:
         raise RelightError(f"unknown method {method!r}; available: {', '.join(METHODS)}")
+    if scope not in SCOPES:
+        raise RelightError(f"unknown scope {scope!r}; available: {', '.join(SCOPES)}")
     try:
         return _decompose(image, model=model, method=method, landmarks=landmarks, rasterizer=rasterizer,
                           prior=prior, progress=progress, occlusion=occlusion, face=face,
-                          direct_pixels=direct_pixels, work_pixels=work_pixels, crop=crop)
+                          direct_pixels=direct_pixels, work_pixels=work_pixels, crop=crop, scope=scope,
+                          strokes=strokes)
     except MemoryError as exc:
         raise out_of_memory(exc, "to solve this photo") from None
 
@@ -848,8 +460,6 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
 def _large_photo(image, direct_pixels):
     """``(samples, ImageInfo or None)`` of a photo of more than ``direct_pixels`` pixels (a path: its header
     says, then :func:`solver.io.read_samples`; an array: as it is, validated), or None for any other."""
-    from .io import as_float_image, image_pixels, read_samples
-
     if direct_pixels is None:
         return None
     if isinstance(image, (str, Path)):
@@ -870,16 +480,17 @@ def _large_photo(image, direct_pixels):
 
 
 def _decompose(image, *, model, method, landmarks, rasterizer, prior, progress, occlusion, face, direct_pixels,
-               work_pixels, crop=True):
-    from .landmarks import as_landmarks
-
-    stage = Stages(progress, STAGES if method == "mrf" else tuple(s for s in STAGES if s != "mrf"))
+               work_pixels, crop, scope, strokes):
+    skip = {"mrf"} if method != "mrf" else set()
+    if scope != "person":
+        skip.add("scope")
+    stage = Stages(progress, tuple(s for s in STAGES if s not in skip))
     with stage("load"):
         big = _large_photo(image, direct_pixels)
         if big is None:
             img, alpha, info = load_image(image)
     if model is None:
-        model = _shipped_model()
+        model = shipped_model()
     working = None
     with stage("landmarks"):
         if big is None:
@@ -908,106 +519,33 @@ def _decompose(image, *, model, method, landmarks, rasterizer, prior, progress, 
             mrf = _mrf_on_skin(face_values, region, model, R, fit, occlusion=occlusion, sampler=sampler,
                                progress=lambda frac: stage.report("mrf", frac))
     with stage("composite"):
-        d = assemble(img, lm, pose_fit, region, fit, mrf, method)
-    d.timings, d.alpha, d.source, d.working = stage.timings, alpha, info, working
-    return d
+        d = Decomposition(image=img, landmarks=lm, fit=pose_fit, region=region, shbmm=fit, mrf=mrf, method=method,
+                          recovered=assemble(img, lm, region, fit, mrf), alpha=alpha, source=info, working=working)
+    if scope == "person":
+        with stage("scope"):
+            d = with_scope(d, "person", model=model, strokes=strokes, rasterizer=rasterizer)
+    return replace(d, stage_seconds=tuple(stage.timings.items()))
 
 
-@functools.lru_cache(maxsize=1)
-def _shipped_model():
-    from .model import load_model
-
-    return load_model()
-
-
-# --------------------------------------------------------------------------------------------------------------
-# relighting and delighting a decomposition
-
-def _composite(d: Decomposition, face_values) -> np.ndarray:
-    """The photo with ``face_values`` (n, C) blended in through the face mask, in the input's
-    layout (gray stays gray; the alpha channel is re-attached)."""
-    C = d.channels
-    out = d.image.reshape(-1, C).astype(np.float32).copy()
-    m = d.mask.ravel()[d.face_index][:, None]
-    out[d.face_index] = composite(out[d.face_index], face_values, m)
-    return with_alpha(out.reshape(d.image.shape), d.alpha)
-
-
-def with_alpha(image, alpha) -> np.ndarray:
-    """``image`` (H x W or H x W x 3) with an alpha channel re-attached (RGBA; gray + alpha is written
-    as RGBA with equal R, G, B), or ``image`` itself when ``alpha`` is None."""
-    if alpha is None:
-        return image
-    rgb = image if image.ndim == 3 else np.repeat(image[..., None], 3, axis=2)
-    return np.dstack([rgb, alpha])
-
-
-def relight(decomposition: Decomposition, lighting, *, detail: bool = True, mode: str | None = None) -> np.ndarray:
-    """The photo relit to ``lighting`` (shape (9,), (9, 1) or (9, 3)), same shape as the input.
-
-    ``mode`` (:data:`RELIGHT_MODES`; None: the method's own):
-
-    * ``"hybrid"`` (the default for ``"mrf"``): the shading ratio on the recovered geometry,
-      ``I (E(n; l_t) + eps) / (E(n; l_s) + eps)`` with the MRF's normals and lighting, which keeps the photo
-      (its own lighting gives it back exactly), except where the photo lost the face
-      (:meth:`Decomposition.resynthesized`: a cast shadow, highlight or occluder inside the face, an
-      attached shadow, a harsh light's dark side), which Eq. 22 with the detail re-synthesizes, so those
-      shadows are still removed; a soft transition between them (:meth:`Decomposition.relight_weights`);
-    * ``"eq22"`` (the paper's): Eq. 22, ``rho sum_i h_i(n) l'_i`` with the recovered albedo and normals on
-      all the skin, times (``detail``) the ratio of the photo to its Gaussian-smoothed self (Sec. 7.1; the
-      kernel scales with the face: :func:`solver.relighting.detail_kernel`);
-    * ``"ratio"`` (``"shbmm"``): with ``detail`` the ratio image of Eq. 16, ``I_r = I_s (b . l_t) /
-      (b . l_s)``, which keeps every detail of the photo; without it, the SHBMM rendering ``b . l_t``
-      (Eq. 10). Both shadings get ``eps`` = 2% of the source shading's 95th percentile added, so deep
-      shadows are not amplified into noise and the photo's own lighting gives the photo back exactly.
-
-    With ``detail``, pixels with a relight weight (the non-skin parts, and the reliable ones
-    in ``"hybrid"``) are blended toward the shading ratio on the normals. Exactly what the renderer draws
-    for :func:`solver.relighting.maps_from_decomposition` of the same mode; the formulas are those of
-    :mod:`solver.relighting`.
-    """
-    try:
-        return _relight(decomposition, lighting, detail=detail, mode=mode)
-    except MemoryError as exc:
-        raise out_of_memory(exc, "to relight this photo") from None
-
-
-def _relight(decomposition: Decomposition, lighting, *, detail: bool, mode: str | None) -> np.ndarray:
-    d = decomposition
-    mode = d.check_mode(mode)
-    target = d.target(lighting)
-    if mode in ("eq22", "hybrid"):           # Eq. 22, times the Gaussian ratio image of Sec. 7.1
-        n = d.normals.reshape(-1, 3)[d.face_index]
-        dr = d._derived("face_detail", lambda: face_detail(d.image, d.face_index)) if detail else None
-        face = relight_eq22(d.mrf.albedo, n, target, dr)
-    elif detail:                             # Eq. 16
-        I = d.image.reshape(-1, d.channels)[d.face_index]
-        face = relight_ratio(I, d.shb, target, d.raw_lighting, shading_floor(d.shading(), 0.02))
-    else:                                    # Eq. 10
-        face = d.shb @ target
-    tint = ratio_tint(d.mean_basis(), target, d.raw_lighting)       # the light's colour change
-    k = d.relight_weights(mode)
-    if k is not None and np.any(k > 0):
-        I = d.image.reshape(-1, d.channels)[d.face_index]
-        n = d.normals.reshape(-1, 3)[d.face_index]
-        face = blend_ratio(face, relight_normal_ratio(I, n, target, d.raw_lighting, d.normal_ratio_eps(), tint), k)
-    out = _composite(d, face.astype(np.float32))
-    if d.halo is not None:                   # the new shading carried on beyond the face, fading out
-        h = d.halo
-        flat = out.reshape(-1, out.shape[-1]) if out.ndim == 3 else out.reshape(-1, 1)
-        C = d.channels
-        I = d.image.reshape(-1, C)[h.index]
-        ratio = relight_normal_ratio(I, h.normals, target, d.raw_lighting, d.normal_ratio_eps(), tint)
-        flat[h.index, :C] = composite(I, ratio.astype(np.float32), h.weight[:, None])
-    return out
+def with_timing(d: Decomposition, stage: str, seconds: float) -> Decomposition:
+    """``d`` with ``seconds`` added to its ``stage``'s time (a stage run outside :func:`decompose`, e.g. the
+    command line's own face detection for ``landmarks``): a new decomposition sharing every part."""
+    t = dict(d.stage_seconds)
+    t[stage] = t.get(stage, 0.0) + float(seconds)
+    return replace(d, stage_seconds=tuple(t.items()))
 
 
 def delight(decomposition: Decomposition) -> np.ndarray:
     """The delit photo composited into the photo: the face's albedo ``rho`` for ``"mrf"`` (Eq. 20), the
-    delit face of Eq. 13 (the albedo with the photo's detail) for ``"shbmm"``."""
+    delit face of Eq. 13 (the albedo with the photo's detail) for ``"shbmm"``, in the input's layout (gray
+    stays gray, the alpha channel is re-attached)."""
     d = decomposition
     try:
-        return _composite(d, d.albedo.reshape(-1, d.channels)[d.face_index])
+        C = d.channels
+        out = d.image.reshape(-1, C).astype(np.float32).copy()
+        m = d.mask.ravel()[d.face_index][:, None]
+        out[d.face_index] = composite(out[d.face_index], d.albedo.reshape(-1, C)[d.face_index], m)
+        return with_alpha(out.reshape(d.image.shape), d.alpha)
     except MemoryError as exc:
         raise out_of_memory(exc, "to delight this photo") from None
 

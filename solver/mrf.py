@@ -64,7 +64,7 @@ from .errors import RelightError
 from .raster import CanonicalSampler
 from .sh import sh_basis, sh_basis_jacobian
 from .model.regions import grid_labels, grid_pairs, region_statistics
-from .relighting import SATURATION_LEVEL, SHADOW_LEVEL
+from .lighting import SATURATION_LEVEL, SHADOW_LEVEL
 
 __all__ = ["W_MM", "W_SM", "REGION_FRACTION", "NOISE", "OCCLUSION_K", "MrfResult", "MrfProblem",
            "region_model", "mrf_refine", "texture_weight", "UNOBSERVED_TEXTURE_WEIGHT"]

@@ -25,15 +25,20 @@ face (one SH lighting for the whole person). Array conventions as in :mod:`solve
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
+from scipy import ndimage
+
+from .decomposition import SCOPES, Halo, Scope
+from .model import shipped_model
+from .model.ict import PART_NAMES
+from .model.uv import vertex_normals
+from .raster import rasterize
 
 __all__ = ["MATTE_PIXELS", "SCOPES", "HeadRegion", "apply_strokes", "as_strokes", "geometry_scale", "head_region",
            "inflated_normals", "person_halo", "person_matte", "person_normals", "with_scope"]
-
-#: What a relight changes: the face (and the halo fading beyond it), or the whole person in the matte.
-SCOPES = ("face", "person")
 
 #: GrabCut runs on a copy of the photo with at most this many pixels (its cost grows with the pixels).
 MATTE_PIXELS = 224 * 224
@@ -68,9 +73,6 @@ def head_region(model, pose, vertices, shape, scale: float = 1.0, rasterizer=Non
     (:class:`solver.fit.Pose`) in a photo of ``shape``, rasterized at ``scale`` times the photo's size
     (pixel centres map as ``x' = (x + 0.5) scale - 0.5``); ``rasterizer`` as in
     :func:`solver.decompose.face_region` (default :func:`solver.raster.rasterize`)."""
-    from .model.ict import PART_NAMES
-    from .model.uv import vertex_normals
-    from .raster import rasterize
 
     mesh, rm = model.ict_mesh(), model.render_mesh()
     verts = np.asarray(vertices, dtype=np.float64)
@@ -132,7 +134,6 @@ def person_matte(image, face_mask, head_mask=None, *, pixels: int = MATTE_PIXELS
     and refined by ``cv2.ximgproc.guidedFilter`` (radius 2 % of the face width ... 1 %, eps 1e-4) guided
     by the photo, which turns hair and soft edges into fractional alpha; the face is set to 1.
     """
-    import cv2
 
     img = np.asarray(image, dtype=np.float32)
     if img.ndim == 2:
@@ -211,8 +212,6 @@ def inflated_normals(alpha, *, face_width: float, threshold: float = 0.5) -> np.
     radius ``R``: ``h = sqrt(d (2 R - d))`` (a half-cylinder across a limb, a dome over a blob), smoothed
     by a Gaussian of a tenth of the face width; the normal is ``normalize(-dh/dx, -dh/dy, 1)`` in camera
     space (y up). Outside the silhouette the normal is (0, 0, 1). ``face_width`` in pixels of ``alpha``."""
-    import cv2
-    from scipy import ndimage
 
     a = np.asarray(alpha, dtype=np.float32)
     sil = (a > threshold).astype(np.uint8)
@@ -239,8 +238,6 @@ def person_normals(alpha, head: HeadRegion, *, face_width: float, blend: float =
     elsewhere, blended inside the mesh's outline with the mesh's weight ``clip(2 G(m) - 1, 0, 1)``,
     ``G`` a Gaussian of ``blend`` face widths over its coverage ``m``: 0 at the outline, 1 a few sigma
     inside, so the normals are continuous across it."""
-    import cv2
-    from scipy import ndimage
 
     a = np.asarray(alpha, dtype=np.float32)
     H, W = a.shape
@@ -310,7 +307,6 @@ def apply_strokes(matte, strokes) -> np.ndarray:
     """The matte (H x W float32 in [0, 1]) with brush ``strokes`` (:func:`as_strokes`) painted in order:
     ``add`` sets 1, ``remove`` sets 0 along each stroke's polyline, a disc of its radius at every point of
     it (``cv2.line`` / ``cv2.circle``, anti-aliased edges blended). Parts off the photo paint nothing."""
-    import cv2
 
     out = np.array(matte, dtype=np.float32, copy=True)
     H, W = out.shape
@@ -346,21 +342,19 @@ def _head(d, model, rasterizer=None):
     width in pixels."""
     H, W = d.image.shape[:2]
     fw = _face_width(d.region.coverage)
-    fit = d.pose_fit
+    fit = d.fit
     head = head_region(model, fit.pose, fit.mesh_vertices(model.ict_mesh()), (H, W), geometry_scale(fw),
                        rasterizer)
     return head, fw
 
 
-def person_halo(d, alpha, model, *, head=None, rasterizer=None):
-    """The :class:`solver.decompose.Halo` of the whole person: the pixels of ``alpha`` (H x W matte of the
+def person_halo(d, alpha, model, *, head=None, rasterizer=None) -> Halo | None:
+    """The :class:`solver.decomposition.Halo` of the whole person: the pixels of ``alpha`` (H x W matte of the
     decomposition's image) outside the face, their normals (:func:`person_normals`, joined to the face's
     own: near the face the normals of its fading halo, which carry the recovered normals outward, blended
     into the person's by that halo's weight) and their weight, the matte's alpha (so the new shading fades
     out with the matte and the background keeps its light). ``head``: :func:`head_region` of ``d``'s fit
     (computed when None); None when the matte holds nothing beyond the face."""
-    from .decompose import Halo
-
     head, fw = _head(d, model, rasterizer) if head is None else (head, _face_width(d.region.coverage))
     weight = np.asarray(alpha, dtype=np.float32).copy()
     weight[d.region.coverage] = 0.0
@@ -369,7 +363,7 @@ def person_halo(d, alpha, model, *, head=None, rasterizer=None):
     if sel.size == 0:
         return None
     n = person_normals(alpha, head, face_width=fw, index=sel)
-    face_halo = d.face_halo if d.scope == "person" else d.halo
+    face_halo = d.recovered.halo
     if face_halo is not None:                         # continuous with the face's recovered normals
         pos = np.full(weight.size, -1, np.int64)      # where each pixel is in sel
         pos[sel] = np.arange(sel.size)
@@ -387,31 +381,25 @@ def person_halo(d, alpha, model, *, head=None, rasterizer=None):
 
 
 def with_scope(d, scope: str, *, model=None, matte=None, strokes=None, rasterizer=None):
-    """The decomposition ``d`` set to relight ``scope`` (:data:`SCOPES`), a new object (``d`` is unchanged).
+    """The decomposition ``d`` set to relight ``scope`` (:data:`SCOPES`): a new decomposition with a new
+    :class:`solver.decomposition.Scope` part, sharing every other part with ``d`` (``d`` is unchanged).
 
-    ``"person"``: the person's automatic matte (``matte``, else ``d.matte``, else :func:`person_matte`
+    ``"person"``: the person's automatic matte (``matte``, else ``d.scope.matte``, else :func:`person_matte`
     seeded by the face and the posed model's head and neck) with the user's brush ``strokes``
-    (:func:`as_strokes`; None: ``d.matte_strokes``) painted on it (``d.person_alpha``), and
-    :func:`person_halo` over that: :func:`solver.relight` and the renderer then relight the person outside
-    the face by the shading ratio on those normals, under the lighting estimated on the face. ``"face"``:
-    the face and its fading halo only (the matte and strokes are kept, so going back costs nothing).
-    ``model``: the decomposition's face model (default: the shipped one)."""
-    from dataclasses import replace
-
+    (:func:`as_strokes`; None: ``d.scope.strokes``) painted on it (``alpha``), and :func:`person_halo` over
+    that: :func:`solver.relight` and the renderer then relight the person outside the face by the shading
+    ratio on those normals, under the lighting estimated on the face. ``"face"``: the face and its fading
+    halo only (the matte and strokes are kept, so going back costs nothing). ``model``: the
+    decomposition's face model (default: the shipped one). :func:`solver.decompose` runs this as its
+    ``scope`` stage."""
     if scope not in SCOPES:
         raise ValueError(f"scope must be one of {', '.join(SCOPES)}, got {scope!r}")
-    face_halo = d.face_halo if d.scope == "person" else d.halo
-    strokes = tuple(as_strokes(strokes)) if strokes is not None else tuple(d.matte_strokes)
-    base = _carry_cache(d, replace(d, scope="face", halo=face_halo, face_halo=None, matte_strokes=strokes))
-    if scope == "face":
-        return base
-    if model is None:
-        from .decompose import _shipped_model
-
-        model = _shipped_model()
+    strokes = tuple(as_strokes(strokes)) if strokes is not None else tuple(d.scope.strokes)
+    matte = d.scope.matte if matte is None else matte
+    if scope == "face" and matte is None:
+        return replace(d, scope=Scope(name="face", strokes=strokes))
+    model = shipped_model() if model is None else model
     head = None
-    if matte is None:
-        matte = d.matte
     if matte is None:
         head, _ = _head(d, model, rasterizer)
         matte = person_matte(d.image, d.region.coverage, head.coverage)
@@ -419,15 +407,9 @@ def with_scope(d, scope: str, *, model=None, matte=None, strokes=None, rasterize
     if matte.shape != d.image.shape[:2]:
         raise ValueError(f"the matte is {matte.shape[1]} x {matte.shape[0]}, the image "
                          f"{d.image.shape[1]} x {d.image.shape[0]}")
-    base = _carry_cache(d, replace(base, matte=matte))
-    halo = person_halo(base, base.person_alpha, model, head=head, rasterizer=rasterizer)
-    return _carry_cache(d, replace(base, scope="person", halo=halo, face_halo=face_halo))
-
-
-def _carry_cache(src, dst):
-    """``dst`` with ``src``'s derived values (:meth:`solver.decompose.Decomposition._derived`: the relight
-    weights, the ratio's guard and tint basis, the detail ratio): they depend on the face's decomposition,
-    which a change of scope keeps, so a stroke costs no recomputation of them; the matte with strokes is
-    recomputed."""
-    dst._cache.update({k: v for k, v in src._cache.items() if k != "person_alpha"})
-    return dst
+    same = matte is d.scope.matte and strokes == tuple(d.scope.strokes) and d.scope.alpha is not None
+    alpha = d.scope.alpha if same else (apply_strokes(matte, list(strokes)) if strokes else matte)
+    if scope == "face":
+        return replace(d, scope=Scope(name="face", matte=matte, strokes=strokes, alpha=alpha))
+    halo = person_halo(d, alpha, model, head=head, rasterizer=rasterizer)
+    return replace(d, scope=Scope(name="person", matte=matte, strokes=strokes, alpha=alpha, halo=halo))

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import RelightError
-from .relighting import SATURATION_LEVEL, SHADOW_LEVEL
+from .lighting import SATURATION_LEVEL, SHADOW_LEVEL
 
 #: Aliases of the thresholds for callers that import them from here.
 LOW, HIGH = SHADOW_LEVEL, SATURATION_LEVEL

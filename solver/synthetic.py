@@ -50,7 +50,7 @@ from .errors import RelightError
 from .fit import Pose
 from .landmarks import as_landmarks
 from .raster import CanonicalSampler
-from .relighting import SATURATION_LEVEL, SHADOW_LEVEL, as_lighting  # the paper's 15/255 and 240/255
+from .lighting import SATURATION_LEVEL, SHADOW_LEVEL, as_lighting  # the paper's 15/255 and 240/255
 from .sh import lighting_from_direction, sh_basis
 
 __all__ = ["SyntheticFace", "render_face", "default_pose", "default_lighting", "cast_shadow", "saturate",

@@ -43,7 +43,7 @@ import cv2
 import numpy as np
 
 from .errors import RelightError, one_line
-from .relighting import DETAIL_EPS
+from .lighting import SHADOW_LEVEL
 
 __all__ = [
     "BAND_ROWS",
@@ -74,7 +74,7 @@ CROP_MARGIN = 2.0
 #: Rows of the full photo relit at a time by :func:`full_resolution`.
 BAND_ROWS = 256
 #: The guard of the ratio :func:`full_resolution` carries to the full photo (that of Eq. 22's detail).
-RATIO_EPS = float(DETAIL_EPS)
+RATIO_EPS = float(SHADOW_LEVEL)   # the guard of Eq. 22's detail (solver.relight.eq22.DETAIL_EPS)
 #: A ratio within this of 1 is 1: the photo's pixel is kept as it is (the result's rounding, e.g. a GL frame).
 UNCHANGED = 1e-6
 

@@ -37,7 +37,7 @@ def surface_format() -> QSurfaceFormat:
 class RelightView(QOpenGLWidget):
     """An OpenGL view of the relit photo.
 
-    ``set_maps(maps)`` gives the :class:`solver.relighting.RenderMaps` to show (uploaded at once when
+    ``set_maps(maps)`` gives the :class:`solver.relight.RenderMaps` to show (uploaded at once when
     the GL context exists, otherwise in ``initializeGL``); ``set_lighting(L)`` the target SH lighting
     ((9,), (9, 1) or (9, 3)); ``set_view(**options)`` the render options (``mode``, ``detail``, ``view``,
     ``split``, ``exposure``, ``gamma``). Each schedules a repaint. After every frame drawn,

@@ -1,23 +1,17 @@
 """Numpy reference of the interactive renderer (:mod:`relight_app.render.renderer` mirrors it in GLSL).
 
 One frame of a view (:data:`relight_app.render.views.VIEWS`) from full-size per-pixel maps
-(:class:`solver.relighting.RenderMaps`). The relit face is computed by the relight formulas of
-:mod:`solver.relighting` -- the same functions :func:`solver.relight` applies to the face's pixels:
+(:class:`solver.relight.RenderMaps`). The relit face is the relight mode's own
+:meth:`~solver.relight.mode.RelightMode.apply` (:mod:`solver.relight`: Eq. 16, Eq. 22 with the Gaussian
+ratio detail, the hybrid), the function :func:`solver.relight` composites, so the ``relit`` view of
+:func:`solver.relight.prepare`'s maps is the pixels of :func:`solver.relight`.
 
-* ``mode="ratio"`` -- the SHBMM ratio image of Eq. 16 with the fitted per-pixel SH basis ``b``
-  (9 values a pixel): ``I (max(b . l_t, 0) + eps) / (max(b . l_s, 0) + eps)``; with ``detail=False``
-  the SHBMM rendering ``b . l_t`` (Eq. 10);
-* ``mode="eq22"`` -- Eq. 22 of Sec. 7.1, ``rho * sum_i h_i(n) l'_i``, optionally times the Gaussian
-  ratio image ``I / G(I)`` (``detail=True``) that puts the photo's fine texture back.
-
-Lighting: the target ``l_t`` (9,), (9, 1) or (9, 3) is turned into per-channel coefficients by
-:func:`solver.relighting.target_lighting` as in :func:`solver.relight`: one column lights every channel
-alike, three columns on a gray photo use their luminance; the ratio mode then multiplies by the face's
-``chroma``. Eq. 22 does not, because the albedo of :func:`solver.decompose` already carries the face's
-colour (``albedo = rho * chroma``).
+Lighting: the target ``l_t`` (9,), (9, 1) or (9, 3) is turned into per-channel coefficients by the mode
+(:meth:`~solver.relight.mode.RelightMode.target`): one column lights every channel alike, three columns on
+a gray photo use their luminance; Eq. 16 then multiplies by the face's ``chroma``.
 
 Compositing: ``original + m (face - original)`` clipped to [0, 1], with ``m`` the *effective* mask: the
-feathered mask where the normal is finite and non-zero, 0 elsewhere (:func:`solver.relighting.sanitize`).
+feathered mask where the normal is finite and non-zero, 0 elsewhere (:func:`solver.relight.maps.sanitize`).
 Where ``m`` is 0 the output is the photo exactly (never black or NaN). Non-finite inputs are replaced by
 0 first.
 
@@ -29,37 +23,44 @@ from __future__ import annotations
 
 import numpy as np
 
-from solver.relighting import MODES, RenderMaps, composite, relight_maps, sanitize, target_lighting
+from solver.errors import RelightError
+from solver.relight import MODE_NAMES, RelightMode, RenderMaps, get_mode
+from solver.relight.maps import composite, sanitize
 
 from .views import VIEWS, display, sample_index, split_column
 
 __all__ = ["render", "check_options"]
 
 
-def check_options(mode: str, view: str) -> None:
-    """ValueError unless ``mode`` is one of :data:`solver.relighting.MODES` and ``view`` one of :data:`VIEWS`."""
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+def check_options(mode: str, view: str) -> RelightMode:
+    """The relight mode ``mode`` (:data:`solver.relight.MODES`); ValueError unless it is one and ``view`` is one
+    of :data:`VIEWS`."""
+    try:
+        m = get_mode(mode)
+    except RelightError:
+        raise ValueError(f"mode must be one of {MODE_NAMES}, got {mode!r}") from None
     if view not in VIEWS:
         raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
+    return m
 
 
-def render(maps: RenderMaps, lighting, *, mode: str = "ratio", detail: bool = True, view: str = "relit",
+def render(maps: RenderMaps, lighting, *, mode: str | None = None, detail: bool = True, view: str = "relit",
            split: float = 0.5, exposure: float = 0.0, gamma: float = 1.0, size=None,
            detail_ratio=None) -> np.ndarray:
     """One frame, H x W x 3 float32 (or ``size = (width, height)``, nearest-sampled).
 
+    ``mode``: the relight mode (None: the one the maps were prepared for, ``maps.mode``).
     ``view``: ``relit`` (the composited relighting), ``original`` (the photo), ``split`` (columns left of
     :func:`~relight_app.render.views.split_column` the photo, the rest relit), ``albedo``, ``normals``
     (``n / 2 + 1/2``) and ``shading`` (``b . l_t`` in the ratio mode, ``E(n; l_t)`` in eq22), composited
     into the photo through the mask like the relit face, and ``mask`` (the effective mask, gray).
     ``exposure``/``gamma``: :func:`~relight_app.render.views.display`, for every view. ``detail_ratio``:
-    a precomputed :func:`solver.relighting.gaussian_detail` of the photo (for timing).
+    a precomputed :func:`solver.relight.eq22.gaussian_detail` of the photo (for timing).
     """
-    check_options(mode, view)
+    relight_mode = check_options(maps.mode if mode is None else mode, view)
     mp = sanitize(maps)
     I, m = mp.image, mp.mask
-    L = target_lighting(mp, lighting, mode)
+    L = relight_mode.target(mp, lighting)
     if view == "original":
         out = I
     elif view == "mask":
@@ -69,8 +70,7 @@ def render(maps: RenderMaps, lighting, *, mode: str = "ratio", detail: bool = Tr
     elif view == "normals":
         out = composite(I, mp.normals * 0.5 + 0.5, m)
     else:
-        face = relight_maps(mp, L, mode=mode, detail=detail, shading=(view == "shading"),
-                            detail_ratio=detail_ratio)
+        face = relight_mode.apply(mp, L, detail=detail, shading=(view == "shading"), detail_ratio=detail_ratio)
         out = composite(I, face, m)
         if view == "split" and size is None:
             out[:, :split_column(split, I.shape[1])] = I[:, :split_column(split, I.shape[1])]

@@ -1,12 +1,12 @@
 """Interactive GL renderer of the relit photo; same result as :func:`relight_app.render.reference.render`.
 
-The maps (:class:`solver.relighting.RenderMaps`) are uploaded once (:meth:`Renderer.upload`) into
-RGBA32F textures, sanitised as the reference does (:func:`solver.relighting.sanitize`):
+The maps (:class:`solver.relight.RenderMaps`) are uploaded once (:meth:`Renderer.upload`) into
+RGBA32F textures, sanitised as the reference does (:func:`solver.relight.maps.sanitize`):
 
 * ``image``   rgb photo, a = effective mask;   ``albedo`` rgb albedo, a = b9;
 * ``b0``, ``b1`` SH basis values b1..b4, b5..b8;
 * ``normals`` rgb, a = the per-upload source part of the shading ratio on the normals,
-  ``max(E(n; w . l_s), 0) + w . eps`` (:func:`solver.relighting.relight_normal_ratio`);
+  ``max(E(n; w . l_s), 0) + w . eps`` (:func:`solver.relight.shading_ratio.relight_normal_ratio`);
 * ``blur``    the Gaussian-blurred photo G(I) of the detail ratio (Sec. 7.1), computed at upload by two
   1-D passes of ``shaders/blur.frag`` (rows, then columns) into float textures;
 * ``ratio``   rgb K = I / (max(b.l_s, 0) + eps), the per-upload source part of Eq. 16, a = b9;
@@ -43,7 +43,11 @@ import dataclasses
 import numpy as np
 
 from solver.errors import RelightError
-from solver import relighting as rl
+from solver.lighting import LUMINANCE
+from solver.relight import RenderMaps
+from solver.relight.eq22 import DETAIL_EPS, DETAIL_MAX, MAX_RADIUS, detail_kernel, gaussian_kernel
+from solver.relight.maps import sanitize
+from solver.relight.shading_ratio import RATIO_MAX, ratio_tint
 from solver.sh import sh_basis
 
 from . import reference
@@ -83,7 +87,6 @@ def classify_blocks(mask: np.ndarray, ratio_weight: np.ndarray, block: int) -> n
     cls[has_face & ~some_model] = RATIO_ONLY
     cls[has_face & some_model & some_ratio] = MIXED
     return cls
-_MODES = {m: i for i, m in enumerate(rl.MODES)}
 _VIEWS = {v: i for i, v in enumerate(VIEWS)}
 
 
@@ -126,7 +129,7 @@ class Renderer:
             self._blur = self.ctx.program(vertex_shader=vert, fragment_shader=load_shader("blur.frag"))
             self._blur_vao = self.ctx.vertex_array(self._blur, [])
         self.upload_count = 0
-        self.maps: rl.RenderMaps | None = None
+        self.maps: RenderMaps | None = None
         self._tex: dict = {}
         self._target = None            # (size, texture, framebuffer) of the offscreen tile
         self._units = {"u_image": 0, "u_albedo": 1, "u_b0": 2, "u_b1": 3, "u_normals": 4, "u_blur": 5,
@@ -222,9 +225,9 @@ class Renderer:
                 o.release()
 
     # ------------------------------------------------------------------ upload
-    def upload(self, maps: rl.RenderMaps) -> None:
+    def upload(self, maps: RenderMaps) -> None:
         """Upload the maps (textures, once) and compute the blurred photo of the detail ratio."""
-        mp = rl.sanitize(maps)
+        mp = sanitize(maps)
         H, W = mp.shape
         if H < 1 or W < 1:
             raise ValueError(f"maps must be at least 1 x 1, got {H} x {W}")
@@ -251,9 +254,9 @@ class Renderer:
                 "u_weight": self._texture(mp.ratio_weight),
             }
             # Gaussian of the detail ratio: rows into tmp, columns into blur (float textures)
-            sigma, radius = rl.detail_kernel(mp.face_width)
-            w = np.zeros(rl.MAX_RADIUS + 1, np.float32)
-            w[:radius + 1] = rl.gaussian_kernel(sigma, radius)
+            sigma, radius = detail_kernel(mp.face_width)
+            w = np.zeros(MAX_RADIUS + 1, np.float32)
+            w[:radius + 1] = gaussian_kernel(sigma, radius)
             self._write("u_weights", w, self._blur)
             self._set("u_radius", radius, self._blur)
             self._set("u_src", 0, self._blur)
@@ -288,12 +291,12 @@ class Renderer:
         """Set up the programs of one frame; returns ``{block class: program key}``."""
         if self.maps is None:
             raise RelightError("no maps uploaded (call Renderer.upload first)")
-        reference.check_options(mode, view)
-        L = rl.target_lighting(self.maps, lighting, mode)
+        relight_mode = reference.check_options(self.maps.mode if mode is None else mode, view)
+        L = relight_mode.target(self.maps, lighting)
         w, h = out_size
         tail = (int((w, h) != (self.maps.shape[1], self.maps.shape[0])), int(bool(flip)),
                 int(exposure != 0), int(gamma != 1))
-        m, d, v = _MODES[mode], int(bool(detail)), _VIEWS[view]
+        m, d, v = int(relight_mode.defines["MODE"]), int(bool(detail)), _VIEWS[view]
         if view in ("original", "mask"):          # the same code on every pixel
             programs = dict.fromkeys((NO_FACE, MODEL_ONLY, RATIO_ONLY, MIXED), (m, d, v, MIXED) + tail)
         else:
@@ -307,10 +310,10 @@ class Renderer:
                 programs = {NO_FACE: cheap, MODEL_ONLY: face, RATIO_ONLY: face, MIXED: face}
         present = np.unique(self._blocks[1]) if len(set(programs.values())) > 1 else [NO_FACE]
         for key in dict.fromkeys(programs[int(c)] for c in present):
-            self._setup(key, L, split, exposure, gamma, out_size)
+            self._setup(key, L, relight_mode.raw_target, split, exposure, gamma, out_size)
         return programs
 
-    def _setup(self, key, L, split, exposure, gamma, out_size):
+    def _setup(self, key, L, raw_target, split, exposure, gamma, out_size):
         """Select the program of ``key`` and set its uniforms and textures for one frame."""
         w, h = out_size
         self._variant(key)
@@ -318,16 +321,16 @@ class Renderer:
             mp = self.maps
             self._set("u_src_size", (mp.shape[1], mp.shape[0]))
             self._write("u_eps", mp.eps)
-            self._set("u_neps", float(np.dot(mp.normal_eps, rl.LUMINANCE)))
-            self._set("u_ratio_max", float(rl.RATIO_MAX))
-            self._set("u_detail_eps", float(rl.DETAIL_EPS))
-            self._set("u_detail_max", float(rl.DETAIL_MAX))
+            self._set("u_neps", float(np.dot(mp.normal_eps, LUMINANCE)))
+            self._set("u_ratio_max", float(RATIO_MAX))
+            self._set("u_detail_eps", float(DETAIL_EPS))
+            self._set("u_detail_max", float(DETAIL_MAX))
             self._constants[key] = mp
         self._write("u_light", L)                       # the per-frame data: 27 floats ...
         mp = self.maps
-        raw = L * (mp.chroma if key[0] == _MODES["eq22"] else np.ones(3))[None, :]
-        self._write("u_lum_light", raw @ rl.LUMINANCE)                                 # ... its luminance ...
-        self._write("u_tint", rl.ratio_tint(mp.mean_basis, raw, mp.source_lighting))   # ... and 3 of tint
+        raw = L * (np.ones(3) if raw_target else mp.chroma)[None, :]
+        self._write("u_lum_light", raw @ LUMINANCE)                                 # ... its luminance ...
+        self._write("u_tint", ratio_tint(mp.mean_basis, raw, mp.source_lighting))   # ... and 3 of tint
         self._set("u_split_col", split_column(split, w))
         self._set("u_out_size", (int(w), int(h)))
         self._set("u_exposure_scale", float(2.0 ** exposure))
@@ -422,7 +425,7 @@ class Renderer:
             raise ValueError(f"size must be at least (1, 1), got {size}")
         return w, h
 
-    def render(self, lighting, *, mode: str = "ratio", detail: bool = True, view: str = "relit",
+    def render(self, lighting, *, mode: str | None = None, detail: bool = True, view: str = "relit",
                split: float = 0.5, exposure: float = 0.0, gamma: float = 1.0, size=None,
                read: bool = True):
         """One frame as H x W x 3 float32 (``size = (w, h)`` for another output size).
@@ -454,7 +457,7 @@ class Renderer:
                     self.ctx.finish()
         return out
 
-    def render_to(self, fbo, lighting, *, mode: str = "ratio", detail: bool = True, view: str = "relit",
+    def render_to(self, fbo, lighting, *, mode: str | None = None, detail: bool = True, view: str = "relit",
                   split: float = 0.5, exposure: float = 0.0, gamma: float = 1.0, viewport=None) -> None:
         """Draw one frame into ``fbo`` (e.g. ``ctx.detect_framebuffer()`` of a Qt widget).
 
@@ -473,10 +476,10 @@ class Renderer:
                 self._draw(geometry, w, h, (-x, -y))
 
 
-def _source_shading(mp: rl.RenderMaps, rows: int = 256) -> np.ndarray:
+def _source_shading(mp: RenderMaps, rows: int = 256) -> np.ndarray:
     """H x W float32: ``max(E(n; w . l_s), 0) + w . eps`` over the maps' normals, the denominator of
-    :func:`solver.relighting.relight_normal_ratio` (constant per upload), in bands of ``rows`` rows."""
-    w = rl.LUMINANCE
+    :func:`solver.relight.shading_ratio.relight_normal_ratio` (constant per upload), in bands of ``rows`` rows."""
+    w = LUMINANCE
     ew = float(np.dot(mp.normal_eps, w))
     ls = mp.source_lighting @ w
     H, W = mp.shape
@@ -499,7 +502,7 @@ def _thread_renderer() -> Renderer:
     return r
 
 
-def render_image(maps: rl.RenderMaps, lighting, *, renderer: str = "auto", **kw) -> np.ndarray:
+def render_image(maps: RenderMaps, lighting, *, renderer: str = "auto", **kw) -> np.ndarray:
     """One frame of ``maps`` under ``lighting`` (H x W x 3 float32), by GL or by the numpy reference.
 
     ``renderer``: ``"gl"`` (this thread's offscreen context; :class:`~solver.errors.RelightError` when
@@ -543,7 +546,7 @@ def _render_once(r: Renderer, maps, lighting, **kw) -> np.ndarray:
             r.maps = None
 
 
-def _crop(maps: rl.RenderMaps, y0: int, y1: int, x0: int, x1: int) -> rl.RenderMaps:
+def _crop(maps: RenderMaps, y0: int, y1: int, x0: int, x1: int) -> RenderMaps:
     return dataclasses.replace(
         maps, image=maps.image[y0:y1, x0:x1], albedo=maps.albedo[y0:y1, x0:x1],
         normals=maps.normals[y0:y1, x0:x1], b=maps.b[y0:y1, x0:x1], mask=maps.mask[y0:y1, x0:x1],
@@ -556,7 +559,7 @@ def _face_width(mask) -> float | None:
     return float(cols[-1] - cols[0] + 1) if cols.size else None
 
 
-def _render_tiled(r: Renderer, maps: rl.RenderMaps, lighting, *, split: float = 0.5, **kw) -> np.ndarray:
+def _render_tiled(r: Renderer, maps: RenderMaps, lighting, *, split: float = 0.5, **kw) -> np.ndarray:
     """Maps larger than the GL limit: render overlapping tiles and keep each tile's interior.
 
     The tiles overlap by the detail Gaussian's radius (+1), so every kept pixel sees the same blur as
@@ -565,7 +568,7 @@ def _render_tiled(r: Renderer, maps: rl.RenderMaps, lighting, *, split: float = 
     """
     H, W = maps.shape
     face_width = maps.face_width if maps.face_width is not None else _face_width(maps.mask)
-    _, radius = rl.detail_kernel(face_width)
+    _, radius = detail_kernel(face_width)
     margin = radius + 1
     step = r._fb_limit - 2 * margin
     if step < 16:

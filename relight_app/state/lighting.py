@@ -64,7 +64,7 @@ import numpy as np
 
 from solver.errors import LightingError, RelightError
 from solver.presets import PRESETS, get_preset, match_exposure, preset_lighting
-from solver.relighting import LUMINANCE, as_lighting
+from solver.lighting import LUMINANCE, as_lighting
 from solver.sh import ambient_lighting, sh_rotation
 
 from .events import Evented
@@ -187,7 +187,7 @@ def _nonnegative(value, name: str) -> float:
 
 
 def _three(L, name: str = "lighting") -> np.ndarray:
-    """:func:`solver.relighting.as_lighting` (the one lighting validator), one channel broadcast to three:
+    """:func:`solver.lighting.as_lighting` (the one lighting validator), one channel broadcast to three:
     (9, 3) float64."""
     a = as_lighting(L, name=name)
     return np.ascontiguousarray(np.repeat(a, 3, axis=1) if a.shape[1] == 1 else a)

@@ -27,11 +27,11 @@ an image or a landmark set that was replaced since is recognised and dropped.
   a controller relights with it (value: the scope). The app's controller then re-scopes the decomposition
   it has (:func:`relight_app.workers.rescope`) when the landmarks are those it was solved with.
 
-**Relight mode** (:data:`solver.decompose.RELIGHT_MODES`): :attr:`ViewerState.relight_mode` is the user's
+**Relight mode** (:data:`solver.relight.REGISTRY`): :attr:`ViewerState.relight_mode` is the user's
 choice (None: the decomposition's default, ``"hybrid"`` for mrf, ``"ratio"`` for shbmm), kept across photos
 and solves as long as the decomposition can relight in it (else it falls back to the default);
 :attr:`ViewerState.effective_relight_mode` is the mode frames and exports are relit in, and ``maps``
-(:func:`solver.relighting.maps_from_decomposition`) are built for it. When the choice changes the maps are
+(:func:`solver.relight.prepare`) are built for it. When the choice changes the maps are
 rebuilt at once (0.03-0.15 s at 1 MP), unless :attr:`ViewerState.background_maps` says a controller builds
 them on a worker thread (the app's :class:`relight_app.solve_controller.SolveController` does, and hands
 them to :meth:`ViewerState.set_maps`); meanwhile :attr:`ViewerState.maps_stale` is true.
@@ -59,8 +59,9 @@ from pathlib import Path
 import numpy as np
 
 from relight_app.render.views import VIEWS
-from solver.decompose import DEFAULT_METHOD, RELIGHT_MODES
+from solver.decompose import DEFAULT_METHOD
 from solver.errors import RelightError
+from solver.relight import MODE_NAMES as RELIGHT_MODES, check_mode, default_mode, get_mode, modes_for, prepare
 from solver.landmarks import as_landmarks
 from solver.working import DIRECT_PIXELS, WORK_PIXELS, WorkingCopy, make_working_copy, needs_working_copy
 
@@ -80,8 +81,8 @@ CANCELLED_TEXT = "solve cancelled"
 #: a failure, or cancelled by the user.
 SOLVE_STATES = ("idle", "queued", "solving", "done", "failed", "cancelled")
 
-#: Short names of the relight modes (:data:`solver.decompose.RELIGHT_MODES`) for the status bar.
-MODE_NAMES = {"hybrid": "hybrid", "eq22": "Eq. 22", "ratio": "Eq. 16 ratio"}
+#: Short names of the relight modes (:data:`solver.relight.REGISTRY`) for the status bar.
+MODE_NAMES = {name: get_mode(name).short for name in RELIGHT_MODES}
 
 #: The placed mean template is as wide as this fraction of the photo.
 TEMPLATE_FRACTION = 0.4
@@ -131,25 +132,22 @@ def place_template(template, size, fraction: float = TEMPLATE_FRACTION) -> np.nd
 
 
 def check_relight_mode(mode, decomposition=None) -> str | None:
-    """``mode`` (None: the decomposition's default) when it is a relight mode and ``decomposition`` (if
-    given) can relight in it (:meth:`solver.decompose.Decomposition.check_mode`); else RelightError, one
-    line."""
-    if mode is not None and mode not in RELIGHT_MODES:
-        raise RelightError(f"unknown relight mode {mode!r}; available: {', '.join(RELIGHT_MODES)}")
+    """``mode`` (None: the decomposition's default) when it is a relight mode (:data:`solver.relight.REGISTRY`)
+    and ``decomposition`` (if given) can relight in it (:func:`solver.relight.check_mode`); else RelightError,
+    one line."""
+    if mode is not None:
+        get_mode(mode)
     if decomposition is not None:
-        decomposition.check_mode(mode)
+        check_mode(decomposition, mode)
     return mode
 
 
 def relight_mode_for(decomposition, mode) -> str:
     """The mode ``decomposition`` is relit in for the choice ``mode``: ``mode`` when it can relight in it,
-    else its default (:attr:`solver.decompose.Decomposition.relight_mode`)."""
-    if mode is None:
-        return decomposition.relight_mode
-    try:
-        return decomposition.check_mode(mode)
-    except RelightError:
-        return decomposition.relight_mode
+    else its method's default (:func:`solver.relight.default_mode`)."""
+    if mode is not None and decomposition.method in get_mode(mode).methods:
+        return mode
+    return default_mode(decomposition.method)
 
 
 def fit_warnings(decomposition) -> list[str]:
@@ -163,7 +161,7 @@ def fit_warnings(decomposition) -> list[str]:
         landmarks, shape = d.landmarks, d.image.shape[:2]
     else:
         landmarks, shape = working.to_full(d.landmarks), working.shape
-    return fit_plausibility(d.pose_fit, landmarks, shape)
+    return fit_plausibility(d.fit, landmarks, shape)
 
 
 class ViewerState(Evented):
@@ -600,20 +598,18 @@ class ViewerState(Evented):
         ``"hybrid"``)."""
         if self.decomposition is not None:
             return relight_mode_for(self.decomposition, self.relight_mode)
-        shbmm = (self.method or DEFAULT_METHOD) == "shbmm"
-        if self.relight_mode is not None and not (shbmm and self.relight_mode != "ratio"):
+        method = self.method or DEFAULT_METHOD
+        if self.relight_mode is not None and method in get_mode(self.relight_mode).methods:
             return self.relight_mode
-        return "ratio" if shbmm else "hybrid"
+        return default_mode(method)
 
     @property
     def offered_relight_modes(self) -> tuple[str, ...]:
         """The relight modes the app offers for the decomposition (before a solve: for the method that will
-        solve): ``"hybrid"`` and ``"eq22"`` (Eq. 22, the paper's) for mrf, ``"ratio"`` (Eq. 16) for shbmm."""
-        if self.decomposition is not None:
-            shbmm = self.decomposition.mrf is None
-        else:
-            shbmm = (self.method or DEFAULT_METHOD) == "shbmm"
-        return ("ratio",) if shbmm else ("hybrid", "eq22")
+        solve): those that can relight its method (:func:`solver.relight.modes_for`): ``"hybrid"``, ``"eq22"``
+        (Eq. 22, the paper's) and ``"ratio"`` (Eq. 16) for mrf, ``"ratio"`` for shbmm."""
+        method = self.decomposition.method if self.decomposition is not None else (self.method or DEFAULT_METHOD)
+        return modes_for(method)
 
     @property
     def maps_stale(self) -> bool:
@@ -652,10 +648,8 @@ class ViewerState(Evented):
         return True
 
     def _build_maps(self) -> None:
-        from solver.relighting import maps_from_decomposition
-
         mode = self.effective_relight_mode
-        self.maps, self.maps_mode = maps_from_decomposition(self.decomposition, mode), mode
+        self.maps, self.maps_mode = prepare(self.decomposition, mode), mode
 
     def set_maps(self, decomposition, mode: str, maps) -> bool:
         """Take ``maps`` built (on a worker thread) for ``decomposition`` in ``mode``; False (dropped) when

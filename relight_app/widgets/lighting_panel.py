@@ -40,7 +40,7 @@ from PySide6.QtWidgets import (
 
 from solver.errors import RelightError, one_line
 from solver.presets import PRESETS, direction_from_angles
-from solver.relighting import LUMINANCE
+from solver.lighting import LUMINANCE
 from solver.sh import irradiance
 
 from relight_app import workers

@@ -11,6 +11,8 @@ identity modes and 53 expression blendshapes (Eq. 1-3, extended) and the mesh wi
 
 from __future__ import annotations
 
+import functools
+
 import io
 import json
 from dataclasses import dataclass, field
@@ -26,7 +28,7 @@ from .pca import PCA
 from .uv import TexelFrame, render_mesh
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "DEFAULT_MODEL_NAME", "PCA_BLOCKS", "FaceModel", "save_model", "load_model",
-           "shipped_model_path", "model_output_path", "read_model_npz", "write_model_npz"]
+           "shipped_model", "shipped_model_path", "model_output_path", "read_model_npz", "write_model_npz"]
 
 FORMAT = "relight-face-model"
 #: Version 2: the whole-face model on the ICT topology. Version 1 (the Yale-crop model of relight
@@ -291,6 +293,12 @@ def read_model_npz(path):
     except (KeyError, UnicodeDecodeError, json.JSONDecodeError):
         raise ModelError(f"not a relight face model (no metadata): {path}") from None
     return data, meta
+
+
+@functools.lru_cache(maxsize=1)
+def shipped_model() -> FaceModel:
+    """The shipped model (:func:`shipped_model_path`), loaded once per process."""
+    return load_model()
 
 
 def load_model(path=None) -> FaceModel:

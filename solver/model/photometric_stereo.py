@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import shift as nd_shift
 
-from ..relighting import SATURATION_LEVEL, SHADOW_LEVEL
+from ..lighting import SATURATION_LEVEL, SHADOW_LEVEL
 
-#: The paper's thresholds (solver.relighting), under the names the model builder uses.
+#: The paper's thresholds (solver.lighting), under the names the model builder uses.
 LOW, HIGH = SHADOW_LEVEL, SATURATION_LEVEL
 
 

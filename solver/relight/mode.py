@@ -1,0 +1,134 @@
+"""The protocol every relight mode implements (:class:`RelightMode`), and the maps it prepares.
+
+A mode is one module of :mod:`solver.relight` holding one :class:`RelightMode`:
+
+* :meth:`RelightMode.prepare` -- a decomposition's :class:`~solver.relight.maps.RenderMaps` for the mode
+  (the photo, albedo, normals, SH basis, mask and the shading ratio's weight; with the halo beyond the face
+  of its scope);
+* :meth:`RelightMode.apply` -- the relit face over those maps in numpy (the mode's formula, then the shading
+  ratio where the weight is above 0, :func:`solver.relight.shading_ratio.blend`);
+* :attr:`RelightMode.defines` -- the GLSL ``#define`` values ``shaders/relight_frame.frag`` is compiled with
+  for it (its ``MODE``: which formula), so the GL renderer draws the same pixels.
+
+The registry (:data:`solver.relight.MODES`) lists them; the command line, the app's menu, project files and
+the renderer read it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..lighting import shading_floor
+from .maps import RenderMaps, rgb, target_lighting
+from .shading_ratio import blend, mean_basis, normal_ratio_eps
+
+__all__ = ["RelightMode", "face_maps"]
+
+
+@dataclass(frozen=True)
+class RelightMode:
+    """One relight mode: its names, the methods it relights and its formula.
+
+    Attributes
+    ----------
+    name : str
+        Its name on the command line (``--relight-mode``), in project files and the app.
+    label, short, tip : str
+        The app's menu entry, the status bar's short name and the menu's tool tip.
+    methods : tuple of str
+        The decomposition methods it can relight (:data:`solver.decompose.METHODS`).
+    defines : dict
+        The GLSL ``#define`` values of its formula (``MODE``: 0 Eq. 16, 1 Eq. 22).
+    raw_target : bool
+        Whether its formula renders the photo's raw shading, so a target lighting is multiplied by the
+        face's ``chroma`` first (Eq. 16); Eq. 22's albedo carries the colour already.
+    """
+
+    name: str
+    label: str
+    short: str
+    tip: str
+    methods: tuple
+    defines: dict
+    raw_target: bool = False
+
+    # preparing ----------------------------------------------------------------------------------------------
+    def weights(self, d) -> np.ndarray | None:
+        """(n,) in [0, 1] or None (nowhere): where this mode relights the face pixels of ``d`` by the
+        shading ratio on the normals instead of its formula. Default: the parts without a statistical
+        albedo (:attr:`solver.decomposition.Recovered.ratio_weight`)."""
+        return d.ratio_weight
+
+    def prepare(self, d) -> RenderMaps:
+        """The :class:`RenderMaps` of decomposition ``d`` for this mode (:func:`face_maps`)."""
+        return face_maps(d, self)
+
+    # relighting ---------------------------------------------------------------------------------------------
+    def target(self, maps: RenderMaps, lighting) -> np.ndarray:
+        """A target ``lighting`` ((9,), (9, 1) or (9, 3)) as the per-channel coefficients (9, 3) this mode's
+        formula applies to ``maps`` (:func:`solver.relight.maps.target_lighting`)."""
+        return target_lighting(maps, lighting, self.raw_target)
+
+    def formula(self, maps: RenderMaps, target, *, detail: bool, shading: bool, detail_ratio=None) -> np.ndarray:
+        """The mode's own formula over sanitized ``maps`` (H x W x 3), before the shading ratio's blend."""
+        raise NotImplementedError
+
+    def apply(self, maps: RenderMaps, target, *, detail: bool = True, shading: bool = False,
+              detail_ratio=None) -> np.ndarray:
+        """The relit face over sanitized ``maps`` (H x W x 3 float32, before compositing) for the per-channel
+        ``target`` of :meth:`target`: the mode's formula (``detail``: with the photo's detail; ``shading``:
+        the shading alone), then, where ``maps.ratio_weight`` > 0 and not ``shading``, blended toward the
+        shading ratio on the normals. ``detail_ratio``: a precomputed Gaussian ratio of the photo (Eq. 22)."""
+        face = self.formula(maps, target, detail=detail, shading=shading, detail_ratio=detail_ratio)
+        if shading:
+            return face
+        raw = target if self.raw_target else target * np.asarray(maps.chroma, dtype=np.float64)[None, :]
+        return blend(face, maps, raw).astype(np.float32)
+
+
+def face_maps(d, mode: RelightMode) -> RenderMaps:
+    """The :class:`RenderMaps` of decomposition ``d`` relit in ``mode``: the photo, the unclipped
+    reflectance (Eq. 22's albedo), the normals, the fitted SH basis and the mask at the face pixels, the
+    mode's shading-ratio weight (:meth:`RelightMode.weights`), and beyond the face the scope's halo
+    (:attr:`solver.decomposition.Decomposition.halo`: the new shading fading out, or the whole person),
+    relit by the shading ratio on its normals with the halo's weight as mask."""
+    H, W = d.image.shape[:2]
+    C = d.channels
+    b = np.zeros((H * W, 9), dtype=np.float32)
+    b[d.face_index] = d.shb
+    cov = np.zeros(H * W, dtype=bool)
+    cov[d.face_index] = True
+    cov = cov.reshape(H, W)
+    mask = np.where(cov, d.mask, 0.0).astype(np.float32)
+    src = np.asarray(d.raw_lighting, dtype=np.float64)
+    eps = shading_floor(d.shading(), 0.02)[0]
+    chroma = np.asarray(d.chroma, dtype=np.float64)
+    if C == 1:
+        src, eps, chroma = np.repeat(src, 3, axis=1), np.repeat(eps, 3), np.repeat(chroma, 3)
+    cols = np.flatnonzero(cov.any(axis=0))
+    fw = float(cols[-1] - cols[0] + 1) if cols.size else None
+    weight = neps = None
+    k = mode.weights(d)
+    if k is not None:
+        weight = np.zeros(H * W, dtype=np.float32)
+        weight[d.face_index] = k
+        weight = weight.reshape(H, W)
+        neps = normal_ratio_eps(d)
+        if C == 1:
+            neps = np.repeat(neps, 3)
+    normals = rgb(d.normals)
+    halo = d.halo
+    if halo is not None:                     # beyond the face: the shading ratio on extended normals
+        if weight is None:
+            weight, neps = np.zeros((H, W), dtype=np.float32), normal_ratio_eps(d)
+            neps = np.repeat(neps, 3) if C == 1 else neps
+        mask, weight, normals = mask.copy(), weight.copy(), normals.copy()
+        mask.reshape(-1)[halo.index] = halo.weight
+        weight.reshape(-1)[halo.index] = 1.0
+        normals.reshape(-1, 3)[halo.index] = halo.normals
+    return RenderMaps(image=rgb(d.image), albedo=rgb(d.reflectance), normals=normals,
+                      b=b.reshape(H, W, 9), mask=mask, source_lighting=src, eps=eps, chroma=chroma,
+                      gray=(C == 1), face_width=fw, mode=mode.name, ratio_weight=weight, normal_eps=neps,
+                      mean_basis=mean_basis(d))
