@@ -47,7 +47,7 @@ def main(argv=None) -> int:
             d = solver.decompose(p)
             out = solver.relight(d, match_exposure(d, light))
             row = {"photo": p.name, "ok": True, "shape": list(d.image.shape), "seconds": time.perf_counter() - t,
-                   "yaw_deg": d.pose.yaw, "landmark_rms_px": d.pose_fit.info["rms_px"],
+                   "yaw_deg": d.pose.yaw, "landmark_rms_px": d.fit.info["rms_px"],
                    "iterations": d.iterations, "coverage": float(d.coverage.mean())}
             print(f"{p.name:28s} {str(d.image.shape):16s} {row['seconds']:.2f} s  yaw {d.pose.yaw:+5.1f}  "
                   f"landmark rms {row['landmark_rms_px']:.1f} px  {row['iterations']:2d} it", flush=True)

@@ -41,7 +41,7 @@ def measure(arrays: Path | None) -> dict:
     try:
         from relight_app.pipeline import render_relit
     except ImportError:                   # before the pipeline module
-        from relight_app.export import render_relit
+        from relight_app.pipeline import render_relit
     from solver.person import with_scope
     from solver.presets import preset_lighting
 

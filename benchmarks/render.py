@@ -41,7 +41,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from solver import relighting as rr          # noqa: E402
+from solver.relight import RenderMaps          # noqa: E402
+from solver.relight.eq22 import detail_kernel, gaussian_detail  # noqa: E402
+from solver.relight.maps import sanitize  # noqa: E402
 from relight_app.render import reference  # noqa: E402
 from solver.sh import sh_basis                # noqa: E402
 
@@ -50,7 +52,7 @@ GOALS_MS = {512: 8.0, 1024: 30.0, 2048: 115.0}
 SPEEDUP_GOAL = 3.0
 
 
-def synthetic_maps(n: int, seed: int = 0, hybrid: bool = False, person: bool = False) -> rr.RenderMaps:
+def synthetic_maps(n: int, seed: int = 0, hybrid: bool = False, person: bool = False) -> RenderMaps:
     rng = np.random.default_rng(seed)
     y, x = np.mgrid[0:n, 0:n].astype(np.float64)
     u, v = (x - n / 2) / (0.35 * n), (n / 2 - y) / (0.45 * n)
@@ -85,7 +87,7 @@ def synthetic_maps(n: int, seed: int = 0, hybrid: bool = False, person: bool = F
             weight = np.where(body, 1.0, weight).astype(np.float32)
             mask = np.where(body, 1.0, mask)
         neps = np.full(3, 0.02)
-    return rr.RenderMaps(image=img, albedo=np.repeat(rho, 3, 2).astype(np.float32),
+    return RenderMaps(image=img, albedo=np.repeat(rho, 3, 2).astype(np.float32),
                          normals=nrm.astype(np.float32), b=b, mask=np.clip(mask, 0, 1).astype(np.float32),
                          source_lighting=src, eps=np.full(3, 0.02), chroma=np.array([1.1, 1.0, 0.9]),
                          face_width=0.7 * n, mode="eq22" if hybrid else "ratio", ratio_weight=weight,
@@ -136,8 +138,8 @@ def main(argv=None):
                 got["gl_ms"].append(_median_ms(lambda k: r.render(lighting(k), mode=mode, read=False), args.frames))
                 got["gl_read_ms"].append(_median_ms(lambda k: r.render(lighting(k), mode=mode), args.frames))
                 if k_round == 0:
-                    sigma, radius = rr.detail_kernel(maps.face_width)
-                    detail = rr.gaussian_detail(rr.sanitize(maps).image, sigma, radius)
+                    sigma, radius = detail_kernel(maps.face_width)
+                    detail = gaussian_detail(sanitize(maps).image, sigma, radius)
                     numpy_ms[(n, name)] = _median_ms(
                         lambda k: reference.render(maps, lighting(k), mode=mode, detail_ratio=detail),
                         args.numpy_frames)

@@ -38,9 +38,11 @@ from benchmarks import stress as ST  # noqa: E402
 
 import numpy as np  # noqa: E402
 from solver import synthetic as S  # noqa: E402
-from solver.decompose import decompose, relight  # noqa: E402
+from solver.decompose import decompose  # noqa: E402
+from solver.relight import relight  # noqa: E402
 from solver.model.face_model import load_model  # noqa: E402
 from solver.sh import lighting_from_direction  # noqa: E402
+from solver.relight.hybrid import resynthesized
 
 #: The new light: from the image left (the side the key light did not come from), a little up, front.
 TARGET = lighting_from_direction((-0.55, 0.2, 0.8), color=1.0, intensity=0.75, ambient=0.25)
@@ -73,7 +75,7 @@ def run_case(shipped, face, damage, model) -> dict:
             _ratio_everywhere(d, d.lighting)
         out[mode] = {"inside": _rmse(k * r, truth, inside), "outside": _rmse(k * r, truth, outside),
                      "self_outside": _rmse(same, img, outside)}
-    out["resynthesized_inside"] = round(float(_full(d_mrf, d_mrf.resynthesized())[inside].mean()), 3) \
+    out["resynthesized_inside"] = round(float(_full(d_mrf, resynthesized(d_mrf))[inside].mean()), 3) \
         if inside.any() else None
     return out
 
@@ -96,7 +98,8 @@ def _ratio_everywhere(d, lighting):
     import dataclasses
 
     ones = np.ones(d.face_index.size, dtype=np.float32)
-    return relight(dataclasses.replace(d, ratio_weight=ones), lighting, mode="eq22")
+    return relight(dataclasses.replace(d, recovered=dataclasses.replace(d.recovered, ratio_weight=ones)), lighting,
+                   mode="eq22")
 
 
 def main(argv=None) -> int:

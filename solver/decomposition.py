@@ -225,6 +225,11 @@ class Decomposition:
     scope: Scope = FACE_SCOPE
     stage_seconds: tuple = ()
 
+    def __repr__(self) -> str:
+        shape = " x ".join(str(n) for n in self.image.shape)
+        return (f"Decomposition(method={self.method!r}, image={shape}, face_pixels={self.face_index.size}, "
+                f"scope={self.scope.name!r}, working={'yes' if self.working is not None else None})")
+
     # the recovered maps and lighting ----------------------------------------------------------------------
     @property
     def albedo(self) -> np.ndarray:

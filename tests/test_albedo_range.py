@@ -16,7 +16,7 @@ import pytest
 import solver
 from relight_app.render.renderer import render_image
 from solver.presets import match_exposure, preset_lighting
-from solver.relighting import maps_from_decomposition
+from solver.relight import prepare
 
 
 @pytest.fixture(scope="module", params=["mrf", "shbmm"])
@@ -40,12 +40,12 @@ def test_relit_pixels_do_not_depend_on_the_clipping(solved):
     """solver.relight and the numpy renderer give bit for bit the pixels of the same decomposition whose albedo
     is the unclipped reflectance (what it was before the clipping)."""
     d = solved
-    unclipped = dataclasses.replace(d, albedo=d.reflectance, reflectance=None)
+    unclipped = dataclasses.replace(d, recovered=dataclasses.replace(d.recovered, albedo=d.reflectance, reflectance=None))
     modes = ("hybrid", "eq22") if d.method == "mrf" else ("ratio",)
     L = match_exposure(d, preset_lighting("rembrandt-left"))
     for mode in modes:
         np.testing.assert_array_equal(solver.relight(d, L, mode=mode), solver.relight(unclipped, L, mode=mode))
-        maps, ref = maps_from_decomposition(d, mode), maps_from_decomposition(unclipped, mode)
+        maps, ref = prepare(d, mode), prepare(unclipped, mode)
         np.testing.assert_array_equal(maps.albedo, ref.albedo)           # Eq. 22's albedo: unclipped
         a = render_image(maps, L, renderer="numpy", mode=maps.mode)
         b = render_image(ref, L, renderer="numpy", mode=ref.mode)

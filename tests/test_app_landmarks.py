@@ -9,7 +9,7 @@ from test_app_support import (  # noqa: F401 - fixtures
     click_item, drag_item, open_and_solve, private_settings, wait_idle, warnings_shown, window, yale, yale_no_face,
 )
 
-from relight_app import gui, workers
+from relight_app import gui, pipeline, workers
 from relight_app.state.viewer import TEMPLATE_FRACTION, ViewerState, place_template
 from solver import load_model
 from solver.errors import RelightError
@@ -121,13 +121,13 @@ def test_drag_a_landmark_then_undo_redo_reset_resolve(qtbot, window, yale, warni
 def test_quick_edits_are_debounced_into_one_solve(qtbot, window, yale, monkeypatch):
     open_and_solve(qtbot, window, yale)
     calls = []
-    real = workers.decompose
+    real = pipeline.decompose
 
     def counting(image, **kw):
         calls.append(np.array(kw["landmarks"]))
         return real(image, **kw)
 
-    monkeypatch.setattr(workers, "decompose", counting)
+    monkeypatch.setattr(pipeline, "decompose", counting)
     lm = window.state.landmarks.copy()
     for k in range(5):
         window.move_landmark(k, lm[k, 0] + 2, lm[k, 1] + 1)

@@ -25,7 +25,7 @@ def test_scope_toggle_relights_the_person_or_the_face(qtbot, window, obama_photo
     open_and_solve(qtbot, window, obama_photo)
     st = window.state
     d = st.decomposition
-    assert st.scope == "person" and d.scope == "person" and d.matte is not None
+    assert st.scope == "person" and d.scope.name == "person" and d.scope.matte is not None
     assert window.scope_action.isChecked()
     window.panel.preset_combo.setCurrentText("left")
     wait_idle(window)
@@ -40,7 +40,7 @@ def test_scope_toggle_relights_the_person_or_the_face(qtbot, window, obama_photo
 
     window.scope_action.trigger()                                # off: the face only, solved again
     wait_idle(window)
-    assert st.scope == "face" and st.decomposition.scope == "face" and not window.scope_action.isChecked()
+    assert st.scope == "face" and st.decomposition.scope.name == "face" and not window.scope_action.isChecked()
     face = read_image(window.export_relit(tmp_path / "face.png"))[0]
     assert _changed(face, photo)[beyond].mean() < 0.5 * _changed(person, photo)[beyond].mean()
     assert not warnings_shown
@@ -58,7 +58,7 @@ def test_matte_strokes_round_trip_through_the_project(qtbot, window, obama_photo
     assert st.set_scope("person", strokes)
     wait_idle(window)
     d = st.decomposition
-    assert d.person_alpha[int(y), int(x)] == 0 and list(d.matte_strokes) == strokes
+    assert d.person_alpha[int(y), int(x)] == 0 and list(d.scope.strokes) == strokes
     out = window.save_project(tmp_path / "p")
     saved = json.loads(out.read_text())
     assert saved["scope"] == "person" and saved["matte_strokes"] == strokes
@@ -119,7 +119,7 @@ def test_matte_brush_paints_undoes_and_relights_without_a_solve(qtbot, window, o
     assert len(st.matte_strokes) == 1 and st.matte_strokes[0]["mode"] == "remove"
     assert st.matte_strokes[0]["radius"] == 10.0
     d1 = st.decomposition
-    assert d1.person_alpha[int(round(y)), int(round(x))] == 0 and d1.matte is d0.matte      # no new matte
+    assert d1.person_alpha[int(round(y)), int(round(x))] == 0 and d1.scope.matte is d0.scope.matte      # no new matte
     assert not solves                                             # relit with the stroke, not solved again
     assert np.array_equal(d1.landmarks, d0.landmarks)
     assert window.clear_strokes_action.isEnabled()

@@ -18,7 +18,7 @@ from relight_app.project import SUFFIX, load_project
 from relight_app.state.viewer import ViewerState
 from solver.errors import RelightError
 from solver.io import read_image
-from solver.relighting import maps_from_decomposition
+from solver.relight import prepare
 
 
 def _u8(image) -> np.ndarray:
@@ -47,7 +47,7 @@ def test_switching_mode_rerenders_the_relit_view_and_the_export_follows(qtbot, m
     st = w.state
     d = st.decomposition
     assert d.method == "mrf" and st.relight_mode is None and st.effective_relight_mode == "hybrid"
-    assert _modes(w) == {"hybrid": (True, True), "eq22": (True, False), "ratio": (False, False)}
+    assert _modes(w) == {"hybrid": (True, True), "eq22": (True, False), "ratio": (True, False)}   # mrf: all three
     assert w.mode_combo.currentData() == "hybrid" and w.status.mode_label.text() == "relight mode: hybrid"
     assert w.mode_menu.title() == "Relight &mode"
     assert [a.text() for a in w.mode_menu.actions()] == [
@@ -62,7 +62,7 @@ def test_switching_mode_rerenders_the_relit_view_and_the_export_follows(qtbot, m
     wait_idle(w)                                            # the maps come from the worker thread
     assert st.maps_mode == "eq22" and not st.maps_stale and st.decomposition is d
     assert w.status.mode_label.text() == "relight mode: Eq. 22"
-    assert _modes(w) == {"hybrid": (True, False), "eq22": (True, True), "ratio": (False, False)}
+    assert _modes(w) == {"hybrid": (True, False), "eq22": (True, True), "ratio": (True, False)}
     assert w.mode_combo.currentData() == "eq22"
     eq22 = pixels(w)
     np.testing.assert_allclose(eq22, _u8(solver.relight(d, L, mode="eq22")), atol=2)
@@ -76,7 +76,7 @@ def test_switching_mode_rerenders_the_relit_view_and_the_export_follows(qtbot, m
     expected = solver.relight(d, L, mode="eq22")
     assert exported.shape == expected.shape
     assert np.abs(exported - expected).max() <= 1.5 / 255  # 8-bit file: rounding + 1/255 renderer tolerance
-    from relight_app.export import render_relit
+    from relight_app.pipeline import render_relit
 
     np.testing.assert_allclose(render_relit(d, L, renderer="auto", mode="eq22"), expected, atol=1 / 255)
     w.mode_combo.setCurrentIndex(0)                        # the toolbar: back to hybrid
@@ -112,7 +112,7 @@ def test_the_choice_survives_a_resolve_and_shbmm_offers_only_eq16(qtbot, mrf_win
     w = mrf_window
     st = w.state
     before = _modes(w)
-    assert before["ratio"] == (False, False) and before["hybrid"] == (True, True)
+    assert before["ratio"] == (True, False) and before["hybrid"] == (True, True)
     open_and_solve(qtbot, w, yale)
     assert w.choose_relight_mode("eq22")
     wait_idle(w)
@@ -120,7 +120,7 @@ def test_the_choice_survives_a_resolve_and_shbmm_offers_only_eq16(qtbot, mrf_win
     w.move_landmark(33, float(st.landmarks[33, 0]) + 1.5, float(st.landmarks[33, 1]))     # re-solves
     wait_idle(w)
     assert st.decomposition is not first and st.relight_mode == "eq22" and st.maps_mode == "eq22"
-    np.testing.assert_array_equal(st.maps.mask, maps_from_decomposition(st.decomposition, "eq22").mask)
+    np.testing.assert_array_equal(st.maps.mask, prepare(st.decomposition, "eq22").mask)
     assert _modes(w)["eq22"] == (True, True)
 
     st.method = "shbmm"                                     # a shbmm solve cannot relight by Eq. 22
@@ -149,16 +149,16 @@ def test_state_relight_mode_without_qt(yale):
     st.set_landmarks(d.landmarks)
     sid = st.request_solve()
     st.begin_solve(sid)
-    assert st.set_decomposition(gen, sid, d, maps_from_decomposition(d))
+    assert st.set_decomposition(gen, sid, d, prepare(d))
     log = []
     st.events.connect(lambda e: log.append((e.type, e.value)))
     assert st.frame_args()["maps"] is st.maps and st.maps_mode == "hybrid"
     assert st.set_relight_mode("eq22")
     assert log == [("relight_mode", "eq22"), ("maps", "eq22")]
-    ref = maps_from_decomposition(d, "eq22")
+    ref = prepare(d, "eq22")
     assert st.maps_mode == "eq22" and st.frame_args()["mode"] == ref.mode
     np.testing.assert_array_equal(st.maps.ratio_weight, ref.ratio_weight)
-    assert not np.array_equal(maps_from_decomposition(d, "hybrid").ratio_weight, ref.ratio_weight)
+    assert not np.array_equal(prepare(d, "hybrid").ratio_weight, ref.ratio_weight)
     assert st.set_relight_mode("eq22") is False and len(log) == 2
     with pytest.raises(RelightError, match="unknown relight mode") as info:
         st.set_relight_mode("paper")
@@ -168,7 +168,7 @@ def test_state_relight_mode_without_qt(yale):
     sid = st.request_solve()
     st.begin_solve(sid)
     log.clear()
-    assert st.set_decomposition(gen, sid, shb, maps_from_decomposition(shb), None)
+    assert st.set_decomposition(gen, sid, shb, prepare(shb), None)
     assert st.relight_mode is None and st.maps_mode == "ratio" and not st.maps_stale
     assert log == [("relight_mode", None), ("solve", "done")]
     with pytest.raises(RelightError, match="needs an mrf decomposition"):

@@ -12,7 +12,7 @@ from test_app_support import (  # noqa: F401 - fixtures
     make_window, open_and_solve, private_settings, wait_idle, warnings_shown, window, yale,
 )
 
-from relight_app import gui, workers
+from relight_app import gui, pipeline, workers
 from solver import decompose
 from solver.decompose import STAGES
 
@@ -62,7 +62,7 @@ def test_solve_uses_the_library_default_method(qtbot, warnings_shown, yale):
     open_and_solve(qtbot, window, yale)
     default = inspect.signature(decompose).parameters["method"].default
     assert window.state.decomposition.method == default
-    assert window.state.maps.mode == ("eq22" if default == "mrf" else "ratio")
+    assert window.state.maps.mode == ("hybrid" if default == "mrf" else "ratio")
     assert not warnings_shown
 
 
@@ -70,20 +70,20 @@ def test_solver_failure_is_a_dialog_and_the_landmarks_stay_editable(qtbot, windo
                                                                    monkeypatch):
     from solver.errors import RelightError
 
-    real = workers.decompose
+    real = pipeline.decompose
     open_and_solve(qtbot, window, yale)
 
     def broken(image, **kw):
         raise RelightError("the pose fit failed")
 
-    monkeypatch.setattr(workers, "decompose", broken)
+    monkeypatch.setattr(pipeline, "decompose", broken)
     window.move_landmark(30, 80, 90)
     wait_idle(window)
     assert len(warnings_shown) == 1 and "pose fit failed" in warnings_shown[0][2]
     assert window.state.solve_status == "failed" and not window.state.solved
     assert window.status_text() == "1 face found \u2014 solving failed"
     assert all(it.isVisible() for it in window.view.movable_items())     # back to editing
-    monkeypatch.setattr(workers, "decompose", real)
+    monkeypatch.setattr(pipeline, "decompose", real)
     window.undo()
     wait_idle(window)
     assert window.state.solved and len(warnings_shown) == 1
@@ -138,8 +138,8 @@ def test_controller_debounces_edits_into_one_solve(qtbot, yale, monkeypatch):
 
     st, ctl = _controller(qtbot, yale)
     calls = []
-    real = workers.decompose
-    monkeypatch.setattr(workers, "decompose", lambda image, **kw: calls.append(kw["landmarks"]) or real(image, **kw))
+    real = pipeline.decompose
+    monkeypatch.setattr(pipeline, "decompose", lambda image, **kw: calls.append(kw["landmarks"]) or real(image, **kw))
     lm = st.landmarks.copy()
     t0 = time.perf_counter()
     for k in range(4):                                      # edits of the state itself: the controller hears them
@@ -159,7 +159,7 @@ def test_controller_drops_a_stale_result(qtbot, yale, monkeypatch):
     """A solve that finishes after the landmarks were edited again is dropped by its solve id; the newer
     solve's result is the one kept."""
     st, ctl = _controller(qtbot, yale)
-    real = workers.decompose
+    real = pipeline.decompose
     started = []
 
     def slow(image, **kw):           # the first solve finishes only after the edit below
@@ -168,7 +168,7 @@ def test_controller_drops_a_stale_result(qtbot, yale, monkeypatch):
             time.sleep(0.5)
         return real(image, **kw)
 
-    monkeypatch.setattr(workers, "decompose", slow)
+    monkeypatch.setattr(pipeline, "decompose", slow)
     finished, kept = [], []
     ctl.solves.finished.connect(lambda key, result: finished.append(key))
     st.events.solve.connect(lambda e: e.value == "done" and kept.append(st.solve_id))

@@ -321,7 +321,7 @@ def export_cases(yale_frontal, obama_photo, tmp_path_factory):
 def test_run_renders_through_the_renderer_like_solver_relight(export_cases, case):
 
     import solver
-    from relight_app.export import render_relit
+    from relight_app.pipeline import render_relit
 
     d = export_cases[case]
     L = solver.lighting_from_direction([-0.6, 0.2, 0.8], color=(1.0, 0.9, 0.8), ambient=0.2)

@@ -20,8 +20,9 @@ from solver.errors import RelightError
 from solver.fit import Pose, rendered_landmarks
 from solver.model.ict import PART_NAMES
 from solver.raster import CanonicalSampler, rasterize
-from solver.relighting import RATIO_MAX
+from solver.relight.shading_ratio import RATIO_MAX
 from solver.sh import lighting_from_direction
+from solver.relight.shading_ratio import normal_ratio_eps
 
 SHAPE = (420, 380)
 
@@ -140,7 +141,7 @@ def test_open_mouth_and_eyes_are_relit_by_their_shading_ratio(model, open_mouth)
     sel = (teeth | eyes) & (d.mask.ravel()[d.face_index] > 0.99) & (img.ravel()[d.face_index] > 0.05)
     n = d.normals.reshape(-1, 3)[d.face_index[sel]]
     E = lambda l: np.maximum(solver.sh_basis(n) @ l, 0.0)                          # noqa: E731
-    eps = d.normal_ratio_eps()
+    eps = normal_ratio_eps(d)
     want = img.ravel()[d.face_index[sel]] * np.minimum((E(d.target(L))[:, 0] + eps) / (E(d.raw_lighting)[:, 0] + eps),
                                                        RATIO_MAX)
     np.testing.assert_allclose(out.ravel()[d.face_index[sel]], np.clip(want, 0, 1), atol=2e-5)
@@ -191,7 +192,7 @@ def test_the_new_shading_fades_out_beyond_the_face(model, open_mouth):
 
     from relight_app.render.reference import render as render_maps
     from solver.decompose import HALO_REACH
-    from solver.relighting import maps_from_decomposition
+    from solver.relight import prepare
 
     img, lm, face, part, _ = open_mouth
     d = solver.decompose(img, model=model, landmarks=lm, method="mrf")
@@ -210,7 +211,7 @@ def test_the_new_shading_fades_out_beyond_the_face(model, open_mouth):
     assert change[mid].mean() < change[near].mean()
     same = solver.relight(d, d.lighting)
     np.testing.assert_allclose(same.ravel()[d.halo.index], img.ravel()[d.halo.index], atol=2e-5)
-    maps = maps_from_decomposition(d)
+    maps = prepare(d)
     np.testing.assert_allclose(render_maps(maps, L, mode=maps.mode)[..., 0], out, atol=1e-5)
 
 
@@ -256,7 +257,7 @@ def test_decomposition_contract_color(portrait, model):
     assert d.mask.shape == (H, W) and 0 <= d.mask.min() and d.mask.max() <= 1
     np.testing.assert_array_equal(d.mask > 0, d.coverage)          # relit to the coverage's edge
     assert d.lighting.shape == (9, 3) and d.landmarks.shape == (68, 2)
-    assert d.pose_fit.identity.shape == (40,) and d.pose_fit.expression.shape == (53,)
+    assert d.fit.identity.shape == (40,) and d.fit.expression.shape == (53,)
     assert d.shbmm.result.gamma.shape == model.shb.std.shape
     assert d.shbmm.fit_pixels <= 8000 and d.shb.shape == (d.face_index.size, 9)
     assert d.method == "shbmm"
@@ -318,7 +319,7 @@ def test_delight_and_estimate(portrait, data_dir):
 
 def test_gray_crop_uint8_uint16_and_color_lighting(yale_frontal):
     from solver.io import read_image
-    from solver.relighting import LUMINANCE
+    from solver.lighting import LUMINANCE
 
     img, _ = read_image(yale_frontal)
     d8 = solver.decompose((img * 255).round().astype(np.uint8), method="shbmm")
@@ -365,7 +366,7 @@ def test_binary_opening_is_scipys_at_the_borders_too():
     # as in scipy.ndimage.binary_opening
     from scipy.ndimage import binary_opening
 
-    from solver.decompose import _binary_opening
+    from solver.filters import binary_opening as opencv_opening
 
     rng = np.random.default_rng(3)
     m = ndimage_blobs(rng, (120, 97))
@@ -374,7 +375,7 @@ def test_binary_opening_is_scipys_at_the_borders_too():
     for r in (1, 3, 6):
         yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
         disk = (xx * xx + yy * yy) <= r * r
-        assert (_binary_opening(m, disk) == binary_opening(m, structure=disk)).all()
+        assert (opencv_opening(m, disk) == binary_opening(m, structure=disk)).all()
 
 
 def ndimage_blobs(rng, shape):

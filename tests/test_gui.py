@@ -13,7 +13,7 @@ from PIL import Image
 from PySide6.QtCore import QMimeData, QPointF, Qt, QUrl
 from PySide6.QtGui import QDropEvent
 
-from relight_app import gui, workers
+from relight_app import gui, pipeline, workers
 from test_app_support import make_window, pixels, private_settings, warnings_shown  # noqa: F401 - fixtures
 from solver import __version__
 from solver.io import read_image, write_image
@@ -238,13 +238,12 @@ def test_version(capsys):
 
 
 def test_detection_failure_warns(qtbot, window, tmp_path, warnings_shown, monkeypatch):
-    import solver.landmarks
     from solver.errors import RelightError
 
     def broken(image, **kw):
         raise RelightError("landmark model file not found: /nowhere.dat")
 
-    monkeypatch.setattr(solver.landmarks, "detect_faces", broken)
+    monkeypatch.setattr(workers, "detect_faces", broken)       # the detection job's solver.landmarks.detect_faces
     _open_and_wait(qtbot, window, _gray_png(tmp_path / "f.png"))
     assert window.status_text() == "landmark detection failed"
     assert len(warnings_shown) == 1 and "/nowhere.dat" in warnings_shown[0][2]
@@ -348,7 +347,7 @@ def test_solver_error_warns_and_keeps_running(qtbot, window, obama, warnings_sho
     def broken(image, **kw):
         raise RelightError("the fit did not converge")
 
-    monkeypatch.setattr(workers, "decompose", broken)
+    monkeypatch.setattr(pipeline, "decompose", broken)
     with qtbot.waitSignal(window.solve_done, timeout=SOLVE_TIMEOUT_MS):
         assert window.open_path(str(obama))
     assert len(warnings_shown) == 1 and "did not converge" in warnings_shown[0][2]

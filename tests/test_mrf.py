@@ -9,8 +9,9 @@ from relight_app.render.reference import render
 from solver import synthetic as S
 from solver.fit import Pose
 from solver.mrf import MrfProblem, mrf_refine, region_model
-from solver.relighting import maps_from_decomposition
+from solver.relight import prepare
 from solver.sh import lighting_from_direction
+from solver.relight import get_mode
 
 
 @pytest.fixture(scope="module")
@@ -184,8 +185,8 @@ def test_color_photo_contract_and_eq22_relight(portrait_mrf):
 
     L = match_exposure(d, preset_lighting("left"))
     out = solver.relight(d, L)
-    maps = maps_from_decomposition(d)
-    assert maps.mode == "eq22"
+    maps = prepare(d)
+    assert maps.mode == "hybrid"                      # the default: Eq. 22 where the photo lost the face
     np.testing.assert_allclose(out, render(maps, L, mode="eq22"), atol=1e-5)
     # without detail: rho h(n) . l composited
     plain = solver.relight(d, L, detail=False)
@@ -214,7 +215,7 @@ def test_delight_returns_rho(portrait_mrf):
     np.testing.assert_allclose(albedo[skin], d.rho[skin] * d.chroma, rtol=1e-5, atol=1e-6)
     # off the skin (eyes, brows, lips, the inner mouth) the albedo is the photo over its shading under the
     # estimated light, where that shading is above its floor
-    from solver.relighting import shading_floor
+    from solver.lighting import shading_floor
 
     n = d.normals.reshape(-1, 3)[d.face_index[~skin]]
     E = solver.sh_basis(n) @ d.raw_lighting
@@ -259,7 +260,7 @@ def test_hybrid_relight_keeps_the_photo_and_relights_cast_shadows_by_eq22(model,
     H, W = img.shape
     d = solver.decompose(img, model=model, landmarks=t["landmarks"], method="mrf")
     k = np.zeros(H * W)
-    k[d.face_index] = d.relight_weights("hybrid")
+    k[d.face_index] = get_mode("hybrid").weights(d)
     k = k.reshape(H, W)
     face = _skin(d, t)
     lit = ~dark & face & (k > 0.999)
@@ -280,8 +281,8 @@ def test_hybrid_relight_keeps_the_photo_and_relights_cast_shadows_by_eq22(model,
     np.testing.assert_allclose(hyb[inside], eq22[inside], atol=1e-3)            # the shadow: Eq. 22
     assert hyb[inside].mean() > 5 * img[inside].mean()                          # ... which relights it
     # the reference renderer draws the same pixels from the hybrid maps
-    maps = maps_from_decomposition(d, "hybrid")
-    assert maps.mode == "eq22" and maps.ratio_weight is not None
+    maps = prepare(d, "hybrid")
+    assert maps.mode == "hybrid" and maps.ratio_weight is not None
     np.testing.assert_allclose(render(maps, L, mode=maps.mode)[..., 0], hyb, atol=1e-5)
     with pytest.raises(solver.RelightError, match="relight mode"):
         solver.relight(solver.decompose(img, model=model, landmarks=t["landmarks"], method="shbmm"), L,

@@ -128,7 +128,7 @@ def test_scope_person_relights_head_and_neck_and_keeps_the_background(scene, sce
 
     face, head, img = scene
     d, dp = scene_decomposition
-    assert dp.scope == "person" and dp.matte.shape == SHAPE and d.scope == "face" and d.matte is None
+    assert dp.scope.name == "person" and dp.scope.matte.shape == SHAPE and d.scope.name == "face" and d.scope.matte is None
     L = solver.lighting_from_direction([-0.8, 0.3, 0.5], ambient=0.1)
     relit_p, relit_f = solver.relight(dp, L), solver.relight(d, L)
     beyond = head.head & ~ndimage.binary_dilation(face.coverage, iterations=25)   # scalp, ears, neck
@@ -148,19 +148,19 @@ def test_scope_person_relights_head_and_neck_and_keeps_the_background(scene, sce
     # its own lighting gives the photo back, the person included; going back to face costs no matte
     np.testing.assert_allclose(solver.relight(dp, dp.lighting), img, atol=2e-6)
     back = person.with_scope(dp, "face")
-    assert back.scope == "face" and back.matte is dp.matte
+    assert back.scope.name == "face" and back.scope.matte is dp.scope.matte
     np.testing.assert_array_equal(solver.relight(back, L), relit_f)
 
 
 def test_scope_person_gl_matches_the_numpy_reference(scene_decomposition):
     import solver
     from relight_app.render.renderer import render_image
-    from solver.relighting import maps_from_decomposition
+    from solver.relight import prepare
 
     pytest.importorskip("moderngl")
     _, dp = scene_decomposition
     L = solver.lighting_from_direction([-0.8, 0.3, 0.5], ambient=0.1)
-    maps = maps_from_decomposition(dp, "ratio")
+    maps = prepare(dp, "ratio")
     gl = render_image(maps, L, renderer="gl", mode="ratio")
     ref = render_image(maps, L, renderer="numpy", mode="ratio")
     assert np.abs(gl - ref).max() <= 1 / 255
@@ -178,14 +178,14 @@ def test_strokes_add_and_remove_and_round_trip(scene_decomposition):
     edited = person.with_scope(dp, "person", strokes=strokes)
     a = edited.person_alpha
     assert (a[8:13, 15:55] == 1).all() and dp.person_alpha[8:13, 15:55].max() < 0.5
-    assert a[H // 2, W // 2] == 0 and edited.matte is dp.matte          # the automatic matte is kept
+    assert a[H // 2, W // 2] == 0 and edited.scope.matte is dp.scope.matte          # the automatic matte is kept
     off = np.ones(SHAPE, bool)
     off[:20, :70] = False
     off[H // 2 - 6:H // 2 + 7, W // 2 - 6:W // 2 + 7] = False
     np.testing.assert_array_equal(a[off], dp.person_alpha[off])          # nothing else moved
     # the strokes are plain JSON and come back as they went
-    again = person.as_strokes(json.loads(json.dumps(list(edited.matte_strokes))))
-    np.testing.assert_array_equal(person.apply_strokes(dp.matte, again), a)
+    again = person.as_strokes(json.loads(json.dumps(list(edited.scope.strokes))))
+    np.testing.assert_array_equal(person.apply_strokes(dp.scope.matte, again), a)
 
 
 @pytest.mark.parametrize("bad", [

@@ -11,6 +11,8 @@ import solver
 from solver import synthetic as S
 from solver.io import read_image
 from solver.sh import lighting_from_direction
+from solver.relight import default_mode, get_mode
+from solver.relight.hybrid import resynthesized
 
 SIDE_LIGHT = lighting_from_direction([-0.55, 0.2, 0.8], intensity=0.8, ambient=0.25)[:, :1]
 
@@ -34,8 +36,8 @@ def _full(d, values, fill=0.0):
 
 def test_hybrid_is_the_mrf_default_and_gives_the_photo_back(clean, face):
     d = clean
-    assert d.relight_mode == "hybrid"
-    assert not d.resynthesized().any()                    # nothing on an undamaged face is re-synthesized
+    assert default_mode(d.method) == "hybrid"
+    assert not resynthesized(d).any()                    # nothing on an undamaged face is re-synthesized
     np.testing.assert_allclose(solver.relight(d, d.lighting), face.image, atol=1e-5)
     # the paper's Eq. 22 renders the smooth MRF albedo instead: the photo does not come back
     eq22 = solver.relight(d, d.lighting, mode="eq22")
@@ -46,13 +48,13 @@ def test_hybrid_is_the_mrf_default_and_gives_the_photo_back(clean, face):
 def test_a_cast_shadow_inside_the_face_is_removed_by_eq22(shipped_model, face):
     img, dmg = S.cast_shadow(face.image, face.landmarks)
     d = solver.decompose(img, model=shipped_model, landmarks=face.landmarks)
-    res = _full(d, d.resynthesized()) > 0.5
+    res = _full(d, resynthesized(d)) > 0.5
     inside = dmg & face.skin
     assert res[inside].mean() > 0.95 and res[face.skin & ~dmg].mean() < 0.1
     truth = S.render_face(shipped_model, albedo=4, lighting=SIDE_LIGHT, background=0.3).image
     hyb = solver.relight(d, SIDE_LIGHT)
     eq22 = solver.relight(d, SIDE_LIGHT, mode="eq22")
-    k = _full(d, d.relight_weights("hybrid"), 1.0)
+    k = _full(d, get_mode("hybrid").weights(d), 1.0)
     # the strip runs up to the eye, whose shading-ratio ramp into the skin (ratio_weight) takes part of it:
     # measured k < 0.5 on 99 %, < 0.1 on 81 %, < 1e-3 on 21 % of the shadow's skin
     assert (inside & (k < 0.5)).sum() > 0.95 * inside.sum()
@@ -79,7 +81,7 @@ def test_a_dark_band_at_the_border_keeps_its_texture(shipped_model, face):
     img = face.image.copy()
     img[band] = stripes[band]
     d = solver.decompose(img, model=shipped_model, landmarks=face.landmarks)
-    res = _full(d, d.resynthesized()) > 0.5
+    res = _full(d, resynthesized(d)) > 0.5
     assert not res[band].any()
     hyb = solver.relight(d, SIDE_LIGHT)
     # the stripes scaled, not replaced: relit / photo is smooth across them (the photo jumps 2.5x between
@@ -103,11 +105,11 @@ def test_real_portrait_comes_back_unchanged(shipped_model, portraits_dir):
 
 def test_gl_draws_the_hybrid_pixels(clean, egl):
     from relight_app.render.renderer import render_image
-    from solver.relighting import maps_from_decomposition
+    from solver.relight import prepare
 
     img, _ = S.cast_shadow(clean.image, clean.landmarks)
     d = solver.decompose(img, model=None, landmarks=clean.landmarks)
-    maps = maps_from_decomposition(d)
+    maps = prepare(d)
     assert maps.ratio_weight is not None
     gl = render_image(maps, SIDE_LIGHT, renderer="gl", mode=maps.mode)[..., 0]
     ref = solver.relight(d, SIDE_LIGHT)

@@ -12,9 +12,14 @@ import pytest
 from scipy.ndimage import correlate1d
 
 import solver
-from solver import relighting as rr
+from solver.lighting import LUMINANCE
+from solver.relight import MODE_NAMES, RenderMaps, prepare
+from solver.relight.eq22 import MAX_RADIUS, detail_kernel, gaussian_blur, gaussian_detail, gaussian_kernel
+from solver.relight.maps import sanitize
+from solver.relight.shading_ratio import RATIO_MAX, ratio_tint
 from relight_app.render import reference, views
 from solver.sh import sh_basis
+from solver.relight.shading_ratio import mean_basis, normal_ratio_eps
 from relight_app.render.gl import gl_available, load_shader
 
 from conftest import PORTRAITS, yale_crop  # noqa: E402  (RELIGHT_SHARED or ../shared/data)
@@ -47,7 +52,7 @@ def random_maps(H, W, *, gray=False, seed=0, ratio_weight=False):
     src[0] += 2.0
     if gray:
         src = np.repeat(src, 3, axis=1)
-    return rr.RenderMaps(image=np.repeat(img, 3, 2) if gray else img,
+    return RenderMaps(image=np.repeat(img, 3, 2) if gray else img,
                          albedo=np.repeat(rho, 3, 2).astype(np.float32), normals=n.astype(np.float32), b=b,
                          mask=mask, source_lighting=src, eps=np.full(3, 0.01),
                          chroma=np.ones(3) if gray else np.array([1.1, 1.0, 0.9]), gray=gray,
@@ -80,20 +85,20 @@ def obama_shbmm():
 
 # ------------------------------------------------------------------ reference
 def test_detail_kernel_matches_paper_at_640x480():
-    assert rr.detail_kernel(300) == (2.0, 5)          # 11 x 11, sigma 2
-    s, r = rr.detail_kernel(1200)
+    assert detail_kernel(300) == (2.0, 5)          # 11 x 11, sigma 2
+    s, r = detail_kernel(1200)
     assert s == pytest.approx(8.0) and r == 20
-    assert rr.detail_kernel(1e6)[1] == rr.MAX_RADIUS
-    assert rr.detail_kernel(None) == (2.0, 5)
+    assert detail_kernel(1e6)[1] == MAX_RADIUS
+    assert detail_kernel(None) == (2.0, 5)
 
 
 def test_gaussian_blur_is_separable_clamp_to_edge():
     img = np.random.default_rng(3).uniform(size=(23, 31, 3)).astype(np.float32)
-    w = rr.gaussian_kernel(2.0, 5)
+    w = gaussian_kernel(2.0, 5)
     full = np.concatenate([w[:0:-1], w])
     want = correlate1d(correlate1d(img, full, axis=1, mode="nearest"), full, axis=0, mode="nearest")
-    assert np.abs(rr.gaussian_blur(img, 2.0, 5) - want).max() < 1e-6
-    ratio = rr.gaussian_detail(np.zeros((5, 5)), 2.0, 5)
+    assert np.abs(gaussian_blur(img, 2.0, 5) - want).max() < 1e-6
+    ratio = gaussian_detail(np.zeros((5, 5)), 2.0, 5)
     assert np.all(ratio == 1.0)
 
 
@@ -101,7 +106,7 @@ def test_gaussian_blur_is_separable_clamp_to_edge():
 @pytest.mark.parametrize("detail", [True, False])
 def test_reference_reproduces_relight(which, detail, request):
     d = request.getfixturevalue(which)
-    maps = rr.maps_from_decomposition(d)
+    maps = prepare(d)
     for L in (solver.lighting_from_direction([0.5, 0.3, 1.0], ambient=0.3), d.lighting,
               random_lighting(5, 3) * 0.5):
         want = solver.relight(d, L, detail=detail)
@@ -126,7 +131,7 @@ def test_gl_matches_reference_random(renderer, shape, gray, ratio_weight):
     maps = random_maps(*shape, gray=gray, seed=shape[0], ratio_weight=ratio_weight)
     renderer.upload(maps)
     L = random_lighting(shape[1])
-    for mode in rr.MODES:
+    for mode in MODE_NAMES:
         for detail in (True, False):
             for view in views.VIEWS:
                 kw = dict(mode=mode, detail=detail, view=view, split=0.4)
@@ -145,14 +150,14 @@ def test_gl_display_size_and_tiles(renderer):
     L = random_lighting(8)
     for kw in ({"exposure": 0.7, "gamma": 2.2}, {"exposure": -1.0}, {"size": (20, 31)}, {"size": (101, 7)},
                {"size": (1, 1)}, {"view": "split", "size": (64, 64), "split": 0.3}):
-        for mode in rr.MODES:
+        for mode in MODE_NAMES:
             got = renderer.render(L, mode=mode, **kw)
             want = reference.render(maps, L, mode=mode, **kw)
             assert got.shape == want.shape
             assert np.abs(got - want).max() <= TOL, kw
     tiled = Renderer(renderer.ctx, max_tile=16)
     tiled.upload(maps)
-    for mode in rr.MODES:
+    for mode in MODE_NAMES:
         for view in ("relit", "split"):
             a = tiled.render(L, mode=mode, view=view)
             b = renderer.render(L, mode=mode, view=view)
@@ -163,10 +168,10 @@ def test_gl_display_size_and_tiles(renderer):
 @pytest.mark.parametrize("which", ["obama", "yale"])
 def test_gl_matches_reference_on_real_decomposition(renderer, which, request):
     d = request.getfixturevalue(which)
-    maps = rr.maps_from_decomposition(d)
+    maps = prepare(d)
     renderer.upload(maps)
     L = solver.lighting_from_direction([-0.6, 0.2, 0.8], color=(1.0, 0.9, 0.8), ambient=0.2)
-    for mode in rr.MODES:
+    for mode in MODE_NAMES:
         for detail in (True, False):
             for view in ("relit", "split", "shading", "albedo"):
                 kw = dict(mode=mode, detail=detail, view=view)
@@ -194,7 +199,8 @@ def test_ratio_weight_relights_by_the_shading_ratio_on_the_normals(renderer, whi
     # the eyes' box (skin around the eyes too) added to the decomposition's own weight (1 on the model's
     # parts without a statistical albedo -- eyeballs, brows, lips, the inner mouth -- with a ramp into the
     # skin: relight's Eq. 22 has no albedo for them, so the weight is never taken off them)
-    d = dataclasses.replace(d0, ratio_weight=np.maximum(d0.ratio_weight, eyes).astype(np.float32))
+    d = dataclasses.replace(d0, recovered=dataclasses.replace(
+        d0.recovered, ratio_weight=np.maximum(d0.ratio_weight, eyes).astype(np.float32)))
     same = solver.relight(d, d.lighting)
     np.testing.assert_allclose(same.reshape(-1, 3)[d.face_index[eyes]],
                                d.image.reshape(-1, 3)[d.face_index[eyes]], atol=2e-6)
@@ -203,17 +209,17 @@ def test_ratio_weight_relights_by_the_shading_ratio_on_the_normals(renderer, whi
     I = d.image.reshape(-1, 3)[d.face_index[eyes]]
     ratio = out.reshape(-1, 3)[d.face_index[eyes]] / np.maximum(I, 1e-3)
     n = d.normals.reshape(-1, 3)[d.face_index[eyes]]
-    w, ew = rr.LUMINANCE, float(d.normal_ratio_eps() @ rr.LUMINANCE)     # one luminance ratio, tinted:
+    w, ew = LUMINANCE, float(normal_ratio_eps(d) @ LUMINANCE)     # one luminance ratio, tinted:
     E = lambda lt: np.maximum(solver.sh_basis(n) @ (lt @ w), 0.0)    # noqa: E731  (the luminance light's)
-    tint = rr.ratio_tint(d.mean_basis(), d.target(L), d.raw_lighting)
-    want = np.minimum(((E(d.target(L)) + ew) / (E(d.raw_lighting) + ew))[:, None] * tint, rr.RATIO_MAX)
+    tint = ratio_tint(mean_basis(d), d.target(L), d.raw_lighting)
+    want = np.minimum(((E(d.target(L)) + ew) / (E(d.raw_lighting) + ew))[:, None] * tint, RATIO_MAX)
     bright = (I > 0.1).all(1) & (out.reshape(-1, 3)[d.face_index[eyes]] < 0.99).all(1)
     m = d.mask.ravel()[d.face_index[eyes]][:, None]
     np.testing.assert_allclose((ratio[bright] - 1) / m[bright] + 1, want[bright], rtol=2e-3)
     # outside the eyes' box the decomposition relights as before (its own weight)
     np.testing.assert_array_equal(out.reshape(-1, 3)[d.face_index[~eyes]],
                                   solver.relight(d0, L).reshape(-1, 3)[d.face_index[~eyes]])
-    maps = rr.maps_from_decomposition(d)
+    maps = prepare(d)
     ref = reference.render(maps, L, mode=maps.mode)
     assert np.abs(ref - out).max() <= 1e-5
     renderer.upload(maps)
@@ -242,7 +248,7 @@ def test_degenerate_inputs_give_the_photo(renderer):
     maps.albedo[:, :5] = np.nan
     renderer.upload(maps)
     L = random_lighting(13)
-    for mode in rr.MODES:
+    for mode in MODE_NAMES:
         for detail in (True, False):
             for view in ("relit", "shading", "albedo", "normals"):
                 kw = dict(mode=mode, detail=detail, view=view)
@@ -253,7 +259,7 @@ def test_degenerate_inputs_give_the_photo(renderer):
     # no face at all: the photo, exactly
     maps.mask[:] = 0.0
     renderer.upload(maps)
-    for mode in rr.MODES:
+    for mode in MODE_NAMES:
         assert np.array_equal(renderer.render(L, mode=mode), maps.image)
     assert np.array_equal(reference.render(maps, L), maps.image)
 
@@ -289,7 +295,7 @@ def test_gl_blocks_match_reference(renderer):
     for r in (renderer, small, tiled):
         r.upload(maps)
     for kw in ({}, {"size": (23, 17)}, {"size": (130, 97)}, {"exposure": 0.5, "gamma": 2.0}):
-        for mode in rr.MODES:
+        for mode in MODE_NAMES:
             for view in views.VIEWS:
                 want = reference.render(maps, L, mode=mode, view=view, split=0.3, **kw)
                 for r in (renderer, small, tiled):
@@ -312,7 +318,7 @@ def test_gl_render_to_with_face_box(renderer):
         tex = ctx.texture((90, 70), 4, dtype="f4")
         fbo = ctx.framebuffer([tex])
     try:
-        for mode in rr.MODES:
+        for mode in MODE_NAMES:
             for view in ("relit", "split", "mask"):
                 with ctx:
                     fbo.clear(0.25, 0.5, 0.75, 1.0)

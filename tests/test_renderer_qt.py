@@ -111,11 +111,11 @@ def portrait_maps(data_dir):
     from PIL import Image
 
     import solver
-    from solver import relighting as rr
+    from solver.relight import prepare
 
     im = Image.open(data_dir / "portraits" / "obama.jpg").convert("RGB").crop(CROP).resize(SIZE, Image.BILINEAR)
     d = solver.decompose(np.asarray(im))
-    return rr.maps_from_decomposition(d), d
+    return prepare(d), d
 
 
 def _run_view(display, tmp_path, maps, steps, options):
@@ -148,7 +148,7 @@ def _to8(x) -> np.ndarray:
 # ------------------------------------------------------------------ test
 def test_relight_view_matches_offscreen_renderer(xvfb, egl, tmp_path, portrait_maps):
     from relight_app.render.renderer import Renderer
-    from solver import relighting as rr
+    from solver.relight.maps import sanitize
     from relight_app.render import reference
 
     maps, d = portrait_maps
@@ -195,7 +195,7 @@ def test_relight_view_matches_offscreen_renderer(xvfb, egl, tmp_path, portrait_m
     assert np.abs(frames[0] - gl[0][::-1]).mean() > 20
 
     # changing one coefficient changes the face and nothing outside it
-    m = rr.sanitize(maps).mask
+    m = sanitize(maps).mask
     changed = np.abs(frames[1] - frames[0]).max(axis=2)
     outside, inside = m == 0, m > 0.5
     assert inside.sum() > 3000 and outside.sum() > 3000
