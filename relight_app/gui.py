@@ -163,7 +163,7 @@ class MainWindow(QMainWindow):
         self.view.landmarkMoved.connect(self.move_landmark, Qt.ConnectionType.QueuedConnection)
         self.view.faceClicked.connect(self.pick_face, Qt.ConnectionType.QueuedConnection)
         self.view.strokePainted.connect(self.paint_stroke, Qt.ConnectionType.QueuedConnection)
-        st.events.solve.connect(lambda event: event.value == "done" and self._show_matte())
+        st.events.solve.connect(lambda status: status == "done" and self._show_matte())
         self._build_dock()
         self._build_menus()
         self._build_toolbar()
@@ -185,8 +185,10 @@ class MainWindow(QMainWindow):
         self.faces_label, self.size_label = self.status.faces_label, self.status.size_label
         self.progress, self.cancel_button = self.status.progress, self.status.cancel_button
 
-        st.events.connect(self._update_actions)
-        st.lighting.events.connect(self._update_actions)
+        ev = st.events         # the signals of what the menus, the toolbar and the title show
+        for signal in (ev.image, ev.faces, ev.landmarks, ev.solve, ev.view, ev.split, ev.relight_mode, ev.scope,
+                       ev.strokes):
+            signal.connect(self._update_actions)
         self.resize(*DEFAULT_SIZE)
         self._update_actions()
 

@@ -78,9 +78,10 @@ class SolveController(QObject):
         self.maps_jobs.failed.connect(self._on_maps_failed)
         state.background_maps = True
         state.events.image.connect(self._on_image)
-        state.events.landmarks.connect(lambda event: self.request())
-        state.events.relight_mode.connect(lambda event: self.refresh_maps())
-        state.events.scope.connect(lambda event: self.state.solved and self.request(0, rescope=True))
+        state.events.landmarks.connect(lambda: self.request())
+        state.events.relight_mode.connect(lambda: self.refresh_maps())
+        state.events.scope.connect(self._on_scope)
+        state.events.strokes.connect(self._on_scope)
 
     # requests ------------------------------------------------------------------------------------------------
 
@@ -128,9 +129,14 @@ class SolveController(QObject):
                                       self.renderer, progress=True, model=st.model, relight_mode=st.relight_mode,
                                       working=st.working, scope=st.scope, strokes=st.matte_strokes)
 
-    def _on_image(self, event) -> None:
+    def _on_image(self, generation: int) -> None:
         self._stop()
-        self.detections.submit(event.value, workers.detect, self.state.image, self.state.working)
+        self.detections.submit(generation, workers.detect, self.state.image, self.state.working)
+
+    def _on_scope(self) -> None:
+        """What is relit changed (``scope`` or ``strokes``): re-scope the decomposition in hand, if any."""
+        if self.state.solved:
+            self.request(0, rescope=True)
 
     # results -------------------------------------------------------------------------------------------------
 

@@ -108,7 +108,7 @@ def test_matte_brush_paints_undoes_and_relights_without_a_solve(qtbot, window, o
     assert window.view.brush_mode == "remove" and st.view == "original"
     assert window.view.matte_item is not None and window.view.matte_item.isVisible()
     solves = []
-    st.events.progress.connect(lambda event: solves.append(event.value))
+    st.events.progress.connect(lambda value: solves.append(value))
     vp = window.view.viewport()
     start = QPointF(window.view.mapFromScene(QPointF(x, y)))
     _mouse(vp, QEvent.Type.MouseButtonPress, start, Qt.MouseButton.LeftButton)

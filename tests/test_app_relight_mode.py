@@ -151,7 +151,7 @@ def test_state_relight_mode_without_qt(yale):
     st.begin_solve(sid)
     assert st.set_decomposition(gen, sid, d, maps_from_decomposition(d))
     log = []
-    st.events.connect(lambda e: log.append((e.type, e.value)))
+    st.events.all.connect(lambda info: log.append((info.signal.name, *info.args)))
     assert st.frame_args()["maps"] is st.maps and st.maps_mode == "hybrid"
     assert st.set_relight_mode("eq22")
     assert log == [("relight_mode", "eq22"), ("maps", "eq22")]

@@ -171,7 +171,7 @@ def test_controller_drops_a_stale_result(qtbot, yale, monkeypatch):
     monkeypatch.setattr(workers, "decompose", slow)
     finished, kept = [], []
     ctl.solves.finished.connect(lambda key, result: finished.append(key))
-    st.events.solve.connect(lambda e: e.value == "done" and kept.append(st.solve_id))
+    st.events.solve.connect(lambda status: status == "done" and kept.append(st.solve_id))
     st.move_landmark(30, float(st.landmarks[30, 0]) + 2, float(st.landmarks[30, 1]))
     ctl.request(0)
     qtbot.waitUntil(lambda: bool(started), timeout=30_000)

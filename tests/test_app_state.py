@@ -10,53 +10,73 @@ import sys
 import numpy as np
 import pytest
 
-from relight_app.state.events import Event, EmitterGroup, Evented
+from relight_app.state.events import Evented, Signal, SignalGroup, emits_changes, same
 from relight_app.state.viewer import ViewerState
 from solver.errors import RelightError
 from solver.landmarks import Face
 
 
+class _ThingEvents(SignalGroup):
+    size = Signal(int)
+    colour = Signal(object)
+
+
 class _Thing(Evented):
-    EVENTS = ("size", "colour")
+    Events = _ThingEvents
 
     def __init__(self):
         super().__init__()
-        self.size = 1
+        self.size, self.colour = 1, np.zeros(3)
 
-    def set_size(self, size):
-        if size != self.size:
+    def _observed(self):
+        return {"size": self.size, "colour": self.colour.copy()}
+
+    @emits_changes
+    def set(self, size=None, colour=None):
+        if size is not None and size < 0:
+            raise ValueError("size must be >= 0")
+        if size is not None:
             self.size = size
-            self.events.size.emit(size)
+        if colour is not None:
+            self.colour = np.asarray(colour, dtype=float)
+            self.set(size=self.size)                 # a nested change emits nothing itself
 
 
 def test_events_connect_emit_disconnect_block():
+    """The psygnal groups of the state: one signal per value, emitted once per real change, after it."""
     t = _Thing()
     got, everything = [], []
-    cb = t.events.size.connect(lambda e: got.append((e.type, e.value, t.size, e.source is t)))
-    t.events.connect(everything.append)
-    t.events.size.connect(cb)                        # connecting twice: still called once
-    t.set_size(3)
-    assert got == [("size", 3, 3, True)]             # once, after the change, seeing the new value
-    assert everything == [Event("size", t, 3)]
-    t.set_size(3)                                    # no change, no event
-    t.events.colour.emit("red")
-    assert len(got) == 1 and [e.type for e in everything] == ["size", "colour"]
-    with t.events.size.blocker():
-        t.set_size(4)
-    with t.events.blocker():
-        t.events.colour.emit("blue")
-    assert len(got) == 1 and len(everything) == 2
+
+    def cb(value):
+        got.append((value, t.size))
+
+    t.events.size.connect(cb)
+    t.events.all.connect(lambda info: everything.append((info.signal.name, info.args)))
+    assert t.events.instance is t
+    t.set(size=3)
+    assert got == [(3, 3)] and everything == [("size", (3,))]   # once, after the change, the new value
+    t.set(size=3)                                    # no change, no signal
+    with pytest.raises(ValueError):
+        t.set(size=-1)                               # refused: no signal
+    t.set(colour=(1, 0, 0))                          # only what changed; the nested set emits nothing
+    assert len(got) == 1 and [name for name, _ in everything] == ["size", "colour"]
+    t.set(colour=(1, 0, 0))                          # equal arrays: no change
+    t.set(size=4, colour=(0, 1, 0))                  # both, each once, in _observed order
+    assert [name for name, _ in everything] == ["size", "colour", "size", "colour"]
+    with t.events.size.blocked():
+        t.set(size=5)
+    with t.events.blocked():
+        t.set(colour=(0, 0, 1))
+    assert len(got) == 2 and len(everything) == 4
     t.events.size.disconnect(cb)
-    t.events.disconnect(everything.append)
-    t.set_size(5)
-    assert len(got) == 1 and len(everything) == 2
-    assert t.events.names == ("size", "colour")
-    with pytest.raises(AttributeError, match="no event 'weight'"):
+    t.set(size=6)
+    assert len(got) == 2 and len(everything) == 5
+    assert set(t.events) == {"size", "colour"}
+    with pytest.raises(AttributeError):
         t.events.weight
     with pytest.raises(TypeError):
         t.events.size.connect("not callable")
-    with pytest.raises(ValueError, match="taken"):
-        EmitterGroup(t, ("connect",))
+    assert same(None, None) and not same(None, 0) and same(np.ones(2), np.ones(2)) and not same(np.ones(2), 1.0)
 
 
 def _faces(n=2):
@@ -68,12 +88,12 @@ def _faces(n=2):
 def test_viewer_state_emits_one_event_per_change():
     st = ViewerState()
     log = []
-    st.events.connect(lambda e: log.append(e.type))
-    st.lighting.events.connect(lambda e: log.append("lighting." + e.type))
+    st.events.all.connect(lambda info: log.append(info.signal.name))
+    st.lighting.events.all.connect(lambda info: log.append("lighting." + info.signal.name))
     landmarks = []
-    st.events.landmarks.connect(lambda e: landmarks.append((e.value.copy(), st.landmarks.copy())))
+    st.events.landmarks.connect(lambda value: landmarks.append((value.copy(), st.landmarks.copy())))
     gen = st.set_image(np.zeros((100, 200), np.float32), None)
-    assert log == ["lighting.source", "image"]
+    assert log == ["image"]                          # the lighting had no source and still has none
     faces = _faces(2)
     assert not st.set_faces(gen - 1, faces) and log[-1] == "image"       # stale: nothing changes
     assert st.set_faces(gen, faces) and log[-1] == "faces"
@@ -99,7 +119,7 @@ def test_viewer_state_emits_one_event_per_change():
     st.set_view("original")
     st.set_split(0.25)
     st.set_split(0.25)
-    assert log == ["view", "view"]
+    assert log == ["view", "split"]
     assert st.frame_args() is None                                            # nothing to render before a solve
 
 

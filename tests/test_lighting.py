@@ -370,11 +370,18 @@ def test_set_source_keep_for_a_re_solve(state, color_decomposition, gray_decompo
     np.testing.assert_array_equal(state.coefficients, color_decomposition.lighting)
 
 
+def _signal_log(state):
+    """Every signal of the state, as (name, value), in the order emitted."""
+    log = []
+    state.events.all.connect(lambda info: log.append((info.signal.name, *info.args)))
+    return log
+
+
 def test_events_hear_every_change_once(state, color_decomposition):
     calls = []
-    state.events.connect(lambda event: calls.append(state.coefficients))
+    state.events.coefficients.connect(lambda value: calls.append(state.coefficients))
     seen = []
-    state.events.lighting.connect(lambda event: seen.append(event.value))
+    state.events.coefficients.connect(seen.append)
     state.set_preset("front")
     state.set_direction((1, 0, 1))
     state.set_intensity(0.5)
@@ -384,22 +391,78 @@ def test_events_hear_every_change_once(state, color_decomposition):
     state.set_coefficients(np.ones(9))
     state.reset()
     state.linked = False
-    assert len(calls) == 9
-    assert len(seen) == 8                      # the lighting event carries the new target ...
+    assert len(seen) == 8                      # the coefficients signal carries the new target ...
     np.testing.assert_array_equal(seen[-1], state.estimated)
     np.testing.assert_array_equal(seen[2], calls[2])     # ... which subscribers also read from the state
+    log = _signal_log(state)
     with pytest.raises(LightingError):
         state.set_intensity(-1)
-    assert len(calls) == 9                     # a refused change is no change
-    state.linked = False
-    assert len(calls) == 9                     # nor is setting a value it already has
+    state.linked = False                       # nor is setting a value it already has a change
+    state.reset()
+    assert log == []                           # a refused change is no change
     sources = []
-    state.events.source.connect(lambda event: sources.append((event.value, state.solved)))
+    state.events.source.connect(lambda value: sources.append((value, state.solved)))
     state.set_source(None)
+    state.set_source(None)                     # no source before and after: no signal
     state.set_source(color_decomposition)
-    assert sources == [(None, False), (color_decomposition, True)] and len(calls) == 11
+    assert sources == [(None, False), (color_decomposition, True)] and len(seen) == 10
     with pytest.raises(TypeError):
-        state.events.connect(3)
+        state.events.coefficients.connect(3)
+
+
+@pytest.mark.parametrize("setter, args, own", [
+    ("set_intensity", (0.5,), "intensity"),
+    ("set_ambient", (0.25,), "ambient"),
+    ("set_color", ((1.0, 0.5, 0.25),), "color"),
+    ("set_direction", ((1.0, 0.2, 0.5),), "direction"),
+])
+def test_a_setter_emits_only_its_own_signal_once(state, setter, args, own):
+    """A control's setter emits its own signal and the target lighting's, each once, after the change."""
+    log = _signal_log(state)
+    seen = []
+    state.events[own].connect(lambda value: seen.append(getattr(state, own)))
+    getattr(state, setter)(*args)
+    assert [name for name, *_ in log] == [own, "coefficients"]
+    np.testing.assert_array_equal(log[0][1], getattr(state, own))        # the new value ...
+    np.testing.assert_array_equal(seen[0], getattr(state, own))          # ... already in the state
+    np.testing.assert_array_equal(log[1][1], state.coefficients)
+    log.clear()
+    getattr(state, setter)(*args)                                         # the same value again: no-op
+    assert log == []
+
+
+def test_refused_and_noop_changes_emit_nothing(state):
+    log = _signal_log(state)
+    for call in (lambda: state.set_intensity(-1), lambda: state.set_ambient(float("nan")),
+                 lambda: state.set_color((2, 0, 0)), lambda: state.set_direction((0, 0, 0)),
+                 lambda: state.set_preset("no such preset"), lambda: state.set_coefficient(9, 0, 1.0),
+                 lambda: state.from_dict({"base": "nonsense"})):
+        with pytest.raises(LightingError):
+            call()
+    with pytest.raises(LightingError):
+        state.linked = "yes"
+    state.set_intensity(state.intensity)
+    state.set_color(state.color)
+    state.set_ambient(state.ambient)
+    state.linked = state.linked
+    state.reset()                                                         # already the estimate
+    assert log == []
+    LightingState().set_source(None)                                      # never solved: nothing either
+
+
+def test_preset_linked_and_coefficient_signals(state):
+    log = _signal_log(state)
+    state.set_intensity(1.5)
+    log.clear()
+    state.set_preset("front")          # the base (label, direction, target) and the intensity put back to 1
+    assert [name for name, *_ in log] == ["preset", "direction", "intensity", "coefficients"]
+    assert log[0][1] == "front" and log[2][1] == 1.0
+    log.clear()
+    state.linked = False
+    assert log == [("linked", False)]
+    log.clear()
+    state.set_coefficient(0, 1, 0.3)   # h1 of one channel: the label becomes custom, the direction stays
+    assert [name for name, *_ in log] == ["preset", "coefficients"] and log[0][1] == lt.CUSTOM
 
 
 def test_gizmo_disc_mapping():
@@ -582,6 +645,49 @@ def test_refresh_shows_state_silently(qtbot, panel, state):
     assert panel.preset_combo.currentText() == "bottom" and panel.intensity_slider.value() == 60
     assert not panel.linked_check.isChecked()
     assert panel.sh_sliders[2][1].value() == panel.sh_position(state.coefficients[2, 1])
+
+
+def test_panel_updates_only_what_changed(qtbot, panel, state, monkeypatch):
+    """Dragging the intensity re-shows the intensity and the target's preview only: the direction, colour,
+    ambient, preset and linked controls are not set again (each follows its own signal)."""
+    state.set_direction((0.6, 0.3, 0.7))
+    state.set_color((0.9, 0.7, 0.5))
+    state.set_ambient(0.2)
+    direction_text, ambient = panel.direction_label.text(), panel.ambient_slider.value()
+    color_key = panel.color_button.icon().cacheKey()
+    touched = []
+    for widget, method in ((panel.gizmo, "set_direction"), (panel.direction_label, "setText"),
+                           (panel.color_button, "setIcon"), (panel.ambient_slider, "setValue"),
+                           (panel.ambient_label, "setText"), (panel.preset_combo, "setCurrentIndex"),
+                           (panel.linked_check, "setChecked")):
+        monkeypatch.setattr(widget, method, lambda *a, m=method: touched.append(m))
+    with qtbot.waitSignal(panel.changed):
+        panel.intensity_slider.setValue(170)
+    for pos in (160, 150, 140):                                   # a drag: every step tracked
+        panel.intensity_slider.setValue(pos)
+    monkeypatch.undo()
+    assert touched == []
+    assert state.intensity == pytest.approx(1.4) and panel.intensity_label.text() == "140 %"
+    assert panel.direction_label.text() == direction_text and panel.ambient_slider.value() == ambient
+    assert panel.color_button.icon().cacheKey() == color_key
+    np.testing.assert_allclose(panel.gizmo._coefficients, state.coefficients)   # the preview followed
+    assert panel.sh_sliders[0][0].value() == panel.sh_position(state.coefficients[0].mean())
+
+
+def test_panel_shows_changes_made_elsewhere(qtbot, panel, state):
+    """A change made on the state (not through the panel) shows in its own control, without ``changed``."""
+    with qtbot.assertNotEmitted(panel.changed):
+        state.set_ambient(0.45)
+        state.set_preset("bottom")
+        state.set_intensity(0.6)
+        state.linked = False
+    assert panel.ambient_slider.value() == 0 and panel.ambient_label.text() == "0 %"   # the preset's default
+    assert panel.preset_combo.currentText() == "bottom" and panel.intensity_slider.value() == 60
+    assert not panel.linked_check.isChecked() and not panel.sh_sliders[2][1].isHidden()
+    assert panel.sh_sliders[2][1].value() == panel.sh_position(state.coefficients[2, 1])
+    state.set_direction((-1.0, 0.0, 0.2))
+    assert panel.direction_label.text().startswith("azimuth -")
+    assert panel.intensity_slider.value() == 60 and panel.preset_combo.currentText() == "bottom"
 
 
 def test_enabled_only_when_solved(qtbot, color_decomposition):

@@ -42,11 +42,15 @@ defaults, so ``set_preset(name)`` gives exactly ``match_exposure(d, preset_light
 is still that preset, turned, dimmed or tinted) and becomes None when the base is replaced or a
 coefficient is edited. ``label`` says "estimated", the preset's name or "custom".
 
-**Events** (:mod:`relight_app.state.events`): ``state.events.source`` after :meth:`LightingState.set_source`
-(a new photo or a re-solve), ``state.events.lighting`` after any other change of the target or of a
-control's value, ``state.events.linked`` when linked-channels mode changes; each once per change, never for a
-refused one. The Relight dock (:class:`relight_app.widgets.lighting_panel.LightingPanel`) and the frame
-view subscribe.
+**Events** (:mod:`relight_app.state.events`, psygnal): one signal per value a control shows, each emitted
+once per real change with the new value, after the change is complete, never for a refused or no-op one:
+``source`` (the decomposition, :meth:`LightingState.set_source`), ``preset`` (:attr:`~LightingState.label`:
+where the base light comes from), ``direction``, ``intensity``, ``color``, ``ambient``, ``linked``, and
+``coefficients`` (the target lighting, after any change of it), in that order. So a control's setter emits its
+own signal and ``coefficients`` (``set_intensity`` changes neither the direction nor the colour); a preset, a
+reset or a new source also emit the modifiers they put back to their defaults. The Relight dock
+(:class:`relight_app.widgets.lighting_panel.LightingPanel`) updates only the controls whose signal came; the
+frame view re-renders on ``coefficients``.
 
 Gizmo geometry (:func:`direction_from_disc`, :func:`disc_from_direction`): in units of the sphere's
 radius, a point ``(u, v)`` (u right, v up) inside the disc is the visible front hemisphere,
@@ -67,7 +71,7 @@ from solver.presets import PRESETS, get_preset, match_exposure, preset_lighting
 from solver.relighting import LUMINANCE, as_lighting
 from solver.sh import ambient_lighting, sh_rotation
 
-from .events import Evented
+from .events import Evented, Signal, SignalGroup, emits_changes
 
 __all__ = [
     "LightingError", "LightingState", "ESTIMATED", "CUSTOM", "FORMAT", "CHANNEL_NAMES", "GIZMO_RIM",
@@ -218,16 +222,29 @@ def _as_rotation(R) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------------------
 # state (plain Python: no Qt in its logic)
 
+class LightingEvents(SignalGroup):
+    """The signals of a :class:`LightingState` (see the module text), one per value that changes."""
+
+    source = Signal(object)          # the solved face (a solver.Decomposition) or None
+    preset = Signal(str)             # LightingState.label: "estimated", a preset's name or "custom"
+    direction = Signal(object)       # (3,) unit direction, or None before a solve
+    intensity = Signal(float)
+    color = Signal(object)           # (3,) in [0, 1]
+    ambient = Signal(float)
+    linked = Signal(bool)
+    coefficients = Signal(object)    # (9, 3) the target lighting, or None before a solve
+
+
 class LightingState(Evented):
     """The target lighting of the app and the values its controls show (see the module text).
 
     Before :meth:`set_source` (or after ``set_source(None)``) there is no lighting: ``coefficients`` and
     ``estimated`` are None and the setters raise :class:`LightingError`. ``generation`` grows with each
-    source, so a background result for a replaced photo can be recognised. Events: ``source``,
-    ``lighting``, ``linked`` (see the module text).
+    source, so a background result for a replaced photo can be recognised. Events (:class:`LightingEvents`):
+    one signal per value, see the module text.
     """
 
-    EVENTS = ("source", "lighting", "linked")
+    Events = LightingEvents
 
     def __init__(self) -> None:
         super().__init__()
@@ -249,11 +266,15 @@ class LightingState(Evented):
         self._color = np.ones(3)
         self._ambient = 0.0
 
-    def _changed(self) -> None:
-        self.events.lighting.emit(self.coefficients)
+    def _observed(self) -> dict:
+        """The values the signals carry, by signal name (:meth:`Evented.changing` emits those that change)."""
+        return {"source": self._source, "preset": self.label, "direction": self.direction,
+                "intensity": self._intensity, "color": self._color.copy(), "ambient": self._ambient,
+                "linked": self._linked, "coefficients": self.coefficients}
 
     # source ------------------------------------------------------------------------------------------------
 
+    @emits_changes
     def set_source(self, decomposition, *, keep: bool = False) -> None:
         """The solved face (a :class:`solver.Decomposition`, or None): its estimated lighting becomes the
         estimate (broadcast to three channels on a gray photo), presets and the ambient are exposure-matched
@@ -266,7 +287,6 @@ class LightingState(Evented):
         self.generation += 1
         if decomposition is None:
             self._clear()
-            self.events.source.emit(decomposition)
             return
         est = _three(decomposition.lighting, "the decomposition's lighting")
         try:
@@ -298,7 +318,6 @@ class LightingState(Evented):
                 self._rotation = rotation_between(_CAMERA_AXIS if d0 is None else d0, direction)
                 self._D = sh_rotation(self._rotation)
             self._intensity, self._color, self._ambient = intensity, color, ambient
-        self.events.source.emit(decomposition)
 
     @property
     def source(self):
@@ -378,9 +397,8 @@ class LightingState(Evented):
     def linked(self, value: bool) -> None:
         if not isinstance(value, (bool, np.bool_)):
             raise LightingError(f"linked must be True or False, got {value!r}")
-        if bool(value) != self._linked:
+        with self.changing():
             self._linked = bool(value)
-            self.events.linked.emit(self._linked)
 
     @property
     def label(self) -> str:
@@ -408,12 +426,13 @@ class LightingState(Evented):
         self._color = np.ones(3)
         self._ambient = 0.0
 
+    @emits_changes
     def reset(self) -> None:
         """Back to the estimated lighting (``coefficients == estimated``)."""
         self._require()
         self._set_base(self._estimated.copy(), ESTIMATED, None)
-        self._changed()
 
+    @emits_changes
     def set_preset(self, name: str | None) -> None:
         """Preset ``name``, exposure-matched: ``match_exposure(d, preset_lighting(name))`` on three channels.
         None or "estimated": :meth:`reset`. Raises :class:`LightingError` (state unchanged) for an unknown
@@ -430,8 +449,8 @@ class LightingState(Evented):
         except RelightError as exc:
             raise LightingError(str(exc)) from None
         self._set_base(base, "preset", name)
-        self._changed()
 
+    @emits_changes
     def set_direction(self, direction) -> None:
         """Turn the light so that it comes from ``direction`` (3-vector, camera space, from the face toward
         the light; normalised here), keeping intensity, colour and ambient."""
@@ -449,26 +468,26 @@ class LightingState(Evented):
         R = rotation_between(_CAMERA_AXIS if d0 is None else d0, w / n)
         self._rotation = R
         self._D = sh_rotation(R)
-        self._changed()
 
+    @emits_changes
     def set_intensity(self, value: float) -> None:
         """Scale of the base light (1 = as estimated / as the preset), >= 0."""
         self._require()
         self._intensity = _nonnegative(value, "intensity")
-        self._changed()
 
+    @emits_changes
     def set_color(self, rgb) -> None:
         """Colour of the base light, three numbers in [0, 1] (white = as estimated)."""
         self._require()
         self._color = _as_color(rgb)
-        self._changed()
 
+    @emits_changes
     def set_ambient(self, value: float) -> None:
         """Extra uniform white light, >= 0; 1 alone gives the face the photo's mean exposure."""
         self._require()
         self._ambient = _nonnegative(value, "ambient")
-        self._changed()
 
+    @emits_changes
     def set_coefficient(self, index: int, channel: int, value: float) -> None:
         """Set target coefficient ``coefficients[index, channel]`` (index 0..8 = h1..h9, channel 0..2 = R, G,
         B) to ``value``; in linked mode the other two channels of that row change by the same amount."""
@@ -482,7 +501,6 @@ class LightingState(Evented):
         C[i, c] = v
         self._fold(C)
         self._kind, self.preset = CUSTOM, None
-        self._changed()
 
     @staticmethod
     def _index(value, n: int, name: str) -> int:
@@ -500,12 +518,12 @@ class LightingState(Evented):
             self._intensity, self._color = 1.0, np.ones(3)
         self._base = np.linalg.solve(self._D, X)
 
+    @emits_changes
     def set_coefficients(self, L) -> None:
         """A whole lighting, (9,), (9, 1) or (9, 3) white-balanced: ``coefficients`` becomes it (one channel
         broadcast), as is (no exposure matching), with the modifiers at their defaults."""
         self._require()
         self._set_base(_three(L, "coefficients"), CUSTOM, None)
-        self._changed()
 
     # persistence -------------------------------------------------------------------------------------------
 
@@ -523,6 +541,7 @@ class LightingState(Evented):
             "color": self._color.tolist(), "ambient": self._ambient, "linked": self._linked,
         }
 
+    @emits_changes
     def from_dict(self, d) -> None:
         """Restore :meth:`to_dict`'s output (after :meth:`set_source` of the photo). A dict with only
         ``coefficients`` (a ``relight estimate --json`` / ``lighting.json`` record) is applied with
@@ -537,7 +556,6 @@ class LightingState(Evented):
         self._rotation, self._D = r["rotation"], sh_rotation(r["rotation"])
         self._intensity, self._color, self._ambient = r["intensity"], r["color"], r["ambient"]
         self._linked = r["linked"]
-        self._changed()
 
 
 def read_record(d, *, linked: bool = True) -> dict:

@@ -7,8 +7,9 @@ target lighting, the relight mode and the view. Every result that comes back fro
 ``generation`` (one per image) and the ``solve_id`` (one per solve) it was started with; a result for
 an image or a landmark set that was replaced since is recognised and dropped.
 
-**Events** (:mod:`relight_app.state.events`; ``state.events.NAME.connect(callback)``, or
-``state.events.connect`` for all), each emitted once per change and never for a refused or empty one:
+**Events** (:class:`ViewerEvents`, psygnal signals, :mod:`relight_app.state.events`;
+``state.events.NAME.connect(callback)``, ``callback(value)``), one per attribute that changes, each emitted once
+per change, after it, and never for a refused or empty one:
 
 * ``image`` -- a new photo (value: its generation);
 * ``faces`` -- a detection result or failure (and the landmarks it gives);
@@ -16,16 +17,21 @@ an image or a landmark set that was replaced since is recognised and dropped.
   reset, undo, redo (value: the new (68, 2) landmarks);
 * ``solve`` -- the solve's status or result changed (requested, started, cancelled, done, failed);
 * ``progress`` -- a running solve reached a stage (:attr:`solve_stage`, :attr:`solve_fraction`);
-* ``view`` -- the view or the split view's divider changed;
+* ``view`` -- the view changed (value: its name);
+* ``split`` -- the split view's divider moved (value: :attr:`ViewerState.split`);
 * ``relight_mode`` -- the chosen relight mode changed (:meth:`ViewerState.set_relight_mode`, or a new solve
   that cannot relight in it; value: the new choice, None for the decomposition's default);
 * ``maps`` -- new :attr:`ViewerState.maps` of the same decomposition, for another relight mode (value: the
   mode); a solve's own maps come with its ``solve`` event;
-* ``scope`` -- what is relit changed: :attr:`ViewerState.scope` (``"person"`` or ``"face"``,
-  :meth:`ViewerState.set_scope`) or the brush strokes on the person's matte (:meth:`ViewerState.add_stroke`,
-  :meth:`ViewerState.clear_strokes`, an undo or redo of a stroke; strokes share the landmarks' undo history);
-  a controller relights with it (value: the scope). The app's controller then re-scopes the decomposition
-  it has (:func:`relight_app.workers.rescope`) when the landmarks are those it was solved with.
+* ``scope`` -- :attr:`ViewerState.scope` changed (``"person"`` or ``"face"``, :meth:`ViewerState.set_scope`, or
+  ``"person"`` by a brush stroke; value: the scope);
+* ``strokes`` -- the brush strokes on the person's matte changed (:meth:`ViewerState.add_stroke`,
+  :meth:`ViewerState.clear_strokes`, :meth:`ViewerState.set_scope`, an undo or redo of a stroke; strokes share
+  the landmarks' undo history; value: :attr:`ViewerState.matte_strokes`).
+
+  On ``scope`` and ``strokes`` what is relit changed: a controller relights with it. The app's controller then
+  re-scopes the decomposition it has (:func:`relight_app.workers.rescope`) when the landmarks are those it
+  was solved with.
 
 **Relight mode** (:data:`solver.decompose.RELIGHT_MODES`): :attr:`ViewerState.relight_mode` is the user's
 choice (None: the decomposition's default, ``"hybrid"`` for mrf, ``"ratio"`` for shbmm), kept across photos
@@ -64,7 +70,7 @@ from solver.errors import RelightError
 from solver.landmarks import as_landmarks
 from solver.working import DIRECT_PIXELS, WORK_PIXELS, WorkingCopy, make_working_copy, needs_working_copy
 
-from .events import Evented
+from .events import Evented, Signal, SignalGroup
 from .lighting import LightingState
 
 __all__ = ["ViewerState", "place_template", "SOLVE_STATES", "NO_FACE_TEXT", "DETECTING_TEXT",
@@ -166,6 +172,22 @@ def fit_warnings(decomposition) -> list[str]:
     return fit_plausibility(d.pose_fit, landmarks, shape)
 
 
+class ViewerEvents(SignalGroup):
+    """The signals of a :class:`ViewerState` (see the module text)."""
+
+    image = Signal(int)              # the new generation
+    faces = Signal(object)           # the detected faces, None on a detection failure
+    landmarks = Signal(object)       # (68, 2) the landmarks being solved, or None
+    solve = Signal(str)              # solve_status
+    progress = Signal(object)        # (stage, fraction)
+    view = Signal(str)
+    split = Signal(float)
+    relight_mode = Signal(object)    # the chosen relight mode, None: the default
+    maps = Signal(object)            # the relight mode of the new maps
+    scope = Signal(str)
+    strokes = Signal(object)         # the matte's brush strokes (a tuple)
+
+
 class ViewerState(Evented):
     """One photo, its faces and landmarks, the solve and the lighting (see the module docstring).
 
@@ -179,7 +201,7 @@ class ViewerState(Evented):
     mode ``maps`` were built for. Events and the relight mode: see the module text.
     """
 
-    EVENTS = ("image", "faces", "landmarks", "solve", "progress", "view", "relight_mode", "maps", "scope")
+    Events = ViewerEvents
 
     def __init__(self) -> None:
         super().__init__()
@@ -363,14 +385,14 @@ class ViewerState(Evented):
         self.face_index, self.landmarks, self._reset_to, strokes = snap
         if strokes != self.matte_strokes:             # a stroke's step: the landmarks are as they were
             self.matte_strokes = strokes
-            self.events.scope.emit(self.scope)
+            self.events.strokes.emit(strokes)
         else:                                         # a landmark edit's step
             self.events.landmarks.emit(self.landmarks)
 
     def add_stroke(self, stroke: dict) -> bool:
         """Paint one brush stroke on the person's matte (:func:`solver.person.as_strokes`: ``mode`` add or
         remove, ``radius`` and ``points`` in the view's pixels); one undo step, shared with the landmark edits.
-        The scope becomes ``person``; a ``scope`` event (a controller relights with it). ValueError (one line,
+        The scope becomes ``person``; a ``strokes`` event (and ``scope`` when it was ``face``). ValueError (one line,
         nothing changes) for a bad stroke; False when there is no image."""
         from solver.person import as_strokes
 
@@ -380,8 +402,10 @@ class ViewerState(Evented):
         self._undo.append(self._snapshot())
         self._redo.clear()
         self.matte_strokes = self.matte_strokes + (stroke,)
-        self.scope = "person"
-        self.events.scope.emit(self.scope)
+        scoped, self.scope = self.scope != "person", "person"
+        if scoped:
+            self.events.scope.emit(self.scope)
+        self.events.strokes.emit(self.matte_strokes)
         return True
 
     def clear_strokes(self) -> bool:
@@ -391,7 +415,7 @@ class ViewerState(Evented):
         self._undo.append(self._snapshot())
         self._redo.clear()
         self.matte_strokes = ()
-        self.events.scope.emit(self.scope)
+        self.events.strokes.emit(self.matte_strokes)
         return True
 
     def _edit(self, face_index, landmarks, reset_to=None) -> bool:
@@ -624,7 +648,8 @@ class ViewerState(Evented):
         """Relight ``scope`` (:data:`solver.person.SCOPES`: the whole person in its matte, or the face) from the
         next solve on, with the brush ``strokes`` on the matte (:func:`solver.person.as_strokes`, the view's
         pixels; None: those kept). A ``scope`` event (a controller relights with it); ValueError (one line,
-        nothing changes) for an unknown scope or bad strokes. False when nothing changed."""
+        nothing changes) for an unknown scope or bad strokes; a ``strokes`` event when they change. False when
+        nothing changed."""
         from solver.person import SCOPES, as_strokes
 
         if scope not in SCOPES:
@@ -632,8 +657,12 @@ class ViewerState(Evented):
         strokes = self.matte_strokes if strokes is None else tuple(as_strokes(strokes))
         if scope == self.scope and strokes == self.matte_strokes:
             return False
+        scoped, stroked = scope != self.scope, strokes != self.matte_strokes
         self.scope, self.matte_strokes = scope, strokes
-        self.events.scope.emit(scope)
+        if scoped:
+            self.events.scope.emit(scope)
+        if stroked:
+            self.events.strokes.emit(strokes)
         return True
 
     def set_relight_mode(self, mode: str | None) -> bool:
@@ -696,7 +725,7 @@ class ViewerState(Evented):
         split = float(np.clip(float(fraction), 0.0, 1.0))
         if split != self.split:
             self.split = split
-            self.events.view.emit(self.view)
+            self.events.split.emit(split)
 
     @property
     def landmarks_shown(self) -> bool:

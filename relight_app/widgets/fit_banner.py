@@ -41,7 +41,7 @@ class FitBanner(QFrame):
         """The message shown, or "" while hidden."""
         return self.label.text() if self.isVisibleTo(self.parentWidget()) else ""
 
-    def update_fit(self, event=None) -> None:
+    def update_fit(self) -> None:
         st = self.state
         problems = st.fit_warnings if st.decomposition is not None else []
         if not problems:

@@ -6,7 +6,7 @@ view (:class:`relight_app.landmark_editor.ImageView`) and, on a real windowing p
 subscribes to the state's events and to its lighting's: a new photo is shown and fitted, the landmarks
 are redrawn after detection and each edit (shown before the solve and in the original view), and the
 frame is brought up to date after a solve, new maps of another relight mode (``maps`` event), a view or
-split change and every lighting change.
+split change and every change of the target lighting (the lighting's ``coefficients`` signal).
 
 Frame updates asked for within one turn of the event loop are done once, at its end (a solve result
 changes the decomposition, the lighting and the solve status; one frame follows). Where the GL view is
@@ -70,13 +70,13 @@ class FrameView(QStackedWidget):
         ev.landmarks.connect(self._draw_landmarks)
         ev.solve.connect(self._on_solve)
         ev.view.connect(self._on_view)
+        ev.split.connect(self.schedule)
         ev.maps.connect(self._on_maps)
-        state.lighting.events.source.connect(lambda event: self.schedule())
-        state.lighting.events.lighting.connect(lambda event: self.schedule())
+        state.lighting.events.coefficients.connect(self.schedule)
 
     # state events ------------------------------------------------------------------------------------------
 
-    def _on_image(self, event) -> None:
+    def _on_image(self) -> None:
         image = self.state.image
         self._wanted += 1                  # any frame in flight is for the old image
         self.view.set_image(image)
@@ -84,23 +84,23 @@ class FrameView(QStackedWidget):
             self.gl_box.set_aspect(image.shape[1], image.shape[0])
         self.schedule()
 
-    def _draw_landmarks(self, event=None) -> None:
+    def _draw_landmarks(self) -> None:
         st = self.state
         self.view.show_landmarks(st.faces, st.face_index, st.landmarks)
         self.view.set_landmarks_visible(st.landmarks_shown)
 
-    def _on_view(self, event) -> None:
+    def _on_view(self) -> None:
         self.view.set_landmarks_visible(self.state.landmarks_shown)     # at once; the frame follows
         self.schedule()
 
-    def _on_solve(self, event) -> None:
-        if event.value in ("done", "failed"):
-            if event.value == "done" and self.gl_view is not None:
+    def _on_solve(self, status: str) -> None:
+        if status in ("done", "failed"):
+            if status == "done" and self.gl_view is not None:
                 self.gl_view.set_maps(self.state.maps)
             self.view.set_landmarks_visible(self.state.landmarks_shown)
             self.schedule()
 
-    def _on_maps(self, event) -> None:
+    def _on_maps(self) -> None:
         """New maps of the same decomposition (another relight mode): upload them, re-render."""
         if self.gl_view is not None and self.state.maps is not None:
             self.gl_view.set_maps(self.state.maps)

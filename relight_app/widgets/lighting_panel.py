@@ -22,8 +22,11 @@ at ``rho = 1 + GIZMO_RIM t`` (t in [0, 1]) the direction is ``(u, v)/rho`` in az
 head (points further out clamp to it). The handle is drawn filled in front, hollow behind. With the
 keyboard focus, the arrow keys move the light by ``GIZMO_KEY_STEP`` degrees in azimuth / elevation.
 
-The panel subscribes to the state's events (:mod:`relight_app.state.events`) and re-reads it on each, so
-it shows every change, wherever it was made. Changes made through the panel also emit ``changed``.
+The panel subscribes to the state's signals (:mod:`relight_app.state.events`), one per value, and updates
+only the controls of the value that changed (dragging the intensity leaves the direction, the colour and the
+coefficient sliders' ranges alone; the coefficients follow through their own signal), so it shows every
+change, wherever it was made. Widgets are updated with their signals blocked (``QSignalBlocker``), so
+showing a value never sets it again. Changes made through the panel also emit ``changed``.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import QPointF, QRectF, Qt, Signal
+from PySide6.QtCore import QPointF, QRectF, QSignalBlocker, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QIcon, QImage, QPainter, QPen, QPixmap
 from PySide6.QtWidgets import (
     QCheckBox, QColorDialog, QComboBox, QFileDialog, QFormLayout, QGridLayout, QHBoxLayout, QLabel,
@@ -107,11 +110,21 @@ class LightGizmo(QWidget):
     # content
 
     def set_lighting(self, coefficients, direction, reference: float = 1.0) -> None:
-        """Show ``coefficients`` (9, 3) or None, the handle at ``direction``; irradiance ``reference`` shows
-        at 80 % of white."""
+        """Show ``coefficients`` (9, 3) or None, the handle at ``direction`` (3,) or None; irradiance
+        ``reference`` shows at 80 % of white."""
+        self.set_shading(coefficients, reference)
+        self.set_direction(direction)
+
+    def set_shading(self, coefficients, reference: float = 1.0) -> None:
+        """Shade the sphere with ``coefficients`` (9, 3) or None (gray); irradiance ``reference`` shows at 80 %
+        of white."""
         self._coefficients = None if coefficients is None else np.asarray(coefficients, dtype=np.float64)
-        self._direction = None if direction is None else np.asarray(direction, dtype=np.float64)
         self._reference = float(reference) if reference and np.isfinite(reference) and reference > 0 else 1.0
+        self.update()
+
+    def set_direction(self, direction) -> None:
+        """Put the handle at ``direction`` (3,) unit vector, or hide it (None)."""
+        self._direction = None if direction is None else np.asarray(direction, dtype=np.float64)
         self.update()
 
     def shading(self, size: int) -> np.ndarray:
@@ -228,7 +241,15 @@ class LightingPanel(QWidget):
         self._build_coefficients()
         self._build_layout()
         self._connect()
-        state.events.connect(self._on_state_event)
+        ev = state.events
+        ev.source.connect(self._on_source)
+        ev.preset.connect(self._show_preset)
+        ev.direction.connect(self._show_direction)
+        ev.intensity.connect(self._show_intensity)
+        ev.color.connect(self._show_color)
+        ev.ambient.connect(self._show_ambient)
+        ev.linked.connect(self._show_linked)
+        ev.coefficients.connect(self._show_coefficients)
         self.refresh()
         self.set_enabled_for(state.solved)
 
@@ -366,60 +387,78 @@ class LightingPanel(QWidget):
     def sh_position(self, value: float) -> int:
         return int(np.clip(round(value / self.sh_half_range() * SH_STEPS), -SH_STEPS, SH_STEPS))
 
-    # state -> widgets
-
-    def _widgets(self):
-        yield from (self.preset_combo, self.intensity_slider, self.ambient_slider, self.linked_check)
-        for row in self.sh_sliders:
-            yield from row
+    # state -> widgets: one view method per signal of the state, each updating only its own controls
 
     def refresh(self) -> None:
-        """Re-read the state into the widgets without emitting ``changed``."""
-        st = self.state
-        widgets = list(self._widgets())
-        for w in widgets:
-            w.blockSignals(True)
-        try:
-            self.linked_check.setChecked(st.linked)
-            if not st.solved:
-                self.preset_combo.setCurrentIndex(0)
-                self.intensity_slider.setValue(100)
-                self.ambient_slider.setValue(0)
-                C = None
-            else:
-                self.preset_combo.setCurrentIndex(self.preset_combo.findText(st.label))  # -1: "custom"
-                self.intensity_slider.setValue(round(st.intensity * 100))
-                self.ambient_slider.setValue(round(st.ambient * 100))
-                C = st.coefficients
-            for i in range(9):
-                for c in range(3):
-                    shown = c == 0 or not st.linked
-                    self.sh_sliders[i][c].setVisible(shown)
-                    self.sh_labels[i][c].setVisible(shown)
-                    self.sh_names[i][c].setVisible(shown)
-                    self.sh_names[i][c].setText(f"h{i + 1}" if st.linked else f"h{i + 1} {CHANNEL_NAMES[c]}")
-                    if C is None:
-                        value = 0.0
-                    else:
-                        value = float(C[i].mean()) if st.linked else float(C[i, c])
-                    self.sh_sliders[i][c].setValue(self.sh_position(value))
-                    self.sh_labels[i][c].setText(f"{value:+.4f}")
-        finally:
-            for w in widgets:
-                w.blockSignals(False)
-        self.intensity_label.setText(f"{st.intensity * 100:.0f} %")
-        self.ambient_label.setText(f"{st.ambient * 100:.0f} %")
-        pm = QPixmap(16, 16)
-        pm.fill(QColor.fromRgbF(*[float(x) for x in st.color]))
-        self.color_button.setIcon(QIcon(pm))
-        d = st.direction
+        """Re-read the whole state into the widgets without emitting ``changed``."""
+        self._show_preset()
+        self._show_direction()
+        self._show_intensity()
+        self._show_color()
+        self._show_ambient()
+        self._show_linked()
+
+    def _show_preset(self) -> None:
+        """``preset``: the combo's entry (-1, the "custom" placeholder, for a lighting that is no preset)."""
+        with QSignalBlocker(self.preset_combo):
+            self.preset_combo.setCurrentIndex(self.preset_combo.findText(self.state.label))
+
+    def _show_direction(self) -> None:
+        """``direction``: the gizmo's handle and the angles under it."""
+        d = self.state.direction
         if d is None:
             self.direction_label.setText("")
         else:
             az, el = angles_from_direction(d)
             self.direction_label.setText(f"azimuth {az:+.0f}\u00b0, elevation {el:+.0f}\u00b0"
                                          + ("" if d[2] >= 0 else " (behind)"))
-        self.gizmo.set_lighting(C, d, self._reference())
+        self.gizmo.set_direction(d)
+
+    def _show_intensity(self) -> None:
+        st = self.state
+        with QSignalBlocker(self.intensity_slider):
+            self.intensity_slider.setValue(round(st.intensity * 100))
+        self.intensity_label.setText(f"{st.intensity * 100:.0f} %")
+
+    def _show_ambient(self) -> None:
+        st = self.state
+        with QSignalBlocker(self.ambient_slider):
+            self.ambient_slider.setValue(round(st.ambient * 100))
+        self.ambient_label.setText(f"{st.ambient * 100:.0f} %")
+
+    def _show_color(self) -> None:
+        pm = QPixmap(16, 16)
+        pm.fill(QColor.fromRgbF(*[float(x) for x in self.state.color]))
+        self.color_button.setIcon(QIcon(pm))
+
+    def _show_linked(self) -> None:
+        """``linked``: the check box, and one slider per row (the channels' mean) or one per coefficient."""
+        linked = self.state.linked
+        with QSignalBlocker(self.linked_check):
+            self.linked_check.setChecked(linked)
+        for i in range(9):
+            for c in range(3):
+                shown = c == 0 or not linked
+                self.sh_sliders[i][c].setVisible(shown)
+                self.sh_labels[i][c].setVisible(shown)
+                self.sh_names[i][c].setVisible(shown)
+                self.sh_names[i][c].setText(f"h{i + 1}" if linked else f"h{i + 1} {CHANNEL_NAMES[c]}")
+        self._show_coefficients()
+
+    def _show_coefficients(self) -> None:
+        """``coefficients``: the 27 sliders and their values, and the gizmo's shading."""
+        st = self.state
+        C = st.coefficients
+        for i in range(9):
+            for c in range(3):
+                if C is None:
+                    value = 0.0
+                else:
+                    value = float(C[i].mean()) if st.linked else float(C[i, c])
+                with QSignalBlocker(self.sh_sliders[i][c]):
+                    self.sh_sliders[i][c].setValue(self.sh_position(value))
+                self.sh_labels[i][c].setText(f"{value:+.4f}")
+        self.gizmo.set_shading(C, self._reference())
 
     def _reference(self) -> float:
         """The estimated lighting's brightest irradiance over the front hemisphere (the gizmo's 80 %)."""
@@ -436,11 +475,10 @@ class LightingPanel(QWidget):
             self._ref_key = key
         return self._ref_value
 
-    def _on_state_event(self, event) -> None:
-        """Any change of the state: show it (a new source also enables or disables the controls)."""
-        self.refresh()
-        if event.type == "source":
-            self.set_enabled_for(self.state.solved)
+    def _on_source(self) -> None:
+        """A new source (a solve, or none): enable or disable the controls (its values come with their own
+        signals)."""
+        self.set_enabled_for(self.state.solved)
 
     def set_enabled_for(self, solved: bool) -> None:
         """Enable the controls when a face has been solved (the state has a lighting)."""

@@ -51,7 +51,7 @@ class Banner(QFrame):
     def text(self) -> str:
         return self.label.text() if self.isVisibleTo(self.parentWidget()) else ""
 
-    def update_faces(self, event=None) -> None:
+    def update_faces(self) -> None:
         """Show the state's faces: the picker's entries and the message, if any."""
         st = self.state
         faces = st.faces or []
@@ -97,8 +97,9 @@ class Banner(QFrame):
 class StatusLine:
     """The status bar's widgets: ``faces_label`` (:meth:`ViewerState.faces_text`), the solve's ``progress``
     ("stage NN %") and ``cancel_button`` while a solve is wanted, ``mode_label`` (the relight mode frames and
-    exports use, :meth:`ViewerState.relight_mode_text`, once solved) and ``size_label``. They follow every
-    event of the state and of its lighting (whose label the text names)."""
+    exports use, :meth:`ViewerState.relight_mode_text`, once solved) and ``size_label``. The texts follow the
+    signals of what they show (the photo, faces, landmarks, solve, relight mode and maps, and the lighting's
+    label and modifiers, which the faces text names); the progress bar follows ``progress`` and ``solve``."""
 
     def __init__(self, state: ViewerState, bar: QStatusBar):
         self.state = state
@@ -117,16 +118,27 @@ class StatusLine:
         bar.addPermanentWidget(self.cancel_button)
         bar.addPermanentWidget(self.mode_label)
         bar.addPermanentWidget(self.size_label)
-        state.events.connect(self.update)
-        state.lighting.events.connect(self.update)
+        ev, lev = state.events, state.lighting.events
+        for signal in (ev.image, ev.faces, ev.landmarks, ev.solve, ev.relight_mode, ev.maps, lev.preset,
+                       lev.direction, lev.intensity, lev.color, lev.ambient):
+            signal.connect(self.update_texts)
+        for signal in (ev.image, ev.solve, ev.progress):
+            signal.connect(self.update_progress)
         self.update()
 
-    def update(self, event=None) -> None:
+    def update(self) -> None:
+        """Show the state: the texts and the progress."""
+        self.update_texts()
+        self.update_progress()
+
+    def update_texts(self) -> None:
         st = self.state
-        if event is None or event.type != "progress":
-            self.faces_label.setText(st.faces_text())
-            self.size_label.setText(st.size_text())
-            self.mode_label.setText(st.relight_mode_text() if st.solved else "")
+        self.faces_label.setText(st.faces_text())
+        self.size_label.setText(st.size_text())
+        self.mode_label.setText(st.relight_mode_text() if st.solved else "")
+
+    def update_progress(self) -> None:
+        st = self.state
         running = st.solving
         self.progress.setVisible(running)
         self.cancel_button.setVisible(running)
