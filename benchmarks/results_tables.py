@@ -391,9 +391,7 @@ def t_batch() -> str:
         same = DASH if k == "jobs1" else ("yes" if v.get("outputs_identical_to_jobs1") else "no")
         rows.append([labels.get(k, k), f"{v['wall_s']:.1f} s", speed, f"{v['s_per_photo']:.2f}",
                      f"{v['load_average_before'][0]} → {v['load_average_after'][0]}", same])
-    return (f"{b['photos']} photos of {b['size'][0]} × {b['size'][1]}, method {b['method']}, `--light left`; "
-            "\n\n"
-            + table(["backend", f"{b['photos']} photos", "photos/s", "s/photo", "load average (1 min, before → after)",
+    return (table(["backend", f"{b['photos']} photos", "photos/s", "s/photo", "load average (1 min, before → after)",
                      "same bytes as `--jobs 1`"], rows) + "\n\n" + source("batch"))
 
 

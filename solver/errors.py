@@ -22,6 +22,17 @@ class LightingError(RelightError, ValueError):
 
 
 def one_line(exc: BaseException) -> str:
-    """``exc`` as the one-line message a user sees: its text with whitespace runs collapsed, or its
-    class name when it has no text."""
+    """The one-line message a user sees for an exception.
+
+    Parameters
+    ----------
+    exc : BaseException
+        Any exception.
+
+    Returns
+    -------
+    str
+        Its text with whitespace runs (newlines included) collapsed to single spaces, or its class name
+        when it has no text.
+    """
     return " ".join(str(exc).split()) or type(exc).__name__

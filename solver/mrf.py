@@ -86,7 +86,18 @@ REGION_FRACTION = 50.0 / 168.0
 def default_region_size(mask) -> int:
     """The MRF region grid size (texels) for a model mask: :data:`REGION_FRACTION` of its width.
 
-    The region size thus scales with the face in the photo, as the issue asks."""
+    The region size thus scales with the face in the photo, as the issue asks.
+
+    Parameters
+    ----------
+    mask : array_like of bool, shape (Hc, Wc)
+        The model's texel mask.
+
+    Returns
+    -------
+    int
+        Texels per region side, at least 4.
+    """
     width = int(np.asarray(mask, dtype=bool).any(axis=0).sum())
     return max(4, int(round(REGION_FRACTION * width)))
 
@@ -95,13 +106,34 @@ def default_region_size(mask) -> int:
 class MrfResult:
     """What :func:`mrf_refine` recovers at the face pixels it was given (n of them).
 
-    ``albedo`` (n, C) in [0, 1] (``rho`` of Eq. 20), ``normals`` (n, 3) unit camera-space normals of
-    Eq. 19, ``lighting`` (9, C) (the scale of ``albedo * h(n) . lighting`` is the photo's), ``lam`` (K,)
-    normal PCA coefficients, ``beta`` (Q, K, C) per-region texture coefficients, ``weights`` (n, C) the
-    ``W`` used (0: shadow, saturated or occluded), ``iterations``, ``energy`` (F after each iteration),
-    ``converged``, ``regions`` the number of regions Q, ``region_pixels`` N_sr (mean samples a region),
-    ``samples`` the number of samples the iterations ran on, ``occluded_fraction`` the share of the face
-    pixels with W = 0 in every channel.
+    Attributes
+    ----------
+    albedo : numpy.ndarray, shape (n, C)
+        ``rho`` of Eq. 20, in [0, 1].
+    normals : numpy.ndarray, shape (n, 3)
+        Unit camera-space normals of Eq. 19.
+    lighting : numpy.ndarray, shape (9, C)
+        The scale of ``albedo * h(n) . lighting`` is the photo's.
+    lam : numpy.ndarray, shape (K,)
+        Normal PCA coefficients.
+    beta : numpy.ndarray, shape (Q, K, C)
+        Per-region texture coefficients (Eq. 17).
+    weights : numpy.ndarray, shape (n, C)
+        The ``W`` used (0: shadowed, saturated or occluded).
+    iterations : int
+        Iterations run.
+    converged : bool
+        Whether F fell by less than ``tol`` before ``max_iter``.
+    energy : list of float
+        F after each iteration.
+    regions : int
+        The number of regions Q.
+    region_pixels : float
+        N_sr: mean samples a region.
+    samples : int
+        The number of samples the iterations ran on.
+    occluded_fraction : float
+        The share of the face pixels with W = 0 in every channel.
     """
 
     albedo: np.ndarray
@@ -122,9 +154,31 @@ class MrfResult:
 def region_model(model, region_size: int | None = None):
     """Per-region texture PCA of Eq. 17-18 on a grid of ``region_size`` texels (cached).
 
-    Returns ``(labels (N,), components (K, N), pairs (P, 2), sigma (P, K))``. The model's stored grid is
-    used when the size matches; any other size (the default :func:`default_region_size`, 31 px on the
-    shipped model, whose stored grid is 12 px) is computed from its exemplar albedo once per model.
+    The model's stored grid is used when the size matches; any other size (the default
+    :func:`default_region_size`, 31 px on the shipped model, whose stored grid is 12 px) is computed from
+    its exemplar albedo once per model.
+
+    Parameters
+    ----------
+    model : solver.model.face_model.FaceModel
+        The face model.
+    region_size : int, optional
+        Texels per region side (default :func:`default_region_size` of the model's mask).
+
+    Returns
+    -------
+    labels : numpy.ndarray, shape (N,)
+        Region of each texel.
+    components : numpy.ndarray, shape (K, N)
+        Each texel's region's texture components.
+    pairs : numpy.ndarray, shape (P, 2)
+        Neighbouring regions.
+    sigma : numpy.ndarray, shape (P, K)
+        ``sigma_k^ij`` of Eq. 18 for each pair.
+
+    References
+    ----------
+    Wang et al. 2009, Sec. 5.1, Eq. 17-18.
     """
     if region_size is None:
         region_size = default_region_size(model.mask)
@@ -164,10 +218,24 @@ UNOBSERVED_TEXTURE_WEIGHT = 0.2
 
 
 def texture_weight(model, sample, w_mm: float = W_MM):
-    """W_MM of Eq. 20 at some samples: ``w_mm (f + (1 - f) observed)`` per sample (n, 1), with
-    ``sample(values (N,)) -> (n,)`` the samples' interpolation of texel values, ``observed`` the model's
-    per-texel weight of the training photos' view and ``f`` = :data:`UNOBSERVED_TEXTURE_WEIGHT` (our
-    addition: the paper's model saw every texel)."""
+    """W_MM of Eq. 20 at some samples: ``w_mm (f + (1 - f) observed)``.
+
+    ``observed`` is the model's per-texel weight of the training photos' view and ``f`` =
+    :data:`UNOBSERVED_TEXTURE_WEIGHT` (our addition: the paper's model saw every texel).
+
+    Parameters
+    ----------
+    model : solver.model.face_model.FaceModel
+        The face model (its ``observed`` weights).
+    sample : callable
+        ``sample(values (N,)) -> (n,)``: the samples' interpolation of texel values.
+    w_mm : float, optional
+        The paper's W_MM (default :data:`W_MM`).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 1)
+    """
     f = UNOBSERVED_TEXTURE_WEIGHT
     seen = np.clip(np.asarray(sample(np.asarray(model.observed, dtype=np.float64))), 0.0, 1.0)
     return float(w_mm) * (f + (1.0 - f) * seen)[:, None]
@@ -200,12 +268,28 @@ def _texture_matrix(labels, comps, Q: int):
 class MrfProblem:
     """Eq. 20 on a set of face pixels: the energy, its analytic gradients (Eq. 23-25) and the block steps.
 
+    Intensities and albedo are on the 0-255 scale inside (the scale the paper's weights are given for).
+
     Parameters
     ----------
-    I : (n, C) image values in [0, 1]
-    uv : (n, 2) texel coordinates of those pixels
-    model : the face model; R : (3, 3) head rotation (model -> camera)
-    region_size : texels per region (default: :data:`REGION_FRACTION` of the face width)
+    I : array_like, shape (n, C)
+        Image values in [0, 1].
+    uv : array_like, shape (n, 2)
+        Texel coordinates of those pixels.
+    model : solver.model.face_model.FaceModel
+        The face model.
+    R : array_like, shape (3, 3)
+        Head rotation (model -> camera).
+    region_size : int, optional
+        Texels per region (default: :data:`REGION_FRACTION` of the face width).
+    w_mm, w_sm : float, optional
+        The weights W_MM and W_SM of Eq. 20 (default :data:`W_MM`, :data:`W_SM`).
+    noise : float, optional
+        Image noise in gray levels, which sets the weak prior on the normal coefficients.
+
+    References
+    ----------
+    Wang et al. 2009, Sec. 5.1, Eq. 17-25.
     """
 
     def __init__(self, I, uv, model, R, *, region_size=None, w_mm: float = W_MM, w_sm: float = W_SM,
@@ -259,23 +343,77 @@ class MrfProblem:
     # --- model pieces ---------------------------------------------------------------------------------
 
     def normals(self, lam):
-        """Eq. 19: unit normals (n, 3) and the unnormalized ``N`` (n, 3)."""
+        """Eq. 19: the normals of coefficients ``lam``.
+
+        Parameters
+        ----------
+        lam : numpy.ndarray, shape (K,)
+            Normal PCA coefficients.
+
+        Returns
+        -------
+        unit : numpy.ndarray, shape (n, 3)
+            Unit camera-space normals.
+        N : numpy.ndarray, shape (n, 3)
+            The unnormalized ``N``.
+        """
         Nv = self.n_mean + (lam @ self._comps_flat).reshape(self.n, 3)
         norm = np.maximum(np.linalg.norm(Nv, axis=1, keepdims=True), 1e-12)
         return Nv / norm, Nv
 
     def shading(self, lam, l):
-        """``s = h(n^M) . l`` (n, C)."""
+        """The shading ``s = h(n^M) . l``.
+
+        Parameters
+        ----------
+        lam : numpy.ndarray, shape (K,)
+            Normal PCA coefficients.
+        l : numpy.ndarray, shape (9, C)
+            Lighting.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n, C)
+        """
         return sh_basis(self.normals(lam)[0]) @ l
 
     def texture(self, beta):
-        """``rho^q`` (n, C) of Eq. 17 for ``beta`` (Q, K, C)."""
+        """The regional texture ``rho^q`` of Eq. 17.
+
+        Parameters
+        ----------
+        beta : numpy.ndarray, shape (Q, K, C)
+            Per-region texture coefficients.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n, C)
+            On the 0-255 scale.
+        """
         return self.mu[:, None] + self.ST @ beta.reshape(self.Q * self.K, self.C)
 
     # --- Eq. 20 and its gradients -----------------------------------------------------------------------
 
     def energy(self, rho, beta, lam, l, W=None) -> float:
-        """F of Eq. 20 (plus the normal prior); ``rho`` (n, C) and intensities on the 0-255 scale."""
+        """F of Eq. 20 (plus the normal prior).
+
+        Parameters
+        ----------
+        rho : numpy.ndarray, shape (n, C)
+            Albedo on the 0-255 scale.
+        beta : numpy.ndarray, shape (Q, K, C)
+            Texture coefficients.
+        lam : numpy.ndarray, shape (K,)
+            Normal coefficients.
+        l : numpy.ndarray, shape (9, C)
+            Lighting.
+        W : numpy.ndarray, shape (n, C), optional
+            Sample weights (default: the thresholds' ``W``).
+
+        Returns
+        -------
+        float
+        """
         W = self.W if W is None else W
         s = self.shading(lam, l)
         data = float((W * (self.I - rho * s) ** 2).sum())
@@ -303,8 +441,19 @@ class MrfProblem:
         return np.matmul(lJ, dn), n_unit
 
     def gradient(self, rho, beta, lam, l, W=None) -> dict:
-        """Analytic gradients of :meth:`energy`: ``l`` (Eq. 23), ``rho`` (Eq. 24), ``lam`` (Eq. 25),
-        ``beta`` (the texture and coherence terms)."""
+        """Analytic gradients of :meth:`energy`.
+
+        Parameters
+        ----------
+        rho, beta, lam, l, W
+            As for :meth:`energy`.
+
+        Returns
+        -------
+        dict
+            ``"l"`` (Eq. 23), ``"rho"`` (Eq. 24), ``"lam"`` (Eq. 25) and ``"beta"`` (the texture and
+            coherence terms), each of its variable's shape.
+        """
         W = self.W if W is None else W
         n_unit = self.normals(lam)[0]
         h = sh_basis(n_unit)
@@ -323,7 +472,22 @@ class MrfProblem:
     # --- block steps ------------------------------------------------------------------------------------
 
     def solve_lighting(self, rho, lam, W=None):
-        """Step "fix rho and n, solve l": weighted least squares of ``I = rho h(n) . l`` per channel."""
+        """Step "fix rho and n, solve l": weighted least squares of ``I = rho h(n) . l`` per channel.
+
+        Parameters
+        ----------
+        rho : numpy.ndarray, shape (n, C)
+            Albedo (0-255 scale).
+        lam : numpy.ndarray, shape (K,)
+            Normal coefficients.
+        W : numpy.ndarray, shape (n, C), optional
+            Sample weights.
+
+        Returns
+        -------
+        numpy.ndarray, shape (9, C)
+            The zero of Eq. 23.
+        """
         W = self.W if W is None else W
         h = sh_basis(self.normals(lam)[0])
         l = np.zeros((9, self.C))
@@ -335,7 +499,24 @@ class MrfProblem:
         return l
 
     def solve_albedo(self, lam, l, W=None):
-        """Albedo ``rho`` and texture coefficients ``beta`` jointly, exactly (see the module docstring)."""
+        """Albedo ``rho`` and texture coefficients ``beta`` jointly, exactly (see the module docstring).
+
+        Parameters
+        ----------
+        lam : numpy.ndarray, shape (K,)
+            Normal coefficients.
+        l : numpy.ndarray, shape (9, C)
+            Lighting.
+        W : numpy.ndarray, shape (n, C), optional
+            Sample weights.
+
+        Returns
+        -------
+        rho : numpy.ndarray, shape (n, C)
+            The zero of Eq. 24 given ``beta``.
+        beta : numpy.ndarray, shape (Q, K, C)
+            The minimizer of the rest of Eq. 20.
+        """
         W = self.W if W is None else W
         s = self.shading(lam, l)
         QK, K = self.Q * self.K, self.K
@@ -366,17 +547,68 @@ class MrfProblem:
         ``l -> infinity``, where the data term outweighs W_MM ever more (W s^2 against W_MM); the block
         steps slide along it by 2-3 % of F an iteration and never converge. Holding the lighting's level at
         Algorithm 1's, whose basis images carry the model's albedo scale (the scale W_MM = 4 is set for),
-        fixes that gauge (our addition; the paper does not say)."""
+        fixes that gauge (our addition; the paper does not say).
+
+        Parameters
+        ----------
+        rho : numpy.ndarray, shape (n, C)
+            Albedo.
+        lam : numpy.ndarray, shape (K,)
+            Normal coefficients.
+        l : numpy.ndarray, shape (9, C)
+            Lighting.
+        level : numpy.ndarray, shape (C,)
+            The mean shading to hold.
+
+        Returns
+        -------
+        rho : numpy.ndarray, shape (n, C)
+        l : numpy.ndarray, shape (9, C)
+        """
         k = (self.shading(lam, l)).mean(axis=0) / level
         k = np.where(np.isfinite(k) & (k > 0), k, 1.0)
         return rho * k[None, :], l / k[None, :]
 
     def albedo_given(self, s, rq, W=None):
-        """The zero of Eq. 24 at these pixels (:func:`_albedo`)."""
+        """The zero of Eq. 24 at these pixels: ``rho = (W I s + W_MM rho^q) / (W s^2 + W_MM)``.
+
+        Parameters
+        ----------
+        s : numpy.ndarray, shape (n, C)
+            Shading.
+        rq : numpy.ndarray, shape (n, C)
+            Regional texture ``rho^q``.
+        W : numpy.ndarray, shape (n, C), optional
+            Sample weights.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n, C)
+            Albedo on the 0-255 scale.
+        """
         return _albedo(self.I, s, rq, self.W if W is None else W, self.w_mm)
 
     def solve_normals(self, rho, lam, l, W=None, steps: int = 3):
-        """Levenberg-Marquardt steps on ``lambda`` (data term of Eq. 20 plus the prior); never worse."""
+        """Levenberg-Marquardt steps on ``lambda`` (data term of Eq. 20 plus the prior); never worse.
+
+        Parameters
+        ----------
+        rho : numpy.ndarray, shape (n, C)
+            Albedo.
+        lam : numpy.ndarray, shape (K,)
+            Start.
+        l : numpy.ndarray, shape (9, C)
+            Lighting.
+        W : numpy.ndarray, shape (n, C), optional
+            Sample weights.
+        steps : int, optional
+            Levenberg-Marquardt steps.
+
+        Returns
+        -------
+        numpy.ndarray, shape (K,)
+            The coefficients, whose cost is at most the start's.
+        """
         W = self.W if W is None else W
         sw = np.sqrt(W)
         Pd = self.p_lam / self.lam_std ** 2
@@ -405,15 +637,40 @@ class MrfProblem:
         return lam
 
     def normal_coefficients(self, normals_cam):
-        """Least-squares normal PCA coefficients (Eq. 19) of camera-space normals (n, 3) at these pixels,
-        with a weak prior (normals known to about 0.05 per component)."""
+        """Least-squares normal PCA coefficients (Eq. 19) of normals at these pixels.
+
+        A weak prior takes the normals as known to about 0.05 per component.
+
+        Parameters
+        ----------
+        normals_cam : array_like, shape (n, 3)
+            Camera-space normals.
+
+        Returns
+        -------
+        numpy.ndarray, shape (K,)
+        """
         A = self._comps_t.reshape(-1, self.lam_std.size)                                     # (3n, K)
         y = (np.asarray(normals_cam, dtype=np.float64) - self.n_mean).reshape(-1)
         Pd = 0.05 ** 2 / self.lam_std ** 2
         return np.linalg.solve(A.T @ A + np.diag(Pd), A.T @ y)
 
     def occluded(self, lam, l, beta, W=None, k: float = OCCLUSION_K):
-        """Pixels the regional texture model cannot explain (n,) bool, and the robust scale per channel."""
+        """Pixels the regional texture model cannot explain.
+
+        Parameters
+        ----------
+        lam, l, beta, W
+            As for :meth:`energy`.
+        k : float, optional
+            Threshold in robust standard deviations (default :data:`OCCLUSION_K`).
+
+        Returns
+        -------
+        occluded : numpy.ndarray of bool, shape (n,)
+        scale : numpy.ndarray, shape (C,)
+            The robust scale (1.4826 x the median absolute residual) per channel.
+        """
         W = self.W if W is None else W
         e = np.abs(self.I - self.shading(lam, l) * self.texture(beta))
         scale = np.ones(self.C)
@@ -432,19 +689,52 @@ def mrf_refine(I, uv, model, R, lighting, normals, *, sample=None, region_size=N
 
     Parameters
     ----------
-    I : (n, C) image values in [0, 1] at the face pixels
-    uv : (n, 2) texel coordinates of those pixels
-    model : the face model; R : (3, 3) the head rotation of the pose fit (Eq. 3)
-    lighting : (9, C) the SHBMM lighting ``l_init`` (Algorithm 1)
-    normals : (n, 3) the SHBMM normals (camera space), giving the initial normal coefficients
-    sample : indices of the pixels the iterations run on (default: all); the albedo of all n pixels is
-        computed at the end
-    region_size : texels per region (default :data:`REGION_FRACTION` of the face width)
-    max_iter, tol : stop after ``max_iter`` iterations or when F falls by less than ``tol`` (relative)
-    occlusion : also give ``W = 0`` to samples the texture model cannot explain (see module docstring)
-    progress : called as ``progress(fraction)`` before each iteration (``fraction`` = iterations done /
-        ``max_iter``); may raise :class:`solver.errors.Cancelled`
-    sampler : the :class:`solver.raster.CanonicalSampler` of ``uv`` if the caller has one (saves time)
+    I : array_like, shape (n, C) or (n,)
+        Image values in [0, 1] at the face pixels.
+    uv : array_like, shape (n, 2)
+        Texel coordinates of those pixels.
+    model : solver.model.face_model.FaceModel
+        The face model.
+    R : array_like, shape (3, 3)
+        The head rotation of the pose fit (Eq. 3).
+    lighting : array_like, shape (9, C)
+        The SHBMM lighting ``l_init`` (Algorithm 1).
+    normals : array_like, shape (n, 3)
+        The SHBMM normals (camera space), giving the initial normal coefficients.
+    sample : array_like of int, optional
+        Indices of the pixels the iterations run on (default: all); the albedo of all n pixels is
+        computed at the end.
+    region_size : int, optional
+        Texels per region (default :data:`REGION_FRACTION` of the face width).
+    max_iter : int, optional
+        Most iterations.
+    tol : float, optional
+        Stop when F falls by less than this fraction in an iteration.
+    occlusion : bool, optional
+        Also give ``W = 0`` to samples the texture model cannot explain (see the module docstring).
+    progress : callable, optional
+        Called as ``progress(fraction)`` before each iteration (``fraction`` = iterations done /
+        ``max_iter``); may raise :class:`solver.errors.Cancelled`.
+    w_mm, w_sm : float, optional
+        The weights of Eq. 20 (default :data:`W_MM`, :data:`W_SM`).
+    sampler : solver.raster.CanonicalSampler, optional
+        The sampler of ``uv`` if the caller has one (saves time).
+
+    Returns
+    -------
+    MrfResult
+        Albedo, normals and lighting at the n pixels, with the fit's coefficients and history.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        When ``lighting`` and ``I`` differ in channels, or fewer than 20 samples have weight.
+    solver.errors.Cancelled
+        When ``progress`` raises it.
+
+    References
+    ----------
+    Wang et al. 2009, Sec. 5.1, Algorithm 2, Eq. 17-25.
     """
     w_mm = W_MM if w_mm is None else float(w_mm)
     w_sm = W_SM if w_sm is None else float(w_sm)

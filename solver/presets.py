@@ -33,7 +33,20 @@ class UnknownPresetError(RelightError):
 
 
 def direction_from_angles(azimuth_deg: float, elevation_deg: float) -> tuple[float, float, float]:
-    """Unit camera-space direction toward a light at azimuth ``A`` (+ = picture right) and elevation ``E``."""
+    """Unit camera-space direction toward a light at azimuth ``A`` and elevation ``E``.
+
+    Parameters
+    ----------
+    azimuth_deg : float
+        ``A`` in degrees, positive toward the picture's right (camera +x); 0 is the camera axis.
+    elevation_deg : float
+        ``E`` in degrees, positive up.
+
+    Returns
+    -------
+    tuple of float, length 3
+        ``(cos E sin A, sin E, cos E cos A)``, rounded to 12 decimals.
+    """
     a, e = math.radians(azimuth_deg), math.radians(elevation_deg)
     v = (math.cos(e) * math.sin(a), math.sin(e), math.cos(e) * math.cos(a))
     return tuple(float(round(c, 12)) + 0.0 for c in v)
@@ -41,7 +54,21 @@ def direction_from_angles(azimuth_deg: float, elevation_deg: float) -> tuple[flo
 
 @dataclass(frozen=True)
 class Preset:
-    """A directional light of ``intensity`` toward ``direction`` (unit, camera space) plus ``ambient``."""
+    """A directional light of ``intensity`` toward ``direction`` (unit, camera space) plus ``ambient``.
+
+    Attributes
+    ----------
+    name : str
+        The name ``relight --light`` takes.
+    azimuth, elevation : float
+        Degrees, as :func:`direction_from_angles` takes them.
+    intensity : float
+        Irradiance of the light on a surface facing it.
+    ambient : float
+        Uniform irradiance added.
+    description : str
+        One line for ``relight presets``.
+    """
 
     name: str
     azimuth: float
@@ -52,6 +79,7 @@ class Preset:
 
     @property
     def direction(self) -> tuple[float, float, float]:
+        """Unit camera-space direction toward the light (:func:`direction_from_angles`)."""
         return direction_from_angles(self.azimuth, self.elevation)
 
 
@@ -81,7 +109,22 @@ PRESETS: dict[str, Preset] = dict([
 
 
 def get_preset(name: str) -> Preset:
-    """The preset called ``name``; :class:`UnknownPresetError` (naming the known ones) if there is none."""
+    """The preset called ``name``.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`PRESETS`.
+
+    Returns
+    -------
+    Preset
+
+    Raises
+    ------
+    UnknownPresetError
+        If there is no such preset; the message names the known ones.
+    """
     try:
         return PRESETS[name]
     except (KeyError, TypeError):
@@ -90,7 +133,23 @@ def get_preset(name: str) -> Preset:
 
 
 def preset_lighting(name: str) -> np.ndarray:
-    """SH lighting coefficients (9, 1) of the preset ``name`` (white light, the paper's convention)."""
+    """SH lighting coefficients of the preset ``name`` (white light, the paper's convention).
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`PRESETS`.
+
+    Returns
+    -------
+    numpy.ndarray, shape (9, 1)
+        :func:`solver.sh.lighting_from_direction` of the preset's direction, intensity and ambient.
+
+    Raises
+    ------
+    UnknownPresetError
+        If there is no such preset.
+    """
     from .sh import lighting_from_direction
 
     p = get_preset(name)
@@ -103,8 +162,25 @@ def match_exposure(decomposition, lighting) -> np.ndarray:
     The means are taken over the face pixels weighted by the feathered mask, of
     ``decomposition.shading(lighting)`` and of ``decomposition.shading()`` (the fitted lighting, which
     reproduces the photo), over all colour channels together: one scale factor, so a coloured target
-    keeps its colour. The result has the shape of ``lighting``. Raises :class:`RelightError` when the
-    target leaves the face (almost) unlit, e.g. a light from behind the head with no ambient.
+    keeps its colour.
+
+    Parameters
+    ----------
+    decomposition : solver.decompose.Decomposition
+        The photo's decomposition (its ``mask``, ``face_index`` and ``shading``).
+    lighting : array_like, shape (9,), (9, 1) or (9, C)
+        The target lighting.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``lighting`` times one scale factor, in its shape.
+
+    Raises
+    ------
+    RelightError
+        When the target leaves the face (almost) unlit, e.g. a light from behind the head with no
+        ambient.
     """
     import numpy as np
 

@@ -19,6 +19,20 @@ import numpy as np
 
 @dataclass
 class Raster:
+    """What :func:`rasterize` returns: per-pixel coverage, depth, attributes and triangle.
+
+    Attributes
+    ----------
+    coverage : numpy.ndarray, shape (H, W), bool
+        Pixel centres inside a triangle.
+    depth : numpy.ndarray, shape (H, W), float32
+        Depth toward the viewer of the visible triangle; -inf where not covered.
+    attributes : numpy.ndarray, shape (H, W, A), float32
+        Barycentric interpolation of the per-vertex attributes; 0 where not covered.
+    triangle : numpy.ndarray, shape (H, W), int32
+        Index of the visible triangle; -1 where not covered.
+    """
+
     coverage: np.ndarray      # (H, W) bool
     depth: np.ndarray         # (H, W) float32, -inf where not covered
     attributes: np.ndarray    # (H, W, A) float32, 0 where not covered
@@ -28,10 +42,17 @@ class Raster:
 class CanonicalSampler:
     """Bilinear sampling of per-texel values at texel coordinates (mask-aware).
 
-    ``uv`` (n, 2) texel ``(col, row)`` coordinates of the model's frame (e.g. the rasterized attributes of
-    photo pixels); each sample is the weighted mean of the (up to) four neighbouring texels that lie in the
-    mask. Calling it on per-texel values (N, ...) gives (n, ...); :meth:`matrix` is the same map as a
-    sparse (n, N) matrix.
+    Each sample is the weighted mean of the (up to) four neighbouring texels that lie in the model's
+    mask. Calling the sampler on per-texel values (N, ...) gives (n, ...); :meth:`matrix` is the same map
+    as a sparse (n, N) matrix.
+
+    Parameters
+    ----------
+    model : solver.model.face_model.FaceModel
+        The face model (its ``mask`` of N texels and ``n_pixels``).
+    uv : numpy.ndarray, shape (n, 2)
+        Texel ``(col, row)`` coordinates in the model's frame, e.g. the rasterized attributes of photo
+        pixels.
     """
 
     def __init__(self, model, uv):
@@ -61,25 +82,61 @@ class CanonicalSampler:
         return csr_matrix((w.ravel(), rows.ravel(), np.arange(0, 4 * n + 1, 4)), shape=(n, n_pixels))
 
     def __call__(self, values):
-        """values (N, ...) -> (n, ...)"""
+        """Sample per-texel ``values``.
+
+        Parameters
+        ----------
+        values : array_like, shape (N, ...)
+            One row per model texel.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n, ...)
+            One row per sample point, float64.
+        """
         v = np.asarray(values, dtype=np.float64)
         out = self._S @ v.reshape(v.shape[0], -1)
         return np.asarray(out).reshape((self.rows.shape[0],) + v.shape[1:])
 
     def nearest(self) -> np.ndarray:
-        """(n,) the texel of each point's largest weight (on a tie, the lowest texel index)."""
+        """The texel of each point's largest weight (on a tie, the lowest texel index).
+
+        Returns
+        -------
+        numpy.ndarray, shape (n,), int64
+        """
         order = np.lexsort((self.rows, -self.w), axis=-1)
         return self.rows[np.arange(self.rows.shape[0]), order[:, 0]]
 
     def subset(self, index) -> "CanonicalSampler":
-        """The sampler of the points ``uv[index]``."""
+        """The sampler of the points ``uv[index]``.
+
+        Parameters
+        ----------
+        index : array_like of int or bool
+            Which sample points to keep.
+
+        Returns
+        -------
+        CanonicalSampler
+        """
         sub = object.__new__(CanonicalSampler)
         sub.rows, sub.w, sub.n_pixels = self.rows[index], self.w[index], self.n_pixels
         sub._S = self._csr(sub.rows, sub.w, sub.n_pixels)
         return sub
 
     def matrix(self, n_pixels: int):
-        """The sampling as a scipy.sparse CSR matrix (n, n_pixels): ``S @ values == self(values)``."""
+        """The sampling as a sparse matrix: ``S @ values == self(values)``.
+
+        Parameters
+        ----------
+        n_pixels : int
+            Number of columns (texels).
+
+        Returns
+        -------
+        scipy.sparse.csr_matrix, shape (n, n_pixels)
+        """
         if n_pixels == self.n_pixels:
             return self._S
         return self._csr(self.rows, self.w, n_pixels)
@@ -98,13 +155,27 @@ def rasterize(xy, depth, triangles, shape, attributes=None, *, chunk: int = 100_
 
     Parameters
     ----------
-    xy : (N, 2) vertex positions in photo pixel coordinates (x, y)
-    depth : (N,) vertex depth toward the viewer (larger is closer)
-    triangles : (T, 3) vertex indices
-    attributes : (N, A) per-vertex values to interpolate (optional)
-    chunk : at most about this many candidate pixels are held at once (memory; about 100,000 keeps them in
-        the CPU caches, the fastest here)
+    xy : array_like, shape (N, 2)
+        Vertex positions in photo pixel coordinates (x, y).
+    depth : array_like, shape (N,)
+        Vertex depth toward the viewer (larger is closer).
+    triangles : array_like of int, shape (T, 3)
+        Vertex indices.
+    shape : tuple of int
+        (H, W) of the image.
+    attributes : array_like, shape (N, A), optional
+        Per-vertex values to interpolate.
+    chunk : int, optional
+        At most about this many candidate pixels are held at once (memory; about 100,000 keeps them in
+        the CPU caches, the fastest here).
 
+    Returns
+    -------
+    Raster
+        Coverage, depth, interpolated attributes (A = 0 without ``attributes``) and triangle index.
+
+    Notes
+    -----
     Vectorized scanline rasterization (numpy has no rasterizer; OpenCV's fills polygons but interpolates
     no attributes and has no depth test): every row a triangle spans gives the run of pixels between its
     edges (widened by a pixel on each side), each candidate pixel centre is kept by the exact barycentric

@@ -90,17 +90,54 @@ def _sh_rows(n) -> np.ndarray:
 
 
 def real_sh(normals) -> np.ndarray:
-    """Real spherical harmonics ``Y`` of bands 0-2 in the paper's order, shape ``(..., 9)`` (a view of a
-    contiguous (9, ...) array)."""
+    """Real spherical harmonics ``Y`` of bands 0-2 in the paper's order.
+
+    Parameters
+    ----------
+    normals : array_like, shape (..., 3)
+        Camera-space directions (x right, y up, z toward the viewer); not normalised here.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 9)
+        ``Y00, Y10 (z), Y1-1 (y), Y11 (x), Y20, Y2-1, Y21, Y2-2, Y22``, float64: a view of a contiguous
+        (9, ...) array.
+
+    Raises
+    ------
+    ValueError
+        If the last axis of ``normals`` is not 3.
+    """
     return np.moveaxis(_sh_rows(_as_normals(normals)), 0, -1)
 
 
 def sh_basis(normals, dtype=np.float64) -> np.ndarray:
-    """The nine SH irradiance basis functions ``h1 ... h9`` of Eq. 5, shape ``(..., 9)``.
+    """The nine SH irradiance basis functions ``h1 ... h9`` of Eq. 5.
 
-    ``normals`` has shape ``(..., 3)`` (unit camera-space normals, e.g. an H x W x 3 map). The
-    functions are evaluated as written in Eq. 5 for any input vector; callers normalise. The result is
-    a view of a contiguous (9, ...) array (not C-contiguous in its last axis).
+    ``h_i = K_i Y_i`` with ``K =`` :data:`SH_KERNEL`. The functions are evaluated as written in Eq. 5 for
+    any input vector; callers normalise.
+
+    Parameters
+    ----------
+    normals : array_like, shape (..., 3)
+        Unit camera-space normals, e.g. an H x W x 3 normal map.
+    dtype : numpy dtype, optional
+        Type of the result (default float64).
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 9)
+        ``h1 ... h9`` per normal: a view of a contiguous (9, ...) array (not C-contiguous in its last
+        axis).
+
+    Raises
+    ------
+    ValueError
+        If the last axis of ``normals`` is not 3.
+
+    References
+    ----------
+    Wang et al. 2009, Eq. 4-5; Ramamoorthi & Hanrahan 2001; Basri & Jacobs 2003.
     """
     rows = _sh_rows(_as_normals(normals))
     rows *= SH_KERNEL.reshape((9,) + (1,) * (rows.ndim - 1))
@@ -108,12 +145,31 @@ def sh_basis(normals, dtype=np.float64) -> np.ndarray:
 
 
 def sh_basis_jacobian(normals) -> np.ndarray:
-    """Derivatives ``d h_i / d n_c`` of Eq. 5 with respect to the normal, shape ``(..., 9, 3)``.
+    """Derivatives ``d h_i / d n_c`` of Eq. 5 with respect to the normal.
 
     These are the partial derivatives the paper's Appendix chains with ``d n / d lambda`` (Eq. 25). The
     Appendix as printed swaps some components (its ``dh2`` uses ``n_x`` and ``dh4`` ``n_z``, and the
     ``dh6``/``dh8`` expressions are exchanged); the derivatives here follow Eq. 5 itself and are checked
     against finite differences in the tests.
+
+    Parameters
+    ----------
+    normals : array_like, shape (..., 3)
+        Camera-space normals.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 9, 3)
+        ``J[..., i, c] = d h_i / d n_c``, float64.
+
+    Raises
+    ------
+    ValueError
+        If the last axis of ``normals`` is not 3.
+
+    References
+    ----------
+    Wang et al. 2009, Appendix (Eq. 25).
     """
     n = _as_normals(normals)
     x, y, z = n[..., 0], n[..., 1], n[..., 2]
@@ -140,8 +196,26 @@ def sh_basis_jacobian(normals) -> np.ndarray:
 def irradiance(normals, coeffs) -> np.ndarray:
     """Irradiance ``E(n) = sum_i h_i(n) l_i`` (Eq. 4).
 
-    ``coeffs`` of shape ``(9,)`` gives an array of shape ``normals.shape[:-1]``; ``(9, C)`` gives
-    ``normals.shape[:-1] + (C,)``.
+    Parameters
+    ----------
+    normals : array_like, shape (..., 3)
+        Unit camera-space normals.
+    coeffs : array_like, shape (9,) or (9, C)
+        Lighting coefficients in the paper's order, one column per colour channel.
+
+    Returns
+    -------
+    numpy.ndarray, shape (...) or (..., C)
+        ``normals.shape[:-1]`` for coefficients (9,), ``normals.shape[:-1] + (C,)`` for (9, C).
+
+    Raises
+    ------
+    ValueError
+        If ``normals`` is not (..., 3) or ``coeffs`` not (9,) or (9, C).
+
+    References
+    ----------
+    Wang et al. 2009, Eq. 4.
     """
     c, flat = _as_coeffs(coeffs)
     E = sh_basis(normals) @ c
@@ -157,12 +231,33 @@ def _channels(value, name: str) -> np.ndarray:
 
 def lighting_from_direction(direction, color=(1.0, 1.0, 1.0), intensity: float = 1.0,
                             ambient=0.0) -> np.ndarray:
-    """Lighting coefficients ``(9, C)`` of a distant directional light plus a uniform ambient term.
+    """Lighting coefficients of a distant directional light plus a uniform ambient term.
 
     Their irradiance approximates ``intensity * color * max(n . w, 0) + ambient`` with ``w`` the unit
-    vector toward the light (camera space: x right, y up, z toward the viewer), to within
-    ``intensity * color * CLAMPED_COSINE_MAX_ERROR`` (the 9-term truncation; the ambient term is exact).
-    ``color`` and ``ambient`` are numbers or per-channel sequences; C is the longer of the two.
+    vector toward the light, to within ``intensity * color *`` :data:`CLAMPED_COSINE_MAX_ERROR` (the
+    9-term truncation; the ambient term is exact).
+
+    Parameters
+    ----------
+    direction : array_like, shape (3,)
+        Toward the light, camera space (x right, y up, z toward the viewer); normalised here.
+    color : float or sequence of float, optional
+        Per-channel colour of the light (default white, three channels).
+    intensity : float, optional
+        Irradiance of the light on a surface facing it.
+    ambient : float or sequence of float, optional
+        Uniform irradiance added, per channel.
+
+    Returns
+    -------
+    numpy.ndarray, shape (9, C)
+        C is the longer of ``color`` and ``ambient``.
+
+    Raises
+    ------
+    ValueError
+        For a direction that is not three finite numbers or is zero, or ``color`` and ``ambient`` of
+        different channel counts.
     """
     w = np.asarray(direction, dtype=np.float64).reshape(-1)
     if w.shape != (3,) or not np.all(np.isfinite(w)):
@@ -186,7 +281,18 @@ def lighting_from_direction(direction, color=(1.0, 1.0, 1.0), intensity: float =
 
 
 def ambient_lighting(ambient) -> np.ndarray:
-    """Coefficients ``(9, C)`` of a uniform irradiance ``ambient`` (only ``l_1 = ambient / h_1`` is set)."""
+    """Coefficients of a uniform irradiance ``ambient`` (only ``l_1 = ambient / h_1`` is set).
+
+    Parameters
+    ----------
+    ambient : float or sequence of float
+        Irradiance per channel.
+
+    Returns
+    -------
+    numpy.ndarray, shape (9, C)
+        C = the number of values in ``ambient``.
+    """
     amb = _channels(ambient, "ambient")
     out = np.zeros((9, amb.size), dtype=np.float64)
     out[0] = amb / _Y0
@@ -206,6 +312,21 @@ def sh_rotation(R) -> np.ndarray:
     as ``l`` lights ``R^T n`` (:func:`rotate_lighting`). Each band (0, 1, 2) is rotated on its own --
     band 0 is invariant and a band's span is closed under rotation, so the per-band matrices (fitted
     exactly on fixed sample directions) are exact, and orthogonal.
+
+    Parameters
+    ----------
+    R : array_like, shape (3, 3)
+        A rotation matrix (orthogonal, determinant +1).
+
+    Returns
+    -------
+    numpy.ndarray, shape (9, 9)
+        Block-diagonal (1, 3 and 5 rows per band), orthogonal.
+
+    Raises
+    ------
+    ValueError
+        If ``R`` is not a 3 x 3 rotation.
     """
     R = np.asarray(R, dtype=np.float64)
     if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
@@ -225,7 +346,24 @@ def rotate_lighting(coeffs, R) -> np.ndarray:
     """Rotate lighting coefficients by the 3 x 3 rotation ``R``: the environment turned by ``R``.
 
     The result ``l'`` satisfies ``E(n; l') = E(R^T n; l)`` for every normal ``n``: light arriving from
-    ``w`` now arrives from ``R w``. Exact (see :func:`sh_rotation`); shape ``(9,)`` or ``(9, C)`` is kept.
+    ``w`` now arrives from ``R w``. Exact (see :func:`sh_rotation`).
+
+    Parameters
+    ----------
+    coeffs : array_like, shape (9,) or (9, C)
+        Lighting coefficients.
+    R : array_like, shape (3, 3)
+        Rotation matrix.
+
+    Returns
+    -------
+    numpy.ndarray, shape (9,) or (9, C)
+        The shape of ``coeffs``.
+
+    Raises
+    ------
+    ValueError
+        For coefficients of another shape, or an ``R`` that is not a rotation.
     """
     c, flat = _as_coeffs(coeffs)
     out = sh_rotation(R) @ c

@@ -30,6 +30,22 @@ LOW, HIGH = SHADOW_LEVEL, SATURATION_LEVEL
 
 @dataclass
 class ShbmmResult:
+    """What :func:`shbmm_fit` returns.
+
+    Attributes
+    ----------
+    gamma : numpy.ndarray, shape (K,)
+        SH basis parameters (Eq. 9).
+    lighting : numpy.ndarray, shape (9, C)
+        Lighting coefficients (step 3 of the last iteration).
+    iterations : int
+        Iterations run.
+    converged : bool
+        Whether a stopping rule of step 7 was met (else ``max_iter`` was reached).
+    history : list of float
+        RMS residual after each step 4 (and after the final lighting solve).
+    """
+
     gamma: np.ndarray          # (K,)
     lighting: np.ndarray       # (9, C)
     iterations: int
@@ -38,7 +54,20 @@ class ShbmmResult:
 
 
 def fit_weights(image_values, low: float = SHADOW_LEVEL, high: float = SATURATION_LEVEL) -> np.ndarray:
-    """Per-pixel, per-channel weights: 1 inside ``[low, high]``, 0 for shadowed or saturated samples."""
+    """Per-pixel, per-channel weights: 1 inside ``[low, high]``, 0 for shadowed or saturated samples.
+
+    Parameters
+    ----------
+    image_values : array_like
+        Samples in [0, 1], any shape, e.g. (n, C).
+    low, high : float, optional
+        The thresholds, 15/255 and 240/255 by default (the paper's 15 and 240).
+
+    Returns
+    -------
+    numpy.ndarray
+        float64 0 / 1 weights, the shape of ``image_values``.
+    """
     v = np.asarray(image_values)
     return ((v >= low) & (v <= high)).astype(np.float64)
 
@@ -59,15 +88,39 @@ def shbmm_fit(I, b_mean, B, *, weights=None, std=None, prior: float = 1e-3, max_
 
     Parameters
     ----------
-    I : (n, C) image values of the face pixels in [0, 1]
-    b_mean : (n, 9) mean SH basis values at those pixels (already rotated into camera space)
-    B : (n, 9, K) SH basis components at those pixels
-    weights : (n, C) sample weights (default: :func:`fit_weights` of ``I``)
-    std : (K,) standard deviations of gamma (the model's PCA ``shb.std``), for the prior
-    prior : weight of the prior in step 5 (0: none)
-    tol_gamma : stop when ``||d gamma / std|| / sqrt(K)`` falls below this (``xi_gamma``)
-    tol_residual : or when the RMS residual falls by less than this fraction in one step (``xi_I``,
-        relative: the residual of a real photo never reaches zero)
+    I : array_like, shape (n, C) or (n,)
+        Image values of the face pixels in [0, 1].
+    b_mean : array_like, shape (n, 9)
+        Mean SH basis values at those pixels (already rotated into camera space).
+    B : array_like, shape (n, 9, K)
+        SH basis components at those pixels.
+    weights : array_like, shape (n, C), optional
+        Sample weights (default: :func:`fit_weights` of ``I``).
+    std : array_like, shape (K,), optional
+        Standard deviations of gamma (the model's PCA ``shb.std``), for the prior (default 1).
+    prior : float, optional
+        Weight of the prior in step 5 (0: none, the paper's plain least squares).
+    max_iter : int, optional
+        Most iterations.
+    tol_gamma : float, optional
+        Stop when ``||d gamma / std|| / sqrt(K)`` falls below this (``xi_gamma``).
+    tol_residual : float, optional
+        Or when the RMS residual falls by less than this fraction in one step (``xi_I``, relative: the
+        residual of a real photo never reaches zero).
+
+    Returns
+    -------
+    ShbmmResult
+        gamma (K,), lighting (9, C), iterations, convergence and the residual history.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        When fewer than 20 samples have weight (the face almost entirely in shadow or saturated).
+
+    References
+    ----------
+    Wang et al. 2009, Sec. 4.2, Algorithm 1, Eq. 7-11.
     """
     I = np.asarray(I, dtype=np.float64)
     if I.ndim == 1:

@@ -80,11 +80,24 @@ UNCHANGED = 1e-6
 
 
 class OutOfMemory(RelightError, MemoryError):
-    """Not enough memory for a photo (a one-line :class:`RelightError`, and still a MemoryError)."""
+    """Not enough memory for a photo (a one-line :class:`~solver.errors.RelightError`, and still a MemoryError)."""
 
 
 def out_of_memory(exc: MemoryError, what: str) -> OutOfMemory:
-    """The one-line :class:`OutOfMemory` for a MemoryError raised while doing ``what``."""
+    """The one-line :class:`OutOfMemory` for a MemoryError raised while doing ``what``.
+
+    Parameters
+    ----------
+    exc : MemoryError
+        The error caught (an :class:`OutOfMemory` is returned as it is).
+    what : str
+        What was being done, e.g. ``"to read the photo"``.
+
+    Returns
+    -------
+    OutOfMemory
+        ``not enough memory {what} ({exc's message})``.
+    """
     if isinstance(exc, OutOfMemory):
         return exc
     detail = one_line(exc) or "MemoryError"
@@ -95,11 +108,18 @@ def out_of_memory(exc: MemoryError, what: str) -> OutOfMemory:
 class WorkingCopy:
     """How a decomposition's working copy maps to the full photo.
 
-    ``photo`` the full photo's samples (H x W or H x W x C, its own dtype: uint8, uint16, or float32 in
-    [0, 1]; alpha and gray + alpha as :func:`solver.io.read_samples` gives them), ``box`` = (x0, y0, x1, y1)
-    the crop in full-photo pixels (end exclusive), ``size`` = (w, h) the working copy's size. A working-copy
-    pixel centre ``(u, v)`` is at ``((u + 0.5) / sx - 0.5 + x0, (v + 0.5) / sy - 0.5 + y0)`` in the photo,
-    ``(sx, sy)`` = :attr:`scale` (working pixels per photo pixel, <= 1).
+    A working-copy pixel centre ``(u, v)`` is at ``((u + 0.5) / sx - 0.5 + x0, (v + 0.5) / sy - 0.5 + y0)``
+    in the photo, ``(sx, sy)`` = :attr:`scale` (working pixels per photo pixel, <= 1).
+
+    Attributes
+    ----------
+    photo : numpy.ndarray, shape (H, W) or (H, W, C)
+        The full photo's samples in their own dtype: uint8, uint16, or float32 in [0, 1]; alpha and
+        gray + alpha as :func:`solver.io.read_samples` gives them.
+    box : tuple of int
+        (x0, y0, x1, y1): the crop in full-photo pixels, end exclusive.
+    size : tuple of int
+        (w, h): the working copy's size.
     """
 
     photo: np.ndarray
@@ -121,20 +141,54 @@ class WorkingCopy:
         return self.box[0], self.box[1]
 
     def to_full(self, xy) -> np.ndarray:
-        """Working-copy pixel coordinates (..., 2) as full-photo pixel coordinates."""
+        """Working-copy pixel coordinates as full-photo pixel coordinates.
+
+        Parameters
+        ----------
+        xy : array_like, shape (..., 2)
+            (x, y) in working-copy pixels.
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., 2)
+            (x, y) in full-photo pixels, float64.
+        """
         p = np.asarray(xy, dtype=np.float64)
         s = np.array(self.scale)
         return (p + 0.5) / s - 0.5 + np.array(self.offset, dtype=np.float64)
 
     def to_work(self, xy) -> np.ndarray:
-        """Full-photo pixel coordinates (..., 2) as working-copy pixel coordinates."""
+        """Full-photo pixel coordinates as working-copy pixel coordinates (the inverse of :meth:`to_full`).
+
+        Parameters
+        ----------
+        xy : array_like, shape (..., 2)
+            (x, y) in full-photo pixels.
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., 2)
+            (x, y) in working-copy pixels, float64.
+        """
         p = np.asarray(xy, dtype=np.float64)
         s = np.array(self.scale)
         return (p - np.array(self.offset, dtype=np.float64) + 0.5) * s - 0.5
 
     def pose_to_full(self, pose):
-        """A weak-perspective :class:`solver.fit.Pose` of the working copy in full-photo pixels (its scale
-        divided by the mean of ``scale``; the two axes' scales differ by the rounding of the size only)."""
+        """A weak-perspective pose of the working copy in full-photo pixels.
+
+        Its scale is divided by the mean of :attr:`scale` (the two axes' scales differ by the rounding of
+        the size only) and its translation mapped by :meth:`to_full`.
+
+        Parameters
+        ----------
+        pose : solver.fit.Pose
+            A pose in working-copy pixels.
+
+        Returns
+        -------
+        solver.fit.Pose
+        """
         from dataclasses import replace
 
         s = float(np.mean(self.scale))
@@ -143,14 +197,38 @@ class WorkingCopy:
 
 
 def needs_working_copy(shape, direct_pixels=DIRECT_PIXELS) -> bool:
-    """Whether a photo of ``shape`` (H, W, ...) is solved on a working copy (more than ``direct_pixels``
-    pixels; None: never)."""
+    """Whether a photo is solved on a working copy.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        (H, W, ...) of the photo.
+    direct_pixels : int or None, optional
+        Largest photo solved at its own size (default :data:`DIRECT_PIXELS`; None: never a working copy).
+
+    Returns
+    -------
+    bool
+        True when ``H * W > direct_pixels``.
+    """
     return direct_pixels is not None and int(shape[0]) * int(shape[1]) > int(direct_pixels)
 
 
 def crop_box(landmarks, shape) -> tuple[int, int, int, int]:
-    """(x0, y0, x1, y1): the landmarks' bounding box grown by :data:`CROP_MARGIN` eye distances on every
-    side, clipped to the photo of ``shape`` (H, W)."""
+    """The working copy's crop: the landmarks' bounding box grown by :data:`CROP_MARGIN` eye distances.
+
+    Parameters
+    ----------
+    landmarks : array_like, shape (68, 2)
+        Full-photo landmarks (iBUG order; the eye distance is that of points 36 and 45).
+    shape : tuple of int
+        (H, W, ...) of the photo.
+
+    Returns
+    -------
+    tuple of int
+        (x0, y0, x1, y1), end exclusive, clipped to the photo and never empty.
+    """
     lm = np.asarray(landmarks, dtype=np.float64)
     H, W = int(shape[0]), int(shape[1])
     iod = float(np.linalg.norm(lm[36] - lm[45]))
@@ -163,8 +241,18 @@ def crop_box(landmarks, shape) -> tuple[int, int, int, int]:
 
 
 def samples_to_float(samples) -> np.ndarray:
-    """Samples (uint8 / 255, uint16 / 65535, float as is) as float32 in [0, 1], as :func:`solver.io.read_image`
-    converts them."""
+    """Samples as float32 in [0, 1], as :func:`solver.io.read_image` converts them.
+
+    Parameters
+    ----------
+    samples : array_like
+        uint8 (divided by 255), uint16 (by 65535) or float (clipped to [0, 1]).
+
+    Returns
+    -------
+    numpy.ndarray
+        float32, the shape of ``samples``.
+    """
     a = np.asarray(samples)
     if a.dtype == np.uint8:
         return a.astype(np.float32) / np.float32(255)
@@ -175,14 +263,29 @@ def samples_to_float(samples) -> np.ndarray:
 
 def make_working_copy(photo, landmarks, work_pixels: int = WORK_PIXELS, *,
                       crop: bool = True) -> tuple[WorkingCopy, np.ndarray]:
-    """The :class:`WorkingCopy` of ``photo`` (samples, H x W [x C]) around the face with full-photo
-    ``landmarks`` (68, 2), and its pixels as float32 in [0, 1] (h x w [x C]): the :func:`crop_box`, scaled
-    by area averaging to at most ``work_pixels`` pixels (never enlarged).
+    """The working copy of a photo: the face's :func:`crop_box`, scaled down by area averaging.
 
-    ``crop=False``: the whole photo scaled down instead (``box`` = the photo; ``landmarks`` are not needed
-    and may be None): every map of the decomposition then covers the whole photo at a lower resolution --
-    the desktop app's view of a large photo (:data:`relight_app.state.viewer.VIEW_PIXELS`). The command line
-    keeps the crop, whose face gets more of the working copy's pixels."""
+    Parameters
+    ----------
+    photo : numpy.ndarray, shape (H, W) or (H, W, C)
+        The photo's samples (uint8, uint16 or float in [0, 1]).
+    landmarks : array_like, shape (68, 2), or None
+        Full-photo landmarks; not needed (may be None) with ``crop=False``.
+    work_pixels : int, optional
+        Most pixels of the working copy (default :data:`WORK_PIXELS`); it is never enlarged.
+    crop : bool, optional
+        True (the command line): the face's crop, whose face gets more of the working copy's pixels.
+        False: the whole photo scaled down (``box`` = the photo), so every map of the decomposition covers
+        the whole photo at a lower resolution -- the desktop app's view of a large photo
+        (``relight_app.state.viewer.VIEW_PIXELS``).
+
+    Returns
+    -------
+    copy : WorkingCopy
+        How the working copy maps to the photo.
+    pixels : numpy.ndarray, shape (h, w) or (h, w, C)
+        The working copy, float32 in [0, 1].
+    """
     if crop:
         x0, y0, x1, y1 = crop_box(landmarks, photo.shape)
     else:
@@ -220,11 +323,27 @@ def _colour_view(a: np.ndarray, colour: int) -> np.ndarray:
 
 
 def full_resolution(d, result, *, band_rows: int = BAND_ROWS) -> np.ndarray:
-    """A working-copy ``result`` of decomposition ``d`` (what :func:`solver.relight` or
-    :func:`solver.delight` returns for it: h x w [x C], float in [0, 1], alpha ignored) carried to the full
-    photo ``d.working.photo``: its samples (same shape and dtype, alpha kept), relit by the ratio of
-    ``result`` to the working copy, band by band (see the module docstring; ``band_rows`` changes the
-    memory, never the pixels)."""
+    """Carry a working-copy result to the full photo, band by band.
+
+    The full photo ``d.working.photo`` is relit by the ratio of ``result`` to the working copy (see the
+    module docstring); outside the crop it is copied unchanged.
+
+    Parameters
+    ----------
+    d : solver.decompose.Decomposition
+        A decomposition solved on a working copy (``d.working`` set).
+    result : array_like, shape (h, w) or (h, w, C)
+        What :func:`solver.relight` or :func:`solver.delight` returns for ``d``: float in [0, 1], alpha
+        ignored.
+    band_rows : int, optional
+        Rows of the full photo done at a time (default :data:`BAND_ROWS`); changes the memory, never the
+        pixels.
+
+    Returns
+    -------
+    numpy.ndarray
+        The full photo's samples relit: its shape and dtype, alpha kept.
+    """
     wc = d.working
     if wc is None:
         raise RelightError("full_resolution needs a decomposition of a working copy (d.working is None)")
