@@ -31,7 +31,17 @@ _FLIP = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
 def rotation_matrix(pitch: float, yaw: float, roll: float) -> np.ndarray:
-    """``R = Rz(roll) Ry(yaw) Rx(pitch)``, angles in radians (camera space, right-handed)."""
+    """The rotation ``R = Rz(roll) Ry(yaw) Rx(pitch)`` (camera space, right-handed).
+
+    Parameters
+    ----------
+    pitch, yaw, roll : float
+        Angles in radians.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+    """
     cx, sx = np.cos(pitch), np.sin(pitch)
     cy, sy = np.cos(yaw), np.sin(yaw)
     cz, sz = np.cos(roll), np.sin(roll)
@@ -43,7 +53,17 @@ def rotation_matrix(pitch: float, yaw: float, roll: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Pose:
-    """Weak-perspective pose: ``x = scale * P R p + translation``; angles in degrees."""
+    """Weak-perspective pose: ``x = scale * P R p + translation`` (see the module docstring).
+
+    Attributes
+    ----------
+    scale : float
+        Pixels per model unit (cm).
+    pitch, yaw, roll : float
+        Degrees; ``R = Rz(roll) Ry(yaw) Rx(pitch)``.
+    translation : tuple of float
+        (x, y) in pixels.
+    """
 
     scale: float
     pitch: float
@@ -53,14 +73,29 @@ class Pose:
 
     @property
     def rotation(self) -> np.ndarray:
+        """``R`` (3, 3), model -> camera (:func:`rotation_matrix`)."""
         return rotation_matrix(*np.radians([self.pitch, self.yaw, self.roll]))
 
     def project(self, points) -> tuple[np.ndarray, np.ndarray]:
-        """Image coordinates (N, 2) and depth toward the viewer (N,) of model points (N, 3)."""
+        """Project model points into the photo.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, 3)
+            Model-frame points (cm).
+
+        Returns
+        -------
+        xy : numpy.ndarray, shape (N, 2)
+            Image coordinates (x, y) in pixels.
+        depth : numpy.ndarray, shape (N,)
+            Depth toward the viewer (larger is closer), in pixels.
+        """
         cam = self.scale * (np.asarray(points, dtype=np.float64) @ self.rotation.T)
         return cam @ _FLIP.T + np.asarray(self.translation), cam[:, 2]
 
     def as_dict(self) -> dict:
+        """``{"scale", "pitch_deg", "yaw_deg", "roll_deg", "translation"}``, as ``relight estimate --json`` prints it."""
         return {"scale": self.scale, "pitch_deg": self.pitch, "yaw_deg": self.yaw, "roll_deg": self.roll,
                 "translation": list(self.translation)}
 
@@ -88,16 +123,27 @@ _MAX_PITCH = np.radians(60.0)
 class FaceFit:
     """Result of :func:`fit_face`.
 
-    ``pose`` (:class:`Pose`, weak perspective, model units cm -> pixels); ``identity`` (K,) weights of the
-    first K identity modes (prior N(0, 1)); ``expression`` (53,) weights in [0, 1] in the mesh's
-    ``expression_names`` order (the expressions not fitted are 0); ``residual_px`` (68,) distance between
-    each photo landmark and the projection of its model point; ``vertices`` (68,) the model vertex of each
-    landmark after the contour step (for the jaw landmarks, the nearer end of the outline segment they
-    were matched to: the jaw line moves with the pose); ``anchors`` (68, 2) vertex pairs and ``weights``
-    (68, 2) the exact model points (:meth:`landmark_points`); ``info``: ``rms_px`` (over all 68),
-    ``rms_inner_px`` (17-67), ``nfev``, ``rounds``, ``cost``, ``status``, ``time_s``, ``n_identity``,
-    ``expressions`` (the names fitted), ``iod_px`` (the landmarks' outer-eye-corner distance, the unit of
-    ``landmark_sigma``).
+    Attributes
+    ----------
+    pose : Pose
+        Weak perspective, model units cm -> pixels.
+    identity : numpy.ndarray, shape (K,)
+        Weights of the first K identity modes (prior N(0, 1)).
+    expression : numpy.ndarray, shape (53,)
+        Weights in [0, 1] in the mesh's ``expression_names`` order (the expressions not fitted are 0).
+    residual_px : numpy.ndarray, shape (68,)
+        Distance between each photo landmark and the projection of its model point.
+    vertices : numpy.ndarray, shape (68,)
+        The model vertex of each landmark after the contour step (for the jaw landmarks, the nearer end
+        of the outline segment they were matched to: the jaw line moves with the pose).
+    anchors : numpy.ndarray, shape (68, 2)
+        Vertex pairs of the exact model points.
+    weights : numpy.ndarray, shape (68, 2)
+        Their weights (:meth:`landmark_points`).
+    info : dict
+        ``rms_px`` (over all 68), ``rms_inner_px`` (17-67), ``nfev``, ``rounds``, ``cost``, ``status``,
+        ``time_s``, ``n_identity``, ``expressions`` (the names fitted), ``iod_px`` (the landmarks'
+        outer-eye-corner distance, the unit of ``landmark_sigma``).
     """
 
     pose: Pose
@@ -110,15 +156,45 @@ class FaceFit:
     info: dict = field(default_factory=dict)
 
     def expression_weights(self, mesh) -> dict:
-        """``{name: weight}`` of the 53 expressions."""
+        """The 53 expression weights by name.
+
+        Parameters
+        ----------
+        mesh : solver.model.ict.IctMesh
+            The mesh fitted (its ``expression_names``).
+
+        Returns
+        -------
+        dict of str to float
+        """
         return dict(zip(mesh.expression_names, map(float, self.expression)))
 
     def mesh_vertices(self, mesh) -> np.ndarray:
-        """(V, 3) model-frame vertices of the fitted shape (project them with ``pose.project``)."""
+        """Model-frame vertices of the fitted shape (project them with ``pose.project``).
+
+        Parameters
+        ----------
+        mesh : solver.model.ict.IctMesh
+            The mesh fitted.
+
+        Returns
+        -------
+        numpy.ndarray, shape (V, 3)
+        """
         return mesh.vertices(self.identity, self.expression)
 
     def landmark_points(self, mesh) -> np.ndarray:
-        """(68, 3) model-frame points the landmarks were fitted to (``weights``-mix of the ``anchors``)."""
+        """Model-frame points the landmarks were fitted to (``weights``-mix of the ``anchors``).
+
+        Parameters
+        ----------
+        mesh : solver.model.ict.IctMesh
+            The mesh fitted.
+
+        Returns
+        -------
+        numpy.ndarray, shape (68, 3)
+        """
         idx = np.unique(self.anchors)
         V = mesh.neutral[idx] + np.tensordot(self.identity, mesh.identity[:self.identity.size, idx], axes=1) \
             + np.tensordot(self.expression, mesh.expression[:, idx], axes=1)
@@ -365,8 +441,9 @@ def _solve_round(x0, M, A, B, target, sigma, prior_identity, sparsity, f_scale, 
 def fit_face(landmarks, mesh, *, n_identity: int = 40, expressions=DEFAULT_EXPRESSIONS,
              prior_identity: float = 1.0, sparsity: float = 1.0, landmark_sigma: float = 0.02,
              f_scale: float = 3.0, contour: bool = True, rounds: int = 3, max_nfev: int = 100) -> FaceFit:
-    """Fit pose, identity and expression of the ICT model to 68 landmarks: Eq. 3 of the paper extended to
-    the whole face (jaw line included) and to expressions,
+    """Fit pose, identity and expression of the ICT model to 68 landmarks.
+
+    Eq. 3 of the paper extended to the whole face (jaw line included) and to expressions,
 
         min  sum_j rho(|f P R v_j(w, e) + t - x_j|^2 / sigma^2) + prior_identity |w|^2 + 2 sparsity sum(e)
         over f, R, t, w (identity, prior N(0, 1)) and e in [0, 1]^E (expressions, L1 sparsity prior),
@@ -381,17 +458,49 @@ def fit_face(landmarks, mesh, *, n_identity: int = 40, expressions=DEFAULT_EXPRE
 
     Parameters
     ----------
-    landmarks : (68, 2) photo landmarks (x, y) in pixels, iBUG order (detected or edited)
-    mesh : :class:`solver.model.ict.IctMesh` (:func:`solver.model.ict.load_ict`)
-    n_identity : identity modes fitted (the first ones; the landmarks hardly see the later ones: mode 40
-        moves them by 0.03 cm on average, mode 100 by 0.007 cm)
-    expressions : names or indices of the expressions fitted, or ``"all"``; the others stay 0
-    prior_identity, sparsity : weights of the identity prior |w|^2 and of the L1 prior on e
-    landmark_sigma : landmark noise as a fraction of the outer-eye-corner distance (the unit of the
-        residuals, which makes the fit independent of the photo's resolution)
+    landmarks : array_like, shape (68, 2)
+        Photo landmarks (x, y) in pixels, iBUG order (detected or edited).
+    mesh : solver.model.ict.IctMesh
+        The ICT mesh (:func:`solver.model.ict.load_ict`, or a model's ``ict_mesh()``).
+    n_identity : int, optional
+        Identity modes fitted (the first ones; the landmarks hardly see the later ones: mode 40 moves
+        them by 0.03 cm on average, mode 100 by 0.007 cm).
+    expressions : sequence of str or int, or "all", optional
+        Names or indices of the expressions fitted (default :data:`DEFAULT_EXPRESSIONS`); the others
+        stay 0.
+    prior_identity : float, optional
+        Weight of the identity prior ``|w|^2``.
+    sparsity : float, optional
+        Weight of the L1 prior on ``e``.
+    landmark_sigma : float, optional
+        Landmark noise as a fraction of the outer-eye-corner distance (the unit of the residuals, which
+        makes the fit independent of the photo's resolution).
+    f_scale : float, optional
+        Scale of the soft-L1 loss, in sigmas.
+    contour : bool, optional
+        Re-assign the jaw landmarks to the face's outline each round (False: they stay on their
+        vertices).
+    rounds : int, optional
+        Most rounds of the contour step.
+    max_nfev : int, optional
+        Most function evaluations of each least-squares solve (``scipy.optimize.least_squares``).
 
-    Raises :class:`RelightError` for landmarks of the wrong shape or degenerate landmark sets, and
-    ``ValueError`` for unknown expressions.
+    Returns
+    -------
+    FaceFit
+        Pose, identity, expression, residuals and the fit's ``info``.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        For landmarks of the wrong shape or degenerate landmark sets.
+    ValueError
+        For unknown expressions.
+
+    References
+    ----------
+    Wang et al. 2009, Eq. 2-3; Blanz & Vetter 1999 (the identity prior); the contour correspondence of
+    eos (Huber et al. 2016).
     """
     t_start = time.perf_counter()
     obs = as_landmarks(landmarks)
@@ -469,12 +578,29 @@ def fit_face(landmarks, mesh, *, n_identity: int = 40, expressions=DEFAULT_EXPRE
 
 
 def rendered_landmarks(mesh, pose: Pose, identity=None, expression=None) -> np.ndarray:
-    """The 68 landmarks (68, 2) a landmark detector would mark on a render of the ICT model: the
-    projections of ``mesh.landmarks``, except that a jaw landmark (0-7, 9-16) whose vertex is hidden --
+    """The 68 landmarks a landmark detector would mark on a render of the ICT model.
+
+    The projections of ``mesh.landmarks``, except that a jaw landmark (0-7, 9-16) whose vertex is hidden --
     the far side of a turned head -- moves along its image row to the visible outline of the face part
     in front of it, where a detector puts it. Visibility and outline come from a z-buffer of the mesh
     (:func:`solver.raster.rasterize` at the pose's scale), independently of :func:`fit_face`'s contour step.
     Used for synthetic tests and benchmarks of :func:`fit_face`.
+
+    Parameters
+    ----------
+    mesh : solver.model.ict.IctMesh
+        The ICT mesh.
+    pose : Pose
+        The render's pose.
+    identity : array_like, shape (K,), optional
+        Identity weights (default: the neutral shape).
+    expression : array_like, shape (53,), optional
+        Expression weights (default: none).
+
+    Returns
+    -------
+    numpy.ndarray, shape (68, 2)
+        (x, y) in pixels, iBUG order.
     """
     from .model.ict import PART_NAMES
     from .raster import rasterize
@@ -565,10 +691,22 @@ def fit_plausibility(fit: FaceFit, landmarks, image_shape) -> list[str]:
       photo than :data:`OUTSIDE_MARGIN_IOD` inter-ocular distances, or an inter-ocular distance under
       :data:`MIN_IOD_PX` pixels or over :data:`MAX_IOD_SIDE` times the photo's longer side.
 
-    ``landmarks`` (68, 2) the landmarks ``fit`` was fitted to, ``image_shape`` the photo's (H, W[, C]); or
-    both in the pixels of another scaled and shifted copy of the photo (the full photo of a decomposition
-    solved on a working copy, :mod:`solver.working`): every test but the scale's is invariant to that, and
-    the residual is measured in the fit's own inter-ocular units (``fit.info["iod_px"]``).
+    Parameters
+    ----------
+    fit : FaceFit
+        The landmark fit (:func:`fit_face`).
+    landmarks : array_like, shape (68, 2)
+        The landmarks ``fit`` was fitted to; or those in the pixels of another scaled and shifted copy of
+        the photo (the full photo of a decomposition solved on a working copy, :mod:`solver.working`):
+        every test but the scale's is invariant to that, and the residual is measured in the fit's own
+        inter-ocular units (``fit.info["iod_px"]``).
+    image_shape : tuple of int
+        (H, W[, C]) of the photo ``landmarks`` are in.
+
+    Returns
+    -------
+    list of str
+        One-line warnings; empty when the fit is plausible.
     """
     obs = as_landmarks(landmarks)
     H, W = int(image_shape[0]), int(image_shape[1])

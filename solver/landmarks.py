@@ -56,8 +56,25 @@ UPSAMPLE_SKIP_SIDE = 160.0
 
 
 def as_landmarks(points, *, name: str = "landmarks") -> np.ndarray:
-    """Validated landmarks: a (68, 2) float64 array of finite ``(x, y)`` numbers, or a one-line
-    :class:`solver.errors.RelightError` naming ``name`` (the one landmark check of the package)."""
+    """Validated landmarks (the one landmark check of the package).
+
+    Parameters
+    ----------
+    points : array_like
+        Landmarks to check: 68 ``(x, y)`` points of numbers.
+    name : str, optional
+        What the error message calls them.
+
+    Returns
+    -------
+    numpy.ndarray, shape (68, 2)
+        float64, finite.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        For anything else, in one line naming ``name``.
+    """
     try:
         a = np.array(points)
     except (TypeError, ValueError):
@@ -72,9 +89,26 @@ def as_landmarks(points, *, name: str = "landmarks") -> np.ndarray:
 
 
 def check_landmark_geometry(landmarks) -> np.ndarray:
-    """``landmarks`` (68, 2) if they span a face-like area, else a one-line :class:`RelightError`: the outer
-    eye corners (36, 45) must be more than 1 px apart and the points must not lie on one line (the second
-    singular value of the centred points over 1 px). Returns them unchanged."""
+    """Check that landmarks span a face-like area.
+
+    The outer eye corners (36, 45) must be more than 1 px apart and the points must not lie on one line
+    (the second singular value of the centred points over 1 px).
+
+    Parameters
+    ----------
+    landmarks : array_like, shape (68, 2)
+        Landmarks, e.g. from :func:`as_landmarks`.
+
+    Returns
+    -------
+    array_like
+        ``landmarks``, unchanged.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        For degenerate landmarks (one line).
+    """
     a = np.asarray(landmarks, dtype=np.float64)
     iod = float(np.linalg.norm(a[36] - a[45]))
     spread = np.linalg.svd(a - a.mean(0), compute_uv=False)
@@ -85,12 +119,23 @@ def check_landmark_geometry(landmarks) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Face:
-    """One detected face.
+    """One detected face. Compared by identity (it holds an array).
 
-    ``box`` is ``(left, top, right, bottom)`` in pixel coordinates of the input image (dlib's inclusive
-    rectangle corners), ``landmarks`` a (68, 2) float64 array of ``(x, y)`` in iBUG order, ``score`` the
-    detector's score (``nan`` for a box that did not come from the detector, e.g. a fallback box covering a
-    crop with landmarks from :func:`landmarks_in_box`). Compared by identity (it holds an array).
+    Attributes
+    ----------
+    box : tuple of float
+        ``(left, top, right, bottom)`` in pixel coordinates of the input image (dlib's inclusive rectangle
+        corners).
+    landmarks : numpy.ndarray, shape (68, 2)
+        float64 ``(x, y)`` in iBUG order.
+    score : float
+        The detector's score (``nan`` for a box that did not come from the detector, e.g. a fallback box
+        covering a crop with landmarks from :func:`landmarks_in_box`).
+
+    Raises
+    ------
+    solver.errors.RelightError
+        For a box that is not four numbers or landmarks that are not 68 x 2.
     """
 
     box: tuple[float, float, float, float]
@@ -110,6 +155,7 @@ class Face:
 
     @property
     def area(self) -> float:
+        """The box's area in pixels (0 for an empty box)."""
         left, top, right, bottom = self.box
         return max(0.0, right - left) * max(0.0, bottom - top)
 
@@ -181,8 +227,17 @@ def _get_predictor():
 
 
 def load_detector() -> None:
-    """Load dlib's face detector and the 68-point shape predictor now rather than on the first
-    :func:`detect_faces` (a batch worker's start-up: about 2 s, paid once per process)."""
+    """Load dlib's face detector and the 68-point shape predictor now rather than on the first call.
+
+    A batch worker's start-up: about 2 s, paid once per process instead of in the first
+    :func:`detect_faces`.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        When dlib or the predictor file (``$RELIGHT_SHAPE_PREDICTOR``, else ``face_recognition_models``'
+        file) is missing.
+    """
     _get_detector()
     _get_predictor()
 
@@ -310,16 +365,35 @@ def _detect_once(img: np.ndarray, max_detect_side: int, upsample: int, threshold
 
 def detect_faces(image, *, max_detect_side: int = 800, upsample: int = 1, pad_retry: bool = True,
                  threshold: float = 0.0) -> list[Face]:
-    """Detect faces and their 68 landmarks; largest box first; ``[]`` when there is no face.
+    """Detect faces and their 68 landmarks.
 
-    ``image`` is float (in [0, 1]), uint8 or uint16, H x W or H x W x 3/4 (alpha ignored). The detector runs
-    on a copy whose long side is at most ``max_detect_side`` (never enlarged, except by dlib's ``upsample``
-    doublings of that copy); the shape predictor runs on the full-resolution image. With ``pad_retry``, an
-    image with no detection is tried again padded on every side (``PAD_RETRIES``: black, then
-    edge-replicated), which finds the faces of tight crops; boxes and landmarks are then given in the
-    original image's coordinates (they may lie slightly outside it). ``threshold`` is dlib's detection
-    threshold offset (``adjust_threshold``): negative values also return weaker detections, e.g. faces
-    under extreme side light.
+    The detector is dlib's HOG frontal face detector, the landmarks its 68-point ERT shape predictor.
+
+    Parameters
+    ----------
+    image : array_like, shape (H, W), (H, W, 3) or (H, W, 4)
+        Float in [0, 1], uint8 or uint16; alpha is ignored.
+    max_detect_side : int, optional
+        The detector runs on a copy whose long side is at most this (never enlarged, except by dlib's
+        ``upsample`` doublings of that copy); the shape predictor runs on the full-resolution image.
+    upsample : int, optional
+        dlib's upsampling doublings of the detection copy.
+    pad_retry : bool, optional
+        Try an image with no detection again padded on every side (``PAD_RETRIES``: black, then
+        edge-replicated), which finds the faces of tight crops; boxes and landmarks are then given in
+        the original image's coordinates (they may lie slightly outside it).
+    threshold : float, optional
+        dlib's detection threshold offset (``adjust_threshold``): negative values also return weaker
+        detections, e.g. faces under extreme side light.
+
+    Returns
+    -------
+    list of Face
+        Largest box first; ``[]`` when there is no face.
+
+    References
+    ----------
+    Kazemi & Sullivan, "One millisecond face alignment with an ensemble of regression trees", CVPR 2014.
     """
     if max_detect_side < 1:
         raise RelightError(f"max_detect_side must be positive, got {max_detect_side}")
@@ -363,9 +437,25 @@ CROP_AREA = 0.4
 
 
 def find_faces(image, *, weak_score: float = WEAK_SCORE, crop_score: float = CROP_SCORE) -> list[Face]:
-    """The faces the solver works on, largest first (possibly none): :func:`detect_faces` at dlib's
-    threshold, or when that finds none, its weaker detections scoring at least ``weak_score``, or at least
-    ``crop_score`` when they cover :data:`CROP_AREA` of the image."""
+    """The faces the solver works on.
+
+    :func:`detect_faces` at dlib's threshold, or when that finds none, its weaker detections scoring at
+    least ``weak_score``, or at least ``crop_score`` when they cover :data:`CROP_AREA` of the image.
+
+    Parameters
+    ----------
+    image : array_like
+        As for :func:`detect_faces`.
+    weak_score : float, optional
+        Lowest score of a weak detection anywhere (default :data:`WEAK_SCORE`).
+    crop_score : float, optional
+        Lowest score of a weak detection that fills the image (default :data:`CROP_SCORE`).
+
+    Returns
+    -------
+    list of Face
+        Largest first; possibly empty.
+    """
     faces = detect_faces(image)
     if faces:
         return faces
@@ -394,14 +484,28 @@ def _overlap(a, b) -> float:
 
 
 def orientation_scores(image, face: Face, *, threshold: float = -2.0) -> tuple[float, float]:
-    """``(upright, turned)``: the best detector scores (dlib's, as :attr:`Face.score`) of a face at
-    ``face``'s place in a crop around it as it is and turned 180 degrees (``-inf``: none down to
-    ``threshold``). Both on the same small crop (:data:`ORIENTATION_MARGIN`, :data:`ORIENTATION_FACE_PX`),
-    so they compare like with like and cost two detections of a few hundred pixels.
+    """The detector's scores of a face as it is and turned 180 degrees.
 
-    The shape predictor puts its 68 points in upright order inside any box, so the landmarks of an
-    upside-down face look upright and fit the model well: only the photo tells. An upright face scores
-    higher as it is; an upside-down one higher turned."""
+    Both are taken on the same small crop around the face (:data:`ORIENTATION_MARGIN`,
+    :data:`ORIENTATION_FACE_PX`), so they compare like with like and cost two detections of a few
+    hundred pixels. The shape predictor puts its 68 points in upright order inside any box, so the
+    landmarks of an upside-down face look upright and fit the model well: only the photo tells. An
+    upright face scores higher as it is; an upside-down one higher turned.
+
+    Parameters
+    ----------
+    image : array_like
+        The photo, as for :func:`detect_faces`.
+    face : Face
+        The face whose place is scored (detections overlapping its box by half).
+    threshold : float, optional
+        dlib's threshold offset: lower scores count as none.
+
+    Returns
+    -------
+    upright, turned : float
+        The best scores (dlib's, as :attr:`Face.score`); ``-inf`` for none down to ``threshold``.
+    """
     img = _to_uint8(image)
     H, W = img.shape[:2]
     left, top, right, bottom = face.box
@@ -429,10 +533,25 @@ def orientation_scores(image, face: Face, *, threshold: float = -2.0) -> tuple[f
 
 
 def turned_score(image, face: Face, *, threshold: float = CROP_SCORE) -> float:
-    """The best detector score of a face at ``face``'s place (boxes overlapping by half the smaller) in the
-    whole ``image`` turned 180 degrees, or ``-inf`` when there is none down to ``threshold``: one detection
-    of the photo (:func:`detect_faces`' resolution). For a weak detection (score < 0), which may be a box
-    around an upside-down face too small within it for :func:`orientation_scores`' crop."""
+    """The best detector score at a face's place in the whole photo turned 180 degrees.
+
+    One detection of the photo (:func:`detect_faces`' resolution), for a weak detection (score < 0), which
+    may be a box around an upside-down face too small within it for :func:`orientation_scores`' crop.
+
+    Parameters
+    ----------
+    image : array_like
+        The photo.
+    face : Face
+        The face; detections overlapping its box by half the smaller count.
+    threshold : float, optional
+        dlib's threshold offset (default :data:`CROP_SCORE`).
+
+    Returns
+    -------
+    float
+        The score, or ``-inf`` when there is none down to ``threshold``.
+    """
     img = _to_uint8(image)
     H, W = img.shape[:2]
     best = float("-inf")
@@ -443,10 +562,24 @@ def turned_score(image, face: Face, *, threshold: float = CROP_SCORE) -> float:
 
 
 def looks_upside_down(image, face: Face) -> bool:
-    """Whether ``face`` of ``image`` is upside down: :func:`orientation_scores`' turned score beats the
-    upright one by :data:`UPSIDE_DOWN_MARGIN`; or, for a weak detection (score < 0, what
-    :func:`find_faces` accepts when nothing is found at dlib's threshold), :func:`turned_score` reaches
-    dlib's threshold (0) and beats the face's own score by the margin."""
+    """Whether a detected face is upside down.
+
+    True when :func:`orientation_scores`' turned score beats the upright one by
+    :data:`UPSIDE_DOWN_MARGIN`; or, for a weak detection (score < 0, what :func:`find_faces` accepts when
+    nothing is found at dlib's threshold), when :func:`turned_score` reaches dlib's threshold (0) and
+    beats the face's own score by the margin.
+
+    Parameters
+    ----------
+    image : array_like
+        The photo.
+    face : Face
+        One of its faces.
+
+    Returns
+    -------
+    bool
+    """
     upright, turned = orientation_scores(image, face)
     if np.isfinite(turned) and turned > upright + UPSIDE_DOWN_MARGIN:
         return True
@@ -457,8 +590,25 @@ def looks_upside_down(image, face: Face) -> bool:
 
 
 def pick_face(faces: list[Face], index: int) -> Face:
-    """``faces[index]`` (0 = the largest); a one-line :class:`RelightError` for an index out of range (a
-    negative index is never counted from the end)."""
+    """The face ``--face N`` names.
+
+    Parameters
+    ----------
+    faces : list of Face
+        Largest first, as :func:`find_faces` gives them.
+    index : int
+        0 = the largest; a negative index is never counted from the end.
+
+    Returns
+    -------
+    Face
+        ``faces[index]``.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        For an index out of range (one line saying how many faces there are).
+    """
     n = len(faces)
     if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < n:
         have = f"faces 0 to {n - 1}" if n > 1 else ("only face 0" if n == 1 else "no face")
@@ -467,11 +617,28 @@ def pick_face(faces: list[Face], index: int) -> Face:
 
 
 def landmarks_in_box(image, box) -> np.ndarray:
-    """The 68 landmarks (68 x 2 float64, ``(x, y)``) predicted in ``box`` = (left, top, right, bottom).
+    """The 68 landmarks the shape predictor puts in a given box.
 
     For a box that did not come from :func:`detect_faces` (a user's, or one covering a whole crop). The
     predictor was trained on dlib detector boxes, which cover brows to chin and roughly ear to ear, so
     a box of that extent gives the best result.
+
+    Parameters
+    ----------
+    image : array_like
+        The photo, as for :func:`detect_faces`.
+    box : sequence of float
+        ``(left, top, right, bottom)`` in pixels.
+
+    Returns
+    -------
+    numpy.ndarray, shape (68, 2)
+        float64 ``(x, y)``, iBUG order.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        For a box that is not four finite numbers.
     """
     b = tuple(float(v) for v in box)
     if len(b) != 4 or not np.all(np.isfinite(b)):
@@ -480,7 +647,23 @@ def landmarks_in_box(image, box) -> np.ndarray:
 
 
 def read_pts(path) -> np.ndarray:
-    """Read an iBUG ``.pts`` file: (n, 2) float64 0-based pixel coordinates (the file's 1-based minus 1)."""
+    """Read an iBUG ``.pts`` file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, 2)
+        float64 0-based pixel coordinates (the file's 1-based ones minus 1).
+
+    Raises
+    ------
+    solver.errors.RelightError
+        For an unreadable file, no ``{ ... }`` block, a bad point line or a wrong point count.
+    """
     path = Path(path)
     try:
         text = path.read_text()
@@ -506,7 +689,20 @@ def read_pts(path) -> np.ndarray:
 
 
 def write_pts(path, pts) -> None:
-    """Write (n, 2) 0-based pixel coordinates as an iBUG ``.pts`` file (1-based)."""
+    """Write 0-based pixel coordinates as an iBUG ``.pts`` file (1-based).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file (replaced if it exists).
+    pts : array_like, shape (n, 2)
+        0-based ``(x, y)``.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        For points that are not n x 2.
+    """
     p = np.asarray(pts, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2:
         raise RelightError(f"points must be n x 2, got shape {p.shape}")
@@ -518,6 +714,15 @@ def normalized_mean_error(pred, gt) -> float:
     """Mean point-to-point error over the 68 points divided by the outer-eye-corner distance of ``gt``.
 
     The inter-ocular normalisation of 300-W: iBUG points 37 and 46 (0-based 36 and 45).
+
+    Parameters
+    ----------
+    pred, gt : array_like, shape (68, 2)
+        Predicted and ground-truth landmarks.
+
+    Returns
+    -------
+    float
     """
     p, g = np.asarray(pred, dtype=np.float64), np.asarray(gt, dtype=np.float64)
     if p.shape != (N_LANDMARKS, 2) or g.shape != (N_LANDMARKS, 2):
