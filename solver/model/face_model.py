@@ -42,6 +42,28 @@ PCA_BLOCKS = ("shape", "normals", "normal_detail", "albedo", "shb")
 class FaceModel:
     """The face model: appearance on the ICT face UV texels, the ICT shape and mesh.
 
+    N is the number of face texels, V of vertices, M of training subjects. The main fields:
+
+    Attributes
+    ----------
+    mask : numpy.ndarray of bool, shape (R, R)
+        The face texels of the UV tile (rows from the top, :mod:`solver.model.uv`).
+    albedo, normals, normal_detail, shb : solver.model.pca.PCA
+        The appearance blocks: albedo (D = N, Eq. 1, 17), absolute normals (D = 3N, Eq. 19), measured minus
+        fitted-mesh normals (D = 3N), SH basis images ``b = rho H(n)`` (D = 9N, Eq. 7-9).
+    shape : solver.model.pca.PCA
+        The ICT identity modes kept (mean: the neutral, 3V, cm).
+    expression : numpy.ndarray, shape (53, V, 3)
+        The ICT expression blendshapes (weights in [0, 1]).
+    observed : numpy.ndarray, shape (N,)
+        How well the Yale crops saw each texel (0: completed, not measured).
+    region_labels, region_components, region_pairs, region_sigma : numpy.ndarray
+        The MRF's region statistics (Eq. 17-18) on a ``region_size`` texel grid.
+    meta : dict
+        Format, version, subjects, build figures.
+
+    Notes
+    -----
     Texel frame: ``mask`` (R, R) (rows from the top, :mod:`solver.model.uv`), per texel (row-major)
     ``texel_triangle`` (N,) into ``triangles``, ``texel_vertex`` (N, 3), ``texel_bary`` (N, 3),
     ``texel_region`` (N,) into :data:`solver.model.uv.REGION_NAMES`, ``observed`` (N,) the mean over the
@@ -98,14 +120,29 @@ class FaceModel:
     _derived: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def derived(self, key, compute):
-        """The value ``compute()`` derived from this model, computed once per ``key`` and kept with the
-        model (the MRF's region models for a grid size, :mod:`solver.mrf`; the meshes)."""
+        """A value derived from this model, computed once per ``key`` and kept with the model.
+
+        For the MRF's region models of a grid size (:mod:`solver.mrf`), the meshes, the texel frame.
+
+        Parameters
+        ----------
+        key : hashable
+            What is derived.
+        compute : callable
+            ``compute()`` gives the value the first time.
+
+        Returns
+        -------
+        object
+            The kept value.
+        """
         if key not in self._derived:
             self._derived[key] = compute()
         return self._derived[key]
 
     @property
     def canonical_size(self) -> tuple[int, int]:
+        """(R, R): the UV tile's shape."""
         return tuple(int(v) for v in self.mask.shape)
 
     @property
@@ -115,34 +152,59 @@ class FaceModel:
 
     @property
     def subjects(self) -> list[str]:
+        """The Yale B subjects the model was built from."""
         return list(self.meta.get("subjects", []))
 
     @property
     def resolution(self) -> int:
+        """R: texels per side of the UV tile."""
         return int(self.mask.shape[0])
 
     @property
     def n_texels(self) -> int:
+        """The face texels (:attr:`n_pixels`)."""
         return self.n_pixels
 
     @property
     def n_identity(self) -> int:
+        """The identity modes kept."""
         return int(self.shape.components.shape[0])
 
     @property
     def frame(self) -> TexelFrame:
+        """The :class:`solver.model.uv.TexelFrame` of the face texels."""
         return self.derived("frame", lambda: TexelFrame(self.resolution, self.mask, self.texel_triangle,
                                                         self.texel_vertex, self.texel_bary))
 
     def to_image(self, values, fill=0.0) -> np.ndarray:
+        """Per-texel ``values`` (N, ...) as an (R, R, ...) image, ``fill`` outside the face."""
         return self.frame.to_image(values, fill)
 
     def identity_modes(self) -> np.ndarray:
-        """(K, V, 3) ICT identity offsets for weights ~ N(0, 1)."""
+        """ICT identity offsets for weights ~ N(0, 1).
+
+        Returns
+        -------
+        numpy.ndarray, shape (K, V, 3)
+            cm.
+        """
         return (self.shape.components * self.shape.std[:, None]).reshape(self.n_identity, -1, 3)
 
     def vertices(self, identity=None, expression=None) -> np.ndarray:
-        """(V, 3) vertices: neutral + identity . modes + expression . blendshapes (cm)."""
+        """Vertices of a shape: neutral + identity . modes + expression . blendshapes.
+
+        Parameters
+        ----------
+        identity : array_like, shape (K,), optional
+            Identity weights (N(0, 1) prior; default 0).
+        expression : array_like, shape (53,), optional
+            Expression weights in [0, 1] (default 0).
+
+        Returns
+        -------
+        numpy.ndarray, shape (V, 3)
+            cm, model frame.
+        """
         return self.ict_mesh().vertices(identity, expression)
 
     def ict_mesh(self) -> IctMesh:
@@ -163,6 +225,7 @@ class FaceModel:
         return self.derived("render_mesh", lambda: render_mesh(self.ict_mesh(), self.resolution))
 
     def summary(self) -> str:
+        """The text ``relight model info`` prints: subjects, texel frame, shape, PCA blocks, build figures."""
         m = self.meta
         lines = [f"relight face model v{m.get('format_version')} ({m.get('source', '?')})",
                  f"  built from {len(self.subjects)} subjects: {', '.join(self.subjects)}",
@@ -190,8 +253,31 @@ def _orthonormal_rows(C) -> np.ndarray:
 
 
 def save_model(model: FaceModel, path, *, overwrite: bool = False) -> Path:
-    """Write ``model`` to ``path`` (``.npz``, compressed) atomically. Large arrays are float16: PCA rows
-    (scaled by sqrt(D)), exemplar albedo, region components, expression blendshapes."""
+    """Write a model file (``.npz``, compressed) atomically.
+
+    Large arrays are float16: PCA rows (scaled by sqrt(D)), exemplar albedo, region components, expression
+    blendshapes.
+
+    Parameters
+    ----------
+    model : FaceModel
+        The model.
+    path : str or os.PathLike
+        The file, ending in ``.npz``.
+    overwrite : bool, optional
+        Replace an existing file.
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+
+    Raises
+    ------
+    solver.errors.ModelError
+        For a path not ending in ``.npz``, an existing file without ``overwrite``, a missing folder or a
+        failed write.
+    """
     path = model_output_path(path, overwrite)
     arrays = {
         "mask": model.mask, "texel_triangle": model.texel_triangle.astype(np.int32),
@@ -222,7 +308,26 @@ def save_model(model: FaceModel, path, *, overwrite: bool = False) -> Path:
 
 
 def model_from_arrays(data: dict, meta: dict, path) -> FaceModel:
-    """The :class:`FaceModel` of a model file's arrays and metadata (:func:`read_model_npz`)."""
+    """The :class:`FaceModel` of a model file's arrays and metadata.
+
+    Parameters
+    ----------
+    data : dict of str to numpy.ndarray
+        The arrays, as :func:`read_model_npz` gives them.
+    meta : dict
+        The metadata.
+    path : str or os.PathLike
+        The file, for messages.
+
+    Returns
+    -------
+    FaceModel
+
+    Raises
+    ------
+    solver.errors.ModelError
+        When an array is missing or malformed.
+    """
     try:
         blocks = {}
         for name in PCA_BLOCKS:
@@ -248,13 +353,35 @@ def model_from_arrays(data: dict, meta: dict, path) -> FaceModel:
 
 
 def shipped_model_path() -> Path:
-    """Path of the model shipped in the package's ``resources/``."""
+    """Path of the model shipped in the package's ``resources/``.
+
+    Returns
+    -------
+    pathlib.Path
+    """
     return Path(str(resources.files("solver.resources").joinpath(DEFAULT_MODEL_NAME)))
 
 
 def model_output_path(path, overwrite: bool) -> Path:
-    """``path`` as a model file to write: ``.npz``, not an existing file without ``overwrite``, in an
-    existing folder; else a one-line :class:`ModelError` (shared by both model formats)."""
+    """Check a path as a model file to write (shared by both model formats).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write.
+    overwrite : bool
+        Whether an existing file may be replaced.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    solver.errors.ModelError
+        For a path not ending in ``.npz``, an existing file without ``overwrite``, or a folder that does
+        not exist (one line).
+    """
     path = Path(path)
     if path.suffix != ".npz":
         raise ModelError(f"model file must end in .npz: {path}")
@@ -266,8 +393,29 @@ def model_output_path(path, overwrite: bool) -> Path:
 
 
 def write_model_npz(path: Path, arrays: dict, meta: dict, *, overwrite: bool = False) -> Path:
-    """``arrays`` and ``meta`` (as the ``meta_json`` array) in one compressed ``.npz``, written atomically
-    (both model formats)."""
+    """Write arrays and metadata as one compressed ``.npz``, atomically (both model formats).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file.
+    arrays : dict of str to numpy.ndarray
+        The arrays.
+    meta : dict
+        JSON-serializable metadata, stored as the ``meta_json`` array.
+    overwrite : bool, optional
+        Replace an existing file.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    solver.errors.ModelError
+        When the file exists without ``overwrite`` or cannot be written.
+    """
     arrays = dict(arrays, meta_json=np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8))
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
@@ -276,8 +424,25 @@ def write_model_npz(path: Path, arrays: dict, meta: dict, *, overwrite: bool = F
 
 
 def read_model_npz(path):
-    """``(arrays, meta)`` of a model file (both formats): every array of the ``.npz`` and its decoded
-    ``meta_json``; a one-line :class:`ModelError` when it is missing, unreadable or has no metadata."""
+    """Read a model file (both formats).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.npz`` file.
+
+    Returns
+    -------
+    arrays : dict of str to numpy.ndarray
+        Every array of the file but ``meta_json``.
+    meta : dict
+        Its decoded ``meta_json``.
+
+    Raises
+    ------
+    solver.errors.ModelError
+        When the file is missing, unreadable or has no metadata (one line).
+    """
     path = Path(path)
     if not path.is_file():
         raise ModelError(f"face model not found: {path}")
@@ -294,8 +459,22 @@ def read_model_npz(path):
 
 
 def load_model(path=None) -> FaceModel:
-    """Load a model file (:func:`save_model`); ``path=None`` loads the model shipped with relight. A missing,
-    unreadable or foreign file, or one of another format version, is a one-line :class:`ModelError`."""
+    """Load a model file (:func:`save_model`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike, optional
+        The file; None loads the model shipped with relight (``resources/face_model.npz``).
+
+    Returns
+    -------
+    FaceModel
+
+    Raises
+    ------
+    solver.errors.ModelError
+        For a missing, unreadable or foreign file, or one of another format version (one line).
+    """
     path = shipped_model_path() if path is None else Path(path)
     data, meta = read_model_npz(path)
     if meta.get("format") != FORMAT:

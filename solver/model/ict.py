@@ -74,10 +74,30 @@ _FILES = ("shapes.npz", "generic_neutral_mesh.obj", "vertex_indices.json")
 class IctMesh:
     """The ICT Face Model Light, as :func:`load_ict` reads it.
 
-    ``neutral`` (V, 3) float64 cm; ``identity`` (100, V, 3) and ``expression`` (53, V, 3) float32 offsets;
-    ``identity_names``, ``expression_names``; ``triangles`` (T, 3) vertex indices; ``triangle_uv`` (T, 3)
-    indices into ``uv`` (U, 2) (UV in [0, 1], v up); ``triangle_part`` (T,) index into
-    :data:`PART_NAMES`; ``landmarks`` (68,) vertex indices in the iBUG/Multi-PIE order.
+    Attributes
+    ----------
+    neutral : numpy.ndarray, shape (V, 3)
+        float64, cm, model frame (x right, y up, z toward the viewer).
+    identity : numpy.ndarray, shape (100, V, 3)
+        float32 identity offsets (weights N(0, 1)).
+    expression : numpy.ndarray, shape (53, V, 3)
+        float32 expression blendshape offsets (weights in [0, 1]).
+    identity_names, expression_names : tuple of str
+        The modes' names (ARKit names for the expressions).
+    triangles : numpy.ndarray, shape (T, 3)
+        Vertex indices.
+    triangle_uv : numpy.ndarray, shape (T, 3)
+        Indices into ``uv``.
+    uv : numpy.ndarray, shape (U, 2)
+        UV in [0, 1], v up.
+    triangle_part : numpy.ndarray, shape (T,)
+        Each triangle's part, an index into :data:`PART_NAMES`.
+    landmarks : numpy.ndarray, shape (68,)
+        Vertex indices in the iBUG/Multi-PIE order.
+
+    References
+    ----------
+    R. Li et al., "Learning Formation of Physically-Based Face Attributes", CVPR 2020 (ICT-FaceKit).
     """
 
     neutral: np.ndarray
@@ -93,16 +113,39 @@ class IctMesh:
 
     @property
     def n_vertices(self) -> int:
+        """V, the vertex count."""
         return int(self.neutral.shape[0])
 
     def part_mask(self, *names) -> np.ndarray:
-        """(T,) bool: the triangles of the named parts."""
+        """The triangles of the named parts.
+
+        Parameters
+        ----------
+        *names : str
+            Part names of :data:`PART_NAMES`.
+
+        Returns
+        -------
+        numpy.ndarray of bool, shape (T,)
+        """
         ids = [PART_NAMES.index(n) for n in names]
         return np.isin(self.triangle_part, ids)
 
     def vertices(self, identity=None, expression=None) -> np.ndarray:
-        """(V, 3) float64 vertices of a shape: neutral + identity weights . identity + expression . expression
-        (weights may be shorter than the number of modes: the first ones)."""
+        """Vertices of a shape: neutral + identity weights . identity + expression weights . expression.
+
+        Parameters
+        ----------
+        identity : array_like, shape (K,), optional
+            Weights of the first K identity modes (K may be fewer than the modes).
+        expression : array_like, shape (E,), optional
+            Weights of the first E expressions.
+
+        Returns
+        -------
+        numpy.ndarray, shape (V, 3)
+            float64, cm.
+        """
         v = self.neutral.copy()
         if identity is not None and np.size(identity):
             w = np.asarray(identity, dtype=np.float64)
@@ -114,7 +157,13 @@ class IctMesh:
 
 
 def default_ict_folder() -> Path:
-    """``$RELIGHT_ICT``, or ``../shared/data/ict-facekit`` beside the project (where the data is laid)."""
+    """Where the ICT-FaceKit data is read from.
+
+    Returns
+    -------
+    pathlib.Path
+        ``$RELIGHT_ICT``, or ``../shared/data/ict-facekit`` beside the project (where the data is laid).
+    """
     env = os.environ.get(ICT_ENV)
     if env:
         return Path(env)
@@ -151,10 +200,24 @@ def _read_obj(path: Path):
 
 
 def load_ict(folder=None) -> IctMesh:
-    """Read the ICT Face Model Light from ``folder`` (default :func:`default_ict_folder`).
+    """Read the ICT Face Model Light.
 
-    Raises :class:`solver.errors.ModelError` with a one-line message when the folder or one of its
-    files is missing, unreadable, or does not hold the expected arrays.
+    Parameters
+    ----------
+    folder : str or os.PathLike, optional
+        The ICT-FaceKit folder (default :func:`default_ict_folder`).
+
+    Returns
+    -------
+    IctMesh
+        26,719 vertices, 100 identity modes, 53 expression blendshapes, per-corner UVs, parts and the 68
+        landmark vertices.
+
+    Raises
+    ------
+    solver.errors.ModelError
+        With a one-line message when the folder or one of its files is missing, unreadable, or does not
+        hold the expected arrays.
     """
     folder = default_ict_folder() if folder is None else Path(folder)
     if not folder.is_dir():

@@ -44,21 +44,61 @@ MODEL_PARTS = ("face", "head_neck", "mouth_socket", "eye_socket_left", "eye_sock
 
 
 def uv_to_texel(uv, resolution: int) -> np.ndarray:
-    """(..., 2) UV (v up) -> texel coordinates ``(x, y)`` = (column, row from the top), centres at integers."""
+    """UV coordinates as texel coordinates.
+
+    Parameters
+    ----------
+    uv : array_like, shape (..., 2)
+        UV in [0, 1], v up.
+    resolution : int
+        Texels per side of the tile.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 2)
+        ``(x, y)`` = (column, row from the top), texel centres at integers.
+    """
     uv = np.asarray(uv, dtype=np.float64)
     return np.stack([uv[..., 0] * resolution - 0.5, (1.0 - uv[..., 1]) * resolution - 0.5], axis=-1)
 
 
 def texel_to_uv(xy, resolution: int) -> np.ndarray:
-    """Inverse of :func:`uv_to_texel`."""
+    """Texel coordinates as UV: the inverse of :func:`uv_to_texel`.
+
+    Parameters
+    ----------
+    xy : array_like, shape (..., 2)
+        (column, row from the top).
+    resolution : int
+        Texels per side of the tile.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 2)
+        UV, v up.
+    """
     xy = np.asarray(xy, dtype=np.float64)
     return np.stack([(xy[..., 0] + 0.5) / resolution, 1.0 - (xy[..., 1] + 0.5) / resolution], axis=-1)
 
 
 def vertex_normals(vertices, triangles) -> np.ndarray:
-    """(V, 3) unit area-weighted vertex normals (sum of the incident triangles' cross products;
-    counter-clockwise triangles face outward, as the ICT mesh is wound). Vertices of no triangle get
-    (0, 0, 1)."""
+    """Unit area-weighted vertex normals.
+
+    The sum of the incident triangles' cross products; counter-clockwise triangles face outward, as the
+    ICT mesh is wound.
+
+    Parameters
+    ----------
+    vertices : array_like, shape (V, 3)
+        Vertex positions.
+    triangles : array_like of int, shape (T, 3)
+        Vertex indices.
+
+    Returns
+    -------
+    numpy.ndarray, shape (V, 3)
+        Unit normals; (0, 0, 1) for vertices of no triangle.
+    """
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles, dtype=np.int64)
     fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])       # 2 x area, outward
@@ -74,9 +114,21 @@ def vertex_normals(vertices, triangles) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class TexelFrame:
-    """The face tile's texels: ``mask`` (R, R) and, per texel (row-major), the mesh ``triangle`` it lies
-    in (index into the mesh's triangle list), that triangle's ``vertex`` ids (N, 3) and the texel centre's
-    barycentric coordinates ``bary`` (N, 3)."""
+    """The face tile's texels and where each lies on the mesh.
+
+    Attributes
+    ----------
+    resolution : int
+        R, texels per side.
+    mask : numpy.ndarray of bool, shape (R, R)
+        The texels covered by the part.
+    triangle : numpy.ndarray, shape (N,)
+        Per texel (row-major), the mesh triangle it lies in (index into the mesh's triangle list).
+    vertex : numpy.ndarray, shape (N, 3)
+        That triangle's vertex ids.
+    bary : numpy.ndarray, shape (N, 3)
+        The texel centre's barycentric coordinates.
+    """
 
     resolution: int
     mask: np.ndarray
@@ -86,22 +138,47 @@ class TexelFrame:
 
     @property
     def n_texels(self) -> int:
+        """N, the texels of the part."""
         return int(self.triangle.size)
 
     def texel_xy(self) -> np.ndarray:
-        """(N, 2) texel coordinates (column, row) of the texels, row-major."""
+        """Texel coordinates (column, row) of the texels, row-major.
+
+        Returns
+        -------
+        numpy.ndarray, shape (N, 2)
+        """
         r, c = np.nonzero(self.mask)
         return np.stack([c, r], axis=1).astype(np.float64)
 
     def evaluate(self, values) -> np.ndarray:
-        """Per-vertex values (V, ...) at the texels (N, ...): the barycentric combination of each texel's
-        triangle corners."""
+        """Per-vertex values at the texels: the barycentric combination of each texel's triangle corners.
+
+        Parameters
+        ----------
+        values : array_like, shape (V, ...)
+            Per-vertex values.
+
+        Returns
+        -------
+        numpy.ndarray, shape (N, ...)
+        """
         v = np.asarray(values, dtype=np.float64)
         b = self.bary.reshape(self.bary.shape + (1,) * (v.ndim - 1))
         return (b * v[self.vertex]).sum(axis=1)
 
     def matrix(self, n_vertices: int):
-        """:meth:`evaluate` as a scipy.sparse CSR matrix (N, V): ``S @ values == evaluate(values)``."""
+        """:meth:`evaluate` as a sparse matrix: ``S @ values == evaluate(values)``.
+
+        Parameters
+        ----------
+        n_vertices : int
+            V, the mesh's vertex count.
+
+        Returns
+        -------
+        scipy.sparse.csr_matrix, shape (N, V)
+        """
         from scipy.sparse import csr_matrix
 
         N = self.n_texels
@@ -109,7 +186,19 @@ class TexelFrame:
                           shape=(N, n_vertices))
 
     def to_image(self, values, fill=0.0) -> np.ndarray:
-        """Scatter per-texel values (N, ...) into a texel image (R, R, ...)."""
+        """Scatter per-texel values into a texel image.
+
+        Parameters
+        ----------
+        values : array_like, shape (N, ...)
+            Per-texel values.
+        fill : float, optional
+            The value outside the mask.
+
+        Returns
+        -------
+        numpy.ndarray, shape (R, R, ...)
+        """
         v = np.asarray(values)
         out = np.full(self.mask.shape + v.shape[1:], fill, dtype=v.dtype if v.dtype.kind == "f" else float)
         out[self.mask] = v
@@ -122,6 +211,24 @@ def texel_frame(mesh, resolution: int = DEFAULT_RESOLUTION, part: str = "face") 
     Each triangle corner is its own raster vertex (so UV seams need no care); the interpolated attributes
     are the corners' unit vectors, i.e. the barycentric coordinates. The UV chart does not overlap itself,
     so the (constant) depth plays no part.
+
+    Parameters
+    ----------
+    mesh : solver.model.ict.IctMesh
+        The ICT mesh.
+    resolution : int, optional
+        Texels per side (default :data:`DEFAULT_RESOLUTION`).
+    part : str, optional
+        The mesh part whose UV tile is rasterized.
+
+    Returns
+    -------
+    TexelFrame
+
+    Raises
+    ------
+    ValueError
+        For a resolution under 8.
     """
     R = int(resolution)
     if R < 8:
@@ -144,8 +251,19 @@ def texel_frame(mesh, resolution: int = DEFAULT_RESOLUTION, part: str = "face") 
 
 
 def landmark_uv(mesh) -> np.ndarray:
-    """(68, 2) UV of the 68 landmark vertices (the UV of their first corner in the face part; the face
-    landmarks lie on no UV seam)."""
+    """UV of the 68 landmark vertices.
+
+    The UV of each one's first corner in the face part (the face landmarks lie on no UV seam).
+
+    Parameters
+    ----------
+    mesh : solver.model.ict.IctMesh
+        The ICT mesh.
+
+    Returns
+    -------
+    numpy.ndarray, shape (68, 2)
+    """
     face = mesh.part_mask("face")
     tri = mesh.triangles[face].ravel()
     tuv = mesh.triangle_uv[face].ravel()
@@ -161,7 +279,7 @@ def _scaled(points, factor):
 
 
 def region_labels(frame: TexelFrame, mesh) -> np.ndarray:
-    """(N,) region label per texel, indices into :data:`REGION_NAMES`.
+    """Region label per texel, indices into :data:`REGION_NAMES`.
 
     Drawn in texel space (``cv2.fillPoly``) from the landmarks' UVs (:func:`landmark_uv`), in this order
     (later ones win):
@@ -173,6 +291,17 @@ def region_labels(frame: TexelFrame, mesh) -> np.ndarray:
     * lip: the outer lip contour (48-59) scaled by 1.1 (the mouth opening is a hole in the UV chart).
 
     The rest is skin.
+
+    Parameters
+    ----------
+    frame : TexelFrame
+        The face tile's texels.
+    mesh : solver.model.ict.IctMesh
+        The ICT mesh (its landmark vertices).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
     """
     import cv2
 
@@ -197,11 +326,20 @@ def region_labels(frame: TexelFrame, mesh) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class RenderMesh:
-    """The model mesh split at UV seams for rasterization: render vertex ``k`` is mesh vertex
-    ``vertex[k]`` with texel coordinates ``texel[k]`` (:func:`uv_to_texel` of its UV; only the face part's
-    corners index the face texels, other parts' UVs lie in other tiles or, for the eyeballs, in their own
-    texture); ``triangles`` (T, 3) index render vertices, ``part`` (T,) is the triangle's part index into
-    :data:`solver.model.ict.PART_NAMES`."""
+    """The model mesh split at UV seams for rasterization.
+
+    Attributes
+    ----------
+    vertex : numpy.ndarray, shape (K,)
+        Render vertex ``k`` is mesh vertex ``vertex[k]``.
+    texel : numpy.ndarray, shape (K, 2)
+        Its texel coordinates (:func:`uv_to_texel` of its UV; only the face part's corners index the face
+        texels, other parts' UVs lie in other tiles or, for the eyeballs, in their own texture).
+    triangles : numpy.ndarray, shape (T, 3)
+        Render vertex indices.
+    part : numpy.ndarray, shape (T,)
+        Each triangle's part, an index into :data:`solver.model.ict.PART_NAMES`.
+    """
 
     vertex: np.ndarray
     texel: np.ndarray
@@ -210,9 +348,23 @@ class RenderMesh:
 
 
 def unique_pairs(a, b) -> tuple[np.ndarray, np.ndarray]:
-    """``np.unique(np.stack([a, b], 1), axis=0, return_inverse=True)`` of two equal-length arrays of
-    non-negative integers: the distinct ``(a, b)`` pairs (P, 2) int64 in lexicographic order and each
-    input's index among them. By one int64 key a pair: ``axis=0`` sorts rows as opaque records, ~10x slower."""
+    """The distinct ``(a, b)`` pairs of two integer arrays, and each input's index among them.
+
+    ``np.unique(np.stack([a, b], 1), axis=0, return_inverse=True)``, by one int64 key a pair: ``axis=0``
+    sorts rows as opaque records, ~10x slower.
+
+    Parameters
+    ----------
+    a, b : array_like of int, shape (n,)
+        Non-negative integers, equal lengths.
+
+    Returns
+    -------
+    pairs : numpy.ndarray, shape (P, 2), int64
+        Lexicographic order.
+    inverse : numpy.ndarray, shape (n,)
+        ``pairs[inverse] == stack([a, b], 1)``.
+    """
     a = np.asarray(a, dtype=np.int64).ravel()
     b = np.asarray(b, dtype=np.int64).ravel()
     base = int(b.max()) + 1 if b.size else 1
@@ -221,7 +373,21 @@ def unique_pairs(a, b) -> tuple[np.ndarray, np.ndarray]:
 
 
 def render_mesh(mesh, resolution: int = DEFAULT_RESOLUTION, parts=MODEL_PARTS) -> RenderMesh:
-    """One render vertex per distinct (vertex, UV) corner pair of the triangles of ``parts``."""
+    """The mesh split at UV seams: one render vertex per distinct (vertex, UV) corner pair.
+
+    Parameters
+    ----------
+    mesh : solver.model.ict.IctMesh
+        The ICT mesh.
+    resolution : int, optional
+        Texels per side of the UV tile.
+    parts : sequence of str, optional
+        The parts kept (default :data:`MODEL_PARTS`).
+
+    Returns
+    -------
+    RenderMesh
+    """
     keep = np.nonzero(mesh.part_mask(*parts))[0]
     pairs, inverse = unique_pairs(mesh.triangles[keep].ravel(), mesh.triangle_uv[keep].ravel())
     return RenderMesh(vertex=pairs[:, 0].astype(np.int64),
