@@ -1,7 +1,6 @@
 # `make docs` builds this site into site/ (mkdocs build --strict); CI runs it. No plugin fetches anything.
 site_name: relight
 site_description: Relight a human face from a single photograph (Wang et al., PAMI 2009)
-repo_url: ""
 docs_dir: docs
 site_dir: site
 strict: true
@@ -29,6 +28,9 @@ markdown_extensions:
   - admonition
   - attr_list
   - pymdownx.superfences
+
+hooks:
+  - mkdocs_hooks.py
 
 plugins:
   - search
