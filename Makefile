@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.relight-installed
 
-.PHONY: run test bench model wheel-check clean
+.PHONY: run test bench model docs wheel-check clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -42,5 +42,17 @@ bench: $(STAMP)
 model: $(STAMP)
 	$(VENV)/bin/relight model build -o resources/face_model.npz --overwrite
 
+# The documentation site (mkdocs.yml, docs/): the results page regenerated from benchmarks/results/*.json,
+# then built with --strict into site/ (a broken link, anchor or API reference fails it; nothing is fetched).
+DOCS_STAMP = $(VENV)/.relight-docs-installed
+
+$(DOCS_STAMP): $(STAMP) pyproject.toml
+	$(PY) -m pip install --quiet -e '.[docs]'
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(PY) benchmarks/results_tables.py
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict -d site
+
 clean:
-	rm -rf build dist *.egg-info out
+	rm -rf build dist *.egg-info out site

@@ -101,16 +101,28 @@ def cli(capsys):
 
 #: Whether the display and GL tests are mandatory (fail instead of skip when a system part is missing).
 REQUIRE_DISPLAY = os.environ.get("RELIGHT_REQUIRE_DISPLAY", "").strip() not in ("", "0")
+
+
+def _debian_packages() -> dict[str, tuple[str, ...]]:
+    """The groups of ``.ci/debian-packages.txt`` (the one list, which .ci/run installs): name -> packages."""
+    groups = {}
+    path = Path(__file__).resolve().parent.parent / ".ci" / "debian-packages.txt"
+    for line in path.read_text(encoding="utf-8").splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            name, _, packages = line.partition(":")
+            groups[name.strip()] = tuple(packages.split())
+    return groups
+
+
+_DEBS = _debian_packages()
 #: Debian packages for a private Xvfb and Qt's xcb platform plugin (Qt >= 6.5 also needs libxcb-cursor0).
-XVFB_DEBS = ("xvfb", "xauth", "libxcb-cursor0", "libxcb-icccm4", "libxcb-keysyms1", "libxcb-image0",
-             "libxcb-render-util0", "libxcb-randr0", "libxcb-shape0", "libxcb-sync1", "libxcb-xfixes0",
-             "libxcb-xinerama0", "libxcb-xkb1", "libxkbcommon-x11-0", "libgl1-mesa-dri")
+XVFB_DEBS = _DEBS["XVFB_DEBS"]
 #: Debian packages for an offscreen OpenGL 3.3 context through EGL (Mesa).
-EGL_DEBS = ("libegl1", "libegl-mesa0", "libgl1", "libgl1-mesa-dri")
+EGL_DEBS = _DEBS["EGL_DEBS"]
 #: Debian packages PySide6's QtGui / QtWidgets load even on the ``offscreen`` platform. Without them Qt
 #: cannot be imported and pytest-qt stops the whole run (no skip is possible): .ci/run installs them.
-QT_DEBS = ("libegl1", "libgl1", "libglib2.0-0", "libfontconfig1", "libfreetype6", "libdbus-1-3", "libxkbcommon0",
-           "libx11-6", "libx11-xcb1")
+QT_DEBS = _DEBS["QT_DEBS"]
 _MISSING_PREFIX = "missing system part: "
 
 

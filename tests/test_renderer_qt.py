@@ -205,14 +205,19 @@ def test_relight_view_matches_offscreen_renderer(xvfb, egl, tmp_path, portrait_m
 
 
 def test_ci_installs_every_package_a_skip_names(project_root):
-    """The Debian packages tests/conftest.py names when it skips are the ones .ci/run installs, and
-    .ci/run makes these tests mandatory (RELIGHT_REQUIRE_DISPLAY=1)."""
+    """The Debian packages tests/conftest.py names when it skips are the ones .ci/run installs (both read
+    .ci/debian-packages.txt), and .ci/run makes these tests mandatory (RELIGHT_REQUIRE_DISPLAY=1)."""
     import re
+    import subprocess
 
     import conftest
 
     text = (project_root / ".ci" / "run").read_text()
-    installed = set(re.search(r"debs=\(([^)]*)\)", text).group(1).split())
+    listed = subprocess.run(["bash", str(project_root / ".ci" / "run"), "--list-debs"], capture_output=True,
+                            text=True, check=True, timeout=30).stdout.split()
+    installed = set(listed)
+    assert len(listed) == len(installed), listed
     named = set(conftest.XVFB_DEBS) | set(conftest.EGL_DEBS) | set(conftest.QT_DEBS)
     assert named <= installed, sorted(named - installed)
+    assert installed <= named, sorted(installed - named)
     assert re.search(r"^export RELIGHT_REQUIRE_DISPLAY=1$", text, re.M)
