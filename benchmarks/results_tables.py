@@ -316,6 +316,9 @@ def t_portraits() -> str:
          f"≥ {100 * g['coverage']:.0f} %"],
         ["spill outside the mask", summ(h, "spill", frac, " %"), summ(e, "spill", frac, " %"), "reported"],
         ["self-relight", psnr(h), psnr(e), f"≥ {g['self_psnr_db']:.0f} dB"],
+        ["self-relight, `shbmm` (Eq. 16): largest error",
+         f"{h['summary']['self_max_error_255_shbmm']['max']:.0f} gray levels",
+         f"{e['summary']['self_max_error_255_shbmm']['max']:.0f} gray levels", ""],
         ["`decompose` time (median of the photos' medians)", summ(h, "decompose_s", secs, " s"),
          summ(e, "decompose_s", secs, " s"), "≤ 1.5 s at 1 MP"],
         ["load average (1 min, start → end)",
@@ -384,7 +387,9 @@ def t_batch() -> str:
     b = load("batch")
     r = b["results"]
     base = r["jobs1"]["photos_per_s"]
-    labels = {"jobs1": "`--jobs 1`", "jobs2": "`--jobs 2`", "dask": "`--dask` (two-worker `LocalCluster`)"}
+    labels = {"jobs1": "`--jobs 1`", "jobs2": "`--jobs 2`", "dask": "`--dask` (two-worker `LocalCluster`"
+              + (f", started in {r['dask']['cluster_start_s']:.1f} s" if "cluster_start_s" in r.get("dask", {}) else "")
+              + ")"}
     rows = []
     for k, v in r.items():
         speed = f"{v['photos_per_s']:.3f}" + ("" if k == "jobs1" else f" ({v['photos_per_s'] / base:.2f}×)")
