@@ -9,7 +9,19 @@ import numpy as np
 
 @dataclass
 class PCA:
-    """``x ~ mean + coeffs @ components``; ``std[k]`` is the exemplar standard deviation of coeff k."""
+    """A PCA block: ``x ~ mean + coeffs @ components``.
+
+    Attributes
+    ----------
+    mean : numpy.ndarray, shape (D,)
+        The exemplars' mean.
+    components : numpy.ndarray, shape (K, D)
+        Orthonormal rows.
+    std : numpy.ndarray, shape (K,)
+        The exemplars' standard deviation of each coefficient.
+    explained : numpy.ndarray, shape (K,)
+        Fraction of the total variance per component.
+    """
 
     mean: np.ndarray          # (D,)
     components: np.ndarray    # (K, D), orthonormal rows
@@ -17,17 +29,39 @@ class PCA:
     explained: np.ndarray     # (K,) fraction of the total variance per component
 
     def project(self, x) -> np.ndarray:
+        """Coefficients of vectors ``x`` (..., D): ``(x - mean) @ components.T``, shape (..., K)."""
         return (np.asarray(x, dtype=np.float64) - self.mean) @ self.components.T
 
     def reconstruct(self, coeffs) -> np.ndarray:
+        """Vectors of coefficients ``coeffs`` (..., K): ``mean + coeffs @ components``, shape (..., D)."""
         return self.mean + np.asarray(coeffs, dtype=np.float64) @ self.components
 
 
 def pca(X, n_components: int | None = None) -> PCA:
-    """PCA of the rows of ``X`` (M exemplars x D). At most M - 1 components (the paper's m - 1).
+    """PCA of the rows of ``X``, with at most M - 1 components (the paper's m - 1).
 
     The sign of each component is fixed (its largest-magnitude entry is positive), so the same data
     always gives the same model.
+
+    Parameters
+    ----------
+    X : array_like, shape (M, D)
+        M exemplars.
+    n_components : int, optional
+        At most this many components (default M - 1).
+
+    Returns
+    -------
+    PCA
+
+    Raises
+    ------
+    ValueError
+        For fewer than two exemplars.
+
+    References
+    ----------
+    Wang et al. 2009, Eq. 1, 9, 17, 19.
     """
     X = np.asarray(X, dtype=np.float64)
     M = X.shape[0]

@@ -17,7 +17,22 @@ from .uv import unique_pairs
 
 
 def grid_labels(mask, region_size: int):
-    """Label each mask pixel (row-major) with its grid cell; returns (labels (N,), cells (Q, 2) row/col)."""
+    """Label each mask pixel (row-major) with its grid cell.
+
+    Parameters
+    ----------
+    mask : array_like of bool, shape (H, W)
+        The model's texel mask (N texels).
+    region_size : int
+        Cell side in texels.
+
+    Returns
+    -------
+    labels : numpy.ndarray, shape (N,)
+        Cell index of each texel, row-major cells.
+    cells : numpy.ndarray, shape (Q, 2)
+        (row, column) of each cell in the grid.
+    """
     mask = np.asarray(mask, dtype=bool)
     r, c = np.nonzero(mask)
     cells, labels = unique_pairs(r // region_size, c // region_size)      # row-major cells
@@ -25,7 +40,18 @@ def grid_labels(mask, region_size: int):
 
 
 def grid_pairs(cells) -> np.ndarray:
-    """4-neighbour pairs ``(i, j)``, ``i < j``, of grid cells given as (Q, 2) row/col."""
+    """The 4-neighbour pairs of grid cells.
+
+    Parameters
+    ----------
+    cells : array_like, shape (Q, 2)
+        (row, column) of each cell.
+
+    Returns
+    -------
+    numpy.ndarray, shape (P, 2)
+        Pairs ``(i, j)`` of cell indices, ``i < j`` in grid order.
+    """
     index = {tuple(rc): i for i, rc in enumerate(np.asarray(cells).tolist())}
     pairs = []
     for i, (rr, cc) in enumerate(np.asarray(cells).tolist()):
@@ -41,16 +67,28 @@ def region_statistics(exemplar_albedo, labels, pairs, *, min_sigma: float = 1e-6
 
     Parameters
     ----------
-    exemplar_albedo : (M, N) albedo of the M exemplars on the model's N pixels
-    labels : (N,) region index of every pixel, 0 .. Q-1
-    pairs : (P, 2) neighbouring region pairs
+    exemplar_albedo : array_like, shape (M, N)
+        Albedo of the M exemplars on the model's N pixels.
+    labels : array_like of int, shape (N,)
+        Region index of every pixel, 0 .. Q-1.
+    pairs : array_like of int, shape (P, 2)
+        Neighbouring region pairs.
+    min_sigma : float, optional
+        Floor of the deviations.
 
     Returns
     -------
-    components : (M - 1, N) -- row k restricted to region q's pixels is ``t_k^q`` (unit norm there;
-        zero rows where a region has fewer pixels than components)
-    sigma : (P, M - 1) -- ``sigma_k^ij`` of Eq. 18
-    coeffs : (M, Q, M - 1) -- the exemplars' region coefficients ``beta_k^q``
+    components : numpy.ndarray, shape (M - 1, N)
+        Row k restricted to region q's pixels is ``t_k^q`` (unit norm there; zero rows where a region has
+        fewer pixels than components).
+    sigma : numpy.ndarray, shape (P, M - 1)
+        ``sigma_k^ij`` of Eq. 18.
+    coeffs : numpy.ndarray, shape (M, Q, M - 1)
+        The exemplars' region coefficients ``beta_k^q``.
+
+    References
+    ----------
+    Wang et al. 2009, Sec. 5.1, Eq. 17-18.
     """
     X = np.asarray(exemplar_albedo, dtype=np.float64)
     M, N = X.shape
