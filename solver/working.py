@@ -133,11 +133,13 @@ class WorkingCopy:
 
     @property
     def scale(self) -> tuple[float, float]:
+        """(sx, sy): working-copy pixels per photo pixel along x and y (<= 1)."""
         x0, y0, x1, y1 = self.box
         return self.size[0] / (x1 - x0), self.size[1] / (y1 - y0)
 
     @property
     def offset(self) -> tuple[int, int]:
+        """(x0, y0): the crop's top-left corner in full-photo pixels."""
         return self.box[0], self.box[1]
 
     def to_full(self, xy) -> np.ndarray:

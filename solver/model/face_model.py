@@ -177,7 +177,19 @@ class FaceModel:
                                                         self.texel_vertex, self.texel_bary))
 
     def to_image(self, values, fill=0.0) -> np.ndarray:
-        """Per-texel ``values`` (N, ...) as an (R, R, ...) image, ``fill`` outside the face."""
+        """Per-texel values as a texel image (:meth:`solver.model.uv.TexelFrame.to_image`).
+
+        Parameters
+        ----------
+        values : array_like, shape (N, ...)
+            One row per face texel.
+        fill : float, optional
+            The value outside the face.
+
+        Returns
+        -------
+        numpy.ndarray, shape (R, R, ...)
+        """
         return self.frame.to_image(values, fill)
 
     def identity_modes(self) -> np.ndarray:

@@ -29,11 +29,29 @@ class PCA:
     explained: np.ndarray     # (K,) fraction of the total variance per component
 
     def project(self, x) -> np.ndarray:
-        """Coefficients of vectors ``x`` (..., D): ``(x - mean) @ components.T``, shape (..., K)."""
+        """Coefficients of vectors: ``(x - mean) @ components.T``.
+
+        Parameters
+        ----------
+        x : array_like, shape (..., D)
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., K)
+        """
         return (np.asarray(x, dtype=np.float64) - self.mean) @ self.components.T
 
     def reconstruct(self, coeffs) -> np.ndarray:
-        """Vectors of coefficients ``coeffs`` (..., K): ``mean + coeffs @ components``, shape (..., D)."""
+        """Vectors of coefficients: ``mean + coeffs @ components``.
+
+        Parameters
+        ----------
+        coeffs : array_like, shape (..., K)
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., D)
+        """
         return self.mean + np.asarray(coeffs, dtype=np.float64) @ self.components
 
 
