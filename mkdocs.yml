@@ -79,7 +79,9 @@ nav:
       - solver.shbmm: api/shbmm.md
       - solver.mrf: api/mrf.md
       - solver.decompose: api/decompose.md
-      - solver.relighting: api/relighting.md
+      - solver.decomposition: api/decomposition.md
+      - solver.relight: api/relight.md
+      - solver.lighting: api/lighting.md
       - solver.person: api/person.md
       - solver.working: api/working.md
       - solver.io: api/io.md
