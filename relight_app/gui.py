@@ -44,7 +44,7 @@ from PySide6.QtWidgets import (
     QSlider, QSpinBox, QToolBar, QVBoxLayout, QWidget,
 )
 
-from relight_app.render.views import VIEWS
+from relight_app.state.views import VIEWS
 from solver import __version__, load_model
 from solver.errors import ImageError, RelightError, one_line
 from solver.io import same_file

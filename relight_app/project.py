@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from relight_app.render.views import VIEWS
+from relight_app.state.views import VIEWS
 from relight_app.state.lighting import read_record
 from solver.relight import MODE_NAMES as RELIGHT_MODES
 from solver.errors import LightingError, RelightError

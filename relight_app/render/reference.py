@@ -1,6 +1,6 @@
 """Numpy reference of the interactive renderer (:mod:`relight_app.render.renderer` mirrors it in GLSL).
 
-One frame of a view (:data:`relight_app.render.views.VIEWS`) from full-size per-pixel maps
+One frame of a view (:data:`relight_app.state.views.VIEWS`) from full-size per-pixel maps
 (:class:`solver.relight.RenderMaps`). The relit face is the relight mode's own
 :meth:`~solver.relight.mode.RelightMode.apply` (:mod:`solver.relight`: Eq. 16, Eq. 22 with the Gaussian
 ratio detail, the hybrid), the function :func:`solver.relight` composites, so the ``relit`` view of
@@ -27,7 +27,7 @@ from solver.errors import RelightError
 from solver.relight import MODE_NAMES, RelightMode, RenderMaps, get_mode
 from solver.relight.maps import composite, sanitize
 
-from .views import VIEWS, display, sample_index, split_column
+from relight_app.state.views import VIEWS, display, sample_index, split_column
 
 __all__ = ["render", "check_options"]
 
@@ -51,10 +51,10 @@ def render(maps: RenderMaps, lighting, *, mode: str | None = None, detail: bool 
 
     ``mode``: the relight mode (None: the one the maps were prepared for, ``maps.mode``).
     ``view``: ``relit`` (the composited relighting), ``original`` (the photo), ``split`` (columns left of
-    :func:`~relight_app.render.views.split_column` the photo, the rest relit), ``albedo``, ``normals``
+    :func:`~relight_app.state.views.split_column` the photo, the rest relit), ``albedo``, ``normals``
     (``n / 2 + 1/2``) and ``shading`` (``b . l_t`` in the ratio mode, ``E(n; l_t)`` in eq22), composited
     into the photo through the mask like the relit face, and ``mask`` (the effective mask, gray).
-    ``exposure``/``gamma``: :func:`~relight_app.render.views.display`, for every view. ``detail_ratio``:
+    ``exposure``/``gamma``: :func:`~relight_app.state.views.display`, for every view. ``detail_ratio``:
     a precomputed :func:`solver.relight.eq22.gaussian_detail` of the photo (for timing).
     """
     relight_mode = check_options(maps.mode if mode is None else mode, view)

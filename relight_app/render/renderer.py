@@ -52,7 +52,7 @@ from solver.sh import sh_basis
 
 from . import reference
 from .gl import load_shader, standalone_context
-from .views import VIEWS, sample_index, split_column
+from relight_app.state.views import VIEWS, sample_index, split_column
 
 #: Default largest side of the offscreen framebuffer tile.
 DEFAULT_MAX_TILE = 4096
@@ -342,7 +342,7 @@ class Renderer:
     def _rectangles(self, out_size, tile, flip, programs):
         """The frame's rectangles in viewport pixels of ``tile = (x, y, w, h)`` (output pixels, row 0 =
         the photo's top): ``(vertex bytes, [(program key, first vertex, count)])``, cached per frame
-        geometry. Block edges map to output pixels by :func:`~relight_app.render.views.sample_index`, the
+        geometry. Block edges map to output pixels by :func:`~relight_app.state.views.sample_index`, the
         shader's own nearest-texel rule, so each output pixel is drawn by its texel's block."""
         w, h = out_size
         tx, ty, tw, th = tile

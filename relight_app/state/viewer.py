@@ -64,7 +64,7 @@ from pathlib import Path
 
 import numpy as np
 
-from relight_app.render.views import VIEWS
+from .views import VIEWS
 from solver.decompose import DEFAULT_METHOD
 from solver.errors import RelightError
 from solver.relight import MODE_NAMES as RELIGHT_MODES, check_mode, default_mode, get_mode, modes_for, prepare
