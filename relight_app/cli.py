@@ -53,6 +53,12 @@ anything else (e.g. an output folder that cannot be written), 141 stdout closed 
 presets --json | head``; nothing printed). For a folder IN: 0 when every image succeeded, else the code
 of the first image that failed (in name order). Errors are one line on stderr; ``--debug`` shows the
 traceback.
+
+Imports: the commands import what they use inside their functions, so that ``relight --help``, ``relight
+presets`` and ``relight --version`` start in about 0.1 s (their budget is 0.3 s): numpy, scipy, OpenCV, dlib
+and the solver together take about 1.5 s to import (``python -X importtime``: solver.relight's modes alone
+0.9 s). Only the folder machinery (:mod:`relight_app.batch`, no numpy) and the relight modes' names (the
+registry, :data:`solver.relight.MODE_NAMES`) load with the parser.
 """
 
 from __future__ import annotations

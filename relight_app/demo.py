@@ -12,20 +12,25 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
+from skimage import data
+
+import solver
+from solver.errors import RelightError
+from solver.io import atomic_write_bytes, write_image
+from solver.landmarks import detect_faces
+from solver.model.face_model import load_model, shipped_model_path
+from solver.presets import match_exposure, preset_lighting
 
 
 def sample_portrait() -> np.ndarray:
     """The bundled sample: ``skimage.data.astronaut()`` as float32 RGB in [0, 1]."""
-    from skimage import data
-
     return data.astronaut().astype(np.float32) / 255.0
 
 
 def draw_landmarks(image: np.ndarray, landmarks: np.ndarray, radius: int = 2) -> np.ndarray:
     """A copy of an RGB image with the landmarks drawn as small green discs (OpenCV's filled circles)."""
-    import cv2
-
     out = np.array(image[..., :3], dtype=np.float32, copy=True)
     for x, y in np.rint(landmarks).astype(int):
         cv2.circle(out, (int(x), int(y)), radius, (0.1, 1.0, 0.2), thickness=-1)
@@ -44,10 +49,6 @@ def existing_outputs(out_dir: Path) -> list[Path]:
 
 
 def run_demo(out_dir: Path, *, overwrite: bool = False) -> list[str]:
-    from solver.io import write_image
-    from solver.landmarks import detect_faces
-    from solver.model.face_model import load_model, shipped_model_path
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     lines = []
@@ -61,8 +62,6 @@ def run_demo(out_dir: Path, *, overwrite: bool = False) -> list[str]:
             "image": "astronaut.png", "convention": "pixel (x, y), 0-based, iBUG 68-point order",
             "box": list(f.box), "landmarks": np.round(f.landmarks, 2).tolist()}, overwrite)
         lines.append(f"found {len(faces)} face(s); landmarks of the largest in landmarks.json")
-        import solver
-        from solver.presets import match_exposure, preset_lighting
 
         d = solver.decompose(photo, landmarks=f.landmarks)
         write_image(out_dir / "delit.png", solver.delight(d), overwrite=overwrite)
@@ -91,8 +90,5 @@ def run_demo(out_dir: Path, *, overwrite: bool = False) -> list[str]:
 
 
 def _write_json(path: Path, obj, overwrite: bool) -> None:
-    from solver.errors import RelightError
-    from solver.io import atomic_write_bytes
-
     atomic_write_bytes(path, json.dumps(obj, indent=2).encode("utf-8"), overwrite=overwrite,
                        error=RelightError)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from solver.errors import RelightError, one_line
+from solver.io import write_like
 
 __all__ = ["ALPHA_SUFFIXES", "write_output"]
 
@@ -29,8 +30,6 @@ def write_output(path, image, info, *, quality: int = 95, overwrite: bool = Fals
     Raises :class:`solver.errors.ImageError` (one line) when it cannot be written, the file exists
     without ``overwrite``, or ``path`` is one of ``protect``.
     """
-    from solver.io import write_like
-
     path = Path(path)
     notes = []
     if image.ndim == 3 and image.shape[2] == 4 and path.suffix.lower() not in ALPHA_SUFFIXES:

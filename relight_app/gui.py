@@ -37,34 +37,68 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import QEventLoop, QSettings, Qt, QTimer, Signal, Slot
+from PySide6.QtCore import QBuffer, QByteArray, QEventLoop, QIODevice, QSettings, Qt, QTimer, Signal, Slot
 from PySide6.QtGui import QAction, QActionGroup, QKeySequence
 from PySide6.QtWidgets import (
-    QApplication, QComboBox, QDockWidget, QFileDialog, QFrame, QLabel, QMainWindow, QMessageBox, QScrollArea,
-    QSlider, QSpinBox, QToolBar, QVBoxLayout, QWidget,
+    QApplication,
+    QComboBox,
+    QDockWidget,
+    QFileDialog,
+    QFrame,
+    QLabel,
+    QMainWindow,
+    QMessageBox,
+    QScrollArea,
+    QSlider,
+    QSpinBox,
+    QToolBar,
+    QVBoxLayout,
+    QWidget,
 )
 
+from relight_app.demo import sample_portrait
+from relight_app.export import write_output
+from relight_app.maps import ALL_MAP_NAMES as MAP_NAMES
+from relight_app.maps import save_maps
+from relight_app.pipeline import render_delit, render_relit
+from relight_app.state.viewer import read_photo
 from relight_app.state.views import VIEWS
 from solver import __version__, load_model
-from solver.errors import ImageError, RelightError, one_line
-from solver.io import same_file
+from solver.decompose import METHODS
+from solver.errors import ImageError, ModelError, RelightError, one_line
+from solver.io import atomic_write_bytes, same_file, write_image
 from solver.presets import PRESETS
 from solver.relight import get_mode
 
 from .landmark_editor import (  # noqa: F401 - re-exported: the app's public names live here
-    FACE_ROLE, INDEX_ROLE, LANDMARK_ROLE, ZOOM_STEP, ImageView, accept_file_drag, take_dropped_file, to_qimage,
+    FACE_ROLE,
+    INDEX_ROLE,
+    LANDMARK_ROLE,
+    ZOOM_STEP,
+    ImageView,
+    accept_file_drag,
+    take_dropped_file,
+    to_qimage,
 )
-from .project import SUFFIX as PROJECT_SUFFIX, Project, load_project, project_path, save_project
+from .project import SUFFIX as PROJECT_SUFFIX
+from .project import Project, load_project, project_path, save_project
 from .solve_controller import SOLVE_DELAY_MS, SolveController
 from .state.lighting import ESTIMATED
 from .state.viewer import (
-    CANCELLED_TEXT, DETECTING_TEXT, MODE_NAMES, NO_FACE_TEXT, RELIGHT_MODES, SOLVING_TEXT, TEMPLATE_FACE, ViewerState,
+    CANCELLED_TEXT,
+    DETECTING_TEXT,
+    MODE_NAMES,
+    NO_FACE_TEXT,
+    RELIGHT_MODES,
+    SOLVING_TEXT,
+    TEMPLATE_FACE,
+    ViewerState,
 )
 from .widgets.files import EXPORT_FILTER, FILE_FILTER, IMAGE_SUFFIXES, PROJECT_FILTER
+from .widgets.fit_banner import FitBanner
 from .widgets.frames import FrameView
 from .widgets.lighting_panel import LightingPanel
 from .widgets.recent import MAX_RECENT, RecentFiles
-from .widgets.fit_banner import FitBanner
 from .widgets.status import Banner, StatusLine
 
 __all__ = [
@@ -429,8 +463,6 @@ class MainWindow(QMainWindow):
     def load(self, path) -> None:
         """Read ``path`` and show it, starting detection. Raises :class:`ImageError`; on error the
         previous image stays."""
-        from relight_app.state.viewer import read_photo
-
         path = Path(path)
         image, info, working = read_photo(path)
         self._last_dir = str(path.parent)
@@ -444,8 +476,6 @@ class MainWindow(QMainWindow):
         return self.state.set_image(image, path, info, name, working=working)
 
     def load_sample(self) -> int:
-        from relight_app.demo import sample_portrait
-
         self.project_file = None
         return self.set_image(sample_portrait(), None, None, SAMPLE_NAME)
 
@@ -676,12 +706,8 @@ class MainWindow(QMainWindow):
         (:class:`ImageError` when it cannot be, and nothing changes), then landmarks, lighting, view and
         relight mode (absent: the default; one the solve cannot relight in falls back to the default)."""
         if proj.image is None:
-            from relight_app.demo import sample_portrait
-
             image, info, name, working = sample_portrait(), None, SAMPLE_NAME, None
         else:
-            from relight_app.state.viewer import read_photo
-
             image, info, working = read_photo(proj.image)
             name = None
         self.set_image(image, proj.image, info, name, working=working)
@@ -708,8 +734,6 @@ class MainWindow(QMainWindow):
         (:meth:`inputs`). A large photo shown as a working copy is exported at its full size (the working copy's
         relit frame carried to the photo band by band, :func:`solver.working.full_resolution`). Raises
         :class:`RelightError`."""
-        from relight_app.pipeline import render_relit
-
         st = self.state
         if not st.solved:
             raise RelightError("nothing to export: no face has been solved yet")
@@ -723,8 +747,6 @@ class MainWindow(QMainWindow):
         (:func:`relight_app.pipeline.render_delit`; a large photo's working copy carried to the full photo),
         atomically, in the input's layout and bit depth; never over an input (:meth:`inputs`). Raises
         :class:`RelightError`."""
-        from relight_app.pipeline import render_delit
-
         st = self.state
         if not st.solved:
             raise RelightError("nothing to export: no face has been solved yet")
@@ -733,9 +755,6 @@ class MainWindow(QMainWindow):
         return self._write_export(path, render_delit(st.decomposition))
 
     def _write_export(self, path: Path, image) -> Path:
-        from relight_app.export import write_output
-        from solver.io import write_image
-
         if self.state.info is not None:
             for note in write_output(path, image, self.state.info, quality=95, overwrite=True,
                                      protect=self.inputs()):
@@ -747,8 +766,6 @@ class MainWindow(QMainWindow):
     def export_maps(self, folder, overwrite: bool = False) -> list[Path]:
         """Write what ``relight run --save-maps`` writes (:func:`relight_app.maps.save_maps`) into ``folder``;
         never over the photo or the project file (:meth:`inputs`)."""
-        from relight_app.maps import save_maps
-
         st = self.state
         if not st.solved:
             raise RelightError("nothing to export: no face has been solved yet")
@@ -773,8 +790,6 @@ class MainWindow(QMainWindow):
         return bool(path) and self._attempt(self.export_delit, path)
 
     def export_maps_dialog(self) -> bool:
-        from relight_app.maps import ALL_MAP_NAMES as MAP_NAMES
-
         folder = QFileDialog.getExistingDirectory(self, "Export maps into folder", self._last_dir)
         if not folder:
             return False
@@ -807,10 +822,6 @@ class MainWindow(QMainWindow):
 def save_screenshot(window: MainWindow, out) -> Path:
     """Render ``window`` and write it as PNG to ``out`` atomically (:func:`solver.io.atomic_write_bytes`).
     Raises :class:`RelightError` (nothing written) when ``out`` is one of the window's inputs."""
-    from PySide6.QtCore import QBuffer, QByteArray, QIODevice
-
-    from solver.io import atomic_write_bytes
-
     out = Path(out)
     window.refuse_input(out)
     pixmap = window.grab()
@@ -980,8 +991,6 @@ def main(argv=None) -> int:
 
     out = None
     if args.method is not None:
-        from solver.decompose import METHODS
-
         if args.method not in METHODS:
             _err(f"unknown method {args.method!r}; available: {', '.join(METHODS)}")
             return EXIT_USAGE
@@ -989,8 +998,6 @@ def main(argv=None) -> int:
         _err(f"--relight-mode {args.relight_mode} needs --method mrf (shbmm relights by its ratio, Eq. 16)")
         return EXIT_USAGE
     if args.model is not None:
-        from solver.errors import ModelError
-
         try:
             args.model = load_model(args.model)
         except ModelError as exc:

@@ -20,9 +20,16 @@ import numpy as np
 from PySide6.QtCore import QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QImage, QPainter, QPainterPath, QPen, QPixmap
 from PySide6.QtWidgets import (
-    QGraphicsEllipseItem, QGraphicsItem, QGraphicsPathItem, QGraphicsPixmapItem, QGraphicsRectItem, QGraphicsScene,
+    QGraphicsEllipseItem,
+    QGraphicsItem,
+    QGraphicsPathItem,
+    QGraphicsPixmapItem,
+    QGraphicsRectItem,
+    QGraphicsScene,
     QGraphicsView,
 )
+
+from solver.io import from_float_image
 
 __all__ = ["ImageView", "LandmarkItem", "to_qimage", "dropped_path", "accept_file_drag", "take_dropped_file",
            "LANDMARK_ROLE", "FACE_ROLE", "INDEX_ROLE", "DOT_RADIUS", "ZOOM_STEP", "MIN_SCALE", "MAX_SCALE"]
@@ -43,8 +50,6 @@ MIN_SCALE, MAX_SCALE = 1e-3, 64.0
 def to_qimage(image: np.ndarray) -> tuple[QImage, np.ndarray]:
     """A QImage of a float [0, 1] image (H x W gray, H x W x 3 RGB, H x W x 4 RGBA) and the uint8 buffer
     it points into. The QImage does not copy: keep the buffer alive as long as the QImage is used."""
-    from solver.io import from_float_image
-
     buf = np.ascontiguousarray(from_float_image(image, 8))
     h, w = buf.shape[:2]
     if buf.ndim == 2:

@@ -43,6 +43,15 @@ import json
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
+from scipy.ndimage import map_coordinates
+
+from solver.decompose import delight
+from solver.errors import RelightError
+from solver.io import atomic_write_bytes, same_file, write_image
+from solver.model.ict import PART_NAMES
+from solver.model.uv import texel_to_uv
+from solver.raster import rasterize
 
 #: The files :func:`save_maps` writes, in order.
 MAP_NAMES = ("albedo.png", "normals.png", "shading.png", "mask.png", "lighting.json", "landmarks.json",
@@ -117,9 +126,6 @@ def landmarks_record(decomposition, image_name: str | None = None) -> dict:
 def face_mesh(decomposition, model):
     """Vertices (N, 3) image-aligned, faces (T, 3), UVs (N, 2) of the posed, fitted face (see the module):
     the face part of the fitted ICT mesh, split at its UV seams, with the ICT UVs."""
-    from solver.model.ict import PART_NAMES
-    from solver.model.uv import texel_to_uv
-
     d = decomposition
     mesh, rm = model.ict_mesh(), model.render_mesh()
     xy, depth = d.pose.project(d.fit.mesh_vertices(mesh))
@@ -139,10 +145,6 @@ def uv_albedo(decomposition, model, delit, size: int = UV_TEXTURE_SIZE) -> np.nd
     texel of the face part is a point of the posed mesh; where that point is what the
     photo shows (the photo's z-buffer of the face region), it takes the delit photo's value there
     (bilinear), elsewhere 0."""
-    from scipy.ndimage import map_coordinates
-
-    from solver.raster import rasterize
-
     d = decomposition
     positions, faces, uv = face_mesh(d, model)
     H, W = d.image.shape[:2]
@@ -191,15 +193,11 @@ def save_maps(decomposition, model, folder, *, overwrite: bool = False, image_na
     (:class:`solver.errors.RelightError`); a file that is one of ``protect`` (the inputs) is never
     replaced. ``image_name`` goes into the JSON files.
     """
+    # trimesh (the OBJ export) takes 0.7 s to import: only when the maps are written
     import trimesh
-    from PIL import Image
     from trimesh.exchange.obj import export_obj
     from trimesh.visual import TextureVisuals
     from trimesh.visual.material import SimpleMaterial
-
-    from solver.decompose import delight
-    from solver.errors import RelightError
-    from solver.io import atomic_write_bytes, same_file, write_image
 
     d = decomposition
     folder = Path(folder)

@@ -23,9 +23,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.sparse import csr_matrix
+from scipy.spatial import Delaunay
 
 from .landmarks import as_landmarks, check_landmark_geometry
+from .model.ict import FACE_VERTICES, JAW_LEFT, JAW_RIGHT, PART_NAMES
 from .model.warp import similarity_fit
+from .raster import rasterize
 
 _FLIP = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
@@ -243,11 +247,6 @@ def _fit_basis(mesh) -> _FitBasis:
 
 
 def _build_fit_basis(mesh) -> _FitBasis:
-    from scipy.sparse import csr_matrix
-    from scipy.spatial import Delaunay
-
-    from .model.ict import FACE_VERTICES, JAW_LEFT, JAW_RIGHT
-
     V0 = mesh.neutral
     lm = np.asarray(mesh.landmarks)
     # the pool: face vertices outside the 2D (x, y) hull of the inner landmarks (whose nose, lips and eyelids
@@ -602,9 +601,6 @@ def rendered_landmarks(mesh, pose: Pose, identity=None, expression=None) -> np.n
     numpy.ndarray, shape (68, 2)
         (x, y) in pixels, iBUG order.
     """
-    from .model.ict import PART_NAMES
-    from .raster import rasterize
-
     V = mesh.vertices(identity, expression)
     xy, depth = pose.project(V)
     skin = mesh.part_mask("face", "head_neck")

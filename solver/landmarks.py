@@ -173,6 +173,8 @@ _run_lock = threading.Lock()
 
 
 def _dlib():
+    # imported on first use: a process that is given its landmarks (the app after an edit, a batch worker
+    # for --landmarks) never loads dlib's native module
     try:
         import dlib  # noqa: PLC0415
     except ImportError as exc:  # pragma: no cover - dlib is a dependency

@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import csr_matrix
 
 
 @dataclass
@@ -76,7 +77,6 @@ class CanonicalSampler:
     def _csr(rows, w, n_pixels):
         # four entries a row, built directly (no COO sort); a sparse product is ~5x faster than four
         # gathers for (N, 9) values
-        from scipy.sparse import csr_matrix
 
         n = rows.shape[0]
         return csr_matrix((w.ravel(), rows.ravel(), np.arange(0, 4 * n + 1, 4)), shape=(n, n_pixels))

@@ -46,11 +46,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import binary_erosion, generate_binary_structure
 
+from .decompose import face_region
 from .errors import RelightError
-from .fit import Pose
+from .fit import Pose, rendered_landmarks
 from .landmarks import as_landmarks
-from .raster import CanonicalSampler
 from .lighting import SATURATION_LEVEL, SHADOW_LEVEL, as_lighting  # the paper's 15/255 and 240/255
+from .model import load_model
+from .raster import CanonicalSampler
 from .sh import lighting_from_direction, sh_basis
 
 __all__ = ["SyntheticFace", "render_face", "default_pose", "default_lighting", "cast_shadow", "saturate",
@@ -138,12 +140,7 @@ def render_face(model=None, *, albedo=0, normal_coeffs=None, lighting=None, pose
     parts take ``part_albedo`` and the mesh's normals. The result has one channel per lighting column (or
     per albedo column); a one-channel result is H x W.
     """
-    from .decompose import face_region
-    from .fit import rendered_landmarks
-
     if model is None:
-        from .model import load_model
-
         model = load_model()
     H, W = int(shape[0]), int(shape[1])
     N = model.n_pixels

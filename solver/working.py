@@ -37,7 +37,7 @@ bands, never a float copy of the full photo.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -191,8 +191,6 @@ class WorkingCopy:
         -------
         solver.fit.Pose
         """
-        from dataclasses import replace
-
         s = float(np.mean(self.scale))
         t = self.to_full(np.asarray(pose.translation, dtype=np.float64))
         return replace(pose, scale=float(pose.scale) / s, translation=(float(t[0]), float(t[1])))

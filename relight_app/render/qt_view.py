@@ -13,11 +13,14 @@ widget is first shown.
 
 from __future__ import annotations
 
+import moderngl
 from PySide6.QtCore import Signal
 from PySide6.QtGui import QSurfaceFormat
 from PySide6.QtOpenGLWidgets import QOpenGLWidget
 
 from solver.errors import one_line
+
+from .renderer import Renderer
 
 #: Render options :meth:`RelightView.set_view` accepts (keyword arguments of ``Renderer.render_to``).
 VIEW_OPTIONS = ("mode", "detail", "view", "split", "exposure", "gamma")
@@ -111,10 +114,6 @@ class RelightView(QOpenGLWidget):
             self.doneCurrent()
 
     def initializeGL(self) -> None:
-        import moderngl
-
-        from .renderer import Renderer
-
         try:
             self.ctx = moderngl.create_context()
             self.renderer = Renderer(self.ctx)

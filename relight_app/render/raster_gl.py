@@ -19,6 +19,7 @@ side of an edge where the reference's tolerance gives it to both (and the depth 
 
 from __future__ import annotations
 
+import moderngl
 import numpy as np
 
 from solver.raster import Raster
@@ -61,8 +62,6 @@ class GLRasterizer:
     """
 
     def __init__(self, ctx=None, *, max_tile: int | None = None):
-        import moderngl
-
         self._mgl = moderngl
         self.ctx = standalone_context() if ctx is None else ctx
         info = self.ctx.info

@@ -23,11 +23,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from relight_app.state.views import VIEWS, display, sample_index, split_column
 from solver.errors import RelightError
 from solver.relight import MODE_NAMES, RelightMode, RenderMaps, get_mode
 from solver.relight.maps import composite, sanitize
-
-from relight_app.state.views import VIEWS, display, sample_index, split_column
 
 __all__ = ["render", "check_options"]
 

@@ -40,8 +40,10 @@ from __future__ import annotations
 
 import dataclasses
 
+import moderngl
 import numpy as np
 
+from relight_app.state.views import VIEWS, sample_index, split_column
 from solver.errors import RelightError
 from solver.lighting import LUMINANCE
 from solver.relight import RenderMaps
@@ -51,8 +53,7 @@ from solver.relight.shading_ratio import RATIO_MAX, ratio_tint
 from solver.sh import sh_basis
 
 from . import reference
-from .gl import load_shader, standalone_context
-from relight_app.state.views import VIEWS, sample_index, split_column
+from .gl import gl_available, load_shader, standalone_context
 
 #: Default largest side of the offscreen framebuffer tile.
 DEFAULT_MAX_TILE = 4096
@@ -109,8 +110,6 @@ class Renderer:
     """
 
     def __init__(self, ctx=None, *, max_tile: int | None = None, block: int = BLOCK):
-        import moderngl
-
         self._mgl = moderngl
         self.ctx = standalone_context() if ctx is None else ctx
         info = self.ctx.info
@@ -517,7 +516,6 @@ def render_image(maps: RenderMaps, lighting, *, renderer: str = "auto", **kw) ->
         raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}")
     if renderer == "numpy":
         return reference.render(maps, lighting, **kw)
-    from .gl import gl_available
 
     if renderer == "auto" and not gl_available():
         return reference.render(maps, lighting, **kw)

@@ -64,15 +64,26 @@ from pathlib import Path
 
 import numpy as np
 
-from .views import VIEWS
 from solver.decompose import DEFAULT_METHOD
 from solver.errors import RelightError
-from solver.relight import MODE_NAMES as RELIGHT_MODES, check_mode, default_mode, get_mode, modes_for, prepare
+from solver.fit import fit_plausibility
+from solver.io import image_pixels, read_image, read_samples
 from solver.landmarks import as_landmarks
-from solver.working import DIRECT_PIXELS, WORK_PIXELS, WorkingCopy, make_working_copy, needs_working_copy
+from solver.person import SCOPES, as_strokes
+from solver.relight import MODE_NAMES as RELIGHT_MODES
+from solver.relight import check_mode, default_mode, get_mode, modes_for, prepare
+from solver.working import (
+    DIRECT_PIXELS,
+    WORK_PIXELS,
+    WorkingCopy,
+    make_working_copy,
+    needs_working_copy,
+    samples_to_float,
+)
 
 from .events import Evented, Signal, SignalGroup
 from .lighting import LightingState
+from .views import VIEWS
 
 __all__ = ["ViewerState", "place_template", "SOLVE_STATES", "NO_FACE_TEXT", "DETECTING_TEXT",
            "SOLVING_TEXT", "CANCELLED_TEXT", "TEMPLATE_FRACTION", "TEMPLATE_FACE", "RELIGHT_MODES",
@@ -109,8 +120,6 @@ def read_photo(path):
     ``working`` None. Larger: its samples (:func:`solver.io.read_samples`, no float copy of the photo), the
     whole photo scaled down to at most :data:`VIEW_PIXELS` as ``image``, and the
     :class:`solver.working.WorkingCopy` mapping it to the photo. Raises :class:`solver.errors.ImageError`."""
-    from solver.io import image_pixels, read_image, read_samples
-
     n = image_pixels(path)
     if n is None or n <= DIRECT_PIXELS:
         image, info = read_image(path)
@@ -119,8 +128,6 @@ def read_photo(path):
     if samples.ndim == 3 and samples.shape[2] == 1:
         samples = samples[..., 0]
     if not needs_working_copy(samples.shape, DIRECT_PIXELS):      # the header said more than the pixels hold
-        from solver.working import samples_to_float
-
         return samples_to_float(samples), info, None
     working, image = make_working_copy(samples, None, VIEW_PIXELS, crop=False)
     return image, info, working
@@ -159,8 +166,6 @@ def relight_mode_for(decomposition, mode) -> str:
 def fit_warnings(decomposition) -> list[str]:
     """:func:`solver.fit.fit_plausibility` of a decomposition, in the full photo's pixels (it may have been
     solved on a working copy of a large photo, :mod:`solver.working`); [] when the fit is plausible."""
-    from solver.fit import fit_plausibility
-
     d = decomposition
     working = getattr(d, "working", None)
     if working is None:
@@ -303,8 +308,6 @@ class ViewerState(Evented):
     def strokes_between(self, strokes, to: str) -> tuple:
         """Brush strokes (:func:`solver.person.as_strokes`) carried ``to="full"`` (the photo's own pixels, a
         project's) or ``to="view"`` (the view's), points and radius (the same unless a working copy)."""
-        from solver.person import as_strokes
-
         strokes = as_strokes(strokes)
         if self.working is None:
             return tuple(strokes)
@@ -392,8 +395,6 @@ class ViewerState(Evented):
         remove, ``radius`` and ``points`` in the view's pixels); one undo step, shared with the landmark edits.
         The scope becomes ``person``; a ``strokes`` event (and ``scope`` when it was ``face``). ValueError (one line,
         nothing changes) for a bad stroke; False when there is no image."""
-        from solver.person import as_strokes
-
         if self.image is None:
             return False
         (stroke,) = as_strokes([stroke])
@@ -646,8 +647,6 @@ class ViewerState(Evented):
         pixels; None: those kept). A ``scope`` event (a controller relights with it); ValueError (one line,
         nothing changes) for an unknown scope or bad strokes; a ``strokes`` event when they change. False when
         nothing changed."""
-        from solver.person import SCOPES, as_strokes
-
         if scope not in SCOPES:
             raise ValueError(f"scope must be one of {', '.join(SCOPES)}, got {scope!r}")
         strokes = self.matte_strokes if strokes is None else tuple(as_strokes(strokes))

@@ -24,6 +24,7 @@ from PySide6.QtWidgets import QStackedWidget
 
 from relight_app import workers
 from relight_app.landmark_editor import ImageView
+from relight_app.render.qt_view import RelightView
 from relight_app.state.viewer import ViewerState
 
 from .zoom import ZoomArea
@@ -48,8 +49,6 @@ class FrameView(QStackedWidget):
         self.gl_view = self.gl_box = None
         self.gl_failed = False
         if gl:
-            from relight_app.render.qt_view import RelightView
-
             self.gl_view = RelightView()
             self.gl_view.setAcceptDrops(False)
             self.gl_box = ZoomArea(self.gl_view)

@@ -36,6 +36,7 @@ import warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
+import cv2
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -48,14 +49,23 @@ from ..fit import Pose, rotation_matrix
 from ..raster import rasterize
 from ..sh import sh_basis
 from . import yale
-from .scan import SubjectScan, control_points, scan_subject
 from .depth import depth_from_normals
 from .face_model import FORMAT_VERSION, FaceModel
 from .ict import PART_NAMES, IctMesh, load_ict
 from .pca import PCA, pca
 from .regions import grid_labels, grid_pairs, region_statistics
-from .uv import (DEFAULT_RESOLUTION, MODEL_PARTS, REGION_NAMES, TexelFrame, landmark_uv, region_labels,
-                 texel_frame, uv_to_texel, vertex_normals)
+from .scan import SubjectScan, control_points, scan_subject
+from .uv import (
+    DEFAULT_RESOLUTION,
+    MODEL_PARTS,
+    REGION_NAMES,
+    TexelFrame,
+    landmark_uv,
+    region_labels,
+    texel_frame,
+    uv_to_texel,
+    vertex_normals,
+)
 from .warp import similarity_fit
 
 __all__ = ["FIT_EXPRESSIONS", "ScanFit", "fit_scan", "TexelExemplar", "carry_scan", "membrane_fill",
@@ -136,8 +146,6 @@ def _fill_nearest(values, valid):
 def _face_hull(scan: SubjectScan) -> np.ndarray:
     """(H, W) bool: the convex hull of the scan's 68 landmarks and the ten forehead points
     (:func:`solver.model.scan.control_points`), clipped to the crop: where the crop shows the face."""
-    import cv2
-
     H, W = scan.albedo.shape
     hull = cv2.convexHull(np.round(control_points(scan.landmarks) * 16).astype(np.int32))
     face = np.zeros((H, W), np.uint8)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.ndimage import label
 
 
 def depth_from_normals(normals, mask, *, max_slope: float = 8.0) -> np.ndarray:
@@ -50,7 +51,6 @@ def depth_from_normals(normals, mask, *, max_slope: float = 8.0) -> np.ndarray:
     # zero-mean shift afterwards removes its only effect.
     AtA = (A.T @ A + 1e-8 * sp.identity(N)).tocsc()
     z = spla.spsolve(AtA, A.T @ b)
-    from scipy.ndimage import label
     lab, k = label(mask)
     out = np.zeros((H, W))
     out[mask] = z

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ModelError
+from ..landmarks import detect_faces
 from . import yale
 from .photometric_stereo import aligned_photometric_stereo
 
@@ -50,8 +51,6 @@ class SubjectScan:
 
 
 def _frontal_landmarks(scan_images, photos, albedo, normals, name):
-    from ..landmarks import detect_faces
-
     order = sorted(range(len(photos)), key=lambda i: (photos[i].tag != FRONTAL_TAG, photos[i].angle))
     candidates = [scan_images[i] for i in order[:3]]
     candidates.append(np.clip(albedo * np.clip(normals[..., 2], 0, 1) / max(albedo.max(), 1e-6), 0, 1))

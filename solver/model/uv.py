@@ -21,7 +21,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
+from scipy.sparse import csr_matrix
 
 from ..raster import rasterize
 
@@ -179,8 +181,6 @@ class TexelFrame:
         -------
         scipy.sparse.csr_matrix, shape (N, V)
         """
-        from scipy.sparse import csr_matrix
-
         N = self.n_texels
         return csr_matrix((self.bary.ravel(), (np.repeat(np.arange(N), 3), self.vertex.ravel())),
                           shape=(N, n_vertices))
@@ -303,8 +303,6 @@ def region_labels(frame: TexelFrame, mesh) -> np.ndarray:
     -------
     numpy.ndarray, shape (N,)
     """
-    import cv2
-
     R = frame.resolution
     lm = uv_to_texel(landmark_uv(mesh), R)
     img = np.zeros((R, R), dtype=np.uint8)

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ImageError, ModelError
+from ..io import read_image
 
 _NAME = re.compile(r"^(yaleB\d\d)_P00A([+-]\d{3})E([+-]\d{2})\.pgm$")
 #: Subset boundaries (degrees) on ``arccos(cos A cos E)``, giving 7/12/12/14/19 images per subject.
@@ -100,8 +101,6 @@ def load_subject(folder, *, min_photos: int = 12):
     Photos that cannot be read, or whose size differs from the subject's most common size, are skipped
     with a warning. Raises :class:`ModelError` when fewer than ``min_photos`` usable photos remain.
     """
-    from ..io import read_image
-
     folder = Path(folder)
     photos = subject_photos(folder)
     images, kept = [], []
