@@ -24,8 +24,9 @@ From Python, with a cluster::
     from relight_app.cli import main
     main(["run", "photos/", "-o", "relit/", "--light", "left", "--dask", "tcp://scheduler:8786"])
 
-(the workers need relight installed: ``pip install 'relight[cluster]'``). This module imports no numpy, solver
-or Dask at import time, so a spawned worker sets its thread limits before numpy starts.
+(the workers need relight installed: ``pip install 'relight[cluster]'``). This module imports no numpy, no solver
+beyond its errors and no Dask at import time (its functions import them), so a spawned worker sets its thread
+limits before numpy starts and ``relight --help`` stays within its 0.3 s.
 """
 
 from __future__ import annotations
@@ -36,9 +37,12 @@ import sys
 import threading
 import traceback
 import uuid
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from solver.errors import one_line
 
 __all__ = ["IMAGE_SUFFIXES", "Job", "Outcome", "folder_jobs", "output_name", "run_jobs", "process_folder",
            "worker_model", "connect", "BatchError"]
@@ -112,8 +116,6 @@ def folder_files(src: Path) -> list[Path]:
 def folder_jobs(src: Path, out: Path, maps: Path | None) -> list[Job]:
     """A :class:`Job` per image of the folder ``src`` (:func:`folder_files`), written into the folder ``out``
     (:func:`output_name`), with its maps in ``maps/<stem>/`` (``maps/<name>/`` when two files share a stem)."""
-    from collections import Counter
-
     from solver.io import WRITE_SUFFIXES
 
     files = folder_files(src)
@@ -174,8 +176,6 @@ def run_task(task: Callable, job: Job, index: int, model_path: str | None, class
     """Run ``task(job, model)`` in this process; any failure becomes the :class:`Outcome`'s one-line error
     and ``classify(exc)`` exit code (exceptions themselves are not sent between processes: a custom one may not
     unpickle)."""
-    from solver.errors import one_line
-
     try:
         notes = task(job, worker_model(model_path))
     except Exception as exc:            # one bad file does not stop the batch (code 1 if unexpected)
@@ -216,6 +216,7 @@ def _window(n_workers: int) -> int:
 
 
 def _pool(jobs, task, model_path, classify, debug, on_done, n_jobs):
+    # multiprocessing and concurrent.futures.process take 60 ms to import: only for --jobs N
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool

@@ -13,6 +13,7 @@ Array conventions, used by every module of the package:
 * Light directions point from the surface toward the light, in the same camera space.
 """
 
+import importlib
 import sys
 import types
 
@@ -48,7 +49,6 @@ def __getattr__(name: str):
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'solver' has no attribute {name!r}")
-    import importlib
 
     value = getattr(importlib.import_module(f".{module}", __name__), name)
     globals()[name] = value

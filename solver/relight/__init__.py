@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import importlib
 
+from ..errors import RelightError
+
 __all__ = ["REGISTRY", "MODE_NAMES", "DEFAULTS", "get_mode", "default_mode", "modes_for", "RelightMode",
            "RenderMaps", "check_mode", "prepare", "render", "relight", "with_alpha"]
 
@@ -48,8 +50,6 @@ def get_mode(name: str):
     :class:`~solver.errors.RelightError` for an unknown one."""
     module = REGISTRY.get(name) if isinstance(name, str) else None
     if module is None:
-        from ..errors import RelightError
-
         raise RelightError(f"unknown relight mode {name!r}; available: {', '.join(MODE_NAMES)}")
     return importlib.import_module(f".{module}", __name__).MODE
 
