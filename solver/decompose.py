@@ -86,7 +86,11 @@ STAGES = tuple(STAGE_WEIGHTS)
 
 
 class NoFaceError(RelightError):
-    """No face was found in the image."""
+    """No face was found in the image.
+
+    A :class:`solver.errors.RelightError` (one line), raised by :func:`find_landmarks`,
+    :func:`rasterize_face` and :func:`decompose`.
+    """
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -99,6 +103,21 @@ class Stages:
     [0, 1), the share of the work done, weighted by :data:`STAGE_WEIGHTS` over the stages that run) and
     records the stage's seconds in ``timings``; ``stages.report("mrf", within)`` reports progress inside a
     stage. ``progress`` may raise :class:`solver.errors.Cancelled`, which propagates to the caller.
+
+    Parameters
+    ----------
+    progress : callable or None, optional
+        ``progress(stage: str, fraction: float)``; None reports nothing (the stages are still timed).
+    stages : tuple of str, optional
+        The stages that run, in order (default :data:`STAGES`, all of them); their weights in
+        :data:`STAGE_WEIGHTS` are normalised over these.
+
+    Attributes
+    ----------
+    progress : callable or None
+        The callback given.
+    timings : dict of str to float
+        Seconds of each stage that has run, in the order they ran.
     """
 
     def __init__(self, progress=None, stages=STAGES):
@@ -111,6 +130,22 @@ class Stages:
             acc += STAGE_WEIGHTS[s]
 
     def report(self, stage: str, within: float = 0.0) -> None:
+        """Report progress ``within`` a stage to the callback (nothing without one).
+
+        Parameters
+        ----------
+        stage : str
+            One of the stages given to :class:`Stages`.
+        within : float, optional
+            The share of the stage done, clamped to [0, 0.99] (default 0: its start).
+
+        Raises
+        ------
+        solver.errors.Cancelled
+            When the ``progress`` callback raises it (to cancel the solve).
+        KeyError
+            If ``stage`` is not one of the stages given.
+        """
         if self.progress is not None:
             self.progress(stage, float(self._start[stage] + min(max(within, 0.0), 0.99) * self._share[stage]))
 
@@ -126,8 +161,32 @@ class Stages:
 # the stages
 
 def load_image(image):
-    """``(colour float32 array H x W or H x W x 3, alpha H x W or None, ImageInfo or None)`` of a path
-    (:func:`solver.io.read_image`) or an array (:func:`solver.io.as_float_image`)."""
+    """The photo of the ``load`` stage: colour channels as float32, alpha kept aside.
+
+    A path is read by :func:`solver.io.read_image`, an array validated by :func:`solver.io.as_float_image`.
+    A gray-with-alpha file (``info.mode == "LA"``, read as RGBA with the gray replicated) comes back gray.
+
+    Parameters
+    ----------
+    image : str, pathlib.Path or array_like
+        A file path, or an image array as :func:`solver.io.as_float_image` accepts it.
+
+    Returns
+    -------
+    colour : (H, W) or (H, W, 3) float32
+        The colour channels, C-contiguous.
+    alpha : (H, W) float32 or None
+        The alpha channel, or None without one.
+    info : solver.io.ImageInfo or None
+        What was learnt about the file; None for an array.
+
+    Raises
+    ------
+    solver.errors.ImageError
+        For an unreadable file or an invalid array.
+    solver.working.OutOfMemory
+        A one-line :class:`solver.errors.RelightError` when memory runs out.
+    """
     info = None
     try:
         if isinstance(image, (str, Path)):
@@ -145,12 +204,30 @@ def load_image(image):
 
 
 def find_landmarks(img, face: int = 0) -> np.ndarray:
-    """The 68 landmarks of face ``face`` (0: the largest) of :func:`solver.landmarks.find_faces` in ``img``;
-    raises :class:`NoFaceError` when there is none, :class:`RelightError` when ``face`` is out of range.
+    """The 68 landmarks of one face of :func:`solver.landmarks.find_faces` in ``img``.
 
     Faces under strong side light score below dlib's default threshold, so when none is found a weaker
     detection is accepted: down to :data:`WEAK_SCORE` anywhere, and down to :data:`CROP_SCORE` when it
     fills a tight crop (Yale B). False detections on these photos score about -0.9 to -1.0 and are small.
+
+    Parameters
+    ----------
+    img : (H, W) or (H, W, C) float32
+        The photo, values in [0, 1].
+    face : int, optional
+        Which detected face: 0 (the default) is the largest.
+
+    Returns
+    -------
+    (68, 2) float
+        The landmarks ``(x, y)`` in ``img``'s pixels, iBUG order.
+
+    Raises
+    ------
+    NoFaceError
+        When no face is found.
+    solver.errors.RelightError
+        When ``face`` is out of range.
     """
     faces = find_faces(img, weak_score=WEAK_SCORE, crop_score=CROP_SCORE)
     if not faces:
@@ -159,14 +236,36 @@ def find_landmarks(img, face: int = 0) -> np.ndarray:
 
 
 def rasterize_face(model, fit: FaceFit, landmarks, shape, rasterizer=None) -> FaceRegion:
-    """The posed model mesh rasterized into an image of ``shape`` (H, W) by ``rasterizer`` (default
-    :func:`solver.raster.rasterize`). Raises :class:`NoFaceError` when fewer than 50 pixels are covered.
+    """The posed model mesh of a fit rasterized into an image of ``shape`` (the ``rasterize`` stage).
 
     The ICT mesh of the fitted identity and expression (:class:`solver.fit.FaceFit`), split at UV seams,
     its front-facing triangles; the face region is every part but the head and neck (the face skin, eye
     sockets and eyeballs, the mouth socket, gums and teeth: where the mouth or eyes are open, the z-buffer
     shows those); ``skin`` is the face part's texels outside the eyebrow, eye and lip regions of
-    :func:`solver.model.uv.region_labels`.
+    :func:`solver.model.uv.region_labels`. The work is :func:`face_region`'s.
+
+    Parameters
+    ----------
+    model : solver.model.FaceModel
+        The face model fitted.
+    fit : solver.fit.FaceFit
+        The pose, identity and expression of the ``pose`` stage.
+    landmarks : (68, 2) float
+        The face's landmarks (the rasterization itself does not read them).
+    shape : tuple of int
+        ``(H, W)`` of the photo.
+    rasterizer : callable, optional
+        With the signature of :func:`solver.raster.rasterize` (the default), e.g. a GL rasterizer.
+
+    Returns
+    -------
+    solver.decomposition.FaceRegion
+        Where the posed model covers the photo.
+
+    Raises
+    ------
+    NoFaceError
+        When fewer than 50 pixels are covered (the face is too small or outside the image).
     """
     region = face_region(model, fit.pose, fit.mesh_vertices(model.ict_mesh()), shape, rasterizer)
     if region.face_index.size < 50:
@@ -175,10 +274,31 @@ def rasterize_face(model, fit: FaceFit, landmarks, shape, rasterizer=None) -> Fa
 
 
 def face_region(model, pose: Pose, vertices, shape, rasterizer=None) -> FaceRegion:
-    """The :class:`FaceRegion` of the model's mesh with ``vertices`` (V, 3) (model frame) posed by ``pose``
-    in an image of ``shape``: what :func:`rasterize_face` computes for a fit (and
-    :func:`solver.synthetic.render_face` for a known shape). Its front-facing triangles but the head and
-    neck's are rasterized with their texel coordinates and camera-space vertex normals."""
+    """The :class:`FaceRegion` of the model's mesh with ``vertices`` posed by ``pose`` in an image of ``shape``.
+
+    What :func:`rasterize_face` computes for a fit (and :func:`solver.synthetic.render_face` for a known
+    shape). Its front-facing triangles but the head and neck's are rasterized with their texel coordinates and
+    camera-space vertex normals; the face is relit to its edge (no ramp inside the mask).
+
+    Parameters
+    ----------
+    model : solver.model.FaceModel
+        The face model (its ICT mesh, render mesh, texel frame and regions).
+    pose : solver.fit.Pose
+        The weak-perspective pose.
+    vertices : (V, 3) float
+        The mesh's vertices in the model frame (cm).
+    shape : tuple of int
+        ``(H, W)`` of the image.
+    rasterizer : callable, optional
+        With the signature of :func:`solver.raster.rasterize` (the default).
+
+    Returns
+    -------
+    solver.decomposition.FaceRegion
+        Its ``coverage``, ``mask`` (the coverage as float32), ``face_index``, ``uv``, ``skin``,
+        ``mesh_normals`` (unit, camera space) and ``on_face``.
+    """
     mesh, rm = model.ict_mesh(), model.render_mesh()
     verts = np.asarray(vertices, dtype=np.float64)
     xy, depth = pose.project(verts)
@@ -220,8 +340,24 @@ def _texel_index(mask) -> np.ndarray:
 
 
 def rotated_shb(model, R):
-    """Mean (N, 9) and components (K, N, 9) of the SH basis, rotated into camera space by the head
-    rotation ``R``: ``H(R n) = D(R) H(n)`` (:func:`solver.sh.sh_rotation`)."""
+    """The model's SH basis rotated into camera space by the head rotation ``R``.
+
+    ``H(R n) = D(R) H(n)`` with ``D(R)`` of :func:`solver.sh.sh_rotation`.
+
+    Parameters
+    ----------
+    model : solver.model.FaceModel
+        The face model (its ``shb`` basis model of N texels).
+    R : (3, 3) float
+        The head rotation, model to camera (:attr:`solver.fit.Pose.rotation`).
+
+    Returns
+    -------
+    mean : (N, 9) float64
+        The mean SH basis ``b_mean`` per texel.
+    components : (K, N, 9) float64
+        The components ``B``.
+    """
     N = model.n_pixels
     D = sh_rotation(R)
     mean = model.shb.mean.reshape(N, 9) @ D.T
@@ -231,10 +367,40 @@ def rotated_shb(model, R):
 
 def fit_shbmm(model, face_values, region: FaceRegion, R, width: int, *, prior: float = 1e-3,
               sampler: CanonicalSampler | None = None) -> ShbmmFit:
-    """Algorithm 1 on a regular subsample (at most :data:`MAX_FIT_PIXELS`) of the face pixels inside the
-    feather (the rim may be background). ``face_values`` (n, C) the photo at the face pixels, ``R`` the
-    head rotation, ``width`` the photo's width (for the subsample grid), ``sampler`` the
-    :class:`solver.raster.CanonicalSampler` of ``region.uv`` (made when None)."""
+    """Algorithm 1 on a regular subsample of the face pixels (the ``shbmm`` stage).
+
+    At most :data:`MAX_FIT_PIXELS` skin pixels inside the feather (the rim may be background) enter the fit
+    (:func:`solver.shbmm.shbmm_fit`, weighted by :func:`solver.shbmm.fit_weights`), on the basis rotated into
+    camera space (:func:`rotated_shb`); the fitted basis is then sampled at every face pixel and its first-band
+    coefficients give the normals.
+
+    Parameters
+    ----------
+    model : solver.model.FaceModel
+        The face model.
+    face_values : (n, C) float
+        The photo at the face pixels.
+    region : solver.decomposition.FaceRegion
+        The face region of the ``rasterize`` stage.
+    R : (3, 3) float
+        The head rotation.
+    width : int
+        The photo's width (for the subsample grid).
+    prior : float, optional
+        Weight of the Gaussian prior on gamma (0: the paper's plain least squares; default 1e-3).
+    sampler : solver.raster.CanonicalSampler, optional
+        The sampler of ``region.uv`` (made when None).
+
+    Returns
+    -------
+    solver.decomposition.ShbmmFit
+        The fit, the sample it was fitted on, the basis ``b = b_mean + B gamma`` (n, 9) and its unit
+        normals (n, 3) at every face pixel.
+
+    References
+    ----------
+    Wang et al. 2009, Sec. 4.2, Algorithm 1 (Eq. 10-11).
+    """
     b_mean, comps = rotated_shb(model, R)
     inner = region.skin_index[region.mask.ravel()[region.face_index[region.skin_index]] > 0.5]
     stride = max(1, int(np.ceil(np.sqrt(inner.size / MAX_FIT_PIXELS))))
@@ -252,13 +418,42 @@ def fit_shbmm(model, face_values, region: FaceRegion, R, width: int, *, prior: f
 
 
 def assemble(img, landmarks, region: FaceRegion, fit: ShbmmFit, mrf: MrfResult | None) -> Recovered:
-    """The :class:`solver.decomposition.Recovered` part of the stage results: white-balanced lighting and the full-size albedo
-    (``rho`` of Eq. 20 for MRF, the delit face of Eq. 13 for SHBMM) and normals maps.
+    """The :class:`solver.decomposition.Recovered` part of the stage results (the ``composite`` stage).
 
-    Pixels outside the skin (eyes, eyebrows, lips, the inner mouth) take the posed mesh's normals,
-    the albedo ``I / E(n; l)`` (the photo under the estimated lighting's shading removed) and a
-    ``ratio_weight`` of 1, feathered over a few pixels into the skin, so they are relit by their shading
-    ratio and keep their own texture; the colour balance ``chroma`` is taken over the skin."""
+    White-balanced lighting and the full-size albedo (``rho`` of Eq. 20 for MRF, the delit face of Eq. 13
+    for SHBMM) and normals maps.
+
+    Pixels outside the skin (eyes, eyebrows, lips, the inner mouth) take the posed mesh's normals (smoothed,
+    :data:`NORMAL_SMOOTHING`, off the face part), the albedo ``I / E(n; l)`` (the photo under the estimated
+    lighting's shading removed) and a ``ratio_weight`` of 1, feathered over a few pixels into the skin
+    (:data:`RATIO_FEATHER`), so they are relit by their shading ratio and keep their own texture; the colour
+    balance ``chroma`` is taken over the skin. The face's :class:`solver.decomposition.Halo` comes from
+    :func:`halo_of`.
+
+    Parameters
+    ----------
+    img : (H, W) or (H, W, C) float32
+        The photo (or its working copy).
+    landmarks : (68, 2) float
+        In ``img``'s pixels (their outer-eye-corner distance sizes the feathers).
+    region : solver.decomposition.FaceRegion
+        The face region.
+    fit : solver.decomposition.ShbmmFit
+        Algorithm 1's result.
+    mrf : solver.mrf.MrfResult or None
+        Algorithm 2's result, None for ``method="shbmm"``.
+
+    Returns
+    -------
+    solver.decomposition.Recovered
+        ``albedo`` clipped to [0, 1] (``reflectance`` unclipped), ``normals`` (H, W, 3) float32,
+        ``lighting = raw / chroma`` (9, C), ``chroma`` (C,), ``shb`` (n, 9) float32, ``ratio_weight`` and
+        ``halo``.
+
+    References
+    ----------
+    Wang et al. 2009, Eq. 13 (SHBMM) and Eq. 20 (MRF).
+    """
     H, W = img.shape[:2]
     C = 1 if img.ndim == 2 else img.shape[2]
     face_index = region.face_index
@@ -334,15 +529,36 @@ def _ratio_weight(region: FaceRegion, shape, landmarks) -> np.ndarray:
 
 
 def halo_of(img, region: FaceRegion, normals, landmarks) -> Halo | None:
-    """The :class:`Halo` of a face: the pixels within :data:`HALO_REACH` outside its coverage, the face's
-    ``normals`` (n, 3) extended to them and their fade weight.
+    """The :class:`Halo` of a face: the pixels within :data:`HALO_REACH` outside its coverage.
 
-    The normals are extended by a normalized Gaussian convolution (:data:`HALO_SMOOTHING`) of the face's
-    normals, then smoothed edge-aware with ``cv2.ximgproc.guidedFilter`` guided by the photo, so the
-    extension follows the hair, ears and neck next to the face rather than crossing into the background
-    evenly; the weight is a smoothstep of the distance from the face, guided the same way. Both are
-    low-frequency, so they are computed on a copy of the face's surroundings scaled to about
-    :data:`HALO_IOD_PX` pixels between the eyes and brought back by bilinear interpolation.
+    The face's ``normals`` are extended to them by a normalized Gaussian convolution
+    (:data:`HALO_SMOOTHING`) of the face's normals, then smoothed edge-aware with
+    ``cv2.ximgproc.guidedFilter`` guided by the photo, so the extension follows the hair, ears and neck next
+    to the face rather than crossing into the background evenly; their fade weight is a smoothstep of the
+    distance from the face, guided the same way. Both are low-frequency, so they are computed on a copy of the
+    face's surroundings scaled to about :data:`HALO_IOD_PX` pixels between the eyes and brought back by
+    bilinear interpolation.
+
+    Parameters
+    ----------
+    img : (H, W) or (H, W, C) float32
+        The photo (the guide).
+    region : solver.decomposition.FaceRegion
+        The face region.
+    normals : (n, 3) float
+        The face's unit normals at its pixels.
+    landmarks : (68, 2) float
+        In ``img``'s pixels (the outer-eye-corner distance sets the reach).
+
+    Returns
+    -------
+    solver.decomposition.Halo or None
+        The pixels (flat indices), their unit normals (m, 3) float64 and weights (m,) float32 in (0, 1];
+        None when the reach is under 2 pixels or no pixel gets weight.
+
+    References
+    ----------
+    He, Sun & Tang, "Guided image filtering", PAMI 2013 (``cv2.ximgproc.guidedFilter``).
     """
     H, W = img.shape[:2]
     iod = float(np.linalg.norm(landmarks[36] - landmarks[45]))
@@ -413,36 +629,69 @@ def decompose(image, *, model=None, method: str = DEFAULT_METHOD, landmarks=None
               crop: bool = True, scope: str = "face", strokes=()) -> Decomposition:
     """Recover lighting, SH basis parameters, albedo and normals of the face in ``image``.
 
+    Runs the stages of :data:`STAGES` (module text) and returns their parts as one frozen
+    :class:`solver.decomposition.Decomposition`, with the seconds of each stage.
+
     Parameters
     ----------
-    image : path, or array (uint8, uint16, or float in [0, 1]; H x W or H x W x C with C in 1, 3, 4)
-    model : a :class:`solver.model.FaceModel` (default: the shipped model)
-    method : ``"mrf"`` (default: Algorithm 2, :func:`solver.mrf.mrf_refine` after Algorithm 1) or
-        ``"shbmm"`` (Algorithm 1 alone)
-    landmarks : (68, 2) landmarks to use instead of detecting them
-    rasterizer : callable with the signature of :func:`solver.raster.rasterize` (e.g. the GL one)
-    prior : weight of the Gaussian prior on gamma in Algorithm 1 (0: the paper's plain least squares)
-    progress : optional callable ``progress(stage, fraction)``, called as each stage of :data:`STAGES`
-        starts (``fraction`` in [0, 1), the share of the work done); it may raise
-        :class:`solver.errors.Cancelled` to stop the solve, which then propagates to the caller.
-    occlusion : ``"mrf"`` only: also leave out pixels the regional texture model cannot explain
-        (occluders), see :mod:`solver.mrf`
-    face : which detected face to solve when ``landmarks`` is None (0: the largest; :func:`find_landmarks`;
-        out of range: :class:`RelightError`)
-
-    direct_pixels, work_pixels : a photo of more than ``direct_pixels`` pixels (None: never) is solved on a
-        working copy of at most ``work_pixels`` (:mod:`solver.working`: the face's crop, scaled down; the
-        decomposition is then in its pixels, ``d.working`` maps it to the photo; ``landmarks`` are given
-        in the photo's pixels)
-    crop : for a working copy: the face's crop (True, the default) or the whole photo scaled down to at most
-        ``work_pixels`` (False; the desktop app's and the person scope's, so the whole person is in it)
-    scope : ``"face"`` (the default: the face and the halo fading beyond it) or ``"person"`` (the ``scope``
+    image : str, pathlib.Path or array_like
+        A path, or an array (uint8, uint16, or float in [0, 1]; H x W or H x W x C with C in 1, 3, 4).
+    model : solver.model.FaceModel, optional
+        Default: the shipped model.
+    method : str, optional
+        ``"mrf"`` (default: Algorithm 2, :func:`solver.mrf.mrf_refine` after Algorithm 1) or ``"shbmm"``
+        (Algorithm 1 alone).
+    landmarks : (68, 2) array_like, optional
+        Landmarks to use instead of detecting them (in the photo's pixels).
+    rasterizer : callable, optional
+        With the signature of :func:`solver.raster.rasterize` (e.g. the GL one).
+    prior : float, optional
+        Weight of the Gaussian prior on gamma in Algorithm 1 (0: the paper's plain least squares).
+    progress : callable, optional
+        ``progress(stage, fraction)``, called as each stage of :data:`STAGES` starts (``fraction`` in [0, 1),
+        the share of the work done); it may raise :class:`solver.errors.Cancelled` to stop the solve, which
+        then propagates to the caller.
+    occlusion : bool, optional
+        ``"mrf"`` only: also leave out pixels the regional texture model cannot explain (occluders), see
+        :mod:`solver.mrf`.
+    face : int, optional
+        Which detected face to solve when ``landmarks`` is None (0: the largest; :func:`find_landmarks`; out
+        of range: :class:`RelightError`).
+    direct_pixels : int or None, optional
+        A photo of more than ``direct_pixels`` pixels (None: never) is solved on a working copy of at most
+        ``work_pixels`` (:mod:`solver.working`: the face's crop, scaled down; the decomposition is then in its
+        pixels, ``d.working`` maps it to the photo; ``landmarks`` are given in the photo's pixels).
+    work_pixels : int, optional
+        The working copy's largest size, in pixels.
+    crop : bool, optional
+        For a working copy: the face's crop (True, the default) or the whole photo scaled down to at most
+        ``work_pixels`` (False; the desktop app's and the person scope's, so the whole person is in it).
+    scope : str, optional
+        ``"face"`` (the default: the face and the halo fading beyond it) or ``"person"`` (the ``scope``
         stage: the person's matte with the brush ``strokes`` and its geometry, :func:`solver.person.with_scope`,
-        so that :func:`solver.relight` changes the whole person)
+        so that :func:`solver.relight` changes the whole person).
+    strokes : sequence of dict, optional
+        The brush strokes of the person scope (:func:`solver.person.as_strokes`).
 
-    Raises :class:`NoFaceError` when no face is found, :class:`solver.errors.ImageError` for an
-    unreadable image, :class:`RelightError` for an unknown method or bad landmarks, and
-    :class:`solver.working.OutOfMemory` (a one-line RelightError) when memory runs out.
+    Returns
+    -------
+    solver.decomposition.Decomposition
+        The frozen result, its ``stage_seconds`` filled in.
+
+    Raises
+    ------
+    NoFaceError
+        When no face is found.
+    solver.errors.ImageError
+        For an unreadable image.
+    solver.errors.RelightError
+        For an unknown method or scope, or bad landmarks.
+    solver.working.OutOfMemory
+        A one-line RelightError, when memory runs out.
+
+    References
+    ----------
+    Wang et al. 2009, Sec. 3.1, 4.2, 5.1 and 6; Algorithms 1 and 2.
     """
     if method not in METHODS:
         raise RelightError(f"unknown method {method!r}; available: {', '.join(METHODS)}")
@@ -528,17 +777,53 @@ def _decompose(image, *, model, method, landmarks, rasterizer, prior, progress, 
 
 
 def with_timing(d: Decomposition, stage: str, seconds: float) -> Decomposition:
-    """``d`` with ``seconds`` added to its ``stage``'s time (a stage run outside :func:`decompose`, e.g. the
-    command line's own face detection for ``landmarks``): a new decomposition sharing every part."""
+    """``d`` with ``seconds`` added to its ``stage``'s time: a new decomposition sharing every part.
+
+    For a stage run outside :func:`decompose`, e.g. the command line's own face detection for ``landmarks``.
+
+    Parameters
+    ----------
+    d : solver.decomposition.Decomposition
+        The decomposition (unchanged).
+    stage : str
+        The stage's name.
+    seconds : float
+        Seconds to add to it.
+
+    Returns
+    -------
+    solver.decomposition.Decomposition
+    """
     t = dict(d.stage_seconds)
     t[stage] = t.get(stage, 0.0) + float(seconds)
     return replace(d, stage_seconds=tuple(t.items()))
 
 
 def delight(decomposition: Decomposition) -> np.ndarray:
-    """The delit photo composited into the photo: the face's albedo ``rho`` for ``"mrf"`` (Eq. 20), the
-    delit face of Eq. 13 (the albedo with the photo's detail) for ``"shbmm"``, in the input's layout (gray
-    stays gray, the alpha channel is re-attached)."""
+    """The delit photo composited into the photo, in the input's layout.
+
+    The face's albedo ``rho`` for ``"mrf"`` (Eq. 20), the delit face of Eq. 13 (the albedo with the photo's
+    detail) for ``"shbmm"``; gray stays gray, the alpha channel is re-attached.
+
+    Parameters
+    ----------
+    decomposition : solver.decomposition.Decomposition
+        The decomposition of the photo.
+
+    Returns
+    -------
+    (H, W), (H, W, 3) or (H, W, 4) float32
+        The delit photo, values in [0, 1].
+
+    Raises
+    ------
+    solver.working.OutOfMemory
+        When memory runs out.
+
+    References
+    ----------
+    Wang et al. 2009, Eq. 13 and Eq. 20.
+    """
     d = decomposition
     try:
         C = d.channels
@@ -551,5 +836,18 @@ def delight(decomposition: Decomposition) -> np.ndarray:
 
 
 def estimate_lighting(image, **kwargs) -> np.ndarray:
-    """The white-balanced lighting (9, C) of the face in ``image`` (see :func:`decompose`)."""
+    """The white-balanced lighting of the face in ``image`` (see :func:`decompose`).
+
+    Parameters
+    ----------
+    image : str, pathlib.Path or array_like
+        As for :func:`decompose`.
+    **kwargs
+        :func:`decompose`'s keyword arguments.
+
+    Returns
+    -------
+    (9, C) float
+        ``decompose(image, **kwargs).lighting``.
+    """
     return decompose(image, **kwargs).lighting
