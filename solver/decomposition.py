@@ -73,7 +73,7 @@ class FaceRegion:
 
     @property
     def skin_index(self) -> np.ndarray:
-        """Indices into the face pixels of the skin pixels."""
+        """(k,) int: indices into the face pixels of the skin pixels (``flatnonzero(skin)``)."""
         return np.flatnonzero(self.skin)
 
 
@@ -120,6 +120,7 @@ class ShbmmFit:
 
     @property
     def fit_pixels(self) -> int:
+        """int: how many face pixels Algorithm 1 was fitted on (the size of ``sample``)."""
         return int(self.sample.size)
 
 
@@ -193,20 +194,37 @@ FACE_SCOPE = Scope()
 class Decomposition:
     """What :func:`solver.decompose` recovers from one photo (see the module text for its parts).
 
+    Frozen: ``dataclasses.replace`` makes a new decomposition that shares the parts it keeps. The properties
+    below read the parts (the recovered maps and lighting, the fit, the region, the method's result).
+
     Attributes
     ----------
     image : (H, W) or (H, W, C) float32
         The photo's colour channels (``alpha`` kept aside), or its working copy (``working``).
     landmarks : (68, 2) float
         In ``image``'s pixels.
-    fit, region, shbmm, mrf, recovered, scope, working
-        The parts (module text).
+    fit : solver.fit.FaceFit
+        Pose, identity and expression by Eq. 3 (the ``pose`` stage).
+    region : FaceRegion
+        Where the posed model covers the photo (``rasterize``).
+    shbmm : ShbmmFit
+        Algorithm 1 (``shbmm``).
+    mrf : solver.mrf.MrfResult or None
+        Algorithm 2, or None for ``method="shbmm"`` (``mrf``).
     method : str
         ``"mrf"`` or ``"shbmm"``.
+    recovered : Recovered
+        The full-size albedo and normals maps, the white-balanced lighting and the face's own fading
+        :class:`Halo` (``composite``).
     alpha : (H, W) float32 or None
         The photo's alpha channel.
-    source : :class:`solver.io.ImageInfo` or None
+    source : solver.io.ImageInfo or None
         The file the photo came from.
+    working : solver.working.WorkingCopy or None
+        The working copy a large photo was solved on.
+    scope : Scope
+        What a relight changes, the face or the whole person in its matte (``scope``; default
+        :data:`FACE_SCOPE`).
     stage_seconds : tuple of (str, float)
         The stages' seconds, in order (:attr:`timings` as a mapping).
     """
@@ -233,12 +251,12 @@ class Decomposition:
     # the recovered maps and lighting ----------------------------------------------------------------------
     @property
     def albedo(self) -> np.ndarray:
-        """(H, W[, C]) float32 in [0, 1]: :attr:`Recovered.albedo`."""
+        """(H, W) or (H, W, C) float32 in [0, 1]: :attr:`Recovered.albedo`."""
         return self.recovered.albedo
 
     @property
     def reflectance(self) -> np.ndarray:
-        """The unclipped albedo Eq. 22 renders with (:attr:`Recovered.reflectance`, else :attr:`albedo`)."""
+        """The unclipped albedo Eq. 22 renders with (:attr:`Recovered.reflectance`, else :attr:`albedo`); float32."""
         r = self.recovered.reflectance
         return self.recovered.albedo if r is None else r
 
@@ -249,107 +267,157 @@ class Decomposition:
 
     @property
     def lighting(self) -> np.ndarray:
-        """(9, C) the white-balanced lighting."""
+        """(9, C) float: the white-balanced lighting."""
         return self.recovered.lighting
 
     @property
     def chroma(self) -> np.ndarray:
-        """(C,) the face's colour balance."""
+        """(C,) float: the face's colour balance."""
         return self.recovered.chroma
 
     @property
     def shb(self) -> np.ndarray:
-        """(n, 9) the fitted SH basis values at the face pixels."""
+        """(n, 9) float32: the fitted SH basis values at the face pixels."""
         return self.recovered.shb
 
     @property
     def ratio_weight(self) -> np.ndarray | None:
-        """(n,) or None: :attr:`Recovered.ratio_weight`."""
+        """(n,) float32 or None: :attr:`Recovered.ratio_weight`."""
         return self.recovered.ratio_weight
 
     @property
     def halo(self) -> Halo | None:
-        """The pixels beyond the face a relight changes: the person's (:attr:`Scope.halo`) in the person
-        scope, else the face's fading halo (:attr:`Recovered.halo`)."""
+        """The pixels beyond the face a relight changes (:class:`Halo` or None).
+
+        The person's (:attr:`Scope.halo`) in the person scope, else the face's fading halo
+        (:attr:`Recovered.halo`).
+        """
         return self.scope.halo if self.scope.name == "person" else self.recovered.halo
 
     @property
     def person_alpha(self) -> np.ndarray | None:
-        """The person's matte with the user's strokes (H x W float32), or None without a matte."""
+        """(H, W) float32 or None: the person's matte with the user's strokes (None without a matte)."""
         return self.scope.alpha
 
     @property
     def timings(self) -> Mapping[str, float]:
-        """Seconds per stage (read-only)."""
+        """Mapping of str to float: seconds per stage (read-only)."""
         return MappingProxyType(dict(self.stage_seconds))
 
     # the fit -------------------------------------------------------------------------------------------------
     @property
     def pose(self) -> Pose:
+        """solver.fit.Pose: the fitted pose, in ``image``'s pixels."""
         return self.fit.pose
 
     @property
     def full_landmarks(self) -> np.ndarray:
-        """The landmarks (68, 2) in the full photo's pixels (``landmarks`` itself unless solved on a working copy)."""
+        """(68, 2) float: the landmarks in the full photo's pixels.
+
+        ``landmarks`` itself unless solved on a working copy.
+        """
         return self.landmarks if self.working is None else self.working.to_full(self.landmarks)
 
     @property
     def full_pose(self) -> Pose:
-        """The pose in the full photo's pixels (``pose`` itself unless solved on a working copy)."""
+        """solver.fit.Pose: the pose in the full photo's pixels (``pose`` itself unless solved on a working copy)."""
         return self.pose if self.working is None else self.working.pose_to_full(self.pose)
 
     @property
     def mask(self) -> np.ndarray:
+        """(H, W) float32: the relit region's mask (:attr:`FaceRegion.mask`)."""
         return self.region.mask
 
     @property
     def coverage(self) -> np.ndarray:
+        """(H, W) bool: the pixels the posed model covers (:attr:`FaceRegion.coverage`)."""
         return self.region.coverage
 
     @property
     def face_index(self) -> np.ndarray:
+        """(n,) int: the covered pixels as flat indices into H x W (:attr:`FaceRegion.face_index`)."""
         return self.region.face_index
 
     @property
     def rho(self) -> np.ndarray | None:
-        """``"mrf"``: the albedo rho (n, C) of Eq. 20 as fitted (raw, not white-balanced), else None."""
+        """(n, C) float or None: ``"mrf"``: the albedo rho of Eq. 20 as fitted (raw, not white-balanced), else None."""
         return None if self.mrf is None else self.mrf.albedo
 
     @property
     def weights(self) -> np.ndarray | None:
-        """``"mrf"``: the weights W (n, C) it used (0: shadow, saturated, occluded), else None."""
+        """(n, C) float or None: ``"mrf"``: the weights W it used (0: shadow, saturated, occluded), else None."""
         return None if self.mrf is None else self.mrf.weights
 
     @property
     def iterations(self) -> int:
-        """Iterations of the method's fit: Algorithm 2's for ``"mrf"``, Algorithm 1's for ``"shbmm"``."""
+        """int: iterations of the method's fit: Algorithm 2's for ``"mrf"``, Algorithm 1's for ``"shbmm"``."""
         return self.shbmm.result.iterations if self.mrf is None else self.mrf.iterations
 
     @property
     def converged(self) -> bool:
+        """bool: whether the method's fit converged (Algorithm 2's for ``"mrf"``, Algorithm 1's for ``"shbmm"``)."""
         return self.shbmm.result.converged if self.mrf is None else self.mrf.converged
 
     @property
     def channels(self) -> int:
+        """int: the photo's colour channels C (1 for a gray ``image``)."""
         return 1 if self.image.ndim == 2 else self.image.shape[2]
 
     @property
     def raw_lighting(self) -> np.ndarray:
-        """The lighting as fitted per channel (``lighting * chroma``), which reproduces the photo."""
+        """(9, C) float: the lighting as fitted per channel (``lighting * chroma``), which reproduces the photo."""
         return self.lighting * self.chroma[None, :]
 
     def target(self, lighting) -> np.ndarray:
-        """A target lighting as raw per-channel coefficients (9, C) for this face: validated and given one
-        column per channel by :func:`solver.lighting.channel_lighting`, then times ``chroma``."""
+        """A target lighting as raw per-channel coefficients for this face.
+
+        Validated and given one column per channel by :func:`solver.lighting.channel_lighting`, then times
+        ``chroma``.
+
+        Parameters
+        ----------
+        lighting : array_like
+            (9,), (9, 1) or (9, 3) SH coefficients.
+
+        Returns
+        -------
+        (9, C) float64
+
+        Raises
+        ------
+        solver.errors.LightingError
+            For invalid coefficients, or a channel count that does not fit the photo's.
+        """
         return channel_lighting(lighting, self.channels) * self.chroma[None, :]
 
     def face_normals(self) -> np.ndarray:
-        """(n, 3) the recovered normals at the face pixels."""
+        """The recovered normals at the face pixels.
+
+        Returns
+        -------
+        (n, 3) float32
+        """
         return self.normals.reshape(-1, 3)[self.face_index]
 
     def shading(self, lighting=None) -> np.ndarray:
-        """The face rendered without detail, per covered pixel (n, C), under the face's raw lighting or a
-        target lighting: ``b . l`` (Eq. 10) for ``"shbmm"``, ``rho h(n) . l`` (Eq. 22) for ``"mrf"``."""
+        """The face rendered without detail, per covered pixel, under the face's raw lighting or a target lighting.
+
+        ``b . l`` (Eq. 10) for ``"shbmm"``, ``rho h(n) . l`` (Eq. 22) for ``"mrf"``.
+
+        Parameters
+        ----------
+        lighting : array_like, optional
+            A target lighting ((9,), (9, 1) or (9, 3), made raw by :meth:`target`); None (the default): the
+            face's :attr:`raw_lighting`.
+
+        Returns
+        -------
+        (n, C) float64
+
+        References
+        ----------
+        Wang et al. 2009, Eq. 10 and Eq. 22.
+        """
         L = self.raw_lighting if lighting is None else self.target(lighting)
         if self.mrf is not None:
             return self.mrf.albedo * (sh_basis(self.face_normals().astype(np.float64)) @ L)

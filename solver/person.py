@@ -51,12 +51,19 @@ GEOMETRY_FACE_WIDTH = 96
 
 @dataclass
 class HeadRegion:
-    """The posed model mesh's front-facing triangles of every part, rasterized into the photo at
-    ``scale`` times its size.
+    """The posed model mesh's front-facing triangles of every part, rasterized into the photo.
 
-    ``coverage`` (h, w) bool: any part; ``head`` (h, w) bool: the head-and-neck part (scalp, ears, neck)
-    is the visible surface; ``normals`` (h, w, 3) camera-space vertex normals of the visible surface
-    (0 where not covered)."""
+    Made by :func:`head_region`, at ``scale`` times the photo's size.
+
+    Attributes
+    ----------
+    coverage : (h, w) bool
+        Any part covers the pixel.
+    head : (h, w) bool
+        The head-and-neck part (scalp, ears, neck) is the visible surface.
+    normals : (h, w, 3) float32
+        Camera-space unit vertex normals of the visible surface (0 where not covered).
+    """
 
     coverage: np.ndarray
     head: np.ndarray
@@ -64,15 +71,47 @@ class HeadRegion:
 
 
 def geometry_scale(face_width: float) -> float:
-    """The scale (<= 1) at which a face ``face_width`` pixels wide is :data:`GEOMETRY_FACE_WIDTH` wide."""
+    """The scale (<= 1) at which a face ``face_width`` pixels wide is :data:`GEOMETRY_FACE_WIDTH` wide.
+
+    Parameters
+    ----------
+    face_width : float
+        The face's width in pixels (values below 1 count as 1).
+
+    Returns
+    -------
+    float
+        ``min(1, GEOMETRY_FACE_WIDTH / face_width)``.
+    """
     return min(1.0, GEOMETRY_FACE_WIDTH / max(float(face_width), 1.0))
 
 
 def head_region(model, pose, vertices, shape, scale: float = 1.0, rasterizer=None) -> HeadRegion:
-    """The :class:`HeadRegion` of the model's mesh with ``vertices`` (V, 3) posed by ``pose``
-    (:class:`solver.fit.Pose`) in a photo of ``shape``, rasterized at ``scale`` times the photo's size
-    (pixel centres map as ``x' = (x + 0.5) scale - 0.5``); ``rasterizer`` as in
-    :func:`solver.decompose.face_region` (default :func:`solver.raster.rasterize`)."""
+    """The :class:`HeadRegion` of the model's mesh with ``vertices`` posed by ``pose`` in a photo of ``shape``.
+
+    Rasterized at ``scale`` times the photo's size (pixel centres map as ``x' = (x + 0.5) scale - 0.5``), every
+    part's front-facing triangles with their camera-space vertex normals.
+
+    Parameters
+    ----------
+    model : solver.model.FaceModel
+        The face model (its ICT mesh and render mesh).
+    pose : solver.fit.Pose
+        The weak-perspective pose, in the photo's pixels.
+    vertices : (V, 3) float
+        The mesh's vertices in the model frame.
+    shape : tuple of int
+        ``(H, W)`` of the photo.
+    scale : float, optional
+        The rasterization's scale (default 1: the photo's size); the result is ``round(H scale) x
+        round(W scale)`` (at least 1 x 1).
+    rasterizer : callable, optional
+        As in :func:`solver.decompose.face_region` (default :func:`solver.raster.rasterize`).
+
+    Returns
+    -------
+    HeadRegion
+    """
 
     mesh, rm = model.ict_mesh(), model.render_mesh()
     verts = np.asarray(vertices, dtype=np.float64)
@@ -116,23 +155,45 @@ def person_matte(image, face_mask, head_mask=None, *, pixels: int = MATTE_PIXELS
                  iterations: int = MATTE_ITERATIONS) -> np.ndarray:
     """The person's alpha matte, H x W float32 in [0, 1] (1 on the face).
 
-    Parameters
-    ----------
-    image : H x W x 3 (or H x W) float photo in [0, 1]
-    face_mask : H x W, > 0 on the fitted face (the decomposition's mask): sure foreground
-    head_mask : bool mask of the posed model's whole mesh (:attr:`HeadRegion.coverage`, any size: it is
-        scaled to GrabCut's): probable foreground, with the torso prior below it (default: the face mask)
-    pixels : GrabCut's working size (the photo is scaled down to at most this many pixels)
-    iterations : GrabCut iterations
-
     Seeds (``cv2.grabCut`` with ``GC_INIT_WITH_MASK``): sure foreground = the face mask shrunk by 4 % of
     the face width; probable foreground = the head mask grown by 10 % of the face width, and the torso
     prior: below the head's lowest row, a trapezoid from the head's width there to three face widths at
     the bottom edge; sure background = a band along the top, left and right edges (2 % of the short side)
-    farther than half a face width from the grown head; probable background elsewhere. Of GrabCut's
+    farther than half a face width from the grown head; probable background elsewhere. GrabCut's random
+    state is seeded (``cv2.setRNGSeed(0)``), so a photo gives the same matte in any process. Of GrabCut's
     foreground only the parts connected to the face are kept. The binary result is scaled to full size
     and refined by ``cv2.ximgproc.guidedFilter`` (radius 2 % of the face width ... 1 %, eps 1e-4) guided
     by the photo, which turns hair and soft edges into fractional alpha; the face is set to 1.
+
+    Parameters
+    ----------
+    image : (H, W, 3) or (H, W) float
+        The photo, values in [0, 1].
+    face_mask : (H, W) array_like
+        > 0 on the fitted face (the decomposition's mask): sure foreground.
+    head_mask : (h, w) bool, optional
+        Mask of the posed model's whole mesh (:attr:`HeadRegion.coverage`, any size: it is scaled to
+        GrabCut's): probable foreground, with the torso prior below it (default: the face mask).
+    pixels : int, optional
+        GrabCut's working size (the photo is scaled down to at most this many pixels; default
+        :data:`MATTE_PIXELS`).
+    iterations : int, optional
+        GrabCut iterations (default :data:`MATTE_ITERATIONS`).
+
+    Returns
+    -------
+    (H, W) float32
+        The alpha matte in [0, 1], 1 on the face.
+
+    Raises
+    ------
+    ValueError
+        If ``face_mask`` is empty.
+
+    References
+    ----------
+    Rother, Kolmogorov & Blake, "GrabCut", SIGGRAPH 2004 (``cv2.grabCut``); He, Sun & Tang, "Guided image
+    filtering", PAMI 2013 (``cv2.ximgproc.guidedFilter``).
     """
 
     img = np.asarray(image, dtype=np.float32)
@@ -205,13 +266,28 @@ def person_matte(image, face_mask, head_mask=None, *, pixels: int = MATTE_PIXELS
 
 
 def inflated_normals(alpha, *, face_width: float, threshold: float = 0.5) -> np.ndarray:
-    """Camera-space normals (H x W x 3) of a smooth surface inflated from the silhouette ``alpha > threshold``.
+    """Camera-space normals of a smooth surface inflated from the silhouette ``alpha > threshold``.
 
     With ``d`` the distance to the silhouette's outline (``cv2.distanceTransform``) and ``R`` the local
     thickness (the largest ``d`` within a face width, smoothed), the height is that of a round bulge of
     radius ``R``: ``h = sqrt(d (2 R - d))`` (a half-cylinder across a limb, a dome over a blob), smoothed
     by a Gaussian of a tenth of the face width; the normal is ``normalize(-dh/dx, -dh/dy, 1)`` in camera
-    space (y up). Outside the silhouette the normal is (0, 0, 1). ``face_width`` in pixels of ``alpha``."""
+    space (y up). Outside the silhouette the normal is (0, 0, 1).
+
+    Parameters
+    ----------
+    alpha : (H, W) float
+        The matte.
+    face_width : float
+        The face's width in pixels of ``alpha``.
+    threshold : float, optional
+        The silhouette is ``alpha > threshold`` (default 0.5).
+
+    Returns
+    -------
+    (H, W, 3) float32
+        Unit normals, camera space.
+    """
 
     a = np.asarray(alpha, dtype=np.float32)
     sil = (a > threshold).astype(np.uint8)
@@ -229,15 +305,32 @@ def inflated_normals(alpha, *, face_width: float, threshold: float = 0.5) -> np.
 
 
 def person_normals(alpha, head: HeadRegion, *, face_width: float, blend: float = 0.1, index=None) -> np.ndarray:
-    """Normals of the person (H x W x 3 at ``alpha``'s size, camera space; with ``index``, flat indices
-    into H x W, only those pixels' (n, 3)).
+    """Normals of the person, camera space, at ``alpha``'s size (or only the pixels of ``index``).
 
-    Computed at ``head``'s resolution (:func:`head_region`'s ``scale``; ``face_width`` in photo pixels)
-    and scaled up bilinearly: the posed mesh's normals where it projects (:attr:`HeadRegion.coverage`:
-    the face, scalp, ears and neck), the inflated surface's (:func:`inflated_normals` of the matte)
-    elsewhere, blended inside the mesh's outline with the mesh's weight ``clip(2 G(m) - 1, 0, 1)``,
-    ``G`` a Gaussian of ``blend`` face widths over its coverage ``m``: 0 at the outline, 1 a few sigma
-    inside, so the normals are continuous across it."""
+    Computed at ``head``'s resolution (:func:`head_region`'s ``scale``) and scaled up bilinearly: the posed
+    mesh's normals where it projects (:attr:`HeadRegion.coverage`: the face, scalp, ears and neck), the
+    inflated surface's (:func:`inflated_normals` of the matte) elsewhere, blended inside the mesh's outline
+    with the mesh's weight ``clip(2 G(m) - 1, 0, 1)``, ``G`` a Gaussian of ``blend`` face widths over its
+    coverage ``m``: 0 at the outline, 1 a few sigma inside, so the normals are continuous across it.
+
+    Parameters
+    ----------
+    alpha : (H, W) float
+        The person's matte.
+    head : HeadRegion
+        :func:`head_region` of the fit.
+    face_width : float
+        The face's width in photo pixels.
+    blend : float, optional
+        Sigma of the blend's Gaussian in face widths (default 0.1).
+    index : (n,) int, optional
+        Flat indices into H x W: only those pixels' normals.
+
+    Returns
+    -------
+    (H, W, 3) or (n, 3) float32
+        Unit normals (zero vectors stay zero).
+    """
 
     a = np.asarray(alpha, dtype=np.float32)
     H, W = a.shape
@@ -273,9 +366,26 @@ MAX_STROKE_RADIUS = 1.0
 
 
 def as_strokes(strokes) -> list[dict]:
-    """Validated brush strokes: a list of ``{"mode": "add" | "remove", "radius": r, "points": [[x, y], ...]}``
-    (pixels of the photo, x right, y down, ``r`` > 0 the brush radius in pixels). Raises ``ValueError``
-    with one line naming the first bad stroke; points off the photo are allowed (they paint nothing)."""
+    """Validated brush strokes.
+
+    Points off the photo are allowed (they paint nothing).
+
+    Parameters
+    ----------
+    strokes : list or tuple of dict, or None
+        ``{"mode": "add" | "remove", "radius": r, "points": [[x, y], ...]}`` (pixels of the photo, x right, y
+        down, ``r`` > 0 the brush radius in pixels; at least one finite point). None: no strokes.
+
+    Returns
+    -------
+    list of dict
+        The strokes as ``{"mode": str, "radius": float, "points": list of [x, y] floats}``.
+
+    Raises
+    ------
+    ValueError
+        With one line naming the first bad stroke.
+    """
     if strokes is None:
         return []
     if not isinstance(strokes, (list, tuple)):
@@ -304,9 +414,29 @@ def as_strokes(strokes) -> list[dict]:
 
 
 def apply_strokes(matte, strokes) -> np.ndarray:
-    """The matte (H x W float32 in [0, 1]) with brush ``strokes`` (:func:`as_strokes`) painted in order:
+    """The matte with brush ``strokes`` painted in order.
+
     ``add`` sets 1, ``remove`` sets 0 along each stroke's polyline, a disc of its radius at every point of
-    it (``cv2.line`` / ``cv2.circle``, anti-aliased edges blended). Parts off the photo paint nothing."""
+    it (``cv2.line`` / ``cv2.circle``, anti-aliased edges blended). Parts off the photo paint nothing; radii
+    are capped at :data:`MAX_STROKE_RADIUS` times the photo's long side.
+
+    Parameters
+    ----------
+    matte : (H, W) float
+        The matte in [0, 1] (not modified).
+    strokes : list of dict
+        As :func:`as_strokes` accepts them.
+
+    Returns
+    -------
+    (H, W) float32
+        The painted matte, in [0, 1].
+
+    Raises
+    ------
+    ValueError
+        For a bad stroke (:func:`as_strokes`).
+    """
 
     out = np.array(matte, dtype=np.float32, copy=True)
     H, W = out.shape
@@ -349,12 +479,32 @@ def _head(d, model, rasterizer=None):
 
 
 def person_halo(d, alpha, model, *, head=None, rasterizer=None) -> Halo | None:
-    """The :class:`solver.decomposition.Halo` of the whole person: the pixels of ``alpha`` (H x W matte of the
-    decomposition's image) outside the face, their normals (:func:`person_normals`, joined to the face's
+    """The :class:`solver.decomposition.Halo` of the whole person.
+
+    The pixels of ``alpha`` outside the face, their normals (:func:`person_normals`, joined to the face's
     own: near the face the normals of its fading halo, which carry the recovered normals outward, blended
     into the person's by that halo's weight) and their weight, the matte's alpha (so the new shading fades
-    out with the matte and the background keeps its light). ``head``: :func:`head_region` of ``d``'s fit
-    (computed when None); None when the matte holds nothing beyond the face."""
+    out with the matte and the background keeps its light).
+
+    Parameters
+    ----------
+    d : solver.decomposition.Decomposition
+        The decomposition.
+    alpha : (H, W) float
+        The matte of the decomposition's image.
+    model : solver.model.FaceModel
+        The decomposition's face model.
+    head : HeadRegion, optional
+        :func:`head_region` of ``d``'s fit (computed when None).
+    rasterizer : callable, optional
+        As in :func:`head_region`.
+
+    Returns
+    -------
+    solver.decomposition.Halo or None
+        Flat indices (m,), unit normals (m, 3) float64 and weights (m,) float32; None when the matte holds
+        nothing beyond the face.
+    """
     head, fw = _head(d, model, rasterizer) if head is None else (head, _face_width(d.region.coverage))
     weight = np.asarray(alpha, dtype=np.float32).copy()
     weight[d.region.coverage] = 0.0
@@ -381,17 +531,40 @@ def person_halo(d, alpha, model, *, head=None, rasterizer=None) -> Halo | None:
 
 
 def with_scope(d, scope: str, *, model=None, matte=None, strokes=None, rasterizer=None):
-    """The decomposition ``d`` set to relight ``scope`` (:data:`SCOPES`): a new decomposition with a new
-    :class:`solver.decomposition.Scope` part, sharing every other part with ``d`` (``d`` is unchanged).
+    """The decomposition ``d`` set to relight ``scope`` (:data:`SCOPES`).
 
-    ``"person"``: the person's automatic matte (``matte``, else ``d.scope.matte``, else :func:`person_matte`
-    seeded by the face and the posed model's head and neck) with the user's brush ``strokes``
-    (:func:`as_strokes`; None: ``d.scope.strokes``) painted on it (``alpha``), and :func:`person_halo` over
-    that: :func:`solver.relight` and the renderer then relight the person outside the face by the shading
-    ratio on those normals, under the lighting estimated on the face. ``"face"``: the face and its fading
-    halo only (the matte and strokes are kept, so going back costs nothing). ``model``: the
-    decomposition's face model (default: the shipped one). :func:`solver.decompose` runs this as its
-    ``scope`` stage."""
+    A new decomposition with a new :class:`solver.decomposition.Scope` part, sharing every other part with
+    ``d`` (``d`` is unchanged). ``"person"``: the person's automatic matte (``matte``, else ``d.scope.matte``,
+    else :func:`person_matte` seeded by the face and the posed model's head and neck) with the user's brush
+    ``strokes`` painted on it (``alpha``), and :func:`person_halo` over that: :func:`solver.relight` and the
+    renderer then relight the person outside the face by the shading ratio on those normals, under the
+    lighting estimated on the face. ``"face"``: the face and its fading halo only (the matte and strokes are
+    kept, so going back costs nothing). :func:`solver.decompose` runs this as its ``scope`` stage.
+
+    Parameters
+    ----------
+    d : solver.decomposition.Decomposition
+        The decomposition.
+    scope : str
+        ``"face"`` or ``"person"``.
+    model : solver.model.FaceModel, optional
+        The decomposition's face model (default: the shipped one).
+    matte : (H, W) array_like, optional
+        The person's matte, at the image's size (default ``d.scope.matte``, else computed).
+    strokes : list of dict, optional
+        Brush strokes (:func:`as_strokes`); None: ``d.scope.strokes``.
+    rasterizer : callable, optional
+        As in :func:`head_region`.
+
+    Returns
+    -------
+    solver.decomposition.Decomposition
+
+    Raises
+    ------
+    ValueError
+        For an unknown scope, a bad stroke, or a matte not of the image's size.
+    """
     if scope not in SCOPES:
         raise ValueError(f"scope must be one of {', '.join(SCOPES)}, got {scope!r}")
     strokes = tuple(as_strokes(strokes)) if strokes is not None else tuple(d.scope.strokes)

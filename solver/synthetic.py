@@ -64,13 +64,36 @@ __all__ = ["SyntheticFace", "render_face", "default_pose", "default_lighting", "
 class SyntheticFace:
     """A rendered face and its ground truth, all in the photo's pixel frame.
 
-    ``image`` H x W (one channel) or H x W x C float32 in [0, 1]; ``albedo`` the same shape (rho,
-    0 outside the face); ``normals`` H x W x 3 camera-space unit normals (0 outside); ``coverage``
-    H x W bool; ``landmarks`` (68, 2); ``lighting`` (9, C); ``shading`` H x W (x C) the unclipped
-    ``sum_i h_i(n) l_i`` (0 outside); ``pose``, ``identity`` (K,) and ``expression`` (53,) of the mesh;
-    ``skin`` H x W bool, the covered pixels of the face's skin (where the model's albedo and normals were
-    rendered; the eyes, eyebrows, lips and the inner mouth are the rest of ``coverage``); ``exemplar``
-    the model subject whose albedo was used (None for a given array).
+    Made by :func:`render_face`: ``image == clip(albedo * sh_basis(normals) @ lighting, 0, 1)`` on the
+    coverage.
+
+    Attributes
+    ----------
+    image : (H, W) or (H, W, C) float32
+        The rendered photo in [0, 1] (one channel: H x W).
+    albedo : same shape as image, float32
+        rho, 0 outside the face.
+    normals : (H, W, 3) float32
+        Camera-space unit normals (0 outside).
+    coverage : (H, W) bool
+        The pixels the posed face covers.
+    landmarks : (68, 2) float
+        What a perfect detector marks (:func:`solver.fit.rendered_landmarks`).
+    lighting : (9, C) float
+        The lighting rendered with.
+    shading : (H, W) or (H, W, C) float32
+        The unclipped ``sum_i h_i(n) l_i`` (0 outside).
+    pose : solver.fit.Pose
+        The pose of the mesh.
+    identity : (K,) float
+        The mesh's identity weights.
+    expression : (53,) float
+        The mesh's expression weights.
+    skin : (H, W) bool
+        The covered pixels of the face's skin (where the model's albedo and normals were rendered; the eyes,
+        eyebrows, lips and the inner mouth are the rest of ``coverage``).
+    exemplar : str or None
+        The model subject whose albedo was used (None for a given array).
     """
 
     image: np.ndarray
@@ -88,6 +111,7 @@ class SyntheticFace:
 
     @property
     def channels(self) -> int:
+        """int: the image's channels C (1 for an H x W image)."""
         return 1 if self.image.ndim == 2 else self.image.shape[2]
 
 
@@ -100,8 +124,23 @@ def _face_width(model) -> float:
 
 def default_pose(model, shape=(400, 360), *, face_fraction: float = 0.55, pitch: float = 0.0,
                  yaw: float = 0.0, roll: float = 0.0) -> Pose:
-    """A pose centring the model's mean landmarks in an image of ``shape``, the face (jaw landmarks 0 to 16)
-    ``face_fraction`` of W wide."""
+    """A pose centring the model's mean landmarks in an image of ``shape``.
+
+    Parameters
+    ----------
+    model : solver.model.FaceModel
+        The face model (its mean landmarks, ``model.template``).
+    shape : tuple of int, optional
+        ``(H, W)`` of the image (default (400, 360)).
+    face_fraction : float, optional
+        The face's width (jaw landmarks 0 to 16) as a fraction of W (default 0.55).
+    pitch, yaw, roll : float, optional
+        The pose's angles in degrees (default 0: frontal).
+
+    Returns
+    -------
+    solver.fit.Pose
+    """
     H, W = int(shape[0]), int(shape[1])
     scale = face_fraction * W / _face_width(model)
     centre = np.asarray(model.template, dtype=np.float64).mean(axis=0) * scale       # frontal: template x, -y
@@ -110,7 +149,19 @@ def default_pose(model, shape=(400, 360), *, face_fraction: float = 0.55, pitch:
 
 
 def default_lighting(channels: int = 1) -> np.ndarray:
-    """A key light from the upper right front plus ambient: (9, channels), faces well exposed."""
+    """A key light from the upper right front plus ambient: faces well exposed.
+
+    Parameters
+    ----------
+    channels : int, optional
+        Columns of the result (default 1).
+
+    Returns
+    -------
+    (9, channels) float64
+        SH lighting in the paper's convention (:func:`solver.sh.lighting_from_direction`, direction
+        (0.35, 0.25, 0.9), intensity 0.75, ambient 0.25).
+    """
     return lighting_from_direction([0.35, 0.25, 0.9], color=(1.0,) * channels, intensity=0.75,
                                    ambient=0.25)
 
@@ -119,26 +170,54 @@ def render_face(model=None, *, albedo=0, normal_coeffs=None, lighting=None, pose
                 expression=None, shape=(400, 360), background=0.35, part_albedo: float = 0.6) -> SyntheticFace:
     """Render a face of the model with known albedo, normals and lighting (Eq. 20/22's image model).
 
-    Parameters
-    ----------
-    model : :class:`solver.model.FaceModel` (default: the shipped model)
-    albedo : an exemplar index into ``model.exemplar_albedo`` (a real subject), or per-texel albedo (N,)
-        or (N, C)
-    normal_coeffs : lambda of the normal PCA (Eq. 19), up to ``K`` values (default: the mean normals)
-    lighting : (9,) or (9, C) SH lighting in the paper's convention (default :func:`default_lighting`)
-    pose : :class:`solver.fit.Pose` (default :func:`default_pose`)
-    identity, expression : ICT identity weights (up to K) and expression weights (53, or a ``{name:
-        weight}`` dict) of the mesh (default: the neutral mean face)
-    shape : (H, W) of the image
-    background : a gray level, per-channel levels, or an H x W (x C) image for the pixels off the face
-    part_albedo : the flat albedo of the parts without a statistical one (eyes, eyebrows, lips, the inner
-        mouth and teeth), shaded on the posed mesh's normals
-
     The mesh is posed and rasterized exactly as :func:`solver.decompose.decompose` does
     (:func:`solver.decompose.face_region`). On the skin the albedo and the normal PCA (rotated into camera
     space) are sampled bilinearly at each pixel's texel coordinates (the normals renormalised); the other
     parts take ``part_albedo`` and the mesh's normals. The result has one channel per lighting column (or
     per albedo column); a one-channel result is H x W.
+
+    Parameters
+    ----------
+    model : solver.model.FaceModel, optional
+        Default: the shipped model.
+    albedo : int or array_like, optional
+        An exemplar index into ``model.exemplar_albedo`` (a real subject; default 0), or per-texel albedo
+        (N,) or (N, C).
+    normal_coeffs : array_like, optional
+        lambda of the normal PCA (Eq. 19), up to ``K`` values (default: the mean normals).
+    lighting : (9,) or (9, C) array_like, optional
+        SH lighting in the paper's convention (default :func:`default_lighting`).
+    pose : solver.fit.Pose, optional
+        Default :func:`default_pose`.
+    identity : array_like, optional
+        ICT identity weights (up to K) of the mesh (default: the neutral mean face).
+    expression : array_like or dict, optional
+        Expression weights (53, or a ``{name: weight}`` dict) of the mesh (default: neutral).
+    shape : tuple of int, optional
+        ``(H, W)`` of the image (default (400, 360)).
+    background : float, sequence of float or array_like, optional
+        A gray level, per-channel levels, or an H x W (x C) image for the pixels off the face (default 0.35).
+    part_albedo : float, optional
+        The flat albedo of the parts without a statistical one (eyes, eyebrows, lips, the inner mouth and
+        teeth), shaded on the posed mesh's normals (default 0.6).
+
+    Returns
+    -------
+    SyntheticFace
+        The image and its truth.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        For an exemplar index out of range, an albedo, lighting or background of the wrong shape, more
+        normal coefficients or identity weights than the model has, an unknown expression name, or a pose
+        whose face covers no pixel.
+    solver.errors.LightingError
+        For invalid lighting coefficients.
+
+    References
+    ----------
+    Wang et al. 2009, Eq. 5, Eq. 19, Eq. 20 and Eq. 22.
     """
     if model is None:
         model = load_model()
@@ -277,7 +356,27 @@ def _per_channel(weight, image):
 
 def shadow_region(landmarks, shape, *, region: str = "nose", side: int = 1, width: float = 0.45,
                   centre=None, radii=None, softness: float = 0.06):
-    """Weight (H x W, 1 inside the region, smooth edge outside) of :func:`cast_shadow`'s region."""
+    """Weight of :func:`cast_shadow`'s region: 1 inside it, a smooth edge outside.
+
+    Parameters
+    ----------
+    landmarks : (68, 2) array_like
+        The face's landmarks.
+    shape : tuple of int
+        The image's shape (its first two entries, H and W, are used).
+    region, side, width, centre, radii, softness
+        As for :func:`cast_shadow`.
+
+    Returns
+    -------
+    (H, W) float64
+        The weight, in [0, 1].
+
+    Raises
+    ------
+    solver.errors.RelightError
+        For an unknown region or a side other than -1 or 1 (``"nose"``).
+    """
     lm = np.asarray(landmarks, dtype=np.float64)
     iod = _iod(lm)
     xx, yy = _grid(np.empty(shape[:2]))
@@ -312,13 +411,44 @@ def cast_shadow(image, landmarks, *, factor: float = 0.04, region: str = "nose",
                 width: float = 0.45, centre=None, radii=None, softness: float = 0.06):
     """A cast shadow: the region's pixels multiplied by ``factor`` (smooth edge outside the region).
 
-    ``region="nose"``: the strip beside the nose on ``side`` (+1 image right, -1 image left), from the
-    nose's side out to ``width`` inter-ocular distances, from a third of the way down the nose (the
-    bridge is landmark 27) to a quarter nose-length below the nose base (33) -- the shadow the nose casts under a light from the other
-    side. ``region="blob"``: an ellipse at ``centre`` (x, y) with ``radii`` (pixels; default the
-    cheek on ``side``, between the outer eye corner, the mouth corner and the nostril, 0.25 x 0.2 iod). ``softness`` is the width of the edge in iod. With
-    ``factor * 255 < 15`` every pixel of the returned mask is below the paper's shadow threshold.
-    Returns ``(damaged image, mask)``.
+    With ``factor * 255 < 15`` every pixel of the returned mask is below the paper's shadow threshold.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) array_like
+        The image in [0, 1] (not modified).
+    landmarks : (68, 2) array_like
+        Its landmarks.
+    factor : float, optional
+        The shadow's attenuation, in [0, 1] (default 0.04).
+    region : str, optional
+        ``"nose"`` (the default): the strip beside the nose on ``side``, from the nose's side out to ``width``
+        inter-ocular distances, from a third of the way down the nose (the bridge is landmark 27) to a
+        quarter nose-length below the nose base (33) -- the shadow the nose casts under a light from the
+        other side. ``"blob"``: an ellipse at ``centre`` with ``radii``.
+    side : int, optional
+        +1 image right (the default), -1 image left.
+    width : float, optional
+        ``"nose"``: the strip's width in iod (default 0.45).
+    centre : tuple of float, optional
+        ``"blob"``: the centre ``(x, y)`` in pixels (default the cheek on ``side``, between the outer eye
+        corner, the mouth corner and the nostril).
+    radii : tuple of float, optional
+        ``"blob"``: the radii in pixels (default 0.25 x 0.2 iod).
+    softness : float, optional
+        The width of the edge in iod (default 0.06).
+
+    Returns
+    -------
+    damaged : float32, the image's shape
+        The shadowed image.
+    mask : (H, W) bool
+        Where the shadow is complete (its soft edge lies outside).
+
+    Raises
+    ------
+    solver.errors.RelightError
+        For a factor outside [0, 1], an unknown region or a bad side.
     """
     img = np.asarray(image, dtype=np.float32)
     if not 0.0 <= factor <= 1.0:
@@ -334,9 +464,32 @@ def saturate(image, landmarks, *, centre=None, radii=None, boost: float = 1.0, s
              softness: float = 0.1):
     """A saturated patch: ``boost`` added inside an ellipse (smooth edge outside), clipped to 1.
 
-    Default: the cheek on ``side`` (-1 image left; the mean of its outer eye corner, mouth corner and
-    nostril landmarks), radii 0.22 x 0.18 iod. With ``boost >= 1`` every pixel of the mask is 1.0, above
-    the paper's 240/255 saturation threshold. Returns ``(damaged image, mask)``.
+    With ``boost >= 1`` every pixel of the mask is 1.0, above the paper's 240/255 saturation threshold.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) array_like
+        The image in [0, 1] (not modified).
+    landmarks : (68, 2) array_like
+        Its landmarks.
+    centre : tuple of float, optional
+        ``(x, y)`` in pixels (default: the cheek on ``side``, the mean of its outer eye corner, mouth corner
+        and nostril landmarks).
+    radii : tuple of float, optional
+        In pixels (default 0.22 x 0.18 iod).
+    boost : float, optional
+        Added inside the ellipse (default 1).
+    side : int, optional
+        -1 image left (the default), +1 image right.
+    softness : float, optional
+        The width of the edge in iod (default 0.1).
+
+    Returns
+    -------
+    damaged : float32, the image's shape
+        The image with the patch.
+    mask : (H, W) bool
+        Where the patch is complete.
     """
     img = np.asarray(image, dtype=np.float32)
     lm = np.asarray(landmarks, dtype=np.float64)
@@ -351,7 +504,27 @@ def saturate(image, landmarks, *, centre=None, radii=None, boost: float = 1.0, s
 
 
 def occlusion_box(landmarks, shape, *, where: str = "mouth") -> tuple[int, int, int, int]:
-    """Default occluder rectangle (x0, y0, x1, y1), end-exclusive: over the mouth or one eye."""
+    """Default occluder rectangle: over the mouth or one eye.
+
+    Parameters
+    ----------
+    landmarks : (68, 2) array_like
+        The face's landmarks.
+    shape : tuple of int
+        The image's shape (H and W clip the box).
+    where : str, optional
+        ``"mouth"`` (the default), ``"left_eye"`` (landmarks 36-41) or ``"right_eye"`` (42-47).
+
+    Returns
+    -------
+    tuple of int
+        ``(x0, y0, x1, y1)`` in pixels, end-exclusive.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        For an unknown place.
+    """
     lm = np.asarray(landmarks, dtype=np.float64)
     iod = _iod(lm)
     if where == "mouth":
@@ -372,13 +545,43 @@ def occlusion_box(landmarks, shape, *, where: str = "mouth") -> tuple[int, int, 
 
 def occlude(image, landmarks=None, *, box=None, where: str = "mouth", value=0.5, texture: float = 0.12,
             period: float = 0.15, seed: int = 0):
-    """An occluding rectangle ``box`` = (x0, y0, x1, y1) (pixels, end-exclusive; default over the mouth).
+    """An occluding rectangle ``box`` (default over the mouth).
 
-    It is painted ``value`` (a gray level or per-channel levels) plus, when ``texture`` > 0, a
-    seeded sum of random sinusoids of amplitude ``texture`` and wavelengths around ``period`` iod
-    (a fabric- or hand-like pattern), clipped to [20, 235] / 255 so that neither of the paper's
-    thresholds catches it. ``texture=0`` paints it flat (``value=0``: black, caught by the shadow
-    threshold). Returns ``(damaged image, mask)``.
+    It is painted ``value`` plus, when ``texture`` > 0, a seeded sum of random sinusoids of amplitude
+    ``texture`` and wavelengths around ``period`` iod (a fabric- or hand-like pattern), clipped to
+    [20, 235] / 255 so that neither of the paper's thresholds catches it. ``texture=0`` paints it flat
+    (``value=0``: black, caught by the shadow threshold).
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) array_like
+        The image in [0, 1] (not modified).
+    landmarks : (68, 2) array_like, optional
+        Its landmarks (needed without ``box``; they also size the texture).
+    box : tuple of int, optional
+        ``(x0, y0, x1, y1)`` (pixels, end-exclusive; default :func:`occlusion_box` of ``where``).
+    where : str, optional
+        :func:`occlusion_box`'s place (default ``"mouth"``).
+    value : float or sequence of float, optional
+        A gray level or per-channel levels (default 0.5).
+    texture : float, optional
+        The pattern's amplitude (default 0.12; 0: flat).
+    period : float, optional
+        The pattern's wavelength in iod (default 0.15), or in the box's longer side without landmarks.
+    seed : int, optional
+        The pattern's random seed (default 0).
+
+    Returns
+    -------
+    damaged : float32, the image's shape
+        The occluded image.
+    mask : (H, W) bool
+        The rectangle.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        Without landmarks and box, or for a box that does not overlap the image.
     """
     img = np.asarray(image, dtype=np.float32)
     H, W = img.shape[:2]
@@ -426,10 +629,24 @@ def _erode(mask, steps: int) -> np.ndarray:
 
 
 def albedo_scale(estimate, truth, region) -> np.ndarray:
-    """Per channel the least-squares gain ``k = argmin ||k est - truth||^2`` over ``region`` (C,).
+    """Per channel the least-squares gain ``k = argmin ||k est - truth||^2`` over ``region``.
 
     The image model determines albedo and lighting only up to one factor per channel (``rho l =
     (k rho)(l / k)``); this is the factor that best maps an estimated albedo onto the truth.
+
+    Parameters
+    ----------
+    estimate : (H, W) or (H, W, C) array_like
+        The estimated albedo.
+    truth : same shape as estimate, array_like
+        The true albedo.
+    region : (H, W) bool
+        The pixels compared.
+
+    Returns
+    -------
+    (C,) float64
+        The gain ``k`` per channel.
     """
     e = np.asarray(estimate, dtype=np.float64)
     t = np.asarray(truth, dtype=np.float64)
@@ -442,15 +659,39 @@ def albedo_scale(estimate, truth, region) -> np.ndarray:
 def evaluate(decomposition, face: SyntheticFace, damage=None, *, changed=None, rim: float = 0.05) -> dict:
     """Albedo and normal errors of a decomposition of ``face`` inside and outside a damaged area.
 
-    ``damage`` (H x W bool) is the damaged area (None: undamaged), ``changed`` every pixel the damage
-    altered (H x W, or H x W x C reduced over the channels; default ``damage``; a soft-edged shadow changes a band around its mask). The face is the
-    pixels both the truth and the decomposition cover, less a rim of ``rim`` inter-ocular distances
-    along the border of the truth's coverage (mixed face / background pixels). ``inside`` = face and
+    The face is the pixels both the truth and the decomposition cover, less a rim of ``rim`` inter-ocular
+    distances along the border of the truth's coverage (mixed face / background pixels). ``inside`` = face and
     damage, ``outside`` = face less ``changed``. Albedo is compared after :func:`albedo_scale` fitted on
-    ``outside`` (the undamaged face pixels): RMSE on the 0-255 scale; normals by their mean angular
-    error in degrees. Also the lighting's relative error as irradiance on the face, ``||h(n) .
-    (raw_lighting / k) - h(n) . l|| / ||h(n) . l||`` over the face's true normals ``n``, same gain ``k``. Returns ``{"scale", "lighting_rel_error", "inside": {...}, "outside": {...}}``, each
-    region with ``pixels``, ``albedo_rmse``, ``normal_deg`` (None for an empty region).
+    ``outside`` (the undamaged face pixels): RMSE on the 0-255 scale, of the unclipped reflectance; normals by
+    their mean angular error in degrees. Also the lighting's relative error as irradiance on the face,
+    ``||h(n) . (raw_lighting / k) - h(n) . l|| / ||h(n) . l||`` over the face's true normals ``n``, same gain
+    ``k``.
+
+    Parameters
+    ----------
+    decomposition : solver.decomposition.Decomposition
+        The decomposition of ``face.image`` (or of its damaged copy).
+    face : SyntheticFace
+        The truth.
+    damage : (H, W) bool, optional
+        The damaged area (None: undamaged).
+    changed : (H, W) or (H, W, C) bool, optional
+        Every pixel the damage altered (reduced over the channels; default ``damage``; a soft-edged shadow
+        changes a band around its mask).
+    rim : float, optional
+        The rim left out, in inter-ocular distances (default 0.05).
+
+    Returns
+    -------
+    dict
+        ``{"scale", "lighting_rel_error", "inside": {...}, "outside": {...}}``, each region with
+        ``pixels``, ``albedo_rmse``, ``normal_deg`` (None for an empty region); ``lighting_rel_error`` is
+        None when the lighting's shapes differ.
+
+    Raises
+    ------
+    solver.errors.RelightError
+        When the decomposition's size is not the face's, or no undamaged face pixel is left.
     """
     d = decomposition
     H, W = face.coverage.shape
