@@ -13,10 +13,29 @@ __all__ = ["face_blur", "binary_opening"]
 
 
 def face_blur(region, shape, values, sigma: float) -> np.ndarray:
-    """Per face pixel values (n, K) of a :class:`solver.decomposition.FaceRegion` Gaussian-blurred in the
-    image (0 outside the face), back at the face pixels (n, K) float64. ``cv2.GaussianBlur`` on the face's bounding box plus 3 sigma (scipy.ndimage is several
-    times slower at these widths); a wide blur runs on a copy scaled down to about 4 pixels per sigma
-    (``cv2.resize``, area down, bilinear up), which keeps the low frequencies it passes."""
+    """Per-face-pixel values of a :class:`solver.decomposition.FaceRegion` Gaussian-blurred in the image.
+
+    The values are placed in the image (0 outside the face), blurred and read back at the face pixels.
+    ``cv2.GaussianBlur`` on the face's bounding box plus 3 sigma (scipy.ndimage is several times slower at
+    these widths); a wide blur runs on a copy scaled down to about 4 pixels per sigma (``cv2.resize``, area
+    down, bilinear up), which keeps the low frequencies it passes.
+
+    Parameters
+    ----------
+    region : solver.decomposition.FaceRegion
+        The face region (its ``face_index``).
+    shape : tuple of int
+        ``(H, W)`` of the image.
+    values : (n, K) array_like
+        The values at the face pixels.
+    sigma : float
+        The Gaussian's sigma in pixels.
+
+    Returns
+    -------
+    (n, K) float64
+        The blurred values at the face pixels.
+    """
     H, W = shape
     rows, cols = np.divmod(region.face_index, W)
     m = int(np.ceil(3 * sigma))
@@ -43,9 +62,22 @@ def face_blur(region, shape, values, sigma: float) -> np.ndarray:
 
 
 def binary_opening(mask, structure) -> np.ndarray:
-    """``scipy.ndimage.binary_opening(mask, structure)`` (outside the image counts as False), by OpenCV's
-    erode and dilate: the same pixels, 40x faster for a disc of radius 8 at 1 MP (scipy's binary
-    morphology visits the whole structure at every pixel)."""
+    """``scipy.ndimage.binary_opening(mask, structure)`` by OpenCV's erode and dilate.
+
+    Outside the image counts as False. The same pixels, 40x faster for a disc of radius 8 at 1 MP (scipy's
+    binary morphology visits the whole structure at every pixel).
+
+    Parameters
+    ----------
+    mask : (H, W) array_like of bool
+        The mask opened.
+    structure : (h, w) array_like
+        The structuring element (nonzero: in it).
+
+    Returns
+    -------
+    (H, W) bool
+    """
     k = np.asarray(structure, dtype=np.uint8)
     m = np.ascontiguousarray(mask, dtype=bool).view(np.uint8)
     border = {"borderType": cv2.BORDER_CONSTANT, "borderValue": 0}

@@ -38,9 +38,23 @@ MAX_COEFFICIENT = 1e6
 def as_lighting(lighting, *, name: str = "lighting") -> np.ndarray:
     """Validated lighting coefficients as a (9, C) float64 array with C in (1, 3).
 
-    Accepts (9,) (one channel for all), (9, 1) and (9, 3) arrays of finite real numbers (not booleans,
-    not strings) of magnitude at most :data:`MAX_COEFFICIENT`. Raises :class:`solver.errors.LightingError`
-    with a one-line message naming ``name``.
+    Parameters
+    ----------
+    lighting : array_like
+        (9,) (one channel for all), (9, 1) or (9, 3) finite real numbers (not booleans, not strings) of
+        magnitude at most :data:`MAX_COEFFICIENT`.
+    name : str, optional
+        What to call the coefficients in the error message (default ``"lighting"``).
+
+    Returns
+    -------
+    (9, C) float64
+        C-contiguous; a (9,) input becomes (9, 1).
+
+    Raises
+    ------
+    solver.errors.LightingError
+        With a one-line message naming ``name``.
     """
     try:
         a = np.array(lighting)
@@ -68,8 +82,29 @@ def as_lighting(lighting, *, name: str = "lighting") -> np.ndarray:
 
 
 def channel_lighting(lighting, channels: int, *, name: str = "lighting") -> np.ndarray:
-    """:func:`as_lighting`, then one column per image channel (9, ``channels``): one column lights every
-    channel alike; three columns on a gray photo (``channels == 1``) are mixed by :data:`LUMINANCE`."""
+    """:func:`as_lighting`, then one column per image channel.
+
+    One column lights every channel alike; three columns on a gray photo (``channels == 1``) are mixed by
+    :data:`LUMINANCE`.
+
+    Parameters
+    ----------
+    lighting : array_like
+        (9,), (9, 1) or (9, 3) coefficients.
+    channels : int
+        The image's channels.
+    name : str, optional
+        As for :func:`as_lighting`.
+
+    Returns
+    -------
+    (9, channels) float64
+
+    Raises
+    ------
+    solver.errors.LightingError
+        For invalid coefficients, or three columns for a photo of another number of channels than 1 or 3.
+    """
     L = as_lighting(lighting, name=name)
     if L.shape[1] == 3 and channels == 1:
         return L @ LUMINANCE[:, None]
@@ -81,7 +116,24 @@ def channel_lighting(lighting, channels: int, *, name: str = "lighting") -> np.n
 
 
 def shading_floor(shading, fraction: float = 0.05) -> np.ndarray:
-    """``fraction`` of a shading's 95th percentile per channel (1, C), at least 1e-4: keeps the
-    denominators of Eq. 13 and Eq. 16 away from 0."""
+    """``fraction`` of a shading's 95th percentile per channel, at least 1e-4.
+
+    Keeps the denominators of Eq. 13 and Eq. 16 away from 0.
+
+    Parameters
+    ----------
+    shading : (n, C) array_like
+        Shading values, one column per channel.
+    fraction : float, optional
+        Default 0.05.
+
+    Returns
+    -------
+    (1, C) float64
+
+    References
+    ----------
+    Wang et al. 2009, Eq. 13 and Eq. 16.
+    """
     s = np.asarray(shading)
     return np.maximum(fraction * np.percentile(s, 95, axis=0), 1e-4)[None, :]

@@ -44,8 +44,22 @@ _EXPORTS = {"RelightMode": "mode", "RenderMaps": "maps", "check_mode": "core", "
 
 
 def get_mode(name: str):
-    """The :class:`~solver.relight.mode.RelightMode` called ``name``; a one-line
-    :class:`~solver.errors.RelightError` for an unknown one."""
+    """The :class:`~solver.relight.mode.RelightMode` called ``name`` (its module loads on first use).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`MODE_NAMES`.
+
+    Returns
+    -------
+    solver.relight.mode.RelightMode
+
+    Raises
+    ------
+    solver.errors.RelightError
+        One line, for an unknown name.
+    """
     module = REGISTRY.get(name) if isinstance(name, str) else None
     if module is None:
         from ..errors import RelightError
@@ -55,13 +69,39 @@ def get_mode(name: str):
 
 
 def default_mode(method: str) -> str:
-    """The default relight mode of decomposition ``method`` (``"hybrid"`` for ``"mrf"``, ``"ratio"`` for
-    ``"shbmm"``)."""
+    """The default relight mode of decomposition ``method`` (:data:`DEFAULTS`).
+
+    Parameters
+    ----------
+    method : str
+        ``"mrf"`` or ``"shbmm"``.
+
+    Returns
+    -------
+    str
+        ``"hybrid"`` for ``"mrf"``, ``"ratio"`` for ``"shbmm"``.
+
+    Raises
+    ------
+    KeyError
+        For another method.
+    """
     return DEFAULTS[method]
 
 
 def modes_for(method: str) -> tuple[str, ...]:
-    """The relight modes that can relight a decomposition of ``method``, in :data:`REGISTRY`'s order."""
+    """The relight modes that can relight a decomposition of ``method``, in :data:`REGISTRY`'s order.
+
+    Parameters
+    ----------
+    method : str
+        A decomposition method (:data:`solver.decompose.METHODS`).
+
+    Returns
+    -------
+    tuple of str
+        Their names (loads every mode's module).
+    """
     return tuple(n for n in MODE_NAMES if method in get_mode(n).methods)
 
 

@@ -42,7 +42,7 @@ HYBRID_HARSH = 0.3
 
 
 def resynthesized(d) -> np.ndarray:
-    """(n,) bool: the damage that ``"hybrid"`` relights by Eq. 22 (for ``"mrf"``; all False otherwise).
+    """The damage that ``"hybrid"`` relights by Eq. 22 (for ``"mrf"``; all False otherwise).
 
     The skin pixels the MRF gave W = 0 by its thresholds in some channel (shadowed below 15/255 or
     saturated above 240/255; not those only its occlusion test flags), less the specks (a binary
@@ -61,7 +61,23 @@ def resynthesized(d) -> np.ndarray:
     Otherwise the rest -- dark pieces that reach the border where the lit face says they should be bright:
     hair over the forehead, a hat brim, a collar, the background below the jaw that the model's
     region covers -- keeps its own texture under the shading ratio, and is never painted over with a
-    model albedo. Distances are fractions of the eye distance (outer corners)."""
+    model albedo. Distances are fractions of the eye distance (outer corners). Computed once per
+    recovered face (:func:`solver.relight.maps.derived`).
+
+    Parameters
+    ----------
+    d : solver.decomposition.Decomposition
+        The decomposition.
+
+    Returns
+    -------
+    (n,) bool
+        Per face pixel.
+
+    References
+    ----------
+    Wang et al. 2009, Eq. 22 and Algorithm 2.
+    """
     return derived(d, "resynthesized", lambda: _resynthesized(d))
 
 
@@ -104,10 +120,22 @@ def _resynthesized(d) -> np.ndarray:
 
 
 def hybrid_weights(d) -> np.ndarray:
-    """(n,) float32 in [0, 1]: where ``"hybrid"`` relights decomposition ``d``'s face pixels by the shading ratio
-    on the normals -- every pixel but the damage Eq. 22 re-synthesizes (:func:`resynthesized`), with a Gaussian
-    transition of :data:`HYBRID_FEATHER` into it, and at least the non-skin parts' own weight
-    (:attr:`solver.decomposition.Recovered.ratio_weight`)."""
+    """Where ``"hybrid"`` relights decomposition ``d``'s face pixels by the shading ratio on the normals.
+
+    Every pixel but the damage Eq. 22 re-synthesizes (:func:`resynthesized`), with a Gaussian transition of
+    :data:`HYBRID_FEATHER` into it, and at least the non-skin parts' own weight
+    (:attr:`solver.decomposition.Recovered.ratio_weight`).
+
+    Parameters
+    ----------
+    d : solver.decomposition.Decomposition
+        The decomposition.
+
+    Returns
+    -------
+    (n,) float32
+        In [0, 1], per face pixel.
+    """
     keep = (~resynthesized(d)).astype(np.float64)
     iod = float(np.linalg.norm(d.landmarks[36] - d.landmarks[45]))
     sigma = HYBRID_FEATHER * iod
@@ -121,10 +149,24 @@ def hybrid_weights(d) -> np.ndarray:
 
 
 class HybridMode(Eq22Mode):
-    """Eq. 22's formula (:class:`solver.relight.eq22.Eq22Mode`) with the shading ratio's weight of
-    :func:`hybrid_weights`: 1 everywhere but the damage Eq. 22 re-synthesizes."""
+    """Eq. 22's formula (:class:`solver.relight.eq22.Eq22Mode`) with the shading ratio's weight.
+
+    The weight is :func:`hybrid_weights`': 1 everywhere but the damage Eq. 22 re-synthesizes. Attributes as
+    :class:`~solver.relight.mode.RelightMode`'s.
+    """
 
     def weights(self, d) -> np.ndarray | None:
+        """:func:`hybrid_weights` of ``d`` (computed once per recovered face), or its ``ratio_weight`` without an MRF.
+
+        Parameters
+        ----------
+        d : solver.decomposition.Decomposition
+            The decomposition.
+
+        Returns
+        -------
+        (n,) float32 in [0, 1], or None
+        """
         if d.mrf is None:
             return d.ratio_weight
         return derived(d, "hybrid_weights", lambda: hybrid_weights(d))

@@ -30,33 +30,33 @@ class RenderMaps:
 
     Attributes
     ----------
-    image : (H, W, 3)
+    image : (H, W, 3) float32
         The photo (gray replicated).
-    albedo : (H, W, 3)
+    albedo : (H, W, 3) float32
         Eq. 22's albedo: the decomposition's unclipped reflectance (the albedo view shows it clipped).
-    normals : (H, W, 3)
+    normals : (H, W, 3) float32
         Camera-space normals (0 outside the face; the halo's normals beyond it).
-    b : (H, W, 9)
+    b : (H, W, 9) float32
         SH basis values of the fitted model (0 outside).
-    mask : (H, W)
+    mask : (H, W) float32
         The compositing mask, feathered, in [0, 1].
-    source_lighting : (9, 3)
+    source_lighting : (9, 3) float
         The photo's raw per-channel lighting.
-    eps : (3,)
+    eps : (3,) float
         Eq. 16's guard.
-    chroma : (3,)
+    chroma : (3,) float
         The face's colour (multiplies a target lighting in the modes whose formula renders raw shading).
     gray : bool
         Whether the photo has one channel.
     face_width : float or None
         The face's width in pixels (sizes the Gaussian of the detail).
     mode : str
-        The relight mode (:data:`solver.relight.MODES`) the maps were prepared for.
-    ratio_weight : (H, W) in [0, 1], or None
+        The relight mode (:data:`solver.relight.MODE_NAMES`) the maps were prepared for.
+    ratio_weight : (H, W) float32 in [0, 1], or None
         Where the face is relit by the shading ratio on the normals instead of the mode's formula.
-    normal_eps : (3,)
+    normal_eps : (3,) float, or None
         That ratio's guard.
-    mean_basis : (9,)
+    mean_basis : (9,) float, or None
         The mean SH basis of the face's normals (that ratio's tint).
     """
 
@@ -77,11 +77,22 @@ class RenderMaps:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """tuple of int: ``(H, W)`` of the maps."""
         return int(self.image.shape[0]), int(self.image.shape[1])
 
 
 def rgb(a) -> np.ndarray:
-    """``a`` (H x W or H x W x C) as a contiguous H x W x 3 float32 array (one channel replicated)."""
+    """``a`` as a contiguous H x W x 3 float32 array (one channel replicated).
+
+    Parameters
+    ----------
+    a : (H, W) or (H, W, C) array_like
+        An image or map (channels beyond three dropped).
+
+    Returns
+    -------
+    (H, W, 3) float32
+    """
     a = np.asarray(a, dtype=np.float32)
     if a.ndim == 2:
         a = a[..., None]
@@ -91,7 +102,20 @@ def rgb(a) -> np.ndarray:
 
 
 def per_channel(v, n: int = 3) -> np.ndarray:
-    """A per-channel vector of ``n`` values (one value repeated)."""
+    """A per-channel vector of ``n`` values (one value repeated).
+
+    Parameters
+    ----------
+    v : float or array_like
+        One value, or the values.
+    n : int, optional
+        How many channels (default 3).
+
+    Returns
+    -------
+    (n,) float64
+        Or ``v`` flattened as it is, when it holds more than one value.
+    """
     v = np.asarray(v, dtype=np.float64).reshape(-1)
     return np.repeat(v, n) if v.size == 1 else v
 
@@ -99,7 +123,19 @@ def per_channel(v, n: int = 3) -> np.ndarray:
 def sanitize(maps: RenderMaps) -> RenderMaps:
     """Maps with non-finite values set to 0 and the mask set to 0 where the normal is unusable.
 
-    The result's ``mask`` is the effective mask of the compositing (also what the GL renderer uploads).
+    The result's ``mask`` is the effective mask of the compositing (also what the GL renderer uploads): 0
+    where the normal or SH basis is not finite or the normal is zero, clipped to [0, 1]. ``ratio_weight``
+    becomes an array (0 for None), ``normal_eps`` falls back to ``eps``.
+
+    Parameters
+    ----------
+    maps : RenderMaps
+        The maps (not modified).
+
+    Returns
+    -------
+    RenderMaps
+        A new one, its images C-contiguous float32.
     """
     def clean(a, n):
         a = np.asarray(a, dtype=np.float32)
@@ -125,10 +161,30 @@ def sanitize(maps: RenderMaps) -> RenderMaps:
 
 
 def target_lighting(maps: RenderMaps, lighting, raw: bool) -> np.ndarray:
-    """Per-channel target coefficients (9, 3) for ``maps`` as the relight applies them: one column lights
-    every channel alike, three on a gray photo are mixed by :data:`solver.lighting.LUMINANCE`; ``raw``
-    (a mode whose formula renders the photo's raw shading, Eq. 16) multiplies by the face's ``chroma``
-    (Eq. 22 does not: its albedo already carries the colour)."""
+    """Per-channel target coefficients for ``maps`` as the relight applies them.
+
+    One column lights every channel alike, three on a gray photo are mixed by
+    :data:`solver.lighting.LUMINANCE`; ``raw`` (a mode whose formula renders the photo's raw shading, Eq. 16)
+    multiplies by the face's ``chroma`` (Eq. 22 does not: its albedo already carries the colour).
+
+    Parameters
+    ----------
+    maps : RenderMaps
+        The maps relit.
+    lighting : array_like
+        (9,), (9, 1) or (9, 3) SH coefficients.
+    raw : bool
+        Multiply by ``maps.chroma``.
+
+    Returns
+    -------
+    (9, 3) float64
+
+    Raises
+    ------
+    solver.errors.LightingError
+        For invalid coefficients.
+    """
     L = channel_lighting(lighting, 1 if maps.gray else 3)
     if L.shape[1] == 1:
         L = np.repeat(L, 3, axis=1)
@@ -138,7 +194,23 @@ def target_lighting(maps: RenderMaps, lighting, raw: bool) -> np.ndarray:
 
 
 def composite(original, face, mask) -> np.ndarray:
-    """``original + mask (face - original)`` clipped to [0, 1]; the original where mask <= 0 or face is not finite."""
+    """``original + mask (face - original)`` clipped to [0, 1].
+
+    The original where mask <= 0 or face is not finite.
+
+    Parameters
+    ----------
+    original : (H, W) or (H, W, C) array_like
+        The photo.
+    face : same shape as original, array_like
+        The relit face.
+    mask : (H, W) or original's shape, array_like
+        The feathered mask in [0, 1].
+
+    Returns
+    -------
+    float32, original's shape
+    """
     o = np.asarray(original, dtype=np.float32)
     f = np.asarray(face, dtype=np.float32)
     m = np.asarray(mask, dtype=np.float32)
@@ -153,11 +225,27 @@ _DERIVED: dict[int, dict] = {}
 
 
 def derived(d, key, compute):
-    """``compute()`` once per ``key`` and recovered face of decomposition ``d`` (its
-    :class:`solver.decomposition.Recovered` part): the relight weights, the shading ratio's guard and tint
-    basis depend on the face's decomposition alone, not on the lighting or the scope, so a new light (a
-    slider drag, a batch of presets) or a brush stroke reuses them. A decomposition with another recovered
-    part (``dataclasses.replace``) gets its own values; they go with the part."""
+    """``compute()`` once per ``key`` and recovered face of decomposition ``d``.
+
+    Cached on ``d``'s :class:`solver.decomposition.Recovered` part: the relight weights, the shading ratio's
+    guard and tint basis depend on the face's decomposition alone, not on the lighting or the scope, so a new
+    light (a slider drag, a batch of presets) or a brush stroke reuses them. A decomposition with another
+    recovered part (``dataclasses.replace``) gets its own values; they go with the part.
+
+    Parameters
+    ----------
+    d : solver.decomposition.Decomposition
+        The decomposition.
+    key : str
+        The value's name.
+    compute : callable
+        ``compute()`` gives the value.
+
+    Returns
+    -------
+    object
+        The value computed, or the one cached.
+    """
     part = d.recovered
     values = _DERIVED.get(id(part))
     if values is None:

@@ -31,6 +31,8 @@ __all__ = ["RelightMode", "face_maps"]
 class RelightMode:
     """One relight mode: its names, the methods it relights and its formula.
 
+    Subclasses implement :meth:`formula`; an instance is a module's ``MODE`` in :data:`solver.relight.REGISTRY`.
+
     Attributes
     ----------
     name : str
@@ -43,7 +45,7 @@ class RelightMode:
         The GLSL ``#define`` values of its formula (``MODE``: 0 Eq. 16, 1 Eq. 22).
     raw_target : bool
         Whether its formula renders the photo's raw shading, so a target lighting is multiplied by the
-        face's ``chroma`` first (Eq. 16); Eq. 22's albedo carries the colour already.
+        face's ``chroma`` first (Eq. 16); Eq. 22's albedo carries the colour already. Default False.
     """
 
     name: str
@@ -56,31 +58,111 @@ class RelightMode:
 
     # preparing ----------------------------------------------------------------------------------------------
     def weights(self, d) -> np.ndarray | None:
-        """(n,) in [0, 1] or None (nowhere): where this mode relights the face pixels of ``d`` by the
-        shading ratio on the normals instead of its formula. Default: the parts without a statistical
-        albedo (:attr:`solver.decomposition.Recovered.ratio_weight`)."""
+        """Where this mode relights the face pixels of ``d`` by the shading ratio on the normals instead of its formula.
+
+        Default: the parts without a statistical albedo (:attr:`solver.decomposition.Recovered.ratio_weight`).
+
+        Parameters
+        ----------
+        d : solver.decomposition.Decomposition
+            The decomposition.
+
+        Returns
+        -------
+        (n,) float32 in [0, 1], or None
+            The weight per face pixel; None: nowhere.
+        """
         return d.ratio_weight
 
     def prepare(self, d) -> RenderMaps:
-        """The :class:`RenderMaps` of decomposition ``d`` for this mode (:func:`face_maps`)."""
+        """The :class:`RenderMaps` of decomposition ``d`` for this mode (:func:`face_maps`).
+
+        Parameters
+        ----------
+        d : solver.decomposition.Decomposition
+            The decomposition.
+
+        Returns
+        -------
+        solver.relight.maps.RenderMaps
+        """
         return face_maps(d, self)
 
     # relighting ---------------------------------------------------------------------------------------------
     def target(self, maps: RenderMaps, lighting) -> np.ndarray:
-        """A target ``lighting`` ((9,), (9, 1) or (9, 3)) as the per-channel coefficients (9, 3) this mode's
-        formula applies to ``maps`` (:func:`solver.relight.maps.target_lighting`)."""
+        """A target ``lighting`` as the per-channel coefficients this mode's formula applies to ``maps``.
+
+        See :func:`solver.relight.maps.target_lighting` (with :attr:`raw_target`).
+
+        Parameters
+        ----------
+        maps : solver.relight.maps.RenderMaps
+            The maps relit.
+        lighting : array_like
+            (9,), (9, 1) or (9, 3) SH coefficients.
+
+        Returns
+        -------
+        (9, 3) float64
+
+        Raises
+        ------
+        solver.errors.LightingError
+            For invalid coefficients.
+        """
         return target_lighting(maps, lighting, self.raw_target)
 
     def formula(self, maps: RenderMaps, target, *, detail: bool, shading: bool, detail_ratio=None) -> np.ndarray:
-        """The mode's own formula over sanitized ``maps`` (H x W x 3), before the shading ratio's blend."""
+        """The mode's own formula over sanitized ``maps``, before the shading ratio's blend.
+
+        Parameters
+        ----------
+        maps : solver.relight.maps.RenderMaps
+            Sanitized maps (:func:`solver.relight.maps.sanitize`).
+        target : (9, 3) float
+            The per-channel target of :meth:`target`.
+        detail : bool
+            With the photo's detail.
+        shading : bool
+            The shading alone.
+        detail_ratio : (H, W, 3) float32, optional
+            A precomputed Gaussian ratio of the photo (Eq. 22).
+
+        Returns
+        -------
+        (H, W, 3) float
+
+        Raises
+        ------
+        NotImplementedError
+            Here: each mode's subclass implements it.
+        """
         raise NotImplementedError
 
     def apply(self, maps: RenderMaps, target, *, detail: bool = True, shading: bool = False,
               detail_ratio=None) -> np.ndarray:
-        """The relit face over sanitized ``maps`` (H x W x 3 float32, before compositing) for the per-channel
-        ``target`` of :meth:`target`: the mode's formula (``detail``: with the photo's detail; ``shading``:
-        the shading alone), then, where ``maps.ratio_weight`` > 0 and not ``shading``, blended toward the
-        shading ratio on the normals. ``detail_ratio``: a precomputed Gaussian ratio of the photo (Eq. 22)."""
+        """The relit face over sanitized ``maps``, before compositing.
+
+        The mode's formula, then, where ``maps.ratio_weight`` > 0 and not ``shading``, blended toward the shading
+        ratio on the normals (:func:`solver.relight.shading_ratio.blend`).
+
+        Parameters
+        ----------
+        maps : solver.relight.maps.RenderMaps
+            Sanitized maps.
+        target : (9, 3) float
+            The per-channel target of :meth:`target`.
+        detail : bool, optional
+            With the photo's detail (default True).
+        shading : bool, optional
+            The shading alone (default False).
+        detail_ratio : (H, W, 3) float32, optional
+            A precomputed Gaussian ratio of the photo (Eq. 22).
+
+        Returns
+        -------
+        (H, W, 3) float32
+        """
         face = self.formula(maps, target, detail=detail, shading=shading, detail_ratio=detail_ratio)
         if shading:
             return face
@@ -89,11 +171,26 @@ class RelightMode:
 
 
 def face_maps(d, mode: RelightMode) -> RenderMaps:
-    """The :class:`RenderMaps` of decomposition ``d`` relit in ``mode``: the photo, the unclipped
-    reflectance (Eq. 22's albedo), the normals, the fitted SH basis and the mask at the face pixels, the
-    mode's shading-ratio weight (:meth:`RelightMode.weights`), and beyond the face the scope's halo
-    (:attr:`solver.decomposition.Decomposition.halo`: the new shading fading out, or the whole person),
-    relit by the shading ratio on its normals with the halo's weight as mask."""
+    """The :class:`RenderMaps` of decomposition ``d`` relit in ``mode``.
+
+    The photo, the unclipped reflectance (Eq. 22's albedo), the normals, the fitted SH basis and the mask at
+    the face pixels, the mode's shading-ratio weight (:meth:`RelightMode.weights`), and beyond the face the
+    scope's halo (:attr:`solver.decomposition.Decomposition.halo`: the new shading fading out, or the whole
+    person), relit by the shading ratio on its normals with the halo's weight as mask. Eq. 16's guard ``eps``
+    is :func:`solver.lighting.shading_floor` of the face's shading at 2 %.
+
+    Parameters
+    ----------
+    d : solver.decomposition.Decomposition
+        The decomposition.
+    mode : RelightMode
+        The mode.
+
+    Returns
+    -------
+    solver.relight.maps.RenderMaps
+        Full-size maps; a gray photo's channels replicated to three.
+    """
     H, W = d.image.shape[:2]
     C = d.channels
     b = np.zeros((H * W, 9), dtype=np.float32)

@@ -23,16 +23,16 @@ RATIO_MAX = 4.0
 
 
 def relight_normal_ratio(image, normals, target, source, eps, tint=None) -> np.ndarray:
-    """The shading ratio on the recovered geometry: ``I r(n) t`` with the luminance ratio
+    """The shading ratio on the recovered geometry: ``I r(n) t``.
+
+    With the luminance ratio
 
         r(n) = (max(E(n; w . l_t), 0) + w . eps) / (max(E(n; w . l_s), 0) + w . eps),
 
     ``E(n; l) = sum_i h_i(n) l_i`` (Eq. 4) of the luminance light ``w . l`` (9,), ``w`` = :data:`LUMINANCE`
-    (1 for one channel),
-    and the per-channel tint ``t`` (:func:`ratio_tint`; None: 1). ``image`` (..., C), ``normals`` (..., 3),
-    ``target`` and ``source`` (9, C) raw per-channel lighting, ``eps`` (C,) the guard. It keeps the photo's
-    own texture and changes only its shading, which is how parts without a statistical albedo (eyes,
-    teeth, the inner mouth) are relit; the photo's own lighting gives the photo back exactly.
+    (1 for one channel), and the per-channel tint ``t`` (:func:`ratio_tint`). It keeps the photo's own texture
+    and changes only its shading, which is how parts without a statistical albedo (eyes, teeth, the inner
+    mouth) are relit; the photo's own lighting gives the photo back exactly.
 
     One ratio for all channels: the per-channel lighting fits trade the constant band against the one
     facing the camera differently in each channel (over a face's normals h1 and h3 are nearly
@@ -40,8 +40,32 @@ def relight_normal_ratio(image, normals, target, source, eps, tint=None) -> np.n
     the halo, grazing edges), where they tinted the relit photo blue or red. The light's colour change is
     the tint. The irradiance is that of the luminance light, clamped once (for a light of one shape in
     every channel, a preset's, the same as the luminance of the clamped channels; one SH sum a pixel
-    instead of three in the renderer). The ratio is capped at :data:`RATIO_MAX`: where the recovered geometry faces away from the
-    photo's light the source shading is small and would turn sensor noise into specks."""
+    instead of three in the renderer). The ratio is capped at :data:`RATIO_MAX`: where the recovered
+    geometry faces away from the photo's light the source shading is small and would turn sensor noise into
+    specks.
+
+    Parameters
+    ----------
+    image : (..., C) array_like
+        The photo ``I``.
+    normals : (..., 3) array_like
+        Camera-space unit normals.
+    target, source : (9, C) array_like
+        Raw per-channel lighting.
+    eps : (C,) array_like
+        The guard.
+    tint : (C,) array_like, optional
+        The tint ``t`` (None: 1).
+
+    Returns
+    -------
+    (..., C) float
+        The relit photo.
+
+    References
+    ----------
+    Wang et al. 2009, Eq. 4-5.
+    """
     I = np.asarray(image)
     C = I.shape[-1]
     h = sh_basis(np.asarray(normals, dtype=np.float64))
@@ -55,10 +79,24 @@ def relight_normal_ratio(image, normals, target, source, eps, tint=None) -> np.n
 
 
 def ratio_tint(mean_basis, target, source) -> np.ndarray:
-    """(C,) the colour change of the light for :func:`relight_normal_ratio`: each channel's mean irradiance
-    over the face under the target relative to the source, ``(e . l_t) / (e . l_s)`` with ``e`` the mean
-    SH basis of the face's normals (9,), divided by the same ratio of their luminances. 1 for a target of
-    the photo's own colour (its own lighting, or white light on a white-balanced face)."""
+    """The colour change of the light for :func:`relight_normal_ratio`.
+
+    Each channel's mean irradiance over the face under the target relative to the source, ``(e . l_t) /
+    (e . l_s)`` with ``e`` the mean SH basis of the face's normals, divided by the same ratio of their
+    luminances. 1 for a target of the photo's own colour (its own lighting, or white light on a white-balanced
+    face).
+
+    Parameters
+    ----------
+    mean_basis : (9,) array_like or None
+        ``e`` (:func:`mean_basis`); None: no tint.
+    target, source : (9, C) array_like
+        Raw per-channel lighting.
+
+    Returns
+    -------
+    (C,) float64
+    """
     C = np.asarray(target).shape[1]
     if mean_basis is None:
         return np.ones(C)
@@ -69,16 +107,47 @@ def ratio_tint(mean_basis, target, source) -> np.ndarray:
 
 
 def blend_ratio(face, ratio, weight) -> np.ndarray:
-    """``face (1 - w) + ratio w`` (GLSL ``mix``): the shading ratio :func:`relight_normal_ratio` where
-    the per-pixel ``weight`` (..., in [0, 1]) is 1, the mode's formula where it is 0."""
+    """``face (1 - w) + ratio w`` (GLSL ``mix``).
+
+    The shading ratio :func:`relight_normal_ratio` where the per-pixel ``weight`` is 1, the mode's formula
+    where it is 0.
+
+    Parameters
+    ----------
+    face : (..., C) array_like
+        The mode's formula.
+    ratio : (..., C) array_like
+        The shading ratio.
+    weight : (...) array_like
+        In [0, 1].
+
+    Returns
+    -------
+    (..., C) float
+    """
     w = np.asarray(weight)[..., None]
     return face * (1.0 - w) + ratio * w
 
 
 def blend(face, maps: RenderMaps, raw) -> np.ndarray:
-    """``face`` (H x W x 3, a mode's formula) blended toward the shading ratio on the normals where
-    ``maps.ratio_weight`` > 0 (:func:`blend_ratio`), for sanitized ``maps`` and the raw per-channel target
-    ``raw`` (9, 3); ``face`` itself where the weight is 0 everywhere."""
+    """``face`` blended toward the shading ratio on the normals where ``maps.ratio_weight`` > 0.
+
+    By :func:`blend_ratio`, with :func:`relight_normal_ratio` and its tint :func:`ratio_tint`; ``face`` itself
+    where the weight is 0 everywhere.
+
+    Parameters
+    ----------
+    face : (H, W, 3) array_like
+        A mode's formula.
+    maps : solver.relight.maps.RenderMaps
+        Sanitized maps.
+    raw : (9, 3) float
+        The raw per-channel target.
+
+    Returns
+    -------
+    (H, W, 3) float
+    """
     k = maps.ratio_weight
     if k is not None and np.any(k > 0):
         face = blend_ratio(face, relight_normal_ratio(maps.image, maps.normals, raw, maps.source_lighting,
@@ -88,13 +157,36 @@ def blend(face, maps: RenderMaps, raw) -> np.ndarray:
 
 
 def mean_basis(d) -> np.ndarray:
-    """(9,) the mean SH basis ``h(n)`` of decomposition ``d``'s face normals (the tint of the shading ratio,
-    :func:`ratio_tint`)."""
+    """The mean SH basis ``h(n)`` of decomposition ``d``'s face normals (the tint of :func:`ratio_tint`).
+
+    Computed once per recovered face (:func:`solver.relight.maps.derived`).
+
+    Parameters
+    ----------
+    d : solver.decomposition.Decomposition
+        The decomposition.
+
+    Returns
+    -------
+    (9,) float64
+    """
     return derived(d, "mean_basis", lambda: sh_basis(d.face_normals()).mean(axis=0))
 
 
 def normal_ratio_eps(d) -> np.ndarray:
-    """(C,) guard of the shading ratio on ``d``'s normals: 2 % of the 95th percentile of the source
-    irradiance ``E(n; l_s)`` over the face (the rule of Eq. 16's guard)."""
+    """Guard of the shading ratio on ``d``'s normals.
+
+    2 % of the 95th percentile of the source irradiance ``E(n; l_s)`` over the face (the rule of Eq. 16's
+    guard, :func:`solver.lighting.shading_floor`); computed once per recovered face.
+
+    Parameters
+    ----------
+    d : solver.decomposition.Decomposition
+        The decomposition.
+
+    Returns
+    -------
+    (C,) float64
+    """
     return derived(d, "normal_ratio_eps",
                    lambda: shading_floor(sh_basis(d.face_normals()) @ d.raw_lighting, 0.02)[0])
