@@ -65,8 +65,10 @@ _GRAY_MODES = {"1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N", "F"
 
 
 class ImageMemoryError(ImageError, MemoryError):
-    """Not enough memory to read or write an image: an :class:`ImageError` (one line) that is also a
-    MemoryError (the command line's exit code 1, not 4)."""
+    """Not enough memory to read or write an image.
+
+    An :class:`ImageError` (one line) that is also a MemoryError (the command line's exit code 1, not 4).
+    """
 
 
 @dataclass(frozen=True)
@@ -142,8 +144,19 @@ def _check_size(path: Path, width: int, height: int) -> None:
 
 
 def image_pixels(path: PathLike) -> int | None:
-    """width x height of an image file from its header (Pillow opens it lazily; nothing is decoded), or
-    None when Pillow cannot open it (:func:`read_image` says why)."""
+    """width x height of an image file from its header (Pillow opens it lazily; nothing is decoded).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The image file.
+
+    Returns
+    -------
+    int or None
+        The pixel count (``MAX_PIXELS + 1`` when Pillow refuses it as a decompression bomb), or None when
+        Pillow cannot open it (:func:`read_image` says why).
+    """
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -156,11 +169,30 @@ def image_pixels(path: PathLike) -> int | None:
 
 
 def read_samples(path: PathLike) -> tuple[np.ndarray, ImageInfo]:
-    """:func:`read_image` without the float copy: the samples in their own dtype -- uint8 for 8-bit files, uint16
-    for 16-bit gray (and 16-bit colour PNG/PPM without EXIF rotation), float32 in [0, 1] for the rest (float and
-    16-bit colour TIFF, rotated or non-65535-maxval 16-bit colour) -- in :func:`read_image`'s layout (gray +
-    alpha as RGBA, palette as RGB, bilevel as 0/255). A 48 MP RGB photo is 144 MB of uint8 here instead of
-    576 MB of float32 (what :mod:`solver.working` reads). Same errors as :func:`read_image`."""
+    """:func:`read_image` without the float copy: the samples in their own dtype.
+
+    uint8 for 8-bit files, uint16 for 16-bit gray (and 16-bit colour PNG/PPM without EXIF rotation), float32
+    in [0, 1] for the rest (float and 16-bit colour TIFF, rotated or non-65535-maxval 16-bit colour) -- in
+    :func:`read_image`'s layout (gray + alpha as RGBA, palette as RGB, bilevel as 0/255). A 48 MP RGB photo is
+    144 MB of uint8 here instead of 576 MB of float32 (what :mod:`solver.working` reads).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        As for :func:`read_image`.
+
+    Returns
+    -------
+    samples : (H, W), (H, W, 3) or (H, W, 4) uint8, uint16 or float32 ndarray
+        C-contiguous.
+    info : ImageInfo
+        As for :func:`read_image`.
+
+    Raises
+    ------
+    ImageError
+        Same errors as :func:`read_image` (:class:`ImageMemoryError` when memory runs out).
+    """
     return _read(Path(path), raw=True)
 
 
@@ -191,6 +223,8 @@ def read_image(path: PathLike) -> tuple[np.ndarray, ImageInfo]:
         The file is missing, a directory or not a regular file, empty, not an image in a supported
         format, truncated or corrupt, has zero width or height, or has more than :data:`MAX_PIXELS`
         pixels. The size limit is checked on the header, before any pixel is decoded.
+    ImageMemoryError
+        Not enough memory to decode it.
 
     Notes
     -----
@@ -288,10 +322,17 @@ def from_float_image(array, bit_depth: int = 8, *, name: str = "image") -> np.nd
     bit_depth : {8, 16}
         8 -> ``uint8`` with ``round(x * 255)``; 16 -> ``uint16`` with ``round(x * 65535)``
         (``skimage.util.img_as_ubyte`` / ``img_as_uint`` of the float32 image).
+    name : str, optional
+        What to call the array in error messages.
 
     Returns
     -------
     (H, W), (H, W, 3) or (H, W, 4) uint8 or uint16 ndarray
+
+    Raises
+    ------
+    ImageError
+        For a bit depth other than 8 or 16, or an image :func:`as_float_image` refuses.
     """
     if bit_depth not in (8, 16) or isinstance(bit_depth, bool):
         raise ImageError(f"bit depth must be 8 or 16, not {bit_depth!r}")
@@ -387,6 +428,8 @@ def write_image(path: PathLike, image, *, bit_depth: int = 8, quality: int = 95,
         Unknown suffix, a bit depth or alpha channel the format cannot store (JPEG, BMP and PGM/PPM
         have no alpha: drop it or write PNG), an invalid image, missing folder, existing or
         protected target, or an OS error while writing.
+    ImageMemoryError
+        Not enough memory to quantise or encode the image.
 
     Notes
     -----
@@ -413,6 +456,16 @@ def write_like(path: PathLike, image, info: ImageInfo, *, bit_depth: int | None 
     bit_depth : {8, 16}, optional
         Defaults to ``info.bit_depth``, or 8 when the target format has no 16-bit variant
         (e.g. a 16-bit PNG written back as JPEG).
+
+    Returns
+    -------
+    Path
+        The written file (``Path(path)``).
+
+    Raises
+    ------
+    ImageError
+        As for :func:`write_image` (:class:`ImageMemoryError` when memory runs out).
 
     Notes
     -----

@@ -36,15 +36,41 @@ SizeCheck = Callable[[Path, int, int], None]
 
 
 def scaled(samples, top) -> np.ndarray:
-    """``samples.astype(float32) / float32(top)``, divided in place: the same values, one float copy of the
-    image instead of two (a 48 MP RGB photo: 576 MB less at the peak)."""
+    """``samples.astype(float32) / float32(top)``, divided in place.
+
+    The same values, one float copy of the image instead of two (a 48 MP RGB photo: 576 MB less at the peak).
+
+    Parameters
+    ----------
+    samples : array_like
+        Integer (or float) samples.
+    top : int or float
+        The divisor (255, 65535 or a PPM's maxval).
+
+    Returns
+    -------
+    float32, the samples' shape
+    """
     a = np.asarray(samples).astype(np.float32)
     a /= np.float32(top)
     return a
 
 
 def to_float(samples: np.ndarray, top: int = 0) -> np.ndarray:
-    """uint8 / 255, uint16 / ``top`` (default 65535); float samples (checked already) as they are."""
+    """uint8 / 255, uint16 / ``top`` (default 65535); float samples (checked already) as they are.
+
+    Parameters
+    ----------
+    samples : numpy.ndarray
+        uint8, uint16 or float samples.
+    top : int, optional
+        The largest uint16 sample value (0, the default: 65535).
+
+    Returns
+    -------
+    numpy.ndarray
+        float32 in [0, 1] for integer samples; float samples unchanged (the same array).
+    """
     if samples.dtype == np.uint8:
         return scaled(samples, 255)
     if samples.dtype == np.uint16:
@@ -207,10 +233,20 @@ def _read_tiff(path: Path, check_size: SizeCheck) -> tuple[np.ndarray, str, int,
 
 
 def looks_like_image(path) -> bool:
-    """Whether Pillow (or, for the TIFFs only it reads, tifffile) recognises the file as an image of a
-    format :func:`solver.io.read_image` reads, from its header only; nothing is decoded or validated.
+    """Whether the file is an image of a format :func:`solver.io.read_image` reads, from its header only.
 
-    For folders of images without the usual suffix (the Yale Face Database's ``subject01.happy`` are GIFs).
+    Pillow (or, for the TIFFs only it reads, tifffile) recognises it; nothing is decoded or validated. For
+    folders of images without the usual suffix (the Yale Face Database's ``subject01.happy`` are GIFs).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+
+    Returns
+    -------
+    bool
+        Also True for a file Pillow refuses as a decompression bomb.
     """
     try:
         with warnings.catch_warnings():
@@ -245,10 +281,42 @@ def _png_size(path: Path) -> tuple[int, int]:
 
 
 def decode(path: Path, raw: bool, check_size: SizeCheck) -> tuple[str, np.ndarray, str, int, int]:
-    """(format, oriented samples, source mode, bit depth, orientation) of an image file: float32 in [0, 1],
-    or with ``raw`` the samples in their own dtype where that needs no float step
-    (:func:`solver.io.read_samples`). ``check_size(path, width, height)`` is called on the header's size,
-    before anything is decoded."""
+    """Decode an image file: its format, oriented samples, source mode, bit depth and orientation.
+
+    The samples are float32 in [0, 1], or with ``raw`` the samples in their own dtype where that needs no
+    float step (:func:`solver.io.read_samples`).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The image file.
+    raw : bool
+        Keep the samples' own dtype where possible.
+    check_size : callable
+        ``check_size(path, width, height)``, called on the header's size, before anything is decoded (it
+        raises to refuse the file).
+
+    Returns
+    -------
+    format : str
+        Pillow's format name (``"MPO"`` reported as ``"JPEG"``).
+    samples : (H, W), (H, W, 3) or (H, W, 4) ndarray
+        Oriented (EXIF orientation applied): float32, or uint8 / uint16 with ``raw``.
+    mode : str
+        The file's own pixel mode.
+    bit_depth : int
+        8 or 16.
+    orientation : int
+        The EXIF orientation found (1 when none).
+
+    Raises
+    ------
+    solver.errors.ImageError
+        For a file not in a supported format, or samples or layouts that are not supported.
+    Exception
+        Pillow's, OpenCV's and tifffile's own errors for a damaged file (:mod:`solver.io` turns them into
+        an ImageError).
+    """
     try:
         im = Image.open(path, formats=READ_FORMATS)
     except UnidentifiedImageError:
@@ -300,8 +368,24 @@ def _tiff16_bytes(path: Path, data: np.ndarray, layout: str) -> memoryview:
 
 
 def check_layout(path: Path, fmt: str, layout: str) -> None:
-    """Refuse samples of ``layout`` ("L", "LA", "RGB", "RGBA") that a ``fmt`` file cannot store: alpha outside
-    :data:`ALPHA_FORMATS`, colour in PGM, gray in PPM."""
+    """Refuse samples of ``layout`` that a ``fmt`` file cannot store.
+
+    Alpha outside :data:`ALPHA_FORMATS`, colour in PGM, gray in PPM.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The target (named in the error).
+    fmt : str
+        The format written (:data:`solver.io.WRITE_SUFFIXES`' values).
+    layout : str
+        ``"L"``, ``"LA"``, ``"RGB"`` or ``"RGBA"``.
+
+    Raises
+    ------
+    solver.errors.ImageError
+        When the format cannot store the layout.
+    """
     if layout in ("RGBA", "LA") and fmt not in ALPHA_FORMATS:
         hint = " (drop it with image[..., :3], or write .png)" if fmt == "JPEG" else "; write .png or .tif"
         raise ImageError(f"cannot write {path}: {fmt} cannot store an alpha channel{hint}")
@@ -312,8 +396,34 @@ def check_layout(path: Path, fmt: str, layout: str) -> None:
 
 
 def encode(path: Path, fmt: str, data: np.ndarray, layout: str, quality: int) -> bytes | memoryview:
-    """Encode uint8/uint16 samples (layout "L", "LA", "RGB" or "RGBA") to the bytes of a ``fmt`` file
-    (:data:`solver.io.WRITE_SUFFIXES`' formats; JPEG / WebP at ``quality``, WebP 100 lossless)."""
+    """Encode uint8/uint16 samples to the bytes of a ``fmt`` file.
+
+    Pillow for 8 bits and 16-bit gray, tifffile for 16-bit TIFF (deflate with the horizontal predictor,
+    straight alpha), OpenCV for 16-bit colour PNG / PPM; 16-bit gray + alpha is written as RGBA.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The target (named in errors).
+    fmt : str
+        One of :data:`solver.io.WRITE_SUFFIXES`' formats.
+    data : (H, W), (H, W, 2), (H, W, 3) or (H, W, 4) uint8 or uint16 ndarray
+        The samples, in ``layout``.
+    layout : str
+        ``"L"``, ``"LA"``, ``"RGB"`` or ``"RGBA"``.
+    quality : int
+        JPEG / WebP quality, 1 to 100 (WebP 100 lossless).
+
+    Returns
+    -------
+    bytes or memoryview
+        The file's bytes.
+
+    Raises
+    ------
+    solver.errors.ImageError
+        When the encoder fails.
+    """
     sixteen = data.dtype == np.uint16
     if sixteen and fmt == "TIFF":
         return _tiff16_bytes(path, data, layout)

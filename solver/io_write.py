@@ -21,7 +21,17 @@ __all__ = ["atomic_write_bytes", "check_target", "same_file", "as_path_list"]
 
 
 def as_path_list(protect) -> list[Path]:
-    """``protect`` (None, one path or an iterable of paths) as a list of Paths."""
+    """``protect`` (None, one path or an iterable of paths) as a list of Paths.
+
+    Parameters
+    ----------
+    protect : str, bytes, os.PathLike, iterable of them, or None
+        The paths.
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
     if protect is None:
         return []
     if isinstance(protect, (str, bytes, os.PathLike)):
@@ -30,7 +40,17 @@ def as_path_list(protect) -> list[Path]:
 
 
 def same_file(a, b) -> bool:
-    """Whether two paths name the same file (by inode when both exist, else by resolved path)."""
+    """Whether two paths name the same file (by inode when both exist, else by resolved path).
+
+    Parameters
+    ----------
+    a, b : str or os.PathLike
+        The paths.
+
+    Returns
+    -------
+    bool
+    """
     a, b = Path(a), Path(b)
     try:
         if a.exists() and b.exists():
@@ -41,8 +61,27 @@ def same_file(a, b) -> bool:
 
 
 def check_target(target: Path, *, overwrite: bool, protect=(), error: type[Exception] = ImageError) -> None:
-    """Refuse to write ``target`` when its folder is missing, it is a directory, it is the same file as one of
-    ``protect`` (the inputs; even with ``overwrite``), or it exists and ``overwrite`` is false."""
+    """Refuse to write ``target`` unless it may be written.
+
+    Refused when its folder is missing, it is a directory, it is the same file as one of ``protect`` (the
+    inputs; even with ``overwrite``), or it exists and ``overwrite`` is false.
+
+    Parameters
+    ----------
+    target : pathlib.Path
+        The file to write.
+    overwrite : bool
+        An existing file may be replaced.
+    protect : str, os.PathLike or iterable of them, optional
+        Files that must never be overwritten (:func:`as_path_list`).
+    error : type, optional
+        The exception class raised (default :class:`ImageError`).
+
+    Raises
+    ------
+    error
+        With a one-line message naming ``target``.
+    """
     parent = target.parent
     if not parent.is_dir():
         raise error(f"cannot write {target}: the folder {parent} does not exist")
@@ -77,7 +116,23 @@ def atomic_write_bytes(target, payload: bytes, *, overwrite: bool = False,
 
     The one way relight writes any output file (images, models, JSON): a reader never sees a partial
     file, and a failure leaves the old file (if any) untouched. Without ``overwrite`` an existing
-    ``target`` is never replaced. Failures raise ``error`` (default :class:`ImageError`).
+    ``target`` is never replaced. The file keeps a replaced file's permissions (new: ``0o666 & ~umask``).
+
+    Parameters
+    ----------
+    target : str or os.PathLike
+        The file written.
+    payload : bytes
+        Its contents (any bytes-like object).
+    overwrite : bool, optional
+        Replace an existing file (default False).
+    error : type, optional
+        The exception class raised (default :class:`ImageError`).
+
+    Raises
+    ------
+    error
+        When ``target`` exists without ``overwrite``, or on an OS error.
     """
     target = Path(target)
     mode = _new_file_mode(target)
