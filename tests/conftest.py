@@ -8,11 +8,20 @@ it below), which fails clearly when the data is missing; module-level code may u
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
-import pytest
+# Under pytest-xdist (`make test`: one worker a core) each worker computes with one BLAS thread: several
+# workers with a BLAS thread a core each oversubscribe the cores (results are unchanged). Set before numpy
+# loads in the worker.
+if os.environ.get("PYTEST_XDIST_WORKER") and "numpy" not in sys.modules:
+    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
 
-from helpers import call_cli
+import pytest  # noqa: E402
+
+from helpers import call_cli  # noqa: E402
+from model_cache import cached_build  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("RELIGHT_SHARED", ROOT.parent / "shared")).resolve()
@@ -48,11 +57,10 @@ SMALL_MODEL_RESOLUTION = 96
 
 @pytest.fixture(scope="session")
 def small_model(data_dir):
-    """A face model built by the builder from three Yale subjects on a reduced texel frame (built once)."""
-    from solver.model.build import build_model
-
-    return build_model(data_dir / "CroppedYale", data_dir / "ict-facekit", subjects=SMALL_MODEL_SUBJECTS,
-                       resolution=SMALL_MODEL_RESOLUTION)
+    """A face model built by the builder from three Yale subjects on a reduced texel frame: built once, into
+    the content-hashed cache of :mod:`model_cache` (a later session, or another xdist worker, loads it)."""
+    return cached_build(data_dir / "CroppedYale", data_dir / "ict-facekit", subjects=SMALL_MODEL_SUBJECTS,
+                        resolution=SMALL_MODEL_RESOLUTION)
 
 
 @pytest.fixture(scope="session")
