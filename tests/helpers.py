@@ -42,3 +42,23 @@ def one_line_error(r) -> bool:
     """Whether a failed run printed exactly one ``relight: error:`` line and no traceback."""
     lines = r.stderr.strip().splitlines()
     return len(lines) == 1 and lines[0].startswith("relight: error:") and "Traceback" not in r.stderr
+
+
+def unwritable_folder():
+    """``(folder, reason)``: an existing folder that refuses a new file even to root (permission bits do not
+    bind root, so a ``chmod 0o555`` folder is no test there): sysfs, which has no files to create (EACCES;
+    EROFS where a container mounts it read-only). ``reason`` is ``os.strerror`` of the refusal, checked
+    here, so the test that uses it stands on a folder that really refuses."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    folder = Path("/sys")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=folder)
+    except OSError as exc:
+        assert folder.is_dir() and exc.strerror, exc
+        return folder, exc.strerror
+    os.close(fd)
+    os.unlink(tmp)
+    raise AssertionError(f"{folder} accepted a new file: no unwritable folder here")

@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 import pytest
-from helpers import one_line_error
+from helpers import one_line_error, unwritable_folder
 
 from solver.decompose import find_landmarks, load_image
 from solver.io import read_image, write_image
@@ -127,16 +127,23 @@ def test_output_checked_before_the_solve(cli, blank, tmp_path):
     assert r.returncode == 1 and one_line_error(r) and "cannot write into" in r.stderr, r.stderr
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_read_only_folder_checked_before_the_solve(cli, blank, tmp_path):
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o555)
-    try:
-        r = cli("run", blank, "-o", ro / "out.png")
-        assert r.returncode == 1 and one_line_error(r) and "cannot write into" in r.stderr
-    finally:
-        ro.chmod(0o755)
+def test_read_only_folder_checked_before_the_solve(cli, blank):
+    """A folder that exists but refuses new files (root included): exit 1 before the solve, naming why."""
+    folder, reason = unwritable_folder()
+    before = sorted(os.listdir(folder))
+    r = cli("run", blank, "-o", folder / "relight-out.png")
+    assert r.returncode == 1 and one_line_error(r) and "cannot write into" in r.stderr, r.stderr
+    assert reason in r.stderr, r.stderr
+    assert sorted(os.listdir(folder)) == before
+
+
+def test_full_disk_on_stdout_is_one_line():
+    """stdout on a full disk (``/dev/full``, ENOSPC for root too): exit 1 and one line, no traceback."""
+    for args in (["presets", "--json"], ["presets"]):
+        with open("/dev/full", "w") as full:
+            p = subprocess.run([sys.executable, "-m", "relight_app.cli", *args], stdout=full,
+                               stderr=subprocess.PIPE, text=True, check=False)
+        assert p.returncode == 1 and one_line_error(p) and "No space left on device" in p.stderr, (args, p.stderr)
 
 
 def test_lighting_and_landmark_files_are_inputs(cli, yale_frontal, yale_landmarks, tmp_path):

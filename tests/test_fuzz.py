@@ -28,6 +28,7 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")       # the relight-app ca
 import fuzz_corpus
 import numpy as np
 import pytest
+from helpers import unwritable_folder
 
 from solver.io import read_image
 
@@ -195,17 +196,13 @@ def test_fuzz_cli(cli, corpus, case, tmp_path):
     _check_outputs(out, case.code)
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_fuzz_read_only_output_folder(cli, corpus, tmp_path):
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o555)
-    try:
-        r = cli("run", corpus.img["good.png"], "-o", ro / "out.png", *FAST)
-        assert r.returncode == 1 and "cannot write into" in r.stderr and len(r.stderr.strip().splitlines()) == 1
-        assert list(ro.iterdir()) == []
-    finally:
-        ro.chmod(0o755)
+def test_fuzz_read_only_output_folder(cli, corpus):
+    folder, reason = unwritable_folder()           # refuses new files, root included
+    before = sorted(os.listdir(folder))
+    r = cli("run", corpus.img["good.png"], "-o", folder / "relight-fuzz-out.png", *FAST)
+    assert r.returncode == 1 and "cannot write into" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert reason in r.stderr, r.stderr
+    assert sorted(os.listdir(folder)) == before
 
 
 PROJECT_CASES = {
