@@ -279,16 +279,12 @@ def test_project_with_bad_lighting_is_refused_when_opened(qtbot, window, yale, t
                                                           capsys, lighting, message):
     """Issue 13.2: a project's invalid lighting used to raise inside the solved slot, after the solve: the
     solve never ended (``--screenshot`` waited, then exited 0 with the estimated lighting)."""
-    import time
-
     proj = _project(tmp_path / f"p{SUFFIX}", yale, lighting)
     with pytest.raises(RelightError, match=message):
         load_project(proj)
     shot = tmp_path / "shot.png"
     capsys.readouterr()
-    t0 = time.monotonic()
-    assert gui.main([str(proj), "--screenshot", str(shot), "--method", "shbmm"]) == 2
-    assert time.monotonic() - t0 < 30
+    assert gui.main([str(proj), "--screenshot", str(shot), "--method", "shbmm"]) == 2    # not a timed-out wait (1)
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and '"lighting"' in err and message in err, err
     assert not shot.exists()

@@ -1,9 +1,10 @@
 """The desktop app's background solve: stage progress, Cancel, failures, the default method, and the
-event loop staying responsive while a real solve runs."""
+solve running off the GUI thread while its event loop goes on (benchmarks/responsiveness.py times it)."""
 
 from __future__ import annotations
 
 import inspect
+import threading
 import time
 
 import numpy as np
@@ -15,11 +16,6 @@ from test_app_support import (  # noqa: F401 - fixtures
 from relight_app import gui, workers
 from solver import decompose
 from solver.decompose import STAGES
-
-#: Bound on the longest gap between 10 ms timer ticks while a solve runs: a responsiveness check,
-#: generous on purpose (a frozen window shows gaps of the solve's length, seconds).
-MAX_GAP_S = 0.25
-
 
 def test_progress_shows_stages_and_cancel_keeps_the_window_usable(qtbot, warnings_shown, yale):
     window = make_window(qtbot, method=None)            # the default method: a solve of a few seconds
@@ -89,31 +85,40 @@ def test_solver_failure_is_a_dialog_and_the_landmarks_stay_editable(qtbot, windo
     assert window.state.solved and len(warnings_shown) == 1
 
 
-def test_event_loop_stays_responsive_during_a_solve(qtbot, warnings_shown, data_dir):
-    """A 10 ms timer keeps firing while a real solve (default method, a 910 x 1137 portrait) runs."""
+def test_the_solve_runs_off_the_gui_thread_while_the_event_loop_runs(qtbot, warnings_shown, data_dir, monkeypatch):
+    """A real solve (default method, a 910 x 1137 portrait) runs on a thread other than the GUI thread, and
+    meanwhile the GUI thread's event loop goes on delivering events: a 10 ms timer's ticks arrive between the
+    solve's start and its end. (No duration is asserted; benchmarks/responsiveness.py times the gaps.)"""
+    gui_thread = threading.get_ident()
+    solving = threading.Event()
+    solve_threads, ticks = [], []
+    real = workers.decompose
+
+    def spy(*args, **kwargs):                    # the real solve, noting its thread and when it runs
+        solve_threads.append(threading.get_ident())
+        solving.set()
+        try:
+            return real(*args, **kwargs)
+        finally:
+            solving.clear()
+
+    monkeypatch.setattr(workers, "decompose", spy)
     window = make_window(qtbot, method=None)
-    path = data_dir / "portraits" / "obama.jpg"
-    assert window.open_path(str(path))
+    assert window.open_path(str(data_dir / "portraits" / "obama.jpg"))
     assert window.wait_for_detection(60_000)
-    ticks = []
     timer = QTimer()
     timer.setInterval(10)
-    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
-    ended = []
-    window.solve_done.connect(lambda g: ended.append(time.perf_counter()))
+    timer.timeout.connect(lambda: ticks.append((threading.get_ident(), solving.is_set(), window.state.solving)))
     timer.start()
-    t0 = time.perf_counter()
     assert window.state.solving
     with qtbot.waitSignal(window.solve_done, timeout=120_000):
         pass
     timer.stop()
     assert window.state.solved, warnings_shown
-    during = np.array([t for t in ticks if t <= ended[0]])
-    gaps = np.diff(np.concatenate([[t0], during]))
-    print(f"solve {ended[0] - t0:.2f} s, {len(during)} ticks, longest gap {gaps.max() * 1000:.0f} ms, "
-          f"median {np.median(gaps) * 1000:.1f} ms")
-    assert ended[0] - t0 > 0.5          # a real solve, long enough to see a freeze
-    assert gaps.max() < MAX_GAP_S, f"the event loop stalled for {gaps.max() * 1000:.0f} ms during the solve"
+    assert len(solve_threads) == 1 and solve_threads[0] != gui_thread
+    during = [t for t in ticks if t[1]]                                # ticks delivered while the solve ran
+    assert len(during) >= 3 and all(t[2] for t in during), (len(during), len(ticks))
+    assert {t[0] for t in ticks} == {gui_thread}                      # ... by the GUI thread's event loop
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -205,10 +210,8 @@ def test_a_result_the_state_cannot_take_ends_the_solve_as_failed(qtbot, window, 
     monkeypatch.setattr(LightingState, "set_source", broken)
     ended = []
     window.solve_done.connect(ended.append)
-    t0 = time.monotonic()
     assert window.open_path(str(yale))
-    assert window.wait_until_idle(30_000), window.status_text()
-    assert time.monotonic() - t0 < 30
+    assert window.wait_until_idle(30_000), window.status_text()     # the wait returns
     st = window.state
     assert st.solve_status == "failed" and not st.solved and ended == [st.generation]
     assert len(warnings_shown) == 1

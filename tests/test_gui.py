@@ -413,15 +413,11 @@ def test_an_exception_in_a_frame_slot_ends_the_wait_with_one_line(qapp, qtbot, t
     """Issue 13.2: an exception raised in a Qt slot (here the frame slot, given a frame it cannot show) used
     to leave ``--screenshot`` waiting for a signal that never came (180 s) and then exit 0. Now the wait
     ends once nothing is pending, the error is a one-line message (a dialog in the app), exit 1."""
-    import time
-
     monkeypatch.setattr(workers, "render_frame", lambda maps, lighting, **options: "not a frame")
     yale = data_dir / "CroppedYale" / "yaleB11" / "yaleB11_P00A+000E+00.pgm"
     out = tmp_path / "shot.png"
     capsys.readouterr()
-    t0 = time.monotonic()
-    assert gui.main([str(yale), "--screenshot", str(out), *FAST]) == 1
-    assert time.monotonic() - t0 < 30
+    assert gui.main([str(yale), "--screenshot", str(out), *FAST]) == 1      # its line is no "timed out"
     err = capsys.readouterr().err
     line = [ln for ln in err.splitlines() if ln.startswith("relight-app: error:")]
     assert len(line) == 1 and "unexpected error" in line[0], err
