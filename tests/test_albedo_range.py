@@ -18,6 +18,8 @@ from relight_app.render.renderer import render_image
 from solver.presets import match_exposure, preset_lighting
 from solver.relighting import maps_from_decomposition
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 
 @pytest.fixture(scope="module", params=["mrf", "shbmm"])
 def solved(request, portraits_dir):

@@ -92,6 +92,7 @@ def test_opening_a_project_whose_face_is_missing_is_a_dialog(qtbot, window, yale
     assert window.isVisible() and window.state.landmarks is None
 
 
+@pytest.mark.slow
 def test_fit_banner_shows_an_implausible_fit(qtbot, window, yale, yale_faces, tmp_path, warnings_shown):
     open_and_solve(qtbot, window, yale)
     assert window.state.solved and window.state.fit_warnings == []
@@ -111,6 +112,7 @@ def test_fit_banner_shows_an_implausible_fit(qtbot, window, yale, yale_faces, tm
     assert window.state.solved and window.fit_banner.text() == ""
 
 
+@pytest.mark.slow
 def test_a_matched_reference_photo_is_an_input(qtbot, window, yale, tmp_path, warnings_shown):
     """The photo read by "Match lighting of another photo..." is protected from the exports and the
     screenshot, as the photo and the project are."""

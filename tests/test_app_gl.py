@@ -18,6 +18,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
 
 CHILD_TIMEOUT = 180.0
 

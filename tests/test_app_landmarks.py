@@ -15,6 +15,8 @@ from solver import load_model
 from solver.errors import RelightError
 from solver.landmarks import Face
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 
 def _faces(n=2):
     rng = np.random.default_rng(1)

@@ -23,6 +23,8 @@ from relight_app.state.viewer import VIEW_PIXELS
 from solver import working
 from solver.io import read_samples, write_image
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 #: The big photo: the portrait upscaled to FACE x FACE, pasted at OFFSET into a gray canvas of CANVAS (w, h)
 #: (3.4 MP), so the face is off centre and the command line's crop (the face with 2 eye distances of margin)
 #: is not the whole photo.

@@ -4,11 +4,14 @@ keeps the lighting being edited, and a failed "match lighting" is a dialog."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from test_app_support import (  # noqa: F401 - fixtures
     open_and_solve, pixels, private_settings, wait_idle, warnings_shown, window, yale,
 )
 
 from solver.io import write_image
+
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
 
 
 def test_controls_rerender_without_resolving(qtbot, window, yale, warnings_shown):

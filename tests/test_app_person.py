@@ -16,6 +16,8 @@ from relight_app.project import load_project, save_project
 from solver.errors import RelightError
 from solver.io import read_image
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 
 def _changed(a, b):
     return np.abs(a.astype(np.float64) - b.astype(np.float64)).max(axis=2) > 2 / 255

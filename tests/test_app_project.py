@@ -20,6 +20,7 @@ from solver.errors import RelightError
 from solver.io import read_image, write_image
 
 
+@pytest.mark.slow
 def test_project_round_trip(qtbot, window, yale, tmp_path, warnings_shown):
     open_and_solve(qtbot, window, yale)
     st = window.state
@@ -98,6 +99,7 @@ def test_save_project_refuses_to_overwrite_the_photo(qtbot, window, tmp_path, ya
         load_project(tmp_path / f"missing{SUFFIX}")
 
 
+@pytest.mark.slow
 def test_export_relit_is_what_relight_run_writes(qtbot, window, data_dir, tmp_path, warnings_shown):
     src = data_dir / "yalefaces" / "subject01.normal"      # a 320 x 243 gray photo with background (GIF)
     open_and_solve(qtbot, window, src)
@@ -131,6 +133,7 @@ def test_export_relit_is_what_relight_run_writes(qtbot, window, data_dir, tmp_pa
     assert not warnings_shown
 
 
+@pytest.mark.slow
 def test_export_maps_writes_the_save_maps_files(qtbot, window, yale, tmp_path, warnings_shown):
     open_and_solve(qtbot, window, yale)
     folder = tmp_path / "maps"
@@ -187,6 +190,7 @@ def test_menus_and_standard_shortcuts(window):
     assert "Extended Yale Face Database B" in window.about_text()
 
 
+@pytest.mark.slow
 def test_file_dialog_paths(qtbot, window, yale, tmp_path, warnings_shown, monkeypatch):
     """The menu actions behind the file dialogs (the dialogs answer with chosen paths)."""
     from PySide6.QtWidgets import QFileDialog, QMessageBox
@@ -243,6 +247,7 @@ def test_screenshot_never_writes_over_the_projects_photo(qapp, tmp_path, yale, c
     assert sorted(p.name for p in photo.parent.iterdir()) == ["face.png"]      # no temporary left
 
 
+@pytest.mark.slow
 def test_outputs_refuse_every_input_of_the_window(qtbot, window, yale, tmp_path, warnings_shown):
     """The screenshot and the exports refuse the photo and the project file the window has read."""
     photo = tmp_path / "face.png"

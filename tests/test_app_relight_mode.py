@@ -20,6 +20,8 @@ from solver.errors import RelightError
 from solver.io import read_image
 from solver.relighting import maps_from_decomposition
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 
 def _u8(image) -> np.ndarray:
     """A relit image as the photo view shows it: RGB, 8 bits."""

@@ -8,6 +8,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from PySide6.QtCore import QTimer
 from test_app_support import (  # noqa: F401 - fixtures
     make_window, open_and_solve, private_settings, wait_idle, warnings_shown, window, yale,
@@ -16,6 +17,8 @@ from test_app_support import (  # noqa: F401 - fixtures
 from relight_app import gui, workers
 from solver import decompose
 from solver.decompose import STAGES
+
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
 
 def test_progress_shows_stages_and_cancel_keeps_the_window_usable(qtbot, warnings_shown, yale):
     window = make_window(qtbot, method=None)            # the default method: a solve of a few seconds

@@ -10,6 +10,8 @@ import sys
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 PHOTOS = ("ffhq_00104.png", "ffhq_00110.png", "ffhq_00290.png")
 #: The report of a run on the folder below: name order, the corrupt file between the photos.
 NAMES = ["a_" + PHOTOS[0], "b_corrupt.png", "c_" + PHOTOS[1], "d_" + PHOTOS[2]]

@@ -27,6 +27,7 @@ def test_version_and_usage(cli):
     assert r.returncode == 0 and "info" in r.stdout and "build" in r.stdout
 
 
+@pytest.mark.slow
 def test_model_info_describes_shipped_model(cli):
     r = cli("model", "info")
     assert r.returncode == 0
@@ -55,6 +56,7 @@ def test_model_info_bad_file(cli, tmp_path):
     assert r.returncode == 5 and one_line_error(r) and "version 1" in r.stderr and "model build" in r.stderr
 
 
+@pytest.mark.slow
 def test_model_build_small_and_refusals(cli, data_dir, tmp_path):
     shipped = shipped_model_path()
     before = shipped.stat().st_mtime_ns
@@ -72,6 +74,7 @@ def test_model_build_small_and_refusals(cli, data_dir, tmp_path):
     assert r.returncode == 2 and one_line_error(r)
 
 
+@pytest.mark.slow
 def test_demo_writes_results(cli, tmp_path):
     r = cli("demo", "-o", tmp_path / "demo")
     assert r.returncode == 0, r.stderr
@@ -161,6 +164,7 @@ def test_debug_raises_instead_of_one_line(cli, tmp_path):
     assert not (tmp_path / "out.png").exists()
 
 
+@pytest.mark.slow
 def test_end_to_end_entry_points(tmp_path):
     """``python -m relight_app.cli`` and the installed ``relight`` console script: exit codes, one-line
     errors, and the ``--debug`` traceback as a user sees them (real processes, real stderr)."""

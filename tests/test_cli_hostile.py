@@ -34,6 +34,7 @@ def _stderr_lines(r):
     return r.stderr.strip().splitlines()
 
 
+@pytest.mark.slow
 def test_mirrored_landmarks_warn_and_strict_exits_3(cli, yale_frontal, yale_landmarks, tmp_path):
     (_, W), lm = yale_landmarks
     mirrored = _landmark_file(tmp_path / "mirrored.json", np.c_[W - 1 - lm[:, 0], lm[:, 1]])
@@ -64,6 +65,7 @@ def test_upside_down_photo_with_its_landmarks_warns(cli, yale_frontal, yale_land
     assert r.returncode == 3 and one_line_error(r) and "upside down" in r.stderr
 
 
+@pytest.mark.slow
 def test_ordinary_photo_does_not_warn(cli, yale_frontal, tmp_path):
     r = cli("run", yale_frontal, "-o", tmp_path / "out.png", "--method", "shbmm", "--strict")
     assert r.returncode == 0 and r.stderr == "", r.stderr
@@ -81,6 +83,7 @@ def test_degenerate_landmarks_are_usage_errors(cli, yale_frontal, yale_landmarks
     assert not (tmp_path / "out.png").exists()
 
 
+@pytest.mark.slow
 def test_several_faces_named_and_picked(cli, data_dir, tmp_path):
     photo = data_dir / "landmarks" / "breakingbad.jpg"
     img, _, _ = load_image(photo)

@@ -14,6 +14,8 @@ from helpers import one_line_error, run_cli
 from solver.errors import RelightError
 from solver.io import read_image, write_image
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 
 def halves(image, mask, landmarks):
     """Mean of the face's left and right halves (picture left/right of the nose tip)."""

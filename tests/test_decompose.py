@@ -23,6 +23,8 @@ from solver.raster import CanonicalSampler, rasterize
 from solver.relighting import RATIO_MAX
 from solver.sh import lighting_from_direction
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 SHAPE = (420, 380)
 
 

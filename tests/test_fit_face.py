@@ -28,6 +28,7 @@ def _face(mesh, yaw, seed=0):
     return pose, w, e, rendered_landmarks(mesh, pose, w, e)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("yaw", [0.0, 30.0, -30.0])
 def test_fit_recovers_jaw_open_and_head_turn(mesh, yaw):
     pose, w, e, obs = _face(mesh, yaw)

@@ -22,6 +22,7 @@ def warnings_for(portrait, pts):
     return fit_plausibility(fit_face(pts, mesh), pts, shape)
 
 
+@pytest.mark.slow
 def test_ordinary_photos_do_not_warn(portrait, yale_frontal, obama_photo, shipped_model):
     assert warnings_for(portrait, portrait[1]) == []
     for path in (yale_frontal, obama_photo):
@@ -30,6 +31,7 @@ def test_ordinary_photos_do_not_warn(portrait, yale_frontal, obama_photo, shippe
         assert fit_plausibility(fit_face(lm, shipped_model.ict_mesh()), lm, img.shape) == []
 
 
+@pytest.mark.slow
 def test_mirrored_and_flipped_landmarks_warn(portrait):
     (H, W, _), lm, _ = portrait
     for pts in (np.c_[W - 1 - lm[:, 0], lm[:, 1]], np.c_[lm[:, 0], H - 1 - lm[:, 1]]):
@@ -83,6 +85,7 @@ def test_pick_face_out_of_range(obama_photo):
         find_landmarks(img, face=99)
 
 
+@pytest.mark.slow
 def test_upside_down_photo_is_told_by_the_photo(portraits_dir):
     """The shape predictor gives an upside-down face upright-looking landmarks (their fit is plausible), so
     the photo itself is asked: the face's crop scores higher with the detector turned 180 degrees."""

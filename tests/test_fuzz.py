@@ -184,7 +184,12 @@ def _check_stderr(r, case: Case) -> None:
     assert case.message in lines[0], lines[0]
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+#: The cases that solve (exit 0) or detect faces in a whole photo: not in `make test-fast`.
+SLOW_CASES = {c.id for c in CASES if c.code == 0 or c.id.startswith("photo_")}
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, id=c.id, marks=[pytest.mark.slow] * (c.id in SLOW_CASES))
+                                  for c in CASES])
 def test_fuzz_cli(cli, corpus, case, tmp_path):
     out = tmp_path / "out"
     out.mkdir()
@@ -241,6 +246,7 @@ def test_fuzz_project_files(qapp, corpus, tmp_path, capsys):
     assert _snapshot(corpus.root) == before
 
 
+@pytest.mark.slow
 def test_fuzz_library_lighting(corpus, shipped_model):
     """``solver.relight`` with hostile lighting arrays: one-line LightingError (was a bare ValueError for
     strings), and the decomposition is left as it was."""

@@ -52,6 +52,7 @@ def _landmark_items(window):
     return [it for it in window.view.scene().items() if it.data(gui.LANDMARK_ROLE)]
 
 
+@pytest.mark.slow
 def test_portrait_landmarks_drawn_where_detected(qtbot, window, obama, warnings_shown):
     _open_and_wait(qtbot, window, obama)
     expected = detect_faces(read_image(obama)[0])
@@ -153,6 +154,7 @@ def test_to_qimage_pixels(shape):
                     assert c.alpha() == u8[y, x, 3]
 
 
+@pytest.mark.slow
 def test_screenshot(qapp, obama, tmp_path, capsys):
     out = tmp_path / "shot.png"
     assert gui.main([str(obama), "--screenshot", str(out)]) == 0
@@ -164,6 +166,7 @@ def test_screenshot(qapp, obama, tmp_path, capsys):
     assert [p.name for p in tmp_path.iterdir()] == ["shot.png"]    # no temporary file left behind
 
 
+@pytest.mark.slow
 def test_screenshot_with_preset_shows_the_relit_face(qapp, obama, tmp_path, capsys):
     plain, lit = tmp_path / "plain.png", tmp_path / "lit.png"
     assert gui.main([str(obama), "--screenshot", str(plain), *FAST]) == 0
@@ -177,6 +180,7 @@ def test_screenshot_with_preset_shows_the_relit_face(qapp, obama, tmp_path, caps
     assert "unknown preset" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_screenshot_with_another_model(qapp, obama, small_model, tmp_path, capsys):
     """--model: another model file (here the small one built from three Yale subjects, on a 96-texel UV
     frame) solves in the app and relights the face otherwise; a missing model file is exit 5, one line."""
@@ -270,6 +274,7 @@ def solved(qtbot, window, obama, warnings_shown):
     return window
 
 
+@pytest.mark.slow
 def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
     from solver import Decomposition
     from solver.presets import match_exposure, preset_lighting
@@ -326,6 +331,7 @@ def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
     assert not warnings_shown
 
 
+@pytest.mark.slow
 def test_newer_image_drops_older_solve(qtbot, window, obama, tmp_path, warnings_shown):
     with qtbot.waitSignal(window.detection_done, timeout=DETECT_TIMEOUT_MS):
         assert window.open_path(str(obama))
@@ -342,6 +348,7 @@ def test_newer_image_drops_older_solve(qtbot, window, obama, tmp_path, warnings_
     assert not warnings_shown
 
 
+@pytest.mark.slow
 def test_solver_error_warns_and_keeps_running(qtbot, window, obama, warnings_shown, monkeypatch, tmp_path):
     from solver.errors import RelightError
 
@@ -390,6 +397,7 @@ print(json.dumps({"rc": rc, "calls": calls}))
 """
 
 
+@pytest.mark.slow
 def test_interactive_bad_image_shows_dialog_and_keeps_running(tmp_path):
     """The interactive app (its own event loop, app.exec) in a subprocess: quitting that loop would leave
     this process's later event loops returning at once."""
@@ -408,6 +416,7 @@ def test_interactive_bad_image_shows_dialog_and_keeps_running(tmp_path):
     assert "\n" not in call["text"]
 
 
+@pytest.mark.slow
 def test_an_exception_in_a_frame_slot_ends_the_wait_with_one_line(qapp, qtbot, tmp_path, capsys, monkeypatch,
                                                                    data_dir):
     """Issue 13.2: an exception raised in a Qt slot (here the frame slot, given a frame it cannot show) used

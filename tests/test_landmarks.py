@@ -55,6 +55,7 @@ def yale(data_dir: Path, subject: str, condition: str = "A+000E+00") -> np.ndarr
 # ------------------------------------------------------------------------------------------------------------
 # accuracy on annotated images
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ANNOTATED)
 def test_nme_on_annotated_image(detections, name):
     image, gt, faces = detections[name]
@@ -134,6 +135,7 @@ def test_dtypes_and_alpha_agree(detections):
             np.testing.assert_array_equal(got[0].landmarks, ref)
 
 
+@pytest.mark.slow
 def test_no_face_gives_empty_list():
     rng = np.random.default_rng(0)
     assert lm.detect_faces(rng.random((300, 400)).astype(np.float32)) == []
@@ -271,6 +273,7 @@ def test_detection_copy_is_an_area_average(data_dir, scale):
     assert np.abs(small - area_mean(img, *size)).max() <= 0.5 + 1e-4
 
 
+@pytest.mark.slow
 def test_detections_unchanged_by_the_area_downscale(data_dir, detections, monkeypatch):
     """The boxes and landmarks found on cv2's INTER_AREA copy are those found on the exact area average
     (the annotated photos, and a Yale crop found by the padded retry)."""

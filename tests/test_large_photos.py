@@ -16,6 +16,8 @@ from solver import working
 from solver.io import read_image, read_samples, write_image
 from solver.presets import match_exposure, preset_lighting
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 dec = __import__("solver.decompose", fromlist=["decompose"])
 
 

@@ -83,6 +83,7 @@ def test_no_source_no_lighting():
             call()
 
 
+@pytest.mark.slow
 def test_source_gives_the_estimate(state, color_decomposition, gray_decomposition):
     d = color_decomposition
     assert state.coefficients.shape == (9, 3)
@@ -614,6 +615,7 @@ def _recorder(signal):
 # (qtbot.waitSignal): an earlier test module may have quit the application's loop, after which nested
 # loops return at once.
 
+@pytest.mark.slow
 def test_match_photo(qtbot, panel, state, data_dir, monkeypatch):
     other = _yale(data_dir, "yaleB20", "P00A-050E+00")
     expected = solver.estimate_lighting(other, method="shbmm")

@@ -21,6 +21,7 @@ def ict(data_dir):
 
 
 
+@pytest.mark.slow
 def test_texel_frame_at_the_shipped_resolution(ict):
     frame = texel_frame(ict, DEFAULT_RESOLUTION)
     assert frame.mask.shape == (DEFAULT_RESOLUTION, DEFAULT_RESOLUTION)
@@ -79,6 +80,7 @@ def test_membrane_fill_keeps_observations_and_stays_within_them():
     assert abs(far[cols == 39].mean() - 0.5) < 0.02
 
 
+@pytest.mark.slow
 def test_builder_runs_on_three_subjects(small_model, tmp_path):
     m = small_model
     N = m.n_texels
@@ -114,6 +116,7 @@ def test_builder_runs_on_three_subjects(small_model, tmp_path):
         save_model(m, path)
 
 
+@pytest.mark.slow
 def test_fitted_scans_project_onto_their_crops(small_model):
     m = small_model
     for fit in m.meta["fits"]:
@@ -123,6 +126,7 @@ def test_fitted_scans_project_onto_their_crops(small_model):
         assert abs(fit["pose"]["yaw_deg"]) < 15 and abs(fit["pose"]["pitch_deg"]) < 25
 
 
+@pytest.mark.slow
 def test_observed_weight_is_one_in_the_crop_centre_and_zero_outside(small_model):
     m = small_model
     xy = m.frame.texel_xy()

@@ -126,6 +126,7 @@ def _errors(d, t, where):
     return rmse, ang
 
 
+@pytest.mark.slow
 def test_mrf_recovers_normals_and_albedo_better_than_shbmm(model, exemplar):
     t = exemplar
     d_s = solver.decompose(t["img"], model=model, landmarks=t["landmarks"], method="shbmm")
@@ -143,6 +144,7 @@ def test_mrf_recovers_normals_and_albedo_better_than_shbmm(model, exemplar):
                                                                               reverse=True)
 
 
+@pytest.mark.slow
 def test_shadowed_region_gets_albedo_from_neighbours(model, exemplar):
     """Fig. 12: a cast shadow (below 15/255) carries no data; its albedo comes from the coherence."""
     t = exemplar
@@ -173,6 +175,7 @@ def portrait_mrf(obama_photo):
     return solver.decompose(obama_photo, method="mrf")
 
 
+@pytest.mark.slow
 def test_color_photo_contract_and_eq22_relight(portrait_mrf):
     d = portrait_mrf
     assert d.method == "mrf" and d.lighting.shape == (9, 3) and d.rho.shape == (d.face_index.size, 3)
@@ -224,6 +227,7 @@ def test_delight_returns_rho(portrait_mrf):
     np.testing.assert_allclose((albedo[~skin] / d.chroma * E)[lit], I[lit], rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_progress_and_cancel_during_mrf(model, exemplar):
     t = exemplar
     seen = []
@@ -251,6 +255,7 @@ def test_refusals(model):
         mrf_refine(np.zeros((200, 1)), uv, model, np.eye(3), np.ones((9, 1)), np.tile([0.0, 0.0, 1.0], (200, 1)))
 
 
+@pytest.mark.slow
 def test_hybrid_relight_keeps_the_photo_and_relights_cast_shadows_by_eq22(model, exemplar):
     """relight(mode="hybrid"): where W = 1 the shading ratio on the MRF geometry (its own lighting gives
     the photo back), inside a cast shadow (W = 0) Eq. 22 (the shadow is removed, as with "eq22")."""

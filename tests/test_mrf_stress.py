@@ -24,6 +24,8 @@ import solver
 from solver import synthetic as S
 from solver.sh import lighting_from_direction
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 DAMAGES = ("shadow", "saturation", "occluder", "occluder_black")
 
 

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 
 @pytest.fixture(scope="module")
 def wheel(project_root, tmp_path_factory):

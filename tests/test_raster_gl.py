@@ -173,6 +173,7 @@ def test_context_failure_is_one_line_relight_error(monkeypatch):
 
 # ---------------------------------------------------------------------------------------- vs numpy
 
+@pytest.mark.slow
 @pytest.mark.parametrize("H,W,scale,pitch,yaw", CASES)
 def test_matches_numpy_reference_on_posed_model(mesh, gl, H, W, scale, pitch, yaw):
     vertices, triangles, attributes = mesh
@@ -234,6 +235,7 @@ def test_many_attributes_take_several_passes(gl):
 
 # ---------------------------------------------------------------------------------------- tiling
 
+@pytest.mark.slow
 def test_tiled_rendering_matches_untiled(mesh, gl):
     vertices, triangles, attributes = mesh
     H, W = 777, 701
@@ -314,6 +316,7 @@ def pyrender_process():
 MSAA4_OFFSETS = [(sx * a, sy * b) for a, b in ((0.125, 0.375), (0.375, 0.125)) for sx in (1, -1) for sy in (1, -1)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("H,W,scale,pitch,yaw", [CASES[1], CASES[4]])
 def test_depth_matches_pyrender(mesh, gl, pyrender_process, H, W, scale, pitch, yaw):
     vertices, triangles, _ = mesh
@@ -396,6 +399,7 @@ def test_bad_input_is_rejected(gl):
         gl(xy, np.zeros(3), np.array([[0, 1, 2]]), (4, 4), np.zeros((2, 1)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape,angles", [((420, 380), (5.0, 20.0, 0.0)), ((1100, 900), (-5.0, -35.0, 8.0))])
 def test_face_region_through_the_gl_rasterizer(shipped_model, gl, shape, angles):
     """solver.decompose.face_region (the rasterize stage) with rasterizer=GLRasterizer gives the numpy
@@ -428,6 +432,7 @@ def test_face_region_through_the_gl_rasterizer(shipped_model, gl, shape, angles)
     np.testing.assert_array_equal(ref.mask, ref.coverage.astype(np.float32))
 
 
+@pytest.mark.slow
 def test_decompose_with_gl_rasterizer_matches_numpy(data_dir, egl):
     """The whole fit through the GL rasterizer gives the numpy reference's result."""
     import solver

@@ -12,6 +12,8 @@ from solver import synthetic as S
 from solver.io import read_image
 from solver.sh import lighting_from_direction
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 SIDE_LIGHT = lighting_from_direction([-0.55, 0.2, 0.8], intensity=0.8, ambient=0.25)[:, :1]
 
 

@@ -97,6 +97,7 @@ def test_gaussian_blur_is_separable_clamp_to_edge():
     assert np.all(ratio == 1.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["obama", "yale", "obama_shbmm"])
 @pytest.mark.parametrize("detail", [True, False])
 def test_reference_reproduces_relight(which, detail, request):
@@ -119,6 +120,7 @@ def test_shaders_load_by_name():
         assert load_shader(name).startswith("#version 330 core")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", [(1, 1), (37, 53), (333, 517)])
 @pytest.mark.parametrize("gray", [False, True])
 @pytest.mark.parametrize("ratio_weight", [False, True])
@@ -160,6 +162,7 @@ def test_gl_display_size_and_tiles(renderer):
     tiled.release()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["obama", "yale"])
 def test_gl_matches_reference_on_real_decomposition(renderer, which, request):
     d = request.getfixturevalue(which)
@@ -180,6 +183,7 @@ def test_gl_matches_reference_on_real_decomposition(renderer, which, request):
     assert np.abs(got - want).max() <= TOL
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["obama", "obama_shbmm"])
 def test_ratio_weight_relights_by_the_shading_ratio_on_the_normals(renderer, which, request):
     """Pixels with ratio_weight 1 (parts without a statistical albedo: eyes, teeth) keep the photo's
@@ -270,6 +274,7 @@ def _boxed_maps(seed=21):
     return maps
 
 
+@pytest.mark.slow
 def test_gl_blocks_match_reference(renderer):
     """Each block of texels is drawn by the program its face pixels need (none outside the face, Eq. 22 /
     Eq. 16 alone, the normal ratio alone, both); the frame equals the reference in every view, output
@@ -384,6 +389,7 @@ def test_maps_beyond_the_gl_limit_are_rendered_in_tiles(monkeypatch, view, egl):
     assert np.abs(got - want).max() <= 1 / 255
 
 
+@pytest.mark.slow
 def test_8000_px_wide_maps_within_the_gl_limit(egl):
     from relight_app.render.renderer import render_image
     maps = random_maps(40, 8000, seed=8)

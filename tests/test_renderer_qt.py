@@ -21,6 +21,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 TOL = 2.0 / 255.0            # 8-bit framebuffer
 CROP = (227, 0, 767, 675)    # the head and shoulders of obama.jpg (910 x 1137) ...
@@ -104,6 +105,8 @@ if __name__ == "__main__":
 
 # ------------------------------------------------------------------ fixtures
 import pytest  # the child above needs no pytest
+
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
 
 
 @pytest.fixture(scope="module")

@@ -105,6 +105,7 @@ def test_color_and_given_albedo(model):
         S.render_face(model, albedo=100)
 
 
+@pytest.mark.slow
 def test_expression_and_identity_shape_the_mesh(model):
     neutral = S.render_face(model, albedo=2, shape=(300, 280))
     open_mouth = S.render_face(model, albedo=2, shape=(300, 280), expression={"jawOpen": 0.8})
