@@ -16,17 +16,18 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(VENV)/bin/relight-app $(IMAGE)
 
-# The suite on every core (pytest-xdist, JOBS=auto: a worker a core, each with one BLAS thread); a test
-# file's tests stay on one worker (--dist loadfile), so its module-scoped fixtures (solves) are made once.
+# The suite on every core (pytest-xdist, JOBS=auto: a worker a core, each with one BLAS thread). A test
+# file's tests stay on one worker (--dist loadgroup; tests/conftest.py groups by file, and the files that share
+# a session fixture's solves by name), so module- and session-scoped solves are made once.
 # The 3-subject test model is built once into ~/.cache/relight-tests (tests/model_cache.py).
 JOBS ?= auto
 test: $(STAMP)
 	$(VENV)/bin/lint-imports
-	$(PY) -m pytest -q -n $(JOBS) --dist loadfile
+	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup
 
 # The inner loop, <= 60 s: the suite less the tests marked slow (whole solves, processes, the wheel).
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -n $(JOBS) --dist loadfile -m "not slow"
+	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup -m "not slow"
 
 # Each benchmark prints its figures and writes benchmarks/results/NAME.json; the leave-subjects-out
 # fold models are cached in benchmarks/cache/ (recognition + transfer + invariance take ~30 min or more

@@ -76,6 +76,37 @@ def obama_photo(portraits_dir) -> Path:
 
 
 @pytest.fixture(scope="session")
+def solved_photo():
+    """``solved_photo(path, method=None)``: ``solver.decompose(path)`` with ``method`` (None: the library's
+    default), made once per session and shared by the modules that only read it (under pytest-xdist once
+    per worker: those modules share an ``xdist_group``, which keeps them on one worker)."""
+    import solver
+    from solver.decompose import DEFAULT_METHOD
+
+    made = {}
+
+    def get(path, method=None):
+        key = (str(Path(path).resolve()), method or DEFAULT_METHOD)
+        if key not in made:
+            made[key] = solver.decompose(path, method=key[1])
+        return made[key]
+
+    return get
+
+
+#: The xdist_group of the modules that share :func:`solved_photo`'s solves of obama.jpg.
+OBAMA_GROUP = "obama-solves"
+
+
+def pytest_collection_modifyitems(items):
+    """Under ``--dist loadgroup`` (`make test`) a test file without an ``xdist_group`` mark is one group, so
+    its module-scoped fixtures are made once; the files that share a session fixture name one group."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
+
+
+@pytest.fixture(scope="session")
 def yale_frontal(data_dir) -> Path:
     """A 168 x 192 gray Yale crop lit from the front (yaleB11, A+000E+00)."""
     return yale_crop()

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import OBAMA_GROUP
 
 import solver
 from solver.decompose import NoFaceError, rotated_shb
@@ -23,7 +24,8 @@ from solver.raster import CanonicalSampler, rasterize
 from solver.relighting import RATIO_MAX
 from solver.sh import lighting_from_direction
 
-pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+pytestmark = [pytest.mark.slow,        # whole solves of real photos: not in `make test-fast`
+              pytest.mark.xdist_group(OBAMA_GROUP)]    # shares solved_photo's solves (conftest)
 
 SHAPE = (420, 380)
 
@@ -238,8 +240,8 @@ def test_progress_reports_stages_in_order_and_cancel_stops(model, open_mouth):
 # real photos
 
 @pytest.fixture(scope="module")
-def portrait(obama_photo):
-    return solver.decompose(obama_photo, method="shbmm")
+def portrait(solved_photo, obama_photo):
+    return solved_photo(obama_photo, "shbmm")
 
 
 def _halo_map(d) -> np.ndarray:

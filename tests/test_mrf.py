@@ -3,6 +3,7 @@
 
 import numpy as np
 import pytest
+from conftest import OBAMA_GROUP
 
 import solver
 from relight_app.render.reference import render
@@ -11,6 +12,8 @@ from solver.fit import Pose
 from solver.mrf import MrfProblem, mrf_refine, region_model
 from solver.relighting import maps_from_decomposition
 from solver.sh import lighting_from_direction
+
+pytestmark = pytest.mark.xdist_group(OBAMA_GROUP)     # shares solved_photo's solves (conftest)
 
 
 @pytest.fixture(scope="module")
@@ -171,8 +174,8 @@ def test_shadowed_region_gets_albedo_from_neighbours(model, exemplar):
 
 
 @pytest.fixture(scope="module")
-def portrait_mrf(obama_photo):
-    return solver.decompose(obama_photo, method="mrf")
+def portrait_mrf(solved_photo, obama_photo):
+    return solved_photo(obama_photo, "mrf")
 
 
 @pytest.mark.slow

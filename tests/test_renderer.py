@@ -17,7 +17,9 @@ from relight_app.render import reference, views
 from solver.sh import sh_basis
 from relight_app.render.gl import gl_available, load_shader
 
-from conftest import PORTRAITS, yale_crop  # noqa: E402  (RELIGHT_SHARED or ../shared/data)
+from conftest import OBAMA_GROUP, PORTRAITS, yale_crop  # noqa: E402  (RELIGHT_SHARED or ../shared/data)
+
+pytestmark = pytest.mark.xdist_group(OBAMA_GROUP)     # shares solved_photo's solves (conftest)
 OBAMA = PORTRAITS / "obama.jpg"
 YALE = yale_crop()
 TOL = 1.0 / 255.0
@@ -64,8 +66,8 @@ def random_lighting(seed=1, C=3):
 
 
 @pytest.fixture(scope="module")
-def obama():
-    return solver.decompose(OBAMA)
+def obama(solved_photo):
+    return solved_photo(OBAMA)
 
 
 @pytest.fixture(scope="module")
@@ -74,8 +76,8 @@ def yale():
 
 
 @pytest.fixture(scope="module")
-def obama_shbmm():
-    return solver.decompose(OBAMA, method="shbmm")
+def obama_shbmm(solved_photo):
+    return solved_photo(OBAMA, "shbmm")
 
 
 # ------------------------------------------------------------------ reference
