@@ -45,6 +45,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/stress.py
 	$(PY) benchmarks/invariance.py
 	$(PY) benchmarks/startup.py
+	$(PY) benchmarks/responsiveness.py
 	$(PY) benchmarks/batch.py
 
 # Rebuild the shipped model from ../shared/data/CroppedYale and ../shared/data/ict-facekit (deterministic).
