@@ -29,6 +29,8 @@ ROOT = Path(__file__).resolve().parents[1]
 LIBRARIES = ("numpy", "scipy", "opencv-contrib-python-headless", "dlib-bin", "scikit-image", "pillow", "tifffile",
              "trimesh")
 CACHE_ENV = "RELIGHT_TEST_CACHE"
+#: How many builds the cache keeps (the newest; one is ~60 MB).
+KEEP = 3
 
 
 def cache_dir() -> Path:
@@ -68,13 +70,18 @@ def build_key(yale_dir: Path, ict_dir: Path, params: dict) -> str:
 
 
 def cached_build(yale_dir, ict_dir, **params):
-    """``build_model(yale_dir, ict_dir, **params)``, from the cache when built before with the same key."""
+    """``build_model(yale_dir, ict_dir, **params)``, from the cache when built before with the same key (the
+    newest :data:`KEEP` builds are kept). A cache folder that cannot be written: built, not cached."""
     from solver.model.build import build_model
 
     folder = cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"model-{build_key(Path(yale_dir), Path(ict_dir), params)}.pickle"
-    with open(folder / ".lock", "a") as lock:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        lock = open(folder / ".lock", "a")
+    except OSError:
+        return build_model(yale_dir, ict_dir, **params)
+    with lock:
         fcntl.flock(lock, fcntl.LOCK_EX)                   # one builder at a time; the others then load
         if path.is_file():
             with open(path, "rb") as f:
@@ -84,4 +91,6 @@ def cached_build(yale_dir, ict_dir, **params):
         with os.fdopen(fd, "wb") as f:
             pickle.dump(model, f, protocol=pickle.HIGHEST_PROTOCOL)
         os.replace(tmp, path)
+        for old in sorted(folder.glob("model-*.pickle"), key=lambda p: p.stat().st_mtime)[:-KEEP]:
+            old.unlink(missing_ok=True)
         return model
