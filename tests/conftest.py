@@ -8,11 +8,20 @@ it below), which fails clearly when the data is missing; module-level code may u
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
-import pytest
+# Under pytest-xdist (`make test`: one worker a core) each worker computes with one BLAS thread: several
+# workers with a BLAS thread a core each oversubscribe the cores (results are unchanged). Set before numpy
+# loads in the worker.
+if os.environ.get("PYTEST_XDIST_WORKER") and "numpy" not in sys.modules:
+    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
 
-from helpers import call_cli
+import pytest  # noqa: E402
+
+from helpers import call_cli  # noqa: E402
+from model_cache import cached_build  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("RELIGHT_SHARED", ROOT.parent / "shared")).resolve()
@@ -48,11 +57,10 @@ SMALL_MODEL_RESOLUTION = 96
 
 @pytest.fixture(scope="session")
 def small_model(data_dir):
-    """A face model built by the builder from three Yale subjects on a reduced texel frame (built once)."""
-    from solver.model.build import build_model
-
-    return build_model(data_dir / "CroppedYale", data_dir / "ict-facekit", subjects=SMALL_MODEL_SUBJECTS,
-                       resolution=SMALL_MODEL_RESOLUTION)
+    """A face model built by the builder from three Yale subjects on a reduced texel frame: built once, into
+    the content-hashed cache of :mod:`model_cache` (a later session, or another xdist worker, loads it)."""
+    return cached_build(data_dir / "CroppedYale", data_dir / "ict-facekit", subjects=SMALL_MODEL_SUBJECTS,
+                        resolution=SMALL_MODEL_RESOLUTION)
 
 
 @pytest.fixture(scope="session")
@@ -65,6 +73,37 @@ def portraits_dir(data_dir) -> Path:
 def obama_photo(portraits_dir) -> Path:
     """A 910 x 1137 colour portrait (JPEG), the suite's usual real photo."""
     return portraits_dir / "obama.jpg"
+
+
+@pytest.fixture(scope="session")
+def solved_photo():
+    """``solved_photo(path, method=None)``: ``solver.decompose(path)`` with ``method`` (None: the library's
+    default), made once per session and shared by the modules that only read it (under pytest-xdist once
+    per worker: those modules share an ``xdist_group``, which keeps them on one worker)."""
+    import solver
+    from solver.decompose import DEFAULT_METHOD
+
+    made = {}
+
+    def get(path, method=None):
+        key = (str(Path(path).resolve()), method or DEFAULT_METHOD)
+        if key not in made:
+            made[key] = solver.decompose(path, method=key[1])
+        return made[key]
+
+    return get
+
+
+#: The xdist_group of the modules that share :func:`solved_photo`'s solves of obama.jpg.
+OBAMA_GROUP = "obama-solves"
+
+
+def pytest_collection_modifyitems(items):
+    """Under ``--dist loadgroup`` (`make test`) a test file without an ``xdist_group`` mark is one group, so
+    its module-scoped fixtures are made once; the files that share a session fixture name one group."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
 
 
 @pytest.fixture(scope="session")

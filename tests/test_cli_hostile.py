@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 import pytest
-from helpers import one_line_error
+from helpers import one_line_error, unwritable_folder
 
 from solver.decompose import find_landmarks, load_image
 from solver.io import read_image, write_image
@@ -34,6 +34,7 @@ def _stderr_lines(r):
     return r.stderr.strip().splitlines()
 
 
+@pytest.mark.slow
 def test_mirrored_landmarks_warn_and_strict_exits_3(cli, yale_frontal, yale_landmarks, tmp_path):
     (_, W), lm = yale_landmarks
     mirrored = _landmark_file(tmp_path / "mirrored.json", np.c_[W - 1 - lm[:, 0], lm[:, 1]])
@@ -64,6 +65,7 @@ def test_upside_down_photo_with_its_landmarks_warns(cli, yale_frontal, yale_land
     assert r.returncode == 3 and one_line_error(r) and "upside down" in r.stderr
 
 
+@pytest.mark.slow
 def test_ordinary_photo_does_not_warn(cli, yale_frontal, tmp_path):
     r = cli("run", yale_frontal, "-o", tmp_path / "out.png", "--method", "shbmm", "--strict")
     assert r.returncode == 0 and r.stderr == "", r.stderr
@@ -81,6 +83,7 @@ def test_degenerate_landmarks_are_usage_errors(cli, yale_frontal, yale_landmarks
     assert not (tmp_path / "out.png").exists()
 
 
+@pytest.mark.slow
 def test_several_faces_named_and_picked(cli, data_dir, tmp_path):
     photo = data_dir / "landmarks" / "breakingbad.jpg"
     img, _, _ = load_image(photo)
@@ -127,16 +130,23 @@ def test_output_checked_before_the_solve(cli, blank, tmp_path):
     assert r.returncode == 1 and one_line_error(r) and "cannot write into" in r.stderr, r.stderr
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_read_only_folder_checked_before_the_solve(cli, blank, tmp_path):
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o555)
-    try:
-        r = cli("run", blank, "-o", ro / "out.png")
-        assert r.returncode == 1 and one_line_error(r) and "cannot write into" in r.stderr
-    finally:
-        ro.chmod(0o755)
+def test_read_only_folder_checked_before_the_solve(cli, blank):
+    """A folder that exists but refuses new files (root included): exit 1 before the solve, naming why."""
+    folder, reason = unwritable_folder()
+    before = sorted(os.listdir(folder))
+    r = cli("run", blank, "-o", folder / "relight-out.png")
+    assert r.returncode == 1 and one_line_error(r) and "cannot write into" in r.stderr, r.stderr
+    assert reason in r.stderr, r.stderr
+    assert sorted(os.listdir(folder)) == before
+
+
+def test_full_disk_on_stdout_is_one_line():
+    """stdout on a full disk (``/dev/full``, ENOSPC for root too): exit 1 and one line, no traceback."""
+    for args in (["presets", "--json"], ["presets"]):
+        with open("/dev/full", "w") as full:
+            p = subprocess.run([sys.executable, "-m", "relight_app.cli", *args], stdout=full,
+                               stderr=subprocess.PIPE, text=True, check=False)
+        assert p.returncode == 1 and one_line_error(p) and "No space left on device" in p.stderr, (args, p.stderr)
 
 
 def test_lighting_and_landmark_files_are_inputs(cli, yale_frontal, yale_landmarks, tmp_path):

@@ -28,6 +28,7 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")       # the relight-app ca
 import fuzz_corpus
 import numpy as np
 import pytest
+from helpers import unwritable_folder
 
 from solver.io import read_image
 
@@ -183,7 +184,12 @@ def _check_stderr(r, case: Case) -> None:
     assert case.message in lines[0], lines[0]
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+#: The cases that solve (exit 0) or detect faces in a whole photo: not in `make test-fast`.
+SLOW_CASES = {c.id for c in CASES if c.code == 0 or c.id.startswith("photo_")}
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, id=c.id, marks=[pytest.mark.slow] * (c.id in SLOW_CASES))
+                                  for c in CASES])
 def test_fuzz_cli(cli, corpus, case, tmp_path):
     out = tmp_path / "out"
     out.mkdir()
@@ -195,17 +201,13 @@ def test_fuzz_cli(cli, corpus, case, tmp_path):
     _check_outputs(out, case.code)
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_fuzz_read_only_output_folder(cli, corpus, tmp_path):
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o555)
-    try:
-        r = cli("run", corpus.img["good.png"], "-o", ro / "out.png", *FAST)
-        assert r.returncode == 1 and "cannot write into" in r.stderr and len(r.stderr.strip().splitlines()) == 1
-        assert list(ro.iterdir()) == []
-    finally:
-        ro.chmod(0o755)
+def test_fuzz_read_only_output_folder(cli, corpus):
+    folder, reason = unwritable_folder()           # refuses new files, root included
+    before = sorted(os.listdir(folder))
+    r = cli("run", corpus.img["good.png"], "-o", folder / "relight-fuzz-out.png", *FAST)
+    assert r.returncode == 1 and "cannot write into" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert reason in r.stderr, r.stderr
+    assert sorted(os.listdir(folder)) == before
 
 
 PROJECT_CASES = {
@@ -244,6 +246,7 @@ def test_fuzz_project_files(qapp, corpus, tmp_path, capsys):
     assert _snapshot(corpus.root) == before
 
 
+@pytest.mark.slow
 def test_fuzz_library_lighting(corpus, shipped_model):
     """``solver.relight`` with hostile lighting arrays: one-line LightingError (was a bare ValueError for
     strings), and the decomposition is left as it was."""

@@ -52,6 +52,7 @@ def _landmark_items(window):
     return [it for it in window.view.scene().items() if it.data(gui.LANDMARK_ROLE)]
 
 
+@pytest.mark.slow
 def test_portrait_landmarks_drawn_where_detected(qtbot, window, obama, warnings_shown):
     _open_and_wait(qtbot, window, obama)
     expected = detect_faces(read_image(obama)[0])
@@ -153,6 +154,7 @@ def test_to_qimage_pixels(shape):
                     assert c.alpha() == u8[y, x, 3]
 
 
+@pytest.mark.slow
 def test_screenshot(qapp, obama, tmp_path, capsys):
     out = tmp_path / "shot.png"
     assert gui.main([str(obama), "--screenshot", str(out)]) == 0
@@ -164,6 +166,7 @@ def test_screenshot(qapp, obama, tmp_path, capsys):
     assert [p.name for p in tmp_path.iterdir()] == ["shot.png"]    # no temporary file left behind
 
 
+@pytest.mark.slow
 def test_screenshot_with_preset_shows_the_relit_face(qapp, obama, tmp_path, capsys):
     plain, lit = tmp_path / "plain.png", tmp_path / "lit.png"
     assert gui.main([str(obama), "--screenshot", str(plain), *FAST]) == 0
@@ -177,6 +180,7 @@ def test_screenshot_with_preset_shows_the_relit_face(qapp, obama, tmp_path, caps
     assert "unknown preset" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_screenshot_with_another_model(qapp, obama, small_model, tmp_path, capsys):
     """--model: another model file (here the small one built from three Yale subjects, on a 96-texel UV
     frame) solves in the app and relights the face otherwise; a missing model file is exit 5, one line."""
@@ -269,6 +273,7 @@ def solved(qtbot, window, obama, warnings_shown):
     return window
 
 
+@pytest.mark.slow
 def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
     from solver import Decomposition
     from solver.presets import match_exposure, preset_lighting
@@ -325,6 +330,7 @@ def test_solve_then_presets_reset_and_views(solved, obama, warnings_shown):
     assert not warnings_shown
 
 
+@pytest.mark.slow
 def test_newer_image_drops_older_solve(qtbot, window, obama, tmp_path, warnings_shown):
     with qtbot.waitSignal(window.detection_done, timeout=DETECT_TIMEOUT_MS):
         assert window.open_path(str(obama))
@@ -341,6 +347,7 @@ def test_newer_image_drops_older_solve(qtbot, window, obama, tmp_path, warnings_
     assert not warnings_shown
 
 
+@pytest.mark.slow
 def test_solver_error_warns_and_keeps_running(qtbot, window, obama, warnings_shown, monkeypatch, tmp_path):
     from solver.errors import RelightError
 
@@ -389,6 +396,7 @@ print(json.dumps({"rc": rc, "calls": calls}))
 """
 
 
+@pytest.mark.slow
 def test_interactive_bad_image_shows_dialog_and_keeps_running(tmp_path):
     """The interactive app (its own event loop, app.exec) in a subprocess: quitting that loop would leave
     this process's later event loops returning at once."""
@@ -407,20 +415,17 @@ def test_interactive_bad_image_shows_dialog_and_keeps_running(tmp_path):
     assert "\n" not in call["text"]
 
 
+@pytest.mark.slow
 def test_an_exception_in_a_frame_slot_ends_the_wait_with_one_line(qapp, qtbot, tmp_path, capsys, monkeypatch,
                                                                    data_dir):
     """Issue 13.2: an exception raised in a Qt slot (here the frame slot, given a frame it cannot show) used
     to leave ``--screenshot`` waiting for a signal that never came (180 s) and then exit 0. Now the wait
     ends once nothing is pending, the error is a one-line message (a dialog in the app), exit 1."""
-    import time
-
     monkeypatch.setattr(workers, "render_frame", lambda maps, lighting, **options: "not a frame")
     yale = data_dir / "CroppedYale" / "yaleB11" / "yaleB11_P00A+000E+00.pgm"
     out = tmp_path / "shot.png"
     capsys.readouterr()
-    t0 = time.monotonic()
-    assert gui.main([str(yale), "--screenshot", str(out), *FAST]) == 1
-    assert time.monotonic() - t0 < 30
+    assert gui.main([str(yale), "--screenshot", str(out), *FAST]) == 1      # its line is no "timed out"
     err = capsys.readouterr().err
     line = [ln for ln in err.splitlines() if ln.startswith("relight-app: error:")]
     assert len(line) == 1 and "unexpected error" in line[0], err

@@ -3,6 +3,7 @@
 
 import numpy as np
 import pytest
+from conftest import OBAMA_GROUP
 
 import solver
 from relight_app.render.reference import render
@@ -12,6 +13,8 @@ from solver.mrf import MrfProblem, mrf_refine, region_model
 from solver.relight import prepare
 from solver.sh import lighting_from_direction
 from solver.relight import get_mode
+
+pytestmark = pytest.mark.xdist_group(OBAMA_GROUP)     # shares solved_photo's solves (conftest)
 
 
 @pytest.fixture(scope="module")
@@ -127,6 +130,7 @@ def _errors(d, t, where):
     return rmse, ang
 
 
+@pytest.mark.slow
 def test_mrf_recovers_normals_and_albedo_better_than_shbmm(model, exemplar):
     t = exemplar
     d_s = solver.decompose(t["img"], model=model, landmarks=t["landmarks"], method="shbmm")
@@ -144,6 +148,7 @@ def test_mrf_recovers_normals_and_albedo_better_than_shbmm(model, exemplar):
                                                                               reverse=True)
 
 
+@pytest.mark.slow
 def test_shadowed_region_gets_albedo_from_neighbours(model, exemplar):
     """Fig. 12: a cast shadow (below 15/255) carries no data; its albedo comes from the coherence."""
     t = exemplar
@@ -170,10 +175,11 @@ def test_shadowed_region_gets_albedo_from_neighbours(model, exemplar):
 
 
 @pytest.fixture(scope="module")
-def portrait_mrf(obama_photo):
-    return solver.decompose(obama_photo, method="mrf")
+def portrait_mrf(solved_photo, obama_photo):
+    return solved_photo(obama_photo, "mrf")
 
 
+@pytest.mark.slow
 def test_color_photo_contract_and_eq22_relight(portrait_mrf):
     d = portrait_mrf
     assert d.method == "mrf" and d.lighting.shape == (9, 3) and d.rho.shape == (d.face_index.size, 3)
@@ -225,6 +231,7 @@ def test_delight_returns_rho(portrait_mrf):
     np.testing.assert_allclose((albedo[~skin] / d.chroma * E)[lit], I[lit], rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_progress_and_cancel_during_mrf(model, exemplar):
     t = exemplar
     seen = []
@@ -252,6 +259,7 @@ def test_refusals(model):
         mrf_refine(np.zeros((200, 1)), uv, model, np.eye(3), np.ones((9, 1)), np.tile([0.0, 0.0, 1.0], (200, 1)))
 
 
+@pytest.mark.slow
 def test_hybrid_relight_keeps_the_photo_and_relights_cast_shadows_by_eq22(model, exemplar):
     """relight(mode="hybrid"): where W = 1 the shading ratio on the MRF geometry (its own lighting gives
     the photo back), inside a cast shadow (W = 0) Eq. 22 (the shadow is removed, as with "eq22")."""

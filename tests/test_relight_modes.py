@@ -14,6 +14,8 @@ from solver.sh import lighting_from_direction
 from solver.relight import default_mode, get_mode
 from solver.relight.hybrid import resynthesized
 
+pytestmark = pytest.mark.slow          # whole solves of real photos, processes: not in `make test-fast`
+
 SIDE_LIGHT = lighting_from_direction([-0.55, 0.2, 0.8], intensity=0.8, ambient=0.25)[:, :1]
 
 

@@ -23,7 +23,9 @@ from solver.sh import sh_basis
 from solver.relight.shading_ratio import mean_basis, normal_ratio_eps
 from relight_app.render.gl import gl_available, load_shader
 
-from conftest import PORTRAITS, yale_crop  # noqa: E402  (RELIGHT_SHARED or ../shared/data)
+from conftest import OBAMA_GROUP, PORTRAITS, yale_crop  # noqa: E402  (RELIGHT_SHARED or ../shared/data)
+
+pytestmark = pytest.mark.xdist_group(OBAMA_GROUP)     # shares solved_photo's solves (conftest)
 OBAMA = PORTRAITS / "obama.jpg"
 YALE = yale_crop()
 TOL = 1.0 / 255.0
@@ -70,8 +72,8 @@ def random_lighting(seed=1, C=3):
 
 
 @pytest.fixture(scope="module")
-def obama():
-    return solver.decompose(OBAMA)
+def obama(solved_photo):
+    return solved_photo(OBAMA)
 
 
 @pytest.fixture(scope="module")
@@ -80,8 +82,8 @@ def yale():
 
 
 @pytest.fixture(scope="module")
-def obama_shbmm():
-    return solver.decompose(OBAMA, method="shbmm")
+def obama_shbmm(solved_photo):
+    return solved_photo(OBAMA, "shbmm")
 
 
 # ------------------------------------------------------------------ reference
@@ -103,6 +105,7 @@ def test_gaussian_blur_is_separable_clamp_to_edge():
     assert np.all(ratio == 1.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["obama", "yale", "obama_shbmm"])
 @pytest.mark.parametrize("detail", [True, False])
 def test_reference_reproduces_relight(which, detail, request):
@@ -125,6 +128,7 @@ def test_shaders_load_by_name():
         assert load_shader(name).startswith("#version 330 core")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shape", [(1, 1), (37, 53), (333, 517)])
 @pytest.mark.parametrize("gray", [False, True])
 @pytest.mark.parametrize("ratio_weight", [False, True])
@@ -166,6 +170,7 @@ def test_gl_display_size_and_tiles(renderer):
     tiled.release()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["obama", "yale"])
 def test_gl_matches_reference_on_real_decomposition(renderer, which, request):
     d = request.getfixturevalue(which)
@@ -186,6 +191,7 @@ def test_gl_matches_reference_on_real_decomposition(renderer, which, request):
     assert np.abs(got - want).max() <= TOL
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["obama", "obama_shbmm"])
 def test_ratio_weight_relights_by_the_shading_ratio_on_the_normals(renderer, which, request):
     """Pixels with ratio_weight 1 (parts without a statistical albedo: eyes, teeth) keep the photo's
@@ -277,6 +283,7 @@ def _boxed_maps(seed=21):
     return maps
 
 
+@pytest.mark.slow
 def test_gl_blocks_match_reference(renderer):
     """Each block of texels is drawn by the program its face pixels need (none outside the face, Eq. 22 /
     Eq. 16 alone, the normal ratio alone, both); the frame equals the reference in every view, output
@@ -391,6 +398,7 @@ def test_maps_beyond_the_gl_limit_are_rendered_in_tiles(monkeypatch, view, egl):
     assert np.abs(got - want).max() <= 1 / 255
 
 
+@pytest.mark.slow
 def test_8000_px_wide_maps_within_the_gl_limit(egl):
     from relight_app.render.renderer import render_image
     maps = random_maps(40, 8000, seed=8)
