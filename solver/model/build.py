@@ -91,9 +91,25 @@ NARROW_FACE = 6705
 
 @dataclass
 class ScanFit:
-    """The ICT model fitted to one Yale scan: ``pose`` (crop pixels), ``identity`` (K,) weights (N(0, 1)),
-    ``expression`` (53,) weights in [0, 1] (zero but for :data:`FIT_EXPRESSIONS`), the depth map's scale
-    and offset (``f z_cam ~ a D + c``), and the fit's residual figures in ``info``."""
+    """The ICT model fitted to one Yale scan (:func:`fit_scan`).
+
+    Attributes
+    ----------
+    pose : solver.fit.Pose
+        Weak perspective, model units cm -> crop pixels.
+    identity : numpy.ndarray, shape (K,) float64
+        Weights of the first K identity modes (prior N(0, 1)).
+    expression : numpy.ndarray, shape (53,) float64
+        Weights in [0, 1] in the mesh's ``expression_names`` order (zero but for :data:`FIT_EXPRESSIONS`).
+    depth_scale : float
+        Scale ``a`` of the photometric-stereo depth map: ``f z_cam ~ a D + c``.
+    depth_offset : float
+        Its offset ``c``.
+    info : dict
+        The fit's residual figures: ``landmark_rms_px``, ``iod_px``, ``nfev``, ``samples``, ``depth_rms_px``
+        and ``normal_median_deg`` (on the last round's sample triangles, when there are any), and
+        ``identity_posterior_std`` (K,) (Gauss-Newton, 1 = prior only).
+    """
 
     pose: Pose
     identity: np.ndarray
@@ -103,6 +119,18 @@ class ScanFit:
     info: dict = field(default_factory=dict)
 
     def vertices(self, mesh) -> np.ndarray:
+        """Model-frame vertices of the fitted shape (project them with ``pose.project``).
+
+        Parameters
+        ----------
+        mesh : solver.model.ict.IctMesh
+            The mesh the scan was fitted with.
+
+        Returns
+        -------
+        numpy.ndarray, shape (V, 3)
+            ``mesh.vertices(identity, expression)``, cm.
+        """
         return mesh.vertices(self.identity, self.expression)
 
 
@@ -154,9 +182,25 @@ def _face_hull(scan: SubjectScan) -> np.ndarray:
 
 
 def scan_maps(scan: SubjectScan) -> _ScanData:
-    """Depth (by :func:`solver.model.depth.depth_from_normals`, crop pixel units) over the face hull (the
-    landmarks and the forehead points, clipped to the crop), and the PS normals (nearest-filled where
-    invalid)."""
+    """The maps :func:`fit_scan` samples from one scan: depth over the face hull and the PS normals.
+
+    Depth (by :func:`solver.model.depth.depth_from_normals`, crop pixel units) over the face hull (the
+    convex hull of the landmarks and the forehead points, :func:`solver.model.scan.control_points`,
+    clipped to the crop), and the PS normals (nearest-filled where invalid). The depth is nearest-filled
+    outside the hull; the depth mask (eroded by 2 px) and the normals' validity (eroded by 1 px) come with
+    them, and the outer-eye-corner distance (landmarks 36 and 45) that scales the landmark sigma.
+
+    Parameters
+    ----------
+    scan : solver.model.scan.SubjectScan
+        The scan, (H, W) crop.
+
+    Returns
+    -------
+    _ScanData
+        ``maps`` (4, H, W) float64 (depth, n_x, n_y, n_z), ``depth_mask`` (H, W) bool, ``valid`` (H, W) bool
+        and ``iod`` (float, pixels).
+    """
     normals = _fill_nearest(scan.normals.astype(np.float64), scan.valid)
     dmask = _face_hull(scan)
     depth = _fill_nearest(depth_from_normals(normals, dmask), dmask)
@@ -305,7 +349,48 @@ def fit_scan(scan: SubjectScan, mesh: IctMesh, *, n_identity: int = KEPT_IDENTIT
     gray levels).
 
     Rounds: a landmark-only fit, then ``rounds`` fits with the dense terms on the sample triangles that the
-    current fit sees (inside the crop, on valid pixels, facing the camera, not hidden).
+    current fit sees (inside the crop, on valid pixels, facing the camera, not hidden). The depth scale
+    ``a`` is bounded to [0.3, 3]; each dense round starts its offset ``b`` from the median of ``f z - a D``
+    over its samples.
+
+    Parameters
+    ----------
+    scan : solver.model.scan.SubjectScan
+        The scan (:func:`solver.model.scan.scan_subject`).
+    mesh : solver.model.ict.IctMesh
+        The ICT model (:func:`solver.model.ict.load_ict`).
+    n_identity : int, optional
+        Identity modes fitted, K (default :data:`KEPT_IDENTITY`, at most the mesh's).
+    expressions : sequence of str, optional
+        Names of the expressions fitted (default :data:`FIT_EXPRESSIONS`); the others stay 0.
+    landmark_sigma : float, optional
+        ``s_l`` as a fraction of the outer-eye-corner distance (default 0.03).
+    sigma_depth : float, optional
+        ``s_d``, crop pixels (default 2).
+    sigma_normal : float, optional
+        ``s_n`` (default 0.15).
+    dense_weight : float, optional
+        Weight of the dense terms relative to the landmarks (default 0.5).
+    prior_depth_scale : float, optional
+        Standard deviation of the prior on ``a`` around 1 (default 0.25).
+    n_samples : int, optional
+        About how many candidate sample triangles of the narrow face area (a fixed stride; default 800).
+    rounds : int, optional
+        Dense rounds after the landmark-only fit (default 2).
+    max_nfev : int, optional
+        Function evaluations per round (default 25).
+    data : _ScanData, optional
+        :func:`scan_maps` of ``scan``, when already computed.
+
+    Returns
+    -------
+    ScanFit
+        Pose, identity and expression weights, depth scale and offset, and the residual figures in ``info``.
+
+    References
+    ----------
+    :func:`scipy.optimize.least_squares`; the ICT Face Model (Li et al., "Learning formation of
+    physically-based face attributes", CVPR 2020).
     """
     data = scan_maps(scan) if data is None else data
     K = int(min(n_identity, mesh.identity.shape[0]))
@@ -376,9 +461,25 @@ def _fit_report(fit: ScanFit, mesh, scan, data: _ScanData, samples, sol, K, nfev
 
 @dataclass
 class TexelExemplar:
-    """One subject in the texel frame: albedo (N,) (measured where observed, membrane-filled elsewhere),
-    unit normals (N, 3) in the model frame, the fitted mesh's normals (N, 3), the detail ``observed *
-    (measured - mesh)`` (N, 3), the ``observed`` weight (N,) and the fit."""
+    """One subject in the texel frame (:func:`carry_scan`), N face texels.
+
+    Attributes
+    ----------
+    name : str
+        The subject, ``yaleBNN``.
+    albedo : numpy.ndarray, shape (N,) float64
+        Measured where observed, membrane-filled elsewhere (:func:`membrane_fill`).
+    normals : numpy.ndarray, shape (N, 3) float64
+        Unit normals in the model frame: ``normalize(mesh_normals + detail)``.
+    mesh_normals : numpy.ndarray, shape (N, 3) float64
+        The fitted mesh's unit normals.
+    detail : numpy.ndarray, shape (N, 3) float64
+        ``observed * (measured - mesh)``.
+    observed : numpy.ndarray, shape (N,) float64
+        The ``observed`` weight in [0, 1] (:func:`observed_weight`).
+    fit : ScanFit
+        The fit the texels were carried with.
+    """
 
     name: str
     albedo: np.ndarray
@@ -409,7 +510,29 @@ def observed_weight(xy, z, cam_nz, zbuffer, valid, *, border_px: float = 4.0, de
     ``inside`` ramps from 0 at the crop edge to 1 at ``border_px`` inside it; ``valid`` is the bilinear
     sample of ``valid`` (PS-valid pixels inside the face hull of the landmarks); ``facing`` a smoothstep of
     the camera-space normal's z from 0.1 to 0.35; ``visible`` whether the texel's depth ``z`` is within
-    ``depth_tol`` px of the posed mesh's z-buffer.
+    ``depth_tol`` px of the posed mesh's z-buffer (read at the nearest pixel).
+
+    Parameters
+    ----------
+    xy : numpy.ndarray, shape (N, 2) float
+        The texels projected into the crop, (x, y) pixels.
+    z : numpy.ndarray, shape (N,) float
+        Their depth toward the viewer, pixels.
+    cam_nz : numpy.ndarray, shape (N,) float
+        The z component of their camera-space unit normals.
+    zbuffer : numpy.ndarray, shape (H, W) float
+        Depth of the posed mesh (larger is closer).
+    valid : numpy.ndarray, shape (H, W) bool
+        Pixels whose measurement may be used.
+    border_px : float, optional
+        Width of the ramp at the crop edge, pixels (default 4).
+    depth_tol : float, optional
+        Z-buffer tolerance, pixels (default 1.5).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,) float64
+        The weights, in [0, 1].
     """
     H, W = valid.shape
     edge = np.minimum.reduce([xy[:, 0] + 0.5, W - 0.5 - xy[:, 0], xy[:, 1] + 0.5, H - 0.5 - xy[:, 1]])
@@ -432,7 +555,31 @@ def carry_scan(scan: SubjectScan, fit: ScanFit, mesh: IctMesh, frame: TexelFrame
     without it, neck texels of a too-wide fitted jaw landed on the cheeks at the crop's lower corners
     (LOSO albedo 18.47 instead of 17.45, both without the prefilter).
     ``skin`` (N,) bool selects the texels whose median observed albedo the fill decays to far from the
-    observed region (default: all).
+    observed region (default: all). Observed here means weight > 0.5 (:func:`observed_weight`); the
+    normals are ``normalize(n_mesh + observed * (n_measured - n_mesh))``, the measured normals rotated
+    into the model frame.
+
+    Parameters
+    ----------
+    scan : solver.model.scan.SubjectScan
+        The scan, (H, W) crop.
+    fit : ScanFit
+        Its fit (:func:`fit_scan`).
+    mesh : solver.model.ict.IctMesh
+        The mesh it was fitted with.
+    frame : solver.model.uv.TexelFrame
+        The UV texel frame, N face texels.
+    fill_mu, fill_eps : float, optional
+        ``mu`` and ``eps`` of :func:`membrane_fill` (defaults 100 and 1e-3).
+    skin : numpy.ndarray, shape (N,) bool, optional
+        The texels whose median observed albedo is the fill's far value (default all).
+    prefilter : float, optional
+        Standard deviation of the Gaussian low-pass, crop pixels (default 1; 0 turns it off).
+
+    Returns
+    -------
+    TexelExemplar
+        The subject's albedo, normals, mesh normals, detail and observed weight per texel, and ``fit``.
     """
     H, W = scan.albedo.shape
     verts = fit.vertices(mesh)
@@ -480,7 +627,7 @@ def _grid_laplacian(mask) -> sp.csr_matrix:
 
 
 def membrane_fill(mask, values, weight, *, mu: float = 100.0, eps: float = 1e-3, far_value=None) -> np.ndarray:
-    """Complete ``values`` (N,) on ``mask``'s texels from where ``weight`` (N,) says they were observed.
+    """Complete ``values`` on ``mask``'s texels from where ``weight`` says they were observed.
 
     A screened membrane (Laplace) fill, one sparse SPD solve (scipy.sparse.linalg.spsolve)::
 
@@ -494,6 +641,26 @@ def membrane_fill(mask, values, weight, *, mu: float = 100.0, eps: float = 1e-3,
     Telea/Navier-Stokes inpainting on holes this large (three quarters of the chart) streaks along the
     border; on hidden observed forehead texels the membrane fill is the closest of the three
     (``benchmarks/model_build.py``, ``fill_check``).
+
+    Parameters
+    ----------
+    mask : array_like, shape (H, W) bool
+        The texel mask; its N texels in row-major order.
+    values : array_like, shape (N,) float
+        Observed values ``o`` (any value where unobserved).
+    weight : array_like, shape (N,) float
+        Observation weights ``w``, clipped to [0, 1].
+    mu : float, optional
+        Weight of the data term (default 100).
+    eps : float, optional
+        Weight of the pull toward ``m`` (default 1e-3).
+    far_value : float, optional
+        ``m``, the value far from any observation (default the ``weight``-weighted mean of ``values``).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,) float64
+        The completed values.
     """
     w = np.clip(np.asarray(weight, dtype=np.float64), 0.0, 1.0)
     o = np.asarray(values, dtype=np.float64)
@@ -512,12 +679,35 @@ def _angle_deg(a, b):
 
 
 def leave_one_out(albedo, normals, mesh_normals, detail, observed, *, threshold: float = 0.5) -> dict:
-    """Leave-one-subject-out reconstruction on each held-out subject's observed texels (weight > threshold).
+    """Leave-one-subject-out reconstruction on each held-out subject's observed texels.
 
-    ``albedo`` (M, N), ``normals``, ``mesh_normals``, ``detail`` (M, N, 3), ``observed`` (M, N). Per subject:
-    the albedo RMSE (gray levels) of its projection on the other subjects' albedo PCA; the normal error
-    (degrees) of the absolute-normal PCA (the paper's Eq. 19) and of the detail model (its own fitted mesh
-    normals + the projection of its detail on the others' detail PCA), each next to its mean-face baseline.
+    Per subject: the albedo RMSE (gray levels) of its projection on the other subjects' albedo PCA; the
+    normal error (degrees) of the absolute-normal PCA (the paper's Eq. 19) and of the detail model (its own
+    fitted mesh normals + the projection of its detail on the others' detail PCA), each next to its
+    mean-face baseline (and, for the detail model, the fitted mesh normals alone). Errors are taken over the
+    texels whose observed weight is above ``threshold``; normal errors are mean angles.
+
+    Parameters
+    ----------
+    albedo : numpy.ndarray, shape (M, N) float
+        The M subjects' albedo per texel.
+    normals : numpy.ndarray, shape (M, N, 3) float
+        Their measured unit normals (model frame).
+    mesh_normals : numpy.ndarray, shape (M, N, 3) float
+        Their fitted meshes' normals.
+    detail : numpy.ndarray, shape (M, N, 3) float
+        Their normal detail, ``observed * (measured - mesh)``.
+    observed : numpy.ndarray, shape (M, N) float
+        Their observed weights.
+    threshold : float, optional
+        Texels with a weight above it count as observed (default 0.5).
+
+    Returns
+    -------
+    dict
+        ``per_subject``: a list of M dicts with ``albedo_rmse``, ``albedo_rmse_mean_face`` (gray levels),
+        ``normal_deg``, ``normal_mean_face_deg``, ``normal_detail_deg``, ``normal_mesh_only_deg`` (degrees)
+        and ``observed_texels``; and the mean over the subjects of each of these keys.
     """
     M = albedo.shape[0]
     rows = []
@@ -586,11 +776,60 @@ def build_model(yale_dir, ict_dir=None, subjects=None, *, resolution: int = DEFA
                    carry_options: dict | None = None, progress: Callable[[str], None] | None = None) -> FaceModel:
     """Build a :class:`FaceModel` from a CroppedYale folder and the ICT-FaceKit folder.
 
-    ``subjects``: the subject folder names (default all); unusable subjects are skipped with a warning and
-    at least two must remain. ``n_identity`` ICT identity modes are kept in the model, ``fit_identity``
-    fitted to each scan. ``meta["figures"]`` holds the figures measured on the way (LOSO on observed
-    texels when ``loso``); ``fit_options`` and ``carry_options`` go to :func:`fit_scan` and
-    :func:`carry_scan`. A missing or corrupt ICT folder raises a one-line :class:`ModelError` first.
+    The pipeline of the module docstring: per subject :func:`solver.model.scan.scan_subject`,
+    :func:`fit_scan` and :func:`carry_scan`, then the PCA blocks, region statistics and figures over the
+    exemplars, with the ICT shape and mesh. Unusable subjects are skipped with a warning and at least two
+    must remain. ``meta["figures"]`` holds the figures measured on the way (LOSO on observed texels when
+    ``loso`` and there are at least three subjects), ``meta["build_seconds"]`` and
+    ``meta["stage_seconds"]`` the times.
+
+    Parameters
+    ----------
+    yale_dir : str or os.PathLike
+        The CroppedYale folder (subject folders ``yaleBNN``).
+    ict_dir : str or os.PathLike, optional
+        The ICT-FaceKit folder (default :func:`solver.model.ict.default_ict_folder`).
+    subjects : sequence of str, optional
+        The subject folder names (default all).
+    resolution : int, optional
+        Side of the UV texel frame (default :data:`solver.model.uv.DEFAULT_RESOLUTION`).
+    n_identity : int, optional
+        ICT identity modes kept in the model (default :data:`KEPT_IDENTITY`).
+    fit_identity : int, optional
+        Identity modes fitted to each scan (default :data:`KEPT_IDENTITY`).
+    region_size : int, optional
+        Side of the grid cells of the region statistics, texels (default 12).
+    min_photos : int, optional
+        Fewest usable photos of a subject (default 12).
+    loso : bool, optional
+        Measure the leave-one-subject-out figures (:func:`leave_one_out`; default True).
+    fit_options : dict, optional
+        Keyword arguments of :func:`fit_scan`.
+    carry_options : dict, optional
+        Keyword arguments of :func:`carry_scan`.
+    progress : callable, optional
+        Called with a line of text for the UV frame, then one per subject (scanned or skipped).
+
+    Returns
+    -------
+    FaceModel
+        The model (save it with :func:`solver.model.face_model.save_model`).
+
+    Raises
+    ------
+    ModelError
+        A one-line error, first, for a missing or corrupt ICT folder; for a missing Yale folder or
+        subject; and when fewer than two usable subjects remain.
+
+    Warns
+    -----
+    UserWarning
+        For each subject skipped (and each photo skipped, :func:`solver.model.yale.load_subject`).
+
+    References
+    ----------
+    Wang et al. 2009, Eq. 1, 7-9, 17-19; Extended Yale Face Database B (Georghiades et al. 2001, Lee et
+    al. 2005); ICT-FaceKit (USC Institute for Creative Technologies).
     """
     t0 = time.perf_counter()
     say = progress or (lambda msg: None)

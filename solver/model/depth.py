@@ -16,11 +16,33 @@ from scipy.ndimage import label
 
 
 def depth_from_normals(normals, mask, *, max_slope: float = 8.0) -> np.ndarray:
-    """Integrate ``normals`` (H, W, 3) over ``mask`` (H, W bool) to depth in pixel units.
+    """Integrate a normal map to depth over a mask, in pixel units.
 
-    Gradients are clipped to ``max_slope`` (where the normal turns away from the camera). Returns an
-    (H, W) float64 array, zero-mean over the mask and 0 outside it. Only the largest 4-connected
+    The masked least-squares Poisson solve of the module docstring: one equation per pair of 4-neighbouring
+    pixels inside the mask, with ``dz/dcol = -n_x / n_z`` and ``dz/drow = +n_y / n_z``. Gradients are
+    clipped to ``max_slope`` (where the normal turns away from the camera). Only the largest 4-connected
     component of the mask matters in practice; every component is solved with its own zero mean.
+
+    Parameters
+    ----------
+    normals : array_like, shape (H, W, 3)
+        Camera-space normals (x right, y up, z toward the viewer); ``n_z`` is floored at 1e-3.
+    mask : array_like, shape (H, W) bool
+        Pixels to integrate over.
+    max_slope : float, optional
+        Largest absolute depth gradient, pixels per pixel (default 8).
+
+    Returns
+    -------
+    numpy.ndarray, shape (H, W) float64
+        Depth toward the viewer in pixel units: zero-mean over each component of the mask, 0 outside it
+        (all zeros for an empty mask).
+
+    References
+    ----------
+    Horn & Brooks, "The variational approach to shape from shading", CVGIP 33, 1986; cf. Frankot &
+    Chellappa, "A method for enforcing integrability in shape from shading algorithms", IEEE PAMI 10(4),
+    1988. The sparse solve is :func:`scipy.sparse.linalg.spsolve`.
     """
     n = np.asarray(normals, dtype=np.float64)
     mask = np.asarray(mask, dtype=bool)

@@ -30,18 +30,42 @@ def photometric_stereo(images, lights, *, low: float = LOW, high: float = HIGH, 
                        min_samples: int = 6):
     """Albedo and unit normals from K photos under known distant lights.
 
+    Per pixel, ``I_k = rho * max(n . w_k, 0)`` is solved for ``g = rho n`` by weighted least squares (the
+    3 x 3 normal equations of every pixel at once). Samples outside ``[low, high]`` (shadow, saturation)
+    are left out. Each IRLS iteration keeps only the samples the current normal predicts to be lit and
+    weights them by Tukey's biweight (c = 4.685) of the residual over a robust per-pixel scale (1.4826 x the
+    median absolute residual of the lit samples, at least 2/255). A pixel is solved when it has at least 3
+    weighted samples and its system is not singular (determinant > 1e-6).
+
     Parameters
     ----------
-    images : (K, H, W) float array in [0, 1]
-    lights : (K, 3) unit vectors toward the lights (camera space)
-    low, high : samples outside ``[low, high]`` are left out
-    iterations : IRLS iterations after the initial least-squares solve
-    min_samples : pixels with fewer usable samples are reported invalid
+    images : array_like, shape (K, H, W) float
+        The photos, in [0, 1].
+    lights : array_like, shape (K, 3) float
+        Unit vectors toward the lights (camera space).
+    low, high : float, optional
+        Samples outside ``[low, high]`` are left out (default :data:`LOW` = 15/255 and :data:`HIGH` = 240/255,
+        the paper's 15 and 240).
+    iterations : int, optional
+        IRLS iterations after the initial least-squares solve (default 6).
+    min_samples : int, optional
+        Pixels with fewer usable samples are reported invalid (default 6).
 
     Returns
     -------
-    albedo : (H, W) float32, normals : (H, W, 3) float32 (unit, camera space; zero where invalid),
-    valid : (H, W) bool, used : (H, W) int (samples with non-zero final weight)
+    albedo : numpy.ndarray, shape (H, W) float32
+        ``rho`` (zero where invalid).
+    normals : numpy.ndarray, shape (H, W, 3) float32
+        Unit normals, camera space (zero where invalid).
+    valid : numpy.ndarray, shape (H, W) bool
+        Pixels solved, with ``rho > 1e-4`` and at least ``min_samples`` used samples.
+    used : numpy.ndarray, shape (H, W) int
+        Samples with non-zero final weight.
+
+    References
+    ----------
+    Woodham, "Photometric method for determining surface orientation from multiple images", Optical
+    Engineering 19(1), 1980; Wang et al. 2009, Sec. 4.2, 6.2 (the thresholds).
     """
     I = np.asarray(images, dtype=np.float64)
     Lw = np.asarray(lights, dtype=np.float64)
@@ -100,7 +124,22 @@ def _nanmedian_columns(a) -> np.ndarray:
 
 
 def render_lambertian(albedo, normals, light) -> np.ndarray:
-    """``rho * max(n . w, 0)``: the photometric-stereo model rendered under one light."""
+    """``rho * max(n . w, 0)``: the photometric-stereo model rendered under one light.
+
+    Parameters
+    ----------
+    albedo : array_like, shape (H, W)
+        ``rho``.
+    normals : array_like, shape (H, W, 3)
+        Unit normals, camera space.
+    light : array_like, shape (3,)
+        Unit vector toward the light, camera space.
+
+    Returns
+    -------
+    numpy.ndarray, shape (H, W)
+        The rendered image, float.
+    """
     return albedo * np.maximum(np.asarray(normals) @ np.asarray(light, dtype=np.float64), 0.0)
 
 
@@ -139,9 +178,44 @@ def aligned_photometric_stereo(images, lights, *, rounds: int = 2, max_shift: fl
     pixels away from the border (same lighting on both sides, so the shading does not bias it),
     re-centres the shifts on their median and solves photometric stereo again on the shifted stack.
     Shifts beyond ``max_shift`` pixels or with too few lit pixels are not trusted (kept at the last
-    good value).
+    good value). The rounds solve photometric stereo with at most 3 IRLS iterations; the final solve on
+    the registered stack uses ``kwargs`` as given. Shifted photos are resampled bilinearly, edges
+    replicated (:func:`scipy.ndimage.shift`).
 
-    Returns ``(albedo, normals, valid, used, aligned_images, shifts (K, 2) as (dx, dy))``.
+    Parameters
+    ----------
+    images : array_like, shape (K, H, W) float
+        The photos, in [0, 1].
+    lights : array_like, shape (K, 3) float
+        Unit vectors toward the lights (camera space).
+    rounds : int, optional
+        Registration rounds (default 2).
+    max_shift : float, optional
+        Largest trusted shift, pixels, in either axis (default 8).
+    border : float, optional
+        Fraction of the height and width on each side left out of the registration (default 0.12).
+    **kwargs
+        Passed to :func:`photometric_stereo` (``low``, ``high``, ``iterations``, ``min_samples``).
+
+    Returns
+    -------
+    albedo : numpy.ndarray, shape (H, W) float32
+        As :func:`photometric_stereo` returns it, on the registered stack.
+    normals : numpy.ndarray, shape (H, W, 3) float32
+        Unit normals, camera space (zero where invalid).
+    valid : numpy.ndarray, shape (H, W) bool
+        Pixels solved.
+    used : numpy.ndarray, shape (H, W) int
+        Samples with non-zero final weight.
+    aligned_images : numpy.ndarray, shape (K, H, W) float32
+        The registered photos, ``aligned(x, y) = image(x + dx, y + dy)``.
+    shifts : numpy.ndarray, shape (K, 2) float64
+        Each photo's translation (dx, dy), pixels, with median zero.
+
+    References
+    ----------
+    Lucas & Kanade, "An iterative image registration technique with an application to stereo vision",
+    IJCAI 1981.
     """
     I = np.asarray(images, dtype=np.float32)
     K, H, W = I.shape
