@@ -95,7 +95,7 @@ def test_the_solve_runs_off_the_gui_thread_while_the_event_loop_runs(qtbot, warn
     gui_thread = threading.get_ident()
     solving = threading.Event()
     solve_threads, ticks = [], []
-    real = workers.decompose
+    real = pipeline.decompose
 
     def spy(*args, **kwargs):                    # the real solve, noting its thread and when it runs
         solve_threads.append(threading.get_ident())
@@ -105,7 +105,7 @@ def test_the_solve_runs_off_the_gui_thread_while_the_event_loop_runs(qtbot, warn
         finally:
             solving.clear()
 
-    monkeypatch.setattr(workers, "decompose", spy)
+    monkeypatch.setattr(pipeline, "decompose", spy)
     window = make_window(qtbot, method=None)
     assert window.open_path(str(data_dir / "portraits" / "obama.jpg"))
     assert window.wait_for_detection(60_000)
