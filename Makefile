@@ -46,6 +46,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/invariance.py
 	$(PY) benchmarks/startup.py
 	$(PY) benchmarks/responsiveness.py
+	$(PY) benchmarks/seams.py
+	$(PY) benchmarks/structure.py
 	$(PY) benchmarks/batch.py
 
 # Rebuild the shipped model from ../shared/data/CroppedYale and ../shared/data/ict-facekit (deterministic).

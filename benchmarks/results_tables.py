@@ -350,6 +350,29 @@ def t_person() -> str:
                    "self-relight (over the matte)", "person scope time"], rows) + note + "\n\n" + source("person"))
 
 
+def t_seams() -> str:
+    p = load("seams")
+    cases = list(p["photos"][0]["shares"])
+    rows = [[x["photo"], *(pct(x["shares"][c], 2) for c in cases), pct(x.get("reference"), 2),
+             num((x.get("reach") or {}).get("hair_over_skin"), 2), num((x.get("reach") or {}).get("neck_over_skin"), 2)]
+            for x in p["photos"]]
+    s = p["summary"]
+    rows.append(["**mean**", *(f"**{pct(s['by_case'][c], 2)}**" for c in cases), pct(s["reference_mean"], 2), "", ""])
+    note = (f"\n\nMean {pct(s['mean'], 2)} ({pct(s['min'], 2)}–{pct(s['max'], 2)}); goal ≤ 1.0 % mean and ≤ 2.0 % "
+            f"for every photo and light: {'met' if s['met'] else 'not met'}.")
+    return (table(["photo", *(c.replace("/", " ") for c in cases), "reference (its own light)", "hair / skin",
+                   "neck / skin"], rows) + note + "\n\n" + source("seams"))
+
+
+def t_structure() -> str:
+    p = load("structure")
+    rows = [["import circles", str(len(p["circles"]))], ["private names imported across modules",
+             str(len(p["private_imports"]))], ["imports inside functions", str(p["imports_inside_functions"])],
+            ["lines (solver, relight_app)", f"{p['lines']:,}"], ["of which code", f"{p['code_lines']:,}"]]
+    rows += [[f"`{f['file']}`", f"{f['lines']} lines"] for f in p["largest_files"][:4]]
+    return table(["measure", "value"], rows) + "\n\n" + source("structure")
+
+
 def t_render() -> str:
     r = load("render")
     modes = [("ratio", "GL ratio (Eq. 16)"), ("eq22", "GL Eq. 22 + detail"), ("hybrid", "GL `hybrid` (the mrf default)"),
@@ -437,7 +460,8 @@ TABLES = {
     "model": t_model, "recognition": t_recognition, "transfer": t_transfer, "invariance": t_invariance,
     "photos": t_photos, "timing": t_timing, "stress": t_stress, "stress_relight": t_stress_relight,
     "portraits": t_portraits, "person": t_person, "render": t_render, "large_photos": t_large,
-    "batch": t_batch, "startup": t_startup, "plausibility": t_plausibility,
+    "batch": t_batch, "startup": t_startup, "plausibility": t_plausibility, "seams": t_seams,
+    "structure": t_structure,
 }
 
 
