@@ -11,10 +11,10 @@ Layout (state apart from Qt, as in napari; each widget subscribes to the state's
 * :class:`relight_app.state.viewer.ViewerState` and :class:`relight_app.state.lighting.LightingState` --
   plain Python: the image, faces, the landmarks being solved with their undo history, the solve's status
   and result, the lighting and the view; they emit an event on each change.
-* :class:`relight_app.solve_controller.SolveController` -- detection and the solve in the background
-  (:mod:`relight_app.workers`), the debounce after landmark edits, Cancel, stale results dropped.
+* :class:`relight_app.widgets.solve_controller.SolveController` -- detection and the solve in the background
+  (:mod:`relight_app.widgets.workers`), the debounce after landmark edits, Cancel, stale results dropped.
 * :class:`relight_app.widgets.frames.FrameView` -- the photo with draggable landmark dots
-  (:class:`relight_app.landmark_editor.ImageView`) and the relit frames: the GL
+  (:class:`relight_app.widgets.landmark_editor.ImageView`) and the relit frames: the GL
   :class:`relight_app.render.qt_view.RelightView` on a real windowing platform, numpy frames rendered on
   a worker thread otherwise (the ``offscreen`` platform: tests, ``--screenshot``).
 * :class:`relight_app.widgets.lighting_panel.LightingPanel` -- the Relight dock;
@@ -70,7 +70,7 @@ from solver.io import atomic_write_bytes, same_file, write_image
 from solver.presets import PRESETS
 from solver.relight import get_mode
 
-from .landmark_editor import (  # noqa: F401 - re-exported: the app's public names live here
+from .widgets.landmark_editor import (  # noqa: F401 - re-exported: the app's public names live here
     FACE_ROLE,
     INDEX_ROLE,
     LANDMARK_ROLE,
@@ -82,7 +82,7 @@ from .landmark_editor import (  # noqa: F401 - re-exported: the app's public nam
 )
 from .project import SUFFIX as PROJECT_SUFFIX
 from .project import Project, load_project, project_path, save_project
-from .solve_controller import SOLVE_DELAY_MS, SolveController
+from .widgets.solve_controller import SOLVE_DELAY_MS, SolveController
 from .state.lighting import ESTIMATED
 from .state.viewer import (
     CANCELLED_TEXT,

@@ -1,7 +1,7 @@
 """The one pipeline from a photo to its relit result: decompose -> scope -> relight, each a named stage.
 
 The command line (``relight run / delight / estimate``, a folder's batch through it) and the app's background
-worker (:mod:`relight_app.workers`) solve and render through these functions only:
+worker (:mod:`relight_app.widgets.workers`) solve and render through these functions only:
 
 * :func:`solve` -- :func:`solver.decompose` with the rasterizer a ``--renderer`` choice gives
   (:func:`make_rasterizer`), the person's ``scope`` as its last stage, on the photo or on a working copy;

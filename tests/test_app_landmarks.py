@@ -9,7 +9,8 @@ from test_app_support import (  # noqa: F401 - fixtures
     click_item, drag_item, open_and_solve, private_settings, wait_idle, warnings_shown, window, yale, yale_no_face,
 )
 
-from relight_app import gui, pipeline, workers
+from relight_app import gui, pipeline
+from relight_app.widgets import workers
 from relight_app.state.viewer import TEMPLATE_FRACTION, ViewerState, place_template
 from solver import load_model
 from solver.errors import RelightError

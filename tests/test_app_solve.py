@@ -14,7 +14,8 @@ from test_app_support import (  # noqa: F401 - fixtures
     make_window, open_and_solve, private_settings, wait_idle, warnings_shown, window, yale,
 )
 
-from relight_app import gui, pipeline, workers
+from relight_app import gui, pipeline
+from relight_app.widgets import workers
 from solver import decompose
 from solver.decompose import STAGES
 
@@ -23,7 +24,7 @@ pytestmark = pytest.mark.slow          # whole solves of real photos, processes:
 def test_progress_shows_stages_and_cancel_keeps_the_window_usable(qtbot, warnings_shown, yale):
     window = make_window(qtbot, method=None)            # the default method: a solve of a few seconds
     seen, texts = [], []
-    jobs = window.solver.solves                          # the solve jobs' signals (relight_app.workers.Jobs)
+    jobs = window.solver.solves                          # the solve jobs' signals (relight_app.widgets.workers.Jobs)
     jobs.progress.connect(lambda key, stage, f: seen.append(stage))
     outcome = []
     jobs.cancelled.connect(lambda key: outcome.append("cancelled"))
@@ -128,7 +129,7 @@ def test_the_solve_runs_off_the_gui_thread_while_the_event_loop_runs(qtbot, warn
 # the solve controller on its own (a ViewerState, no window)
 
 def _controller(qtbot, yale):
-    from relight_app.solve_controller import SolveController
+    from relight_app.widgets.solve_controller import SolveController
     from relight_app.state.viewer import ViewerState
     from solver.io import read_image
 
@@ -142,7 +143,7 @@ def _controller(qtbot, yale):
 
 
 def test_controller_debounces_edits_into_one_solve(qtbot, yale, monkeypatch):
-    from relight_app.solve_controller import SOLVE_DELAY_MS
+    from relight_app.widgets.solve_controller import SOLVE_DELAY_MS
 
     st, ctl = _controller(qtbot, yale)
     calls = []

@@ -13,7 +13,8 @@ from PIL import Image
 from PySide6.QtCore import QMimeData, QPointF, Qt, QUrl
 from PySide6.QtGui import QDropEvent
 
-from relight_app import gui, pipeline, workers
+from relight_app import gui, pipeline
+from relight_app.widgets import workers
 from test_app_support import make_window, pixels, private_settings, warnings_shown  # noqa: F401 - fixtures
 from solver import __version__
 from solver.io import read_image, write_image

@@ -198,7 +198,7 @@ def test_layouts_kept_through_the_working_copy(cli, portrait, tmp_path, layout):
 def test_app_solves_at_the_photos_own_size(portrait):
     """The desktop app's solve keeps a large photo at its own size (its views and landmarks are in the photo's
     pixels; a working copy showed the relit frame at the working copy's size in a corner of the view)."""
-    from relight_app import workers
+    from relight_app.widgets import workers
 
     big = cv2.resize(portrait, (1700, 1700), interpolation=cv2.INTER_AREA)       # 2.9 MP
     assert working.needs_working_copy(big.shape)

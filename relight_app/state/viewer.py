@@ -30,7 +30,7 @@ per change, after it, and never for a refused or empty one:
   the landmarks' undo history; value: :attr:`ViewerState.matte_strokes`).
 
   On ``scope`` and ``strokes`` what is relit changed: a controller relights with it. The app's controller then
-  re-scopes the decomposition it has (:func:`relight_app.workers.rescope`) when the landmarks are those it
+  re-scopes the decomposition it has (:func:`relight_app.widgets.workers.rescope`) when the landmarks are those it
   was solved with.
 
 **Relight mode** (:data:`solver.relight.REGISTRY`): :attr:`ViewerState.relight_mode` is the user's
@@ -39,12 +39,12 @@ and solves as long as the decomposition can relight in it (else it falls back to
 :attr:`ViewerState.effective_relight_mode` is the mode frames and exports are relit in, and ``maps``
 (:func:`solver.relight.prepare`) are built for it. When the choice changes the maps are
 rebuilt at once (0.03-0.15 s at 1 MP), unless :attr:`ViewerState.background_maps` says a controller builds
-them on a worker thread (the app's :class:`relight_app.solve_controller.SolveController` does, and hands
+them on a worker thread (the app's :class:`relight_app.widgets.solve_controller.SolveController` does, and hands
 them to :meth:`ViewerState.set_maps`); meanwhile :attr:`ViewerState.maps_stale` is true.
 
 The target lighting is :attr:`ViewerState.lighting`, a :class:`relight_app.state.lighting.LightingState`
 with events of its own. The Qt side subscribes: the window's widgets redraw, and
-:class:`relight_app.solve_controller.SolveController` re-solves after landmark edits.
+:class:`relight_app.widgets.solve_controller.SolveController` re-solves after landmark edits.
 
 Landmark coordinates are the package's pixel coordinates: ``(x, y)`` = (column, row), 0-based, the
 centre of the top-left pixel at (0, 0), iBUG 68-point order, in the pixels of :attr:`ViewerState.image`.

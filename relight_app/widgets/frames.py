@@ -1,7 +1,7 @@
 """The central view of the desktop app: the photo with its landmarks, and the relit frames.
 
 :class:`FrameView` is a stack of two pages over a :class:`relight_app.state.viewer.ViewerState`: the photo
-view (:class:`relight_app.landmark_editor.ImageView`) and, on a real windowing platform, the GL
+view (:class:`relight_app.widgets.landmark_editor.ImageView`) and, on a real windowing platform, the GL
 :class:`relight_app.render.qt_view.RelightView` in a :class:`relight_app.widgets.zoom.ZoomArea`. It
 subscribes to the state's events and to its lighting's: a new photo is shown and fitted, the landmarks
 are redrawn after detection and each edit (shown before the solve and in the original view), and the
@@ -11,7 +11,7 @@ split change and every change of the target lighting (the lighting's ``coefficie
 Frame updates asked for within one turn of the event loop are done once, at its end (a solve result
 changes the decomposition, the lighting and the solve status; one frame follows). Where the GL view is
 used (and has not failed) it draws the relit views; otherwise frames are rendered by the numpy reference
-on a worker thread (:func:`relight_app.workers.render_frame`) into the photo view, the newest wanted frame
+on a worker thread (:func:`relight_app.widgets.workers.render_frame`) into the photo view, the newest wanted frame
 after the one being rendered. ``frame_done`` is emitted whenever the newest wanted frame is shown;
 ``warning`` once when the GL view fails (frames then come from numpy).
 """
@@ -22,8 +22,8 @@ import numpy as np
 from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import QStackedWidget
 
-from relight_app import workers
-from relight_app.landmark_editor import ImageView
+from relight_app.widgets import workers
+from relight_app.widgets.landmark_editor import ImageView
 from relight_app.render.qt_view import RelightView
 from relight_app.state.viewer import ViewerState
 

@@ -46,7 +46,7 @@ from solver.presets import PRESETS, direction_from_angles
 from solver.lighting import LUMINANCE
 from solver.sh import irradiance
 
-from relight_app import workers
+from relight_app.widgets import workers
 from relight_app.state.lighting import (
     CHANNEL_NAMES, CUSTOM, ESTIMATED, GIZMO_RIM, LightingState, angles_from_direction, direction_from_disc,
     disc_from_direction,
@@ -231,7 +231,7 @@ class LightingPanel(QWidget):
         self.state = state
         self._matching = 0
         self.references: list[Path] = []   # photos read by "Match lighting of another photo": inputs
-        # "Match lighting of another photo": a background job of relight_app.workers (its own pool, made
+        # "Match lighting of another photo": a background job of relight_app.widgets.workers (its own pool, made
         # before the Jobs object so that the pool, deleted first, waits for a running job)
         self._jobs = jobs if jobs is not None else workers.Jobs(workers.thread_pool(self), self)
         self._jobs.finished.connect(self._on_matched)
@@ -572,7 +572,7 @@ class LightingPanel(QWidget):
             self.match_photo(path)
 
     def match_photo(self, path) -> None:
-        """Estimate the lighting of the photo at ``path`` (:func:`relight_app.workers.estimate`) in a
+        """Estimate the lighting of the photo at ``path`` (:func:`relight_app.widgets.workers.estimate`) in a
         worker thread and apply it with :meth:`LightingState.set_coefficients`; then ``changed``. Failures
         (unreadable photo, no face, nothing solved here) emit ``failed``. A result that arrives after the
         state got another source is dropped."""

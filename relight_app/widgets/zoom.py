@@ -6,7 +6,7 @@ from PySide6.QtCore import QEvent, Qt
 from PySide6.QtGui import QColor, QPalette
 from PySide6.QtWidgets import QFrame, QScrollArea, QWidget
 
-from relight_app.landmark_editor import ZOOM_STEP
+from relight_app.widgets.landmark_editor import ZOOM_STEP
 
 __all__ = ["ZoomArea", "MAX_GL_VIEW", "MIN_ZOOM"]
 

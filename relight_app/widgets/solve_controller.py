@@ -4,23 +4,23 @@
 :class:`SolveController` subscribes to the state's events and owns what the window used to do itself:
 
 * a new photo (``image`` event) cancels the running solve and starts detection
-  (:func:`relight_app.workers.detect`);
+  (:func:`relight_app.widgets.workers.detect`);
 * the detection result goes to :meth:`ViewerState.set_faces`, and its landmarks are solved at once;
 * every landmark edit (``landmarks`` event: a drag, undo, redo, reset, pick a face, place the template)
   asks for a new solve after :data:`SOLVE_DELAY_MS` (the debounce: further edits meanwhile restart the
   delay, so quick edits give one solve); the running solve is cancelled;
-* the solve (:func:`relight_app.workers.solve`, the library's default method unless ``state.method``
+* the solve (:func:`relight_app.widgets.workers.solve`, the library's default method unless ``state.method``
   names one) reports its stages to :meth:`ViewerState.set_progress`; :meth:`cancel` stops it at the next
   stage boundary (its progress callback raises :class:`solver.Cancelled`);
 * results carry the ``(generation, solve_id)`` they were started with; one for a replaced photo or landmark
   set is dropped (the state refuses it);
 * the relight mode: a solve builds its maps in the state's chosen mode (:attr:`ViewerState.relight_mode`);
   when the choice changes (``relight_mode`` event), or a solve's maps are of another mode than the one
-  wanted now, the maps are rebuilt on a thread of their own (:func:`relight_app.workers.relight_maps`, so
+  wanted now, the maps are rebuilt on a thread of their own (:func:`relight_app.widgets.workers.relight_maps`, so
   they never wait behind a solve) and handed to :meth:`ViewerState.set_maps`; the controller sets
   :attr:`ViewerState.background_maps`. Maps that cannot be built: a warning, and the choice goes back.
 
-Detection and solves share one thread of a pool (:func:`relight_app.workers.thread_pool`), so they run one
+Detection and solves share one thread of a pool (:func:`relight_app.widgets.workers.thread_pool`), so they run one
 at a time. Signals: ``detection_done(generation)`` when the current photo's detection has ended;
 ``solve_done(generation)`` when the current solve request has ended (result, failure, cancel; or right
 after detection when there is nothing to solve); ``warning(message)`` with a one-line message for the
@@ -35,7 +35,7 @@ import numpy as np
 
 from PySide6.QtCore import QObject, QTimer, Signal
 
-from relight_app import workers
+from relight_app.widgets import workers
 from relight_app.state.viewer import ViewerState
 from solver.errors import one_line
 
@@ -88,7 +88,7 @@ class SolveController(QObject):
     def request(self, delay_ms: int | None = None, *, rescope: bool = False) -> bool:
         """Solve the current landmarks after ``delay_ms`` (default :data:`SOLVE_DELAY_MS`); a running solve
         is cancelled. False when there is nothing to solve. ``rescope``: only the scope or the matte's strokes
-        changed, so the decomposition in hand is re-scoped (:func:`relight_app.workers.rescope`) when it was
+        changed, so the decomposition in hand is re-scoped (:func:`relight_app.widgets.workers.rescope`) when it was
         solved with these landmarks; any other request in the meantime makes it a full solve."""
         self._stop()
         self._rescope = bool(rescope)
