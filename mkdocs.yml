@@ -83,6 +83,7 @@ nav:
       - solver.relight: api/relight.md
       - solver.lighting: api/lighting.md
       - solver.person: api/person.md
+      - solver.segment: api/segment.md
       - solver.working: api/working.md
       - solver.io: api/io.md
       - solver.presets: api/presets.md

@@ -36,6 +36,7 @@ from .model import shipped_model
 from .model.ict import PART_NAMES
 from .model.uv import vertex_normals
 from .raster import rasterize
+from .segment import selfie_segmentation
 
 __all__ = ["MATTE_PIXELS", "SCOPES", "HeadRegion", "apply_strokes", "as_strokes", "geometry_scale", "head_region",
            "inflated_normals", "person_halo", "person_matte", "person_normals", "with_scope"]
@@ -44,6 +45,8 @@ __all__ = ["MATTE_PIXELS", "SCOPES", "HeadRegion", "apply_strokes", "as_strokes"
 MATTE_PIXELS = 224 * 224
 #: GrabCut iterations.
 MATTE_ITERATIONS = 2
+#: Below this a learned person mask (:func:`solver.segment.selfie_segmentation`) is taken as sure background.
+SEGMENT_BACKGROUND = 0.05
 #: The geometry (:func:`head_region`, :func:`person_normals`) is computed where the face is about this
 #: many pixels wide (:func:`geometry_scale`) and scaled up: it is smooth by construction.
 GEOMETRY_FACE_WIDTH = 96
@@ -151,7 +154,7 @@ def _face_width(mask) -> float:
     return float(cols[-1] - cols[0] + 1) if cols.size else 0.0
 
 
-def person_matte(image, face_mask, head_mask=None, *, pixels: int = MATTE_PIXELS,
+def person_matte(image, face_mask, head_mask=None, *, segmentation=None, pixels: int = MATTE_PIXELS,
                  iterations: int = MATTE_ITERATIONS) -> np.ndarray:
     """The person's alpha matte, H x W float32 in [0, 1] (1 on the face).
 
@@ -174,6 +177,12 @@ def person_matte(image, face_mask, head_mask=None, *, pixels: int = MATTE_PIXELS
     head_mask : (h, w) bool, optional
         Mask of the posed model's whole mesh (:attr:`HeadRegion.coverage`, any size: it is scaled to
         GrabCut's): probable foreground, with the torso prior below it (default: the face mask).
+    segmentation : (H', W') float, optional
+        A learned person mask in [0, 1] (:func:`solver.segment.selfie_segmentation`, any size): where it is
+        below :data:`SEGMENT_BACKGROUND` and away from the grown head (hats are half transparent to it) the
+        seed is sure background, so GrabCut does not take in a background of the person's colours, and the
+        torso prior holds only where it is not background. It only takes away: it sees every person in the
+        frame, so its foreground adds no seed. None: the colour seeds alone.
     pixels : int, optional
         GrabCut's working size (the photo is scaled down to at most this many pixels; default
         :data:`MATTE_PIXELS`).
@@ -231,13 +240,18 @@ def person_matte(image, face_mask, head_mask=None, *, pixels: int = MATTE_PIXELS
     half = (1.0 - t) * 0.5 * (c1 - c0) + t * 1.5 * fw
     torso = (yy > bottom) & (np.abs(xx - cx) <= half)
     prob_fg = grown | torso
+    seg_bg = np.zeros((h, w), bool)
+    if segmentation is not None:
+        seg = cv2.resize(np.asarray(segmentation, dtype=np.float32), (w, h), interpolation=cv2.INTER_AREA)
+        seg_bg = (seg < SEGMENT_BACKGROUND) & ~grown
+        prob_fg = grown | (torso & ~seg_bg)
     band = max(1, int(round(0.02 * min(w, h))))
     edge = np.zeros((h, w), bool)
     edge[:band] = True
     edge[:, :band] = True
     edge[:, -band:] = True
     near_head = cv2.distanceTransform((~grown).astype(np.uint8), cv2.DIST_L2, 3) < 0.5 * fw
-    sure_bg = edge & ~near_head & ~torso
+    sure_bg = (edge & ~near_head & ~torso) | seg_bg
 
     seeds = np.full((h, w), cv2.GC_PR_BGD, np.uint8)
     seeds[prob_fg] = cv2.GC_PR_FGD
@@ -575,7 +589,7 @@ def with_scope(d, scope: str, *, model=None, matte=None, strokes=None, rasterize
     head = None
     if matte is None:
         head, _ = _head(d, model, rasterizer)
-        matte = person_matte(d.image, d.region.coverage, head.coverage)
+        matte = person_matte(d.image, d.region.coverage, head.coverage, segmentation=selfie_segmentation(d.image))
     matte = np.asarray(matte, dtype=np.float32)
     if matte.shape != d.image.shape[:2]:
         raise ValueError(f"the matte is {matte.shape[1]} x {matte.shape[0]}, the image "

@@ -63,6 +63,52 @@ def test_matte_holds_the_person_and_leaves_the_backdrop(scene):
     assert (alpha[far] < 0.5).mean() > 0.97
 
 
+def test_a_segmentation_keeps_a_background_of_the_person_colours_out_of_the_matte(scene):
+    """A patch of the backdrop below the head painted in the hair's colour (where a torso would be): GrabCut
+    alone takes it in with the hair; a learned person mask that calls it background keeps it out, and the
+    person stays in."""
+    face, head, img = scene
+    from scipy import ndimage
+
+    rows, cols = np.nonzero(head.coverage)
+    bottom, centre = rows.max(), (cols.min() + cols.max()) // 2
+    patch = np.zeros(SHAPE, bool)
+    patch[bottom - 10:bottom + 30, centre - 40:centre + 40] = True
+    patch &= ~ndimage.binary_dilation(head.coverage, iterations=3)
+    leaky = img.copy()
+    leaky[patch] = HAIR * 0.8
+    plain = person.person_matte(leaky, face.coverage, head.coverage)
+    assert (plain[patch] > 0.5).mean() > 0.5                          # the colours alone: a leak
+    seg = np.where(patch, 0.0, 1.0).astype(np.float32)                 # the segmenter: the patch is background
+    fused = person.person_matte(leaky, face.coverage, head.coverage, segmentation=seg)
+    assert (fused[patch] < 0.5).mean() > 0.95
+    assert (fused[face.coverage] == 1).all() and (fused[head.coverage] > 0.5).mean() > 0.97
+
+
+def test_selfie_segmentation_finds_the_person_of_a_portrait(obama_photo):
+    from solver.io import read_image
+    from solver.segment import selfie_segmentation
+
+    img, _ = read_image(obama_photo)
+    m = selfie_segmentation(img)
+    H, W = m.shape
+    assert (H, W) == img.shape[:2] and m.dtype == np.float32 and 0 <= m.min() and m.max() <= 1
+    assert m[H // 2:9 * H // 10, 3 * W // 10:7 * W // 10].mean() > 0.9   # the person's shoulders and chest
+    assert m[:H // 10, :W // 10].mean() < 0.1 and m[:H // 10, -W // 10:].mean() < 0.1     # the top corners
+
+
+def test_selfie_segmentation_prints_nothing():
+    """LiteRT's native INFO line when it makes its CPU delegate stays off stderr (a command's stderr is its
+    errors)."""
+    import subprocess
+    import sys
+
+    code = ("import numpy as np; from solver.segment import selfie_segmentation; "
+            "m = selfie_segmentation(np.zeros((64, 48, 3), np.float32)); print(m.shape)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "(64, 48)" and r.stderr == ""
+
+
 def test_matte_needs_a_face():
     with pytest.raises(ValueError, match="face mask"):
         person.person_matte(np.zeros((40, 40, 3), np.float32), np.zeros((40, 40)))
