@@ -16,6 +16,7 @@ the renderer read it.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +29,7 @@ __all__ = ["RelightMode", "face_maps"]
 
 
 @dataclass(frozen=True)
-class RelightMode:
+class RelightMode(ABC):
     """One relight mode: its names, the methods it relights and its formula.
 
     Subclasses implement :meth:`formula`; an instance is a module's ``MODE`` in :data:`solver.relight.REGISTRY`.
@@ -112,6 +113,7 @@ class RelightMode:
         """
         return target_lighting(maps, lighting, self.raw_target)
 
+    @abstractmethod
     def formula(self, maps: RenderMaps, target, *, detail: bool, shading: bool, detail_ratio=None) -> np.ndarray:
         """The mode's own formula over sanitized ``maps``, before the shading ratio's blend.
 
@@ -131,13 +133,8 @@ class RelightMode:
         Returns
         -------
         (H, W, 3) float
-
-        Raises
-        ------
-        NotImplementedError
-            Here: each mode's subclass implements it.
+            Each mode's subclass computes it.
         """
-        raise NotImplementedError
 
     def apply(self, maps: RenderMaps, target, *, detail: bool = True, shading: bool = False,
               detail_ratio=None) -> np.ndarray:
