@@ -182,7 +182,9 @@ def person_matte(image, face_mask, head_mask=None, *, segmentation=None, pixels:
         below :data:`SEGMENT_BACKGROUND` and away from the grown head (hats are half transparent to it) the
         seed is sure background, so GrabCut does not take in a background of the person's colours, and the
         torso prior holds only where it is not background. It only takes away: it sees every person in the
-        frame, so its foreground adds no seed. None: the colour seeds alone.
+        frame, so its foreground adds no seed. It is ignored when it does not see the face (its mean there below
+        0.5: an unusual picture, e.g. a portrait pasted into a canvas, where it can miss the whole person).
+        None: the colour seeds alone.
     pixels : int, optional
         GrabCut's working size (the photo is scaled down to at most this many pixels; default
         :data:`MATTE_PIXELS`).
@@ -241,8 +243,9 @@ def person_matte(image, face_mask, head_mask=None, *, segmentation=None, pixels:
     torso = (yy > bottom) & (np.abs(xx - cx) <= half)
     prob_fg = grown | torso
     seg_bg = np.zeros((h, w), bool)
-    if segmentation is not None:
-        seg = cv2.resize(np.asarray(segmentation, dtype=np.float32), (w, h), interpolation=cv2.INTER_AREA)
+    seg = None if segmentation is None else cv2.resize(np.asarray(segmentation, dtype=np.float32), (w, h),
+                                                       interpolation=cv2.INTER_AREA)
+    if seg is not None and float(seg[face_s].mean()) >= 0.5:           # it sees the face: it sees the person
         seg_bg = (seg < SEGMENT_BACKGROUND) & ~grown
         prob_fg = grown | (torso & ~seg_bg)
     band = max(1, int(round(0.02 * min(w, h))))

@@ -83,6 +83,9 @@ def test_a_segmentation_keeps_a_background_of_the_person_colours_out_of_the_matt
     fused = person.person_matte(leaky, face.coverage, head.coverage, segmentation=seg)
     assert (fused[patch] < 0.5).mean() > 0.95
     assert (fused[face.coverage] == 1).all() and (fused[head.coverage] > 0.5).mean() > 0.97
+    # a segmentation that misses the face missed the person: it is not trusted
+    blind = person.person_matte(leaky, face.coverage, head.coverage, segmentation=np.zeros(SHAPE, np.float32))
+    np.testing.assert_array_equal(blind, plain)
 
 
 def test_selfie_segmentation_finds_the_person_of_a_portrait(obama_photo):
