@@ -48,6 +48,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/responsiveness.py
 	$(PY) benchmarks/seams.py
 	$(PY) benchmarks/structure.py
+	$(PY) benchmarks/profile.py
 	$(PY) benchmarks/batch.py
 
 # Rebuild the shipped model from ../shared/data/CroppedYale and ../shared/data/ict-facekit (deterministic).

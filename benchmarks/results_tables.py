@@ -364,6 +364,17 @@ def t_seams() -> str:
                    "neck / skin"], rows) + note + "\n\n" + source("seams"))
 
 
+def t_profile() -> str:
+    p = load("profile")
+    rows = [[k, f"{v * 1000:.0f} ms"] for k, v in p["warm_s"].items()]
+    rows.append(["**total** (the GL relight)", f"**{p['warm_total_s'] * 1000:.0f} ms**"])
+    cold = [[k, f"{v * 1000:.0f} ms"] for k, v in p["cold_s"].items()]
+    la = p.get("load_average")
+    note = f"Median of {p['runs']} warm runs of {p['photo']}" + (f", load average {la[0]:.2f}." if la else ".")
+    return (table(["stage (warm)", "time"], rows) + "\n\n" + table(["cold load (a fresh process)", "time"], cold)
+            + "\n\n" + note + "\n\n" + source("profile"))
+
+
 def t_structure() -> str:
     p = load("structure")
     rows = [["import circles", str(len(p["circles"]))], ["private names imported across modules",
@@ -461,7 +472,7 @@ TABLES = {
     "photos": t_photos, "timing": t_timing, "stress": t_stress, "stress_relight": t_stress_relight,
     "portraits": t_portraits, "person": t_person, "render": t_render, "large_photos": t_large,
     "batch": t_batch, "startup": t_startup, "plausibility": t_plausibility, "seams": t_seams,
-    "structure": t_structure,
+    "structure": t_structure, "profile": t_profile,
 }
 
 
