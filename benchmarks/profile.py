@@ -35,13 +35,12 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 _t0 = time.perf_counter()
-import numpy as np  # noqa: E402
 import scipy.ndimage  # noqa: E402,F401
 import scipy.optimize  # noqa: E402,F401
 import cv2  # noqa: E402,F401
 
 from relight_app import pipeline  # noqa: E402
-from solver.io import read_image, read_samples, write_like  # noqa: E402
+from solver.io import read_samples, write_like  # noqa: E402
 from solver.landmarks import find_faces, load_detector  # noqa: E402
 from solver.model import load_model  # noqa: E402
 from solver.presets import match_exposure, preset_lighting  # noqa: E402
@@ -99,8 +98,8 @@ def main(argv=None) -> int:
     stages = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
     solve_keys = [k for k in stages if not k.startswith("relight (numpy")]
     total = sum(stages[k] for k in solve_keys)
-    print(f"{photo.name}, {read_image(photo)[0].shape[1]} x {read_image(photo)[0].shape[0]}, median of {len(runs)} "
-          f"warm runs (one BLAS thread):")
+    H, W = read_samples(photo)[0].shape[:2]
+    print(f"{photo.name}, {W} x {H}, median of {len(runs)} warm runs (one BLAS thread):")
     for k, v in stages.items():
         print(f"  {k:34s} {v * 1000:7.0f} ms")
     print(f"  {'total (GL relight)':34s} {total * 1000:7.0f} ms")

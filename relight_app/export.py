@@ -12,9 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 
-from solver.errors import RelightError, one_line
 from solver.io import write_like
 
 __all__ = ["ALPHA_SUFFIXES", "write_output"]

@@ -15,7 +15,6 @@ import solver
 from solver.lighting import LUMINANCE
 from solver.relight import MODE_NAMES, RenderMaps, prepare
 from solver.relight.eq22 import MAX_RADIUS, detail_kernel, gaussian_blur, gaussian_detail, gaussian_kernel
-from solver.relight.maps import sanitize
 from solver.relight.shading_ratio import RATIO_MAX, ratio_tint
 from relight_app.render import reference
 from relight_app.state import views

@@ -157,10 +157,16 @@ def check_relight_mode(mode, decomposition=None) -> str | None:
 
 def relight_mode_for(decomposition, mode) -> str:
     """The mode ``decomposition`` is relit in for the choice ``mode``: ``mode`` when it can relight in it,
-    else its method's default (:func:`solver.relight.default_mode`)."""
-    if mode is not None and decomposition.method in get_mode(mode).methods:
+    else its method's default (:func:`_mode_of_method`)."""
+    return _mode_of_method(decomposition.method, mode)
+
+
+def _mode_of_method(method: str, mode) -> str:
+    """``mode`` when a decomposition of ``method`` can relight in it, else the method's default
+    (:func:`solver.relight.default_mode`)."""
+    if mode is not None and method in get_mode(mode).methods:
         return mode
-    return default_mode(decomposition.method)
+    return default_mode(method)
 
 
 def fit_warnings(decomposition) -> list[str]:
@@ -621,12 +627,8 @@ class ViewerState(Evented):
         """The relight mode frames and exports use: the chosen one, or the decomposition's default; before a
         solve the chosen one, or the default of the method that will solve (``"ratio"`` for shbmm, else
         ``"hybrid"``)."""
-        if self.decomposition is not None:
-            return relight_mode_for(self.decomposition, self.relight_mode)
-        method = self.method or DEFAULT_METHOD
-        if self.relight_mode is not None and method in get_mode(self.relight_mode).methods:
-            return self.relight_mode
-        return default_mode(method)
+        method = self.decomposition.method if self.decomposition is not None else (self.method or DEFAULT_METHOD)
+        return _mode_of_method(method, self.relight_mode)
 
     @property
     def offered_relight_modes(self) -> tuple[str, ...]:
