@@ -13,6 +13,10 @@
 //   u_ratio   rgb = K = I / (max(b.l_s, 0) + eps) (the source-lighting part of Eq. 16, constant per
 //             upload, computed at upload), a = b9
 //   u_weight  r = ratio weight k (1: relit by the shading ratio on the normals)
+//   u_fieldw  r = weight g of the edge-aware change of light beyond the face, g = its support a
+//             (solver.relight.edge_aware; FIELD 1 only)
+//   u_field0, u_field1, u_field2: its coefficients P1..P4, P5..P8, (P9, M), at the working scale over the
+//             box u_field_box of the photo's pixels, sampled bilinearly (the only filtered textures)
 // Modes: 0 = ratio (Eq. 16: I (max(b.l_t,0) + eps) / (max(b.l_s,0) + eps) = K (max(b.l_t,0) + eps);
 //                   b.l_t without detail),
 //        1 = eq22  (rho sum_i h_i(n) l_i, times clip((I + e) / (G + e), 0, max) with detail).
@@ -20,6 +24,9 @@
 //   I min(tint (max(E(n; w.(l_t tscale)), 0) + w.neps) / (max(E(n; w.l_s), 0) + w.neps), max)
 //   (w the luminance weights, so w.l is the luminance light (9,); tscale = chroma in eq22 mode;
 //   solver.relighting.relight_normal_ratio).
+// Beyond the face (FIELD 1), the composited relight is mixed by g toward the edge-aware change of light:
+//   I clamp(1 + a ((t - 1) M + t sum_i dl_i P_i), 0, max), dl = w.(l_t tscale) - w.l_s (per frame)
+//   (solver.relight.edge_aware.apply_field).
 // Views: 0 relit, 1 original, 2 split, 3 albedo, 4 normals, 5 shading, 6 mask.
 
 uniform sampler2D u_image;
@@ -30,6 +37,12 @@ uniform sampler2D u_normals;
 uniform sampler2D u_blur;
 uniform sampler2D u_ratio;
 uniform sampler2D u_weight;
+uniform sampler2D u_fieldw;
+uniform sampler2D u_field0;
+uniform sampler2D u_field1;
+uniform sampler2D u_field2;
+uniform ivec4 u_field_box;   // (x0, y0, x1, y1) of the field's coefficients, the photo's pixels
+uniform float u_dl[9];       // the change of the luminance light, w.(l_t tscale) - w.l_s (per frame)
 
 uniform vec3 u_light[9];     // target lighting, per channel (the only per-frame data)
 uniform vec3 u_eps;          // the ratio's guard (ratio mode)
@@ -49,7 +62,8 @@ uniform float u_detail_max;
 //   every face pixel drawn (the shading ratio on the normals alone), 3: both, blended per pixel; the
 //   renderer classifies blocks of texels at upload and draws each block with its program;
 //   RESAMPLE 1: the output size differs from the maps' (nearest source texel); FLIP 1: output row 0 at
-//   the top of the framebuffer (on screen); EXPOSURE / GAMMA 1: the display transfer is applied.
+//   the top of the framebuffer (on screen); EXPOSURE / GAMMA 1: the display transfer is applied; FIELD 1:
+//   the maps have an edge-aware change of light beyond the face.
 #ifndef MODE
 #define MODE 0
 #endif
@@ -73,6 +87,9 @@ uniform float u_detail_max;
 #endif
 #ifndef GAMMA
 #define GAMMA 1
+#endif
+#ifndef FIELD
+#define FIELD 0
 #endif
 uniform int u_split_col;     // split view: output columns < this show the photo
 uniform ivec2 u_src_size;    // maps (W, H)
@@ -194,6 +211,22 @@ void main() {
         }
 #endif
         outc = composite(I, face, m);
+#if FIELD
+        if (view == 0) {
+            vec2 fw = texelFetch(u_fieldw, p, 0).rg;
+            if (fw.r > 0.0) {
+                vec2 uv = (vec2(p - u_field_box.xy) + 0.5) / vec2(u_field_box.zw - u_field_box.xy);
+                vec4 c0 = texture(u_field0, uv);
+                vec4 c1 = texture(u_field1, uv);
+                vec4 c2 = texture(u_field2, uv);
+                float pr = c0.x * u_dl[0] + c0.y * u_dl[1] + c0.z * u_dl[2] + c0.w * u_dl[3]
+                         + c1.x * u_dl[4] + c1.y * u_dl[5] + c1.z * u_dl[6] + c1.w * u_dl[7] + c2.x * u_dl[8];
+                vec3 change = c2.y * (u_tint - 1.0) + pr * u_tint;
+                vec3 fac = clamp(1.0 + fw.g * change, 0.0, u_ratio_max);
+                outc = clamp(outc + fw.r * (I * fac - outc), 0.0, 1.0);
+            }
+        }
+#endif
     }
 #if EXPOSURE
     outc = clamp(outc * u_exposure_scale, 0.0, 1.0);

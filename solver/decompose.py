@@ -423,8 +423,10 @@ def assemble(img, landmarks, region: FaceRegion, fit: ShbmmFit, mrf: MrfResult |
     White-balanced lighting and the full-size albedo (``rho`` of Eq. 20 for MRF, the delit face of Eq. 13
     for SHBMM) and normals maps.
 
-    Pixels outside the skin (eyes, eyebrows, lips, the inner mouth) take the posed mesh's normals (smoothed,
-    :data:`NORMAL_SMOOTHING`, off the face part), the albedo ``I / E(n; l)`` (the photo under the estimated
+    Pixels off the face part (eyeballs, the inner mouth, teeth) take the face surface's smoothed normals
+    (:func:`_smooth_normals`, :data:`NORMAL_SMOOTHING`), and the lips', lids' and brows' recovered normals are
+    turned toward them where they stray (:data:`RIM_AGREE`: at the rims of the lips and lids they turn away
+    from the camera, which lit the rims as lines); those pixels get the albedo ``I / E(n; l)`` (the photo under the estimated
     lighting's shading removed) and a ``ratio_weight`` of 1, feathered over a few pixels into the skin
     (:data:`RATIO_FEATHER`), so they are relit by their shading ratio and keep their own texture; the colour
     balance ``chroma`` is taken over the skin. The face's :class:`solver.decomposition.Halo` comes from
@@ -474,8 +476,15 @@ def assemble(img, landmarks, region: FaceRegion, fit: ShbmmFit, mrf: MrfResult |
     else:
         face_albedo = mrf.albedo * chroma[None, :]                  # rho of Eq. 20, white-balanced
     other = ~region.skin
-    inner = ~region.on_face                          # eyeballs, the inner mouth, teeth: the mesh's normals
-    nrm[inner] = _smooth_normals(region, (H, W), landmarks)[inner]
+    # eyeballs, the inner mouth, teeth: the face's smooth surface spanning the openings; lips, lids and brows:
+    # their recovered normals, turned toward that surface where they stray from it (at the rims of the lips
+    # and lids, where they turn away from the camera and lit the rims as bright or dark lines)
+    smooth = _smooth_normals(region, (H, W), landmarks)
+    agree = np.einsum("ij,ij->i", nrm, smooth)
+    beta = np.clip((RIM_AGREE[0] - agree) / (RIM_AGREE[0] - RIM_AGREE[1]), 0.0, 1.0)
+    beta = np.where(region.on_face, np.where(other, beta, 0.0), 1.0)[:, None]
+    nrm = nrm * (1.0 - beta) + smooth * beta
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
     n_other = nrm[other]
     E = sh_basis(n_other) @ raw
     rho_other = I[other] / np.maximum(E, shading_floor(E))
@@ -503,17 +512,31 @@ RATIO_FEATHER = 0.08
 #: outer-eye-corner distance): the shading ratio of teeth, eyeballs and the inner mouth follows the
 #: low-frequency shape, not each tooth's facets, which the fitted mesh does not place exactly.
 NORMAL_SMOOTHING = 0.08
+#: Off the skin, a recovered normal whose cosine with the face surface's smooth one (:func:`_smooth_normals`)
+#: is below the first value is blended toward it, replaced by it below the second.
+RIM_AGREE = (0.8, 0.5)
 
 
 def _smooth_normals(region: FaceRegion, shape, landmarks) -> np.ndarray:
-    """(n, 3) the posed mesh's normals, Gaussian-smoothed in the image (:data:`NORMAL_SMOOTHING`, over the
-    face's pixels only: a normalized convolution) and renormalized."""
+    """(n, 3) the normals of the face's surface over its openings, Gaussian-smoothed in the image.
+
+    A normalized convolution (:data:`NORMAL_SMOOTHING`) of the posed mesh's normals of the face part only
+    (the skin, lips and lids that face the camera), renormalized: over the eyes and the open mouth it spans
+    the opening with the face's own surface, so the eyeballs, teeth and the inner mouth take the light of
+    the face around them. The mesh's own normals there (the mouth socket's walls, the eyeballs' spheres)
+    turn away from the camera at the rims and lit them as bright or dark lines along the lips and lids.
+    Pixels the face part does not reach within a few sigma keep the mesh's own normals (their ``z``
+    made non-negative: the camera sees them)."""
     sigma = NORMAL_SMOOTHING * float(np.linalg.norm(landmarks[36] - landmarks[45]))
+    own = region.mesh_normals.copy()
+    own[:, 2] = np.maximum(own[:, 2], 0.0)
     if sigma <= 0.3:
-        return region.mesh_normals
-    values = np.concatenate([region.mesh_normals, np.ones((region.face_index.size, 1))], axis=1)
+        return own / np.maximum(np.linalg.norm(own, axis=1, keepdims=True), 1e-12)
+    w = (region.on_face & (region.mesh_normals[:, 2] > 0)).astype(np.float64)[:, None]
+    values = np.concatenate([region.mesh_normals * w, w], axis=1)
     blur = face_blur(region, shape, values, sigma)
-    n = blur[:, :3] / np.maximum(blur[:, 3:], 1e-6)
+    reached = blur[:, 3] > 1e-3
+    n = np.where(reached[:, None], blur[:, :3] / np.maximum(blur[:, 3:], 1e-6), own)
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
 

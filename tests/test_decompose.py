@@ -21,6 +21,7 @@ from solver.errors import RelightError
 from solver.fit import Pose, rendered_landmarks
 from solver.model.ict import PART_NAMES
 from solver.raster import CanonicalSampler, rasterize
+from solver.relight import prepare
 from solver.relight.shading_ratio import RATIO_MAX
 from solver.sh import lighting_from_direction
 from solver.relight.shading_ratio import normal_ratio_eps
@@ -143,6 +144,9 @@ def test_open_mouth_and_eyes_are_relit_by_their_shading_ratio(model, open_mouth)
     L = lighting_from_direction([-0.7, 0.1, 0.7], intensity=0.9, ambient=0.2)
     out = solver.relight(d, L)
     sel = (teeth | eyes) & (d.mask.ravel()[d.face_index] > 0.99) & (img.ravel()[d.face_index] > 0.05)
+    field = prepare(d).field                  # not where the edge-aware change beyond the face ramps in
+    sel &= field is None or (field.weight.ravel()[d.face_index] == 0)
+    assert sel.sum() > 300
     n = d.normals.reshape(-1, 3)[d.face_index[sel]]
     E = lambda l: np.maximum(solver.sh_basis(n) @ l, 0.0)                          # noqa: E731
     eps = normal_ratio_eps(d)

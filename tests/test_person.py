@@ -265,3 +265,51 @@ def test_person_normals_at_given_pixels_are_the_map_there(scene):
     some = person.person_normals(alpha, head, face_width=fw, index=index)
     assert some.shape == (index.size, 3)
     assert np.allclose(some, full.reshape(-1, 3)[index], atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def covered_ears(shipped_model, scene):
+    """The scene with everything beyond the face under a flat hair-coloured layer (long hair over the
+    ears: the photo shows no ear), decomposed and set to the person scope."""
+    import solver
+
+    face, head, img = scene
+    flat = img.copy()
+    flat[head.coverage & ~face.coverage] = HAIR
+    d = solver.decompose(flat, model=shipped_model, method="shbmm", landmarks=face.landmarks)
+    return flat, person.with_scope(d, "person", model=shipped_model)
+
+
+def _unexplained(relit, photo, sigma=2.0):
+    """Pixels where log(relit / photo) changes by more than 0.08 per sigma (the seams benchmark's rule)."""
+    from scipy import ndimage
+
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    r = np.log(np.maximum(relit @ lum, 1 / 255) / np.maximum(photo @ lum, 1 / 255))
+    gy, gx = np.gradient(ndimage.gaussian_filter(r, sigma))
+    return np.hypot(gx, gy) * sigma > 0.08
+
+
+def test_ears_under_hair_are_not_drawn(scene, covered_ears):
+    """Where the photo shows a flat layer of hair over the head mesh's ears, the relight under a side light
+    changes the hair smoothly: no ear outline (the mesh's ears relit on the shading ratio drew one)."""
+    import dataclasses
+
+    import solver
+    from scipy import ndimage
+    from solver.relight import prepare, render
+
+    face, head, _ = scene
+    flat, dp = covered_ears
+    L = solver.lighting_from_direction([-0.8, 0.3, 0.5], ambient=0.1)
+    relit = solver.relight(dp, L)
+    # the covered head, away from the photo's own edges (the face's outline, the silhouette)
+    inner = ndimage.binary_erosion(head.coverage & ~face.coverage, iterations=6)
+    inner &= ~ndimage.binary_dilation(face.coverage, iterations=6)
+    assert inner.sum() > 1000
+    assert (np.abs(relit - flat).max(axis=2) > 2 / 255)[inner].mean() > 0.8    # the hair takes the light
+    share = _unexplained(relit, flat)[inner].mean()
+    maps = prepare(dp)
+    plain = render(dataclasses.replace(maps, field=None), L)                    # the mesh's own edges
+    base = _unexplained(plain, flat)[inner].mean()
+    assert share < 0.01 and base > 5 * share + 0.02

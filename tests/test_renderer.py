@@ -220,6 +220,10 @@ def test_ratio_weight_relights_by_the_shading_ratio_on_the_normals(renderer, whi
     tint = ratio_tint(mean_basis(d), d.target(L), d.raw_lighting)
     want = np.minimum(((E(d.target(L)) + ew) / (E(d.raw_lighting) + ew))[:, None] * tint, RATIO_MAX)
     bright = (I > 0.1).all(1) & (out.reshape(-1, 3)[d.face_index[eyes]] < 0.99).all(1)
+    field = prepare(d).field                  # not where the edge-aware change beyond the face ramps in
+    if field is not None:
+        bright &= field.weight.ravel()[d.face_index[eyes]] == 0
+    assert bright.sum() > 100
     m = d.mask.ravel()[d.face_index[eyes]][:, None]
     np.testing.assert_allclose((ratio[bright] - 1) / m[bright] + 1, want[bright], rtol=2e-3)
     # outside the eyes' box the decomposition relights as before (its own weight)

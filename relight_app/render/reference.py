@@ -71,6 +71,8 @@ def render(maps: RenderMaps, lighting, *, mode: str | None = None, detail: bool 
     else:
         face = relight_mode.apply(mp, L, detail=detail, shading=(view == "shading"), detail_ratio=detail_ratio)
         out = composite(I, face, m)
+        if view != "shading":
+            out = relight_mode.finish(out, mp, L)
         if view == "split" and size is None:
             out[:, :split_column(split, I.shape[1])] = I[:, :split_column(split, I.shape[1])]
     if size is not None:

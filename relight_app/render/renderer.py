@@ -132,7 +132,7 @@ class Renderer:
         self._tex: dict = {}
         self._target = None            # (size, texture, framebuffer) of the offscreen tile
         self._units = {"u_image": 0, "u_albedo": 1, "u_b0": 2, "u_b1": 3, "u_normals": 4, "u_blur": 5,
-                       "u_ratio": 6, "u_weight": 7}
+                       "u_ratio": 6, "u_weight": 7, "u_fieldw": 8, "u_field0": 9, "u_field1": 10, "u_field2": 11}
         self._vert = load_shader("relight_rect.vert")
         self._blocks = None            # (block size, classes) of the uploaded maps (classify_blocks)
         self._geometry = {}            # draw key -> (vertex bytes, [(class, first, count)])
@@ -144,10 +144,10 @@ class Renderer:
         self._constants = {}           # program key -> the maps whose constants it holds
         self._prog = None
         with self.ctx:
-            self._variant((0, 1, 0, 3, 1, 0, 1, 1))
+            self._variant((0, 1, 0, 3, 1, 0, 1, 1, 0))
 
     # ------------------------------------------------------------------ helpers
-    _DEFINES = ("MODE", "DETAIL", "VIEW", "PATH", "RESAMPLE", "FLIP", "EXPOSURE", "GAMMA")
+    _DEFINES = ("MODE", "DETAIL", "VIEW", "PATH", "RESAMPLE", "FLIP", "EXPOSURE", "GAMMA", "FIELD")
 
     def _variant(self, key: tuple):
         """Select (compiling on first use) the frame program of ``key``: the values of
@@ -182,12 +182,14 @@ class Renderer:
         if name in prog:
             prog[name].write(np.ascontiguousarray(array, dtype=np.float32).tobytes())
 
-    def _texture(self, data):
-        """A new float32 texture holding ``data`` (H x W x 4 or H x W, row 0 = photo top); one upload."""
+    def _texture(self, data, linear: bool = False):
+        """A new float32 texture holding ``data`` (H x W x C or H x W, row 0 = photo top); one upload.
+        ``linear``: sampled bilinearly (else nearest)."""
         H, W = data.shape[:2]
-        t = self.ctx.texture((W, H), 4 if data.ndim == 3 else 1,
+        t = self.ctx.texture((W, H), data.shape[2] if data.ndim == 3 else 1,
                              np.ascontiguousarray(data, dtype=np.float32).tobytes(), dtype="f4")
-        t.filter = (self._mgl.NEAREST, self._mgl.NEAREST)
+        f = self._mgl.LINEAR if linear else self._mgl.NEAREST
+        t.filter = (f, f)
         t.repeat_x = t.repeat_y = False
         self.upload_count += 1
         return t
@@ -252,6 +254,14 @@ class Renderer:
                 "u_ratio": self._texture(np.concatenate([K, mp.b[..., 8:9]], axis=2)),
                 "u_weight": self._texture(mp.ratio_weight),
             }
+            field = mp.field
+            if field is not None:              # the edge-aware change of light beyond the face
+                c = field.coefficients
+                tex["u_fieldw"] = self._texture(np.dstack([field.weight, field.support]))
+                tex["u_field0"] = self._texture(c[..., 0:4], linear=True)
+                tex["u_field1"] = self._texture(c[..., 4:8], linear=True)
+                tex["u_field2"] = self._texture(np.dstack([c[..., 8:10], np.zeros(c.shape[:2] + (2,))]),
+                                                linear=True)
             # Gaussian of the detail ratio: rows into tmp, columns into blur (float textures)
             sigma, radius = detail_kernel(mp.face_width)
             w = np.zeros(MAX_RADIUS + 1, np.float32)
@@ -294,13 +304,13 @@ class Renderer:
         L = relight_mode.target(self.maps, lighting)
         w, h = out_size
         tail = (int((w, h) != (self.maps.shape[1], self.maps.shape[0])), int(bool(flip)),
-                int(exposure != 0), int(gamma != 1))
+                int(exposure != 0), int(gamma != 1), int(self.maps.field is not None))
         m, d, v = int(relight_mode.defines["MODE"]), int(bool(detail)), _VIEWS[view]
         if view in ("original", "mask"):          # the same code on every pixel
             programs = dict.fromkeys((NO_FACE, MODEL_ONLY, RATIO_ONLY, MIXED), (m, d, v, MIXED) + tail)
         else:
             # outside the face every other view shows the photo: the cheap "original" program
-            cheap = (m, 0, _VIEWS["original"], MIXED) + tail
+            cheap = (m, 0, _VIEWS["original"], MIXED) + tail[:-1] + (0,)
             if view in ("relit", "split"):
                 programs = {NO_FACE: cheap, MODEL_ONLY: (m, d, v, MODEL_ONLY) + tail,
                             RATIO_ONLY: (m, d, v, RATIO_ONLY) + tail, MIXED: (m, d, v, MIXED) + tail}
@@ -324,18 +334,22 @@ class Renderer:
             self._set("u_ratio_max", float(RATIO_MAX))
             self._set("u_detail_eps", float(DETAIL_EPS))
             self._set("u_detail_max", float(DETAIL_MAX))
+            if mp.field is not None:
+                y0, y1, x0, x1 = mp.field.box
+                self._set("u_field_box", (int(x0), int(y0), int(x1), int(y1)))
             self._constants[key] = mp
         self._write("u_light", L)                       # the per-frame data: 27 floats ...
         mp = self.maps
         raw = L * (np.ones(3) if raw_target else mp.chroma)[None, :]
         self._write("u_lum_light", raw @ LUMINANCE)                                 # ... its luminance ...
         self._write("u_tint", ratio_tint(mp.mean_basis, raw, mp.source_lighting))   # ... and 3 of tint
+        self._write("u_dl", (raw - mp.source_lighting) @ LUMINANCE)    # (and the field's change of light)
         self._set("u_split_col", split_column(split, w))
         self._set("u_out_size", (int(w), int(h)))
         self._set("u_exposure_scale", float(2.0 ** exposure))
         self._set("u_inv_gamma", float(1.0 / gamma) if gamma != 0 else 1.0)
         for name, unit in self._units.items():
-            if name in self._prog:
+            if name in self._prog and name in self._tex:
                 self._prog[name].value = unit
 
     def _rectangles(self, out_size, tile, flip, programs):
@@ -397,7 +411,8 @@ class Renderer:
             self._vbo.write(data)
             self._vbo_key = key
         for name, unit in self._units.items():
-            self._tex[name].use(location=unit)
+            if name in self._tex:
+                self._tex[name].use(location=unit)
         for pk, first, count in groups:
             prog = self._variant(pk)
             prog["u_vsize"].value = (float(vw), float(vh))
@@ -545,8 +560,13 @@ def _render_once(r: Renderer, maps, lighting, **kw) -> np.ndarray:
 
 
 def _crop(maps: RenderMaps, y0: int, y1: int, x0: int, x1: int) -> RenderMaps:
+    field = maps.field
+    if field is not None:                 # the same coefficients, their box in the tile's pixels
+        fy0, fy1, fx0, fx1 = field.box
+        field = dataclasses.replace(field, box=(fy0 - y0, fy1 - y0, fx0 - x0, fx1 - x0),
+                                    weight=field.weight[y0:y1, x0:x1], support=field.support[y0:y1, x0:x1])
     return dataclasses.replace(
-        maps, image=maps.image[y0:y1, x0:x1], albedo=maps.albedo[y0:y1, x0:x1],
+        maps, field=field, image=maps.image[y0:y1, x0:x1], albedo=maps.albedo[y0:y1, x0:x1],
         normals=maps.normals[y0:y1, x0:x1], b=maps.b[y0:y1, x0:x1], mask=maps.mask[y0:y1, x0:x1],
         ratio_weight=None if maps.ratio_weight is None else maps.ratio_weight[y0:y1, x0:x1],
         face_width=maps.face_width if maps.face_width is not None else _face_width(maps.mask))

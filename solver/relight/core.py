@@ -94,8 +94,9 @@ def render(maps: RenderMaps, lighting, *, detail: bool = True, mode: str | None 
     """
     m = get_mode(maps.mode if mode is None else mode)
     mp = sanitize(maps)
-    face = m.apply(mp, m.target(mp, lighting), detail=detail)
-    return composite(mp.image, face, mp.mask)
+    target = m.target(mp, lighting)
+    face = m.apply(mp, target, detail=detail)
+    return m.finish(composite(mp.image, face, mp.mask), mp, target)
 
 
 def with_alpha(image, alpha) -> np.ndarray:

@@ -58,6 +58,9 @@ class RenderMaps:
         That ratio's guard.
     mean_basis : (9,) float, or None
         The mean SH basis of the face's normals (that ratio's tint).
+    field : solver.relight.edge_aware.RatioField, or None
+        The edge-aware change of light beyond the face (:mod:`solver.relight.edge_aware`), applied after
+        compositing; None: none.
     """
 
     image: np.ndarray
@@ -74,6 +77,7 @@ class RenderMaps:
     ratio_weight: np.ndarray | None = None
     normal_eps: np.ndarray | None = None
     mean_basis: np.ndarray | None = None
+    field: object | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -224,7 +228,7 @@ def composite(original, face, mask) -> np.ndarray:
 _DERIVED: dict[int, dict] = {}
 
 
-def derived(d, key, compute):
+def derived(d, key, compute, *, per_scope: bool = False):
     """``compute()`` once per ``key`` and recovered face of decomposition ``d``.
 
     Cached on ``d``'s :class:`solver.decomposition.Recovered` part: the relight weights, the shading ratio's
@@ -240,6 +244,9 @@ def derived(d, key, compute):
         The value's name.
     compute : callable
         ``compute()`` gives the value.
+    per_scope : bool, optional
+        The value depends on ``d``'s :class:`~solver.decomposition.Scope` part too (the edge-aware change of
+        light): the one of the latest scope is kept, recomputed for another.
 
     Returns
     -------
@@ -251,6 +258,12 @@ def derived(d, key, compute):
     if values is None:
         values = _DERIVED[id(part)] = {}
         weakref.finalize(part, _DERIVED.pop, id(part), None)
+    if per_scope:
+        ref, value = values.get(key, (None, None))
+        if ref is None or ref() is not d.scope:
+            value = compute()
+            values[key] = (weakref.ref(d.scope), value)
+        return value
     if key not in values:
         values[key] = compute()
     return values[key]

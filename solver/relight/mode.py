@@ -22,7 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..lighting import shading_floor
-from .maps import RenderMaps, rgb, target_lighting
+from .edge_aware import apply_field, ratio_field
+from .maps import RenderMaps, derived, rgb, target_lighting
 from .shading_ratio import blend, mean_basis, normal_ratio_eps
 
 __all__ = ["RelightMode", "face_maps"]
@@ -163,8 +164,44 @@ class RelightMode(ABC):
         face = self.formula(maps, target, detail=detail, shading=shading, detail_ratio=detail_ratio)
         if shading:
             return face
-        raw = target if self.raw_target else target * np.asarray(maps.chroma, dtype=np.float64)[None, :]
-        return blend(face, maps, raw).astype(np.float32)
+        return blend(face, maps, self.ratio_target(maps, target)).astype(np.float32)
+
+    def ratio_target(self, maps: RenderMaps, target) -> np.ndarray:
+        """The raw per-channel target of the shading ratio on the normals: ``target``, times the face's
+        ``chroma`` unless the formula takes raw targets (:attr:`raw_target`).
+
+        Parameters
+        ----------
+        maps : solver.relight.maps.RenderMaps
+            The maps relit.
+        target : (9, 3) float
+            The per-channel target of :meth:`target`.
+
+        Returns
+        -------
+        (9, 3) float64
+        """
+        t = np.asarray(target, dtype=np.float64)
+        return t if self.raw_target else t * np.asarray(maps.chroma, dtype=np.float64)[None, :]
+
+    def finish(self, relit, maps: RenderMaps, target) -> np.ndarray:
+        """The composited relight ``relit`` with the edge-aware change of light beyond the face
+        (:func:`solver.relight.edge_aware.apply_field`; ``relit`` itself when the maps have none).
+
+        Parameters
+        ----------
+        relit : (H, W, 3) float32
+            ``composite(image, apply(maps, target), mask)``.
+        maps : solver.relight.maps.RenderMaps
+            Sanitized maps.
+        target : (9, 3) float
+            The per-channel target of :meth:`target`.
+
+        Returns
+        -------
+        (H, W, 3) float32
+        """
+        return apply_field(relit, maps, self.ratio_target(maps, target))
 
 
 def face_maps(d, mode: RelightMode) -> RenderMaps:
@@ -222,7 +259,14 @@ def face_maps(d, mode: RelightMode) -> RenderMaps:
         mask.reshape(-1)[halo.index] = halo.weight
         weight.reshape(-1)[halo.index] = 1.0
         normals.reshape(-1, 3)[halo.index] = halo.normals
+        keep = np.where(cov, 1.0 - weight, 0.0).astype(np.float32)
+        field = derived(d, f"ratio_field/{mode.name}", lambda: ratio_field(
+            rgb(d.image), normals, mask, cov, keep, source_lighting=src, eps=neps,
+            eye_distance=float(np.linalg.norm(d.landmarks[36] - d.landmarks[45])), face_width=fw or 0.0),
+            per_scope=True)
+    else:
+        field = None
     return RenderMaps(image=rgb(d.image), albedo=rgb(d.reflectance), normals=normals,
                       b=b.reshape(H, W, 9), mask=mask, source_lighting=src, eps=eps, chroma=chroma,
                       gray=(C == 1), face_width=fw, mode=mode.name, ratio_weight=weight, normal_eps=neps,
-                      mean_basis=mean_basis(d))
+                      mean_basis=mean_basis(d), field=field)

@@ -15,11 +15,17 @@ from ..lighting import LUMINANCE, shading_floor
 from ..sh import sh_basis
 from .maps import RenderMaps, derived
 
-__all__ = ["RATIO_MAX", "relight_normal_ratio", "ratio_tint", "blend_ratio", "blend", "mean_basis",
+__all__ = ["RATIO_MAX", "NORMAL_RATIO_GUARD", "relight_normal_ratio", "ratio_tint", "blend_ratio", "blend", "mean_basis",
            "normal_ratio_eps"]
 
 #: Upper cap of the shading ratio on the normals (:func:`relight_normal_ratio`).
 RATIO_MAX = 4.0
+#: The guard of the shading ratio on the normals, a share of the 95th percentile of the face's source
+#: irradiance (:func:`normal_ratio_eps`): where the photo's light and the new one both leave a surface dark
+#: (an eye socket, the underside of the chin, a neck in the chin's shadow, a surface turned away) the ratio
+#: tends to 1, so the photo keeps its own darkness there unless the light really changes; measured on the
+#: six FFHQ portraits (``benchmarks/seams.py``): 2 % drew the chin's underside as a dark band on the neck.
+NORMAL_RATIO_GUARD = 0.1
 
 
 def relight_normal_ratio(image, normals, target, source, eps, tint=None) -> np.ndarray:
@@ -176,8 +182,9 @@ def mean_basis(d) -> np.ndarray:
 def normal_ratio_eps(d) -> np.ndarray:
     """Guard of the shading ratio on ``d``'s normals.
 
-    2 % of the 95th percentile of the source irradiance ``E(n; l_s)`` over the face (the rule of Eq. 16's
-    guard, :func:`solver.lighting.shading_floor`); computed once per recovered face.
+    :data:`NORMAL_RATIO_GUARD` of the 95th percentile of the source irradiance ``E(n; l_s)`` over the face
+    (the rule of Eq. 16's guard, :func:`solver.lighting.shading_floor`, at a larger share); computed once per
+    recovered face.
 
     Parameters
     ----------
@@ -189,4 +196,4 @@ def normal_ratio_eps(d) -> np.ndarray:
     (C,) float64
     """
     return derived(d, "normal_ratio_eps",
-                   lambda: shading_floor(sh_basis(d.face_normals()) @ d.raw_lighting, 0.02)[0])
+                   lambda: shading_floor(sh_basis(d.face_normals()) @ d.raw_lighting, NORMAL_RATIO_GUARD)[0])
