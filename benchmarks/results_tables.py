@@ -354,14 +354,16 @@ def t_seams() -> str:
     p = load("seams")
     cases = list(p["photos"][0]["shares"])
     rows = [[x["photo"], *(pct(x["shares"][c], 2) for c in cases), pct(x.get("reference"), 2),
+             num((x.get("reach") or {}).get("skin"), 2),
              num((x.get("reach") or {}).get("hair_over_skin"), 2), num((x.get("reach") or {}).get("neck_over_skin"), 2)]
             for x in p["photos"]]
     s = p["summary"]
-    rows.append(["**mean**", *(f"**{pct(s['by_case'][c], 2)}**" for c in cases), pct(s["reference_mean"], 2), "", ""])
+    rows.append(["**mean**", *(f"**{pct(s['by_case'][c], 2)}**" for c in cases), pct(s["reference_mean"], 2), "", "",
+                 ""])
     note = (f"\n\nMean {pct(s['mean'], 2)} ({pct(s['min'], 2)}–{pct(s['max'], 2)}); goal ≤ 1.0 % mean and ≤ 2.0 % "
             f"for every photo and light: {'met' if s['met'] else 'not met'}.")
-    return (table(["photo", *(c.replace("/", " ") for c in cases), "reference (its own light)", "hair / skin",
-                   "neck / skin"], rows) + note + "\n\n" + source("seams"))
+    return (table(["photo", *(c.replace("/", " ") for c in cases), "reference (its own light)",
+                   "skin mean abs(log ratio)", "hair / skin", "neck / skin"], rows) + note + "\n\n" + source("seams"))
 
 
 def t_profile() -> str:
@@ -483,7 +485,7 @@ def headline() -> str:
     """The README's few key figures, one line each, from the same JSON files."""
     rec, tr, st = load("recognition")["error"], load("transfer")["summary"]["registered"], load("stress")["summary"]
     po, rd, lp = load("portraits"), load("render")["results"], load("large_photos")
-    pe, mb = load("person")["summary"], load("model_build")
+    pe, mb, se = load("person")["summary"], load("model_build"), load("seams")["summary"]
     hy = rec["mrf_hybrid_relit_ellipse"]
     paper = load("recognition")["paper_fig9_mrf_error_pct"]
     raw = rec["raw_ellipse"]
@@ -505,7 +507,10 @@ def headline() -> str:
         f"{min(a for a, _ in sh_mrf):.0f}–{max(a for a, _ in sh_mrf):.0f} with SHBMM alone.",
         f"- **Real portraits** (six FFHQ photos): the relit region covers {pct(po['summary']['coverage']['median'])} "
         f"of their skin masks (median); "
-        f"relit under its own lighting a photo comes back identical on {pe_exact} of {len(po['photos'])}.",
+        f"relit under its own lighting a photo comes back identical on {pe_exact} of {len(po['photos'])}; "
+        f"edges of the change of light that the photo does not have (phantom ears, lines at the jaw, halos) on "
+        f"{pct(se['mean'], 2)} of the pixels beyond the skin (mean; worst photo and light {pct(se['max'], 2)}; "
+        f"a learned relighter's own results: {pct(se['reference_mean'], 2)}).",
         f"- **Speed** (2 CPU cores, no GPU): a relit GL frame (Mesa llvmpipe) {r1k['gl_ms']:.1f} ms at 1024²; person matte "
         f"{pe['person_s']['median']:.2f} s at 1 MP; a {big['megapixels']:g} MP photo end to end {big['wall_s']:.1f} s "
         f"in {big['peak_rss_mb'] / 1000:.2f} GB; model build {mb['build_seconds']:.0f} s, "

@@ -426,8 +426,8 @@ def assemble(img, landmarks, region: FaceRegion, fit: ShbmmFit, mrf: MrfResult |
     Pixels off the face part (eyeballs, the inner mouth, teeth) take the face surface's smoothed normals
     (:func:`_smooth_normals`, :data:`NORMAL_SMOOTHING`), and the lips', lids' and brows' recovered normals are
     turned toward them where they stray (:data:`RIM_AGREE`: at the rims of the lips and lids they turn away
-    from the camera, which lit the rims as lines); those pixels get the albedo ``I / E(n; l)`` (the photo under the estimated
-    lighting's shading removed) and a ``ratio_weight`` of 1, feathered over a few pixels into the skin
+    from the camera, which lit the rims as lines); those pixels get the albedo ``I / E(n; l)`` (the photo
+    under the estimated lighting's shading removed) and a ``ratio_weight`` of 1, feathered over a few pixels into the skin
     (:data:`RATIO_FEATHER`), so they are relit by their shading ratio and keep their own texture; the colour
     balance ``chroma`` is taken over the skin. The face's :class:`solver.decomposition.Halo` comes from
     :func:`halo_of`.

@@ -1,7 +1,6 @@
 """The edge-aware change of light beyond the face (solver.relight.edge_aware, issue 21)."""
 
 import numpy as np
-import pytest
 
 from solver.relight import edge_aware as E
 from solver.sh import sh_basis
@@ -56,7 +55,6 @@ def test_without_a_photo_edge_the_change_has_no_edge():
     """The same change where the photo is flat across the person's geometry (a layer of hair over a
     mesh's ear): no step at the geometry's own edge (column 60), a ramp over many pixels instead."""
     ch, _ = _change(photo_edge=False)
-    hard = np.zeros(W)
     img, normals, mask, cov, keep, src = _scene(False)
     h = sh_basis(normals[60].astype(np.float64))
     D = h @ src[:, 0] + 0.05

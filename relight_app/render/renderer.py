@@ -63,13 +63,17 @@ BLOCK = 16
 MAX_BLOCKS = 256
 #: Block classes (:func:`classify_blocks`): no face pixel; ratio weight 0 on all face pixels; 1 on all; mixed.
 NO_FACE, MODEL_ONLY, RATIO_ONLY, MIXED = 0, 1, 2, 3
+#: Added to a block's class where some pixel takes the edge-aware change of light beyond the face.
+WITH_FIELD = 4
 
 
-def classify_blocks(mask: np.ndarray, ratio_weight: np.ndarray, block: int) -> np.ndarray:
+def classify_blocks(mask: np.ndarray, ratio_weight: np.ndarray, block: int, field_weight=None) -> np.ndarray:
     """Class of each ``block`` x ``block`` square of texels (the last row/column of blocks may be
     smaller): :data:`NO_FACE` when no pixel has ``mask > 0``; else :data:`MODEL_ONLY` when
     ``ratio_weight`` is 0 on all its face pixels, :data:`RATIO_ONLY` when it is 1 on all of them, and
-    :data:`MIXED` otherwise. Returns an int8 array of ceil(H / block) x ceil(W / block)."""
+    :data:`MIXED` otherwise; plus :data:`WITH_FIELD` where ``field_weight`` (the edge-aware change's,
+    :class:`solver.relight.edge_aware.RatioField`) is above 0 on a face pixel. Returns an int8 array of
+    ceil(H / block) x ceil(W / block)."""
     H, W = mask.shape
     nr, nc = -(-H // block), -(-W // block)
     face = np.zeros((nr * block, nc * block), bool)
@@ -87,6 +91,10 @@ def classify_blocks(mask: np.ndarray, ratio_weight: np.ndarray, block: int) -> n
     cls[has_face & ~some_ratio] = MODEL_ONLY
     cls[has_face & ~some_model] = RATIO_ONLY
     cls[has_face & some_model & some_ratio] = MIXED
+    if field_weight is not None:
+        g = np.zeros(face.shape, np.float32)
+        g[:H, :W] = field_weight
+        cls[has_face & per_block(face & (g > 0))] += WITH_FIELD
     return cls
 _VIEWS = {v: i for i, v in enumerate(VIEWS)}
 
@@ -242,7 +250,8 @@ class Renderer:
         K = (mp.image.reshape(-1, 3) / (np.maximum(source, 0.0) + mp.eps[None, :])).astype(np.float32)
         K = np.where(np.isfinite(K), K, 0.0).reshape(H, W, 3)
         block = max(self.block, -(-max(H, W) // MAX_BLOCKS))
-        classes = classify_blocks(mp.mask, mp.ratio_weight, block)
+        classes = classify_blocks(mp.mask, mp.ratio_weight, block,
+                                  None if mp.field is None else mp.field.weight)
         with self.ctx:
             self._release_textures()
             tex = {
@@ -304,19 +313,23 @@ class Renderer:
         L = relight_mode.target(self.maps, lighting)
         w, h = out_size
         tail = (int((w, h) != (self.maps.shape[1], self.maps.shape[0])), int(bool(flip)),
-                int(exposure != 0), int(gamma != 1), int(self.maps.field is not None))
+                int(exposure != 0), int(gamma != 1))
         m, d, v = int(relight_mode.defines["MODE"]), int(bool(detail)), _VIEWS[view]
+        classes = (NO_FACE, MODEL_ONLY, RATIO_ONLY, MIXED)
         if view in ("original", "mask"):          # the same code on every pixel
-            programs = dict.fromkeys((NO_FACE, MODEL_ONLY, RATIO_ONLY, MIXED), (m, d, v, MIXED) + tail)
+            programs = dict.fromkeys(classes, (m, d, v, MIXED) + tail + (0,))
         else:
             # outside the face every other view shows the photo: the cheap "original" program
-            cheap = (m, 0, _VIEWS["original"], MIXED) + tail[:-1] + (0,)
+            cheap = (m, 0, _VIEWS["original"], MIXED) + tail + (0,)
             if view in ("relit", "split"):
-                programs = {NO_FACE: cheap, MODEL_ONLY: (m, d, v, MODEL_ONLY) + tail,
-                            RATIO_ONLY: (m, d, v, RATIO_ONLY) + tail, MIXED: (m, d, v, MIXED) + tail}
+                programs = {NO_FACE: cheap, MODEL_ONLY: (m, d, v, MODEL_ONLY) + tail + (0,),
+                            RATIO_ONLY: (m, d, v, RATIO_ONLY) + tail + (0,), MIXED: (m, d, v, MIXED) + tail + (0,)}
             else:                                 # shading: no ratio weight; albedo, normals: no relight
-                face = (m, d, v, MODEL_ONLY) + tail
+                face = (m, d, v, MODEL_ONLY) + tail + (0,)
                 programs = {NO_FACE: cheap, MODEL_ONLY: face, RATIO_ONLY: face, MIXED: face}
+        # blocks taking the edge-aware change of light (relit views): the same programs with FIELD 1
+        field = view in ("relit", "split")
+        programs.update({c + WITH_FIELD: programs[c][:-1] + (int(field),) for c in classes})
         present = np.unique(self._blocks[1]) if len(set(programs.values())) > 1 else [NO_FACE]
         for key in dict.fromkeys(programs[int(c)] for c in present):
             self._setup(key, L, relight_mode.raw_target, split, exposure, gamma, out_size)
@@ -370,7 +383,7 @@ class Renderer:
             oy = np.searchsorted(sample_index(h, H), np.minimum(np.arange(classes.shape[0] + 1) * block, H))
             ox = np.searchsorted(sample_index(w, W), np.minimum(np.arange(classes.shape[1] + 1) * block, W))
             order = list(dict.fromkeys(programs.values()))
-            label = np.array([order.index(programs[c]) for c in range(4)])[classes]
+            label = np.array([order.index(programs[c]) for c in range(2 * WITH_FIELD)])[classes]
             out = {k: [] for k in order}
             for i in range(classes.shape[0]):
                 y0, y1 = oy[i], oy[i + 1]
