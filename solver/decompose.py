@@ -426,7 +426,8 @@ def assemble(img, landmarks, region: FaceRegion, fit: ShbmmFit, mrf: MrfResult |
     Pixels off the face part (eyeballs, the inner mouth, teeth) take the face surface's smoothed normals
     (:func:`_smooth_normals`, :data:`NORMAL_SMOOTHING`), and the lips', lids' and brows' recovered normals are
     turned toward them where they stray (:data:`RIM_AGREE`: at the rims of the lips and lids they turn away
-    from the camera, which lit the rims as lines); those pixels get the albedo ``I / E(n; l)`` (the photo
+    from the camera, which lit the rims as lines), all of them smoothed across the parts' borders
+    (:data:`RIM_SMOOTHING`); those pixels get the albedo ``I / E(n; l)`` (the photo
     under the estimated lighting's shading removed) and a ``ratio_weight`` of 1, feathered over a few pixels into the skin
     (:data:`RATIO_FEATHER`), so they are relit by their shading ratio and keep their own texture; the colour
     balance ``chroma`` is taken over the skin. The face's :class:`solver.decomposition.Halo` comes from
@@ -484,6 +485,11 @@ def assemble(img, landmarks, region: FaceRegion, fit: ShbmmFit, mrf: MrfResult |
     beta = np.clip((RIM_AGREE[0] - agree) / (RIM_AGREE[0] - RIM_AGREE[1]), 0.0, 1.0)
     beta = np.where(region.on_face, np.where(other, beta, 0.0), 1.0)[:, None]
     nrm = nrm * (1.0 - beta) + smooth * beta
+    # and, off the skin, smoothed over a few pixels across the parts' own borders (the eyeball's spanning
+    # surface meets the lid's margin, which faces up, in one pixel: a bright line under the eye)
+    sigma = RIM_SMOOTHING * float(np.linalg.norm(landmarks[36] - landmarks[45]))
+    if sigma > 0.3 and other.any():
+        nrm[other] = face_blur(region, (H, W), nrm, sigma, pixels_per_sigma=1.5)[other]
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
     n_other = nrm[other]
     E = sh_basis(n_other) @ raw
@@ -515,6 +521,9 @@ NORMAL_SMOOTHING = 0.08
 #: Off the skin, a recovered normal whose cosine with the face surface's smooth one (:func:`_smooth_normals`)
 #: is below the first value is blended toward it, replaced by it below the second.
 RIM_AGREE = (0.8, 0.5)
+#: Off the skin the normals are then Gaussian-smoothed (this sigma, a fraction of the outer-eye-corner
+#: distance) across the parts' own borders.
+RIM_SMOOTHING = 0.02
 
 
 def _smooth_normals(region: FaceRegion, shape, landmarks) -> np.ndarray:

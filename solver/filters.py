@@ -12,12 +12,12 @@ import numpy as np
 __all__ = ["face_blur", "binary_opening"]
 
 
-def face_blur(region, shape, values, sigma: float) -> np.ndarray:
+def face_blur(region, shape, values, sigma: float, pixels_per_sigma: float = 4.0) -> np.ndarray:
     """Per-face-pixel values of a :class:`solver.decomposition.FaceRegion` Gaussian-blurred in the image.
 
     The values are placed in the image (0 outside the face), blurred and read back at the face pixels.
     ``cv2.GaussianBlur`` on the face's bounding box plus 3 sigma (scipy.ndimage is several times slower at
-    these widths); a wide blur runs on a copy scaled down to about 4 pixels per sigma (``cv2.resize``, area
+    these widths); a wide blur runs on a copy scaled down to about ``pixels_per_sigma`` pixels per sigma (``cv2.resize``, area
     down, bilinear up), which keeps the low frequencies it passes.
 
     Parameters
@@ -30,6 +30,9 @@ def face_blur(region, shape, values, sigma: float) -> np.ndarray:
         The values at the face pixels.
     sigma : float
         The Gaussian's sigma in pixels.
+    pixels_per_sigma : float, optional
+        A blur wider than twice this many pixels runs on a copy scaled to this many pixels per sigma
+        (default 4; fewer is faster and coarser).
 
     Returns
     -------
@@ -45,7 +48,7 @@ def face_blur(region, shape, values, sigma: float) -> np.ndarray:
     h, w = y1 - y0, x1 - x0
     img = np.zeros((h, w, K), dtype=np.float32)
     img[rows - y0, cols - x0] = values
-    f = min(1.0, 4.0 / sigma)
+    f = min(1.0, float(pixels_per_sigma) / sigma)
     if f < 0.5:
         size = (max(2, int(round(w * f))), max(2, int(round(h * f))))
         small = cv2.resize(img, size, interpolation=cv2.INTER_AREA).reshape(size[1], size[0], K)

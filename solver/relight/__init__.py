@@ -13,7 +13,8 @@ Each is a :class:`~solver.relight.mode.RelightMode`: ``prepare(decomposition) ->
 ``apply(maps, target)`` in numpy, and the GLSL ``defines`` the GL renderer compiles for it. Every mode
 relights the face's parts without a statistical albedo, and the halo beyond the face (the face's fading one,
 or the whole person of the person scope), by the shading ratio on the normals
-(:mod:`solver.relight.shading_ratio`). :func:`relight` is ``apply(prepare(d))`` composited into the photo:
+(:mod:`solver.relight.shading_ratio`), its change of light made edge-aware with the photo as guide
+(:mod:`solver.relight.edge_aware`: no edge the photo does not have). :func:`relight` is ``apply(prepare(d))`` composited into the photo:
 what the command line writes and the app exports with the numpy renderer, and what the GL renderer draws
 within 1/255.
 
