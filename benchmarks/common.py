@@ -6,8 +6,8 @@ Folds: the 28 CroppedYale subjects, sorted by name, dealt round-robin into ``k``
 The model of a fold is built only from the OTHER subjects (``build_model(..., subjects=others,
 loso=False)``) and cached as ``benchmarks/cache/fold{i}_<hash>.npz``; the hash covers the subject list,
 the relight version and the contents of ``solver/model/*.py`` and of the other solver modules a build
-runs (:data:`BUILD_DEPENDS`: sh, landmarks, fit, raster, relighting, io), so a changed builder gives a
-fresh model (about 90-100 s a fold).
+runs (:data:`BUILD_DEPENDS`: sh, landmarks, fit, raster, lighting, io and its parts, errors), so a changed
+builder gives a fresh model (about 90-100 s a fold).
 
 Decomposing a crop: ``decompose(path, model=m, method=...)`` (the method always explicit, default
 ``shbmm``); on :class:`NoFaceError` (no detection, which happens
@@ -102,9 +102,11 @@ def make_folds(subjects, k: int = 3) -> list[tuple[list[str], list[str]]]:
 
 
 #: The solver modules outside solver/model/ that the model builder runs (fit: the 3D fit of the scans and
-#: its Pose; raster: the texel frame and the scans' depth; relighting: the photometric-stereo thresholds;
-#: io: reading the crops; sh; landmarks: the scans' detection).
-BUILD_DEPENDS = ("sh.py", "landmarks.py", "fit.py", "raster.py", "relighting.py", "io.py")
+#: its Pose; raster: the texel frame and the scans' depth; lighting: the photometric-stereo thresholds;
+#: io and its codecs and writer: reading the crops, writing the model; sh; landmarks: the scans' detection;
+#: errors).
+BUILD_DEPENDS = ("sh.py", "landmarks.py", "fit.py", "raster.py", "lighting.py", "io.py", "io_codecs.py",
+                 "io_write.py", "errors.py")
 
 
 #: ``RELIGHT_BENCH_CODE_FROM=COMMIT``: hash the builder's and the solver's code as they were at COMMIT, so

@@ -52,7 +52,8 @@ if str(ROOT) not in sys.path:
 from benchmarks import common as C  # noqa: E402  (first: it limits BLAS to one thread before numpy loads)
 
 import numpy as np  # noqa: E402
-from solver.decompose import METHODS as AVAILABLE, delight, relight  # noqa: E402
+from solver.decompose import METHODS as AVAILABLE, delight  # noqa: E402
+from solver.relight.core import relight  # noqa: E402
 from solver.errors import RelightError  # noqa: E402
 from solver.sh import lighting_from_direction  # noqa: E402
 

@@ -43,7 +43,8 @@ if str(ROOT) not in sys.path:
 
 from benchmarks import common as C  # noqa: E402
 from solver import landmarks as lmk  # noqa: E402
-from solver.decompose import decompose, delight, relight  # noqa: E402
+from solver.decompose import decompose, delight  # noqa: E402
+from solver.relight.core import relight  # noqa: E402
 from solver.model import load_model  # noqa: E402
 
 PHOTOS = ("ffhq_00040.png", "ffhq_00104.png")

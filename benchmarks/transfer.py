@@ -46,7 +46,8 @@ from benchmarks import common as C  # noqa: E402  (first: it limits BLAS to one 
 
 import numpy as np  # noqa: E402
 from skimage.metrics import structural_similarity  # noqa: E402
-from solver.decompose import METHODS as AVAILABLE, relight  # noqa: E402
+from solver.decompose import METHODS as AVAILABLE  # noqa: E402
+from solver.relight.core import relight  # noqa: E402
 from solver.errors import RelightError  # noqa: E402
 
 SHBMM_ROWS = {"shbmm": "SHBMM, lighting of another subject r_j",

@@ -56,3 +56,11 @@ def test_wheel_in_fresh_venv_runs_cli(wheel, project_root, tmp_path):
                             "print(solver.__file__); print(s.__file__)"],
                            cwd=tmp_path, env=env, capture_output=True, text=True, check=True).stdout
     assert str(project_root) not in where and where.count(str(venv)) == 2
+
+
+def test_every_benchmark_imports(project_root):
+    """`make bench` runs each script of benchmarks/: none of them imports a name the package moved."""
+    names = sorted(p.stem for p in (project_root / "benchmarks").glob("*.py") if p.stem != "__init__")
+    code = "import sys; sys.path.insert(0, '.'); " + "; ".join(f"import benchmarks.{n}" for n in names)
+    r = subprocess.run([sys.executable, "-c", code], cwd=project_root, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr.strip().splitlines()[-1:]
