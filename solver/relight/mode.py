@@ -7,6 +7,8 @@ A mode is one module of :mod:`solver.relight` holding one :class:`RelightMode`:
   of its scope);
 * :meth:`RelightMode.apply` -- the relit face over those maps in numpy (the mode's formula, then the shading
   ratio where the weight is above 0, :func:`solver.relight.shading_ratio.blend`);
+* :meth:`RelightMode.finish` -- the composited relight with the edge-aware change of light beyond the face
+  (:mod:`solver.relight.edge_aware`);
 * :attr:`RelightMode.defines` -- the GLSL ``#define`` values ``shaders/relight_frame.frag`` is compiled with
   for it (its ``MODE``: which formula), so the GL renderer draws the same pixels.
 
@@ -210,7 +212,9 @@ def face_maps(d, mode: RelightMode) -> RenderMaps:
     The photo, the unclipped reflectance (Eq. 22's albedo), the normals, the fitted SH basis and the mask at
     the face pixels, the mode's shading-ratio weight (:meth:`RelightMode.weights`), and beyond the face the
     scope's halo (:attr:`solver.decomposition.Decomposition.halo`: the new shading fading out, or the whole
-    person), relit by the shading ratio on its normals with the halo's weight as mask. Eq. 16's guard ``eps``
+    person), relit by the shading ratio on its normals with the halo's weight as mask, and its change of light
+    made edge-aware (:func:`solver.relight.edge_aware.ratio_field`, computed once per recovered face, mode
+    and scope; :meth:`RelightMode.finish` applies it). Eq. 16's guard ``eps``
     is :func:`solver.lighting.shading_floor` of the face's shading at 2 %.
 
     Parameters
