@@ -313,3 +313,20 @@ def test_ears_under_hair_are_not_drawn(scene, covered_ears):
     plain = render(dataclasses.replace(maps, field=None), L)                    # the mesh's own edges
     base = _unexplained(plain, flat)[inner].mean()
     assert share < 0.01 and base > 5 * share + 0.02
+
+
+def test_inner_face_keeps_the_face_and_leaves_its_ears(scene):
+    """The face model's region reaches its ears (the ICT face part holds them): the inner face that keeps the
+    face's own relight is inside the jaw line -- eyes, nose and mouth in it, the region's pixels beyond the
+    jaw's outermost landmarks out of it."""
+    from solver.relight.edge_aware import inner_face
+
+    face, _, _ = scene
+    lm = face.landmarks
+    inner = inner_face(lm, SHAPE)
+    for i in (30, 36, 45, 48, 54, 57):                       # nose tip, eye corners, mouth
+        x, y = np.round(lm[i]).astype(int)
+        assert inner[y, x]
+    cols = np.arange(SHAPE[1])[None, :]
+    lateral = face.coverage & ((cols < lm[:17, 0].min() - 1) | (cols > lm[:17, 0].max() + 1))
+    assert lateral.sum() > 50 and not inner[lateral].any()

@@ -20,7 +20,9 @@ working scale, :data:`FIELD_FACE_PX`), and each light only combines them (:func:
 renderer does the same in ``shaders/relight_frame.frag``): the photo's own light (``dl = 0``, ``t = 1``)
 gives the photo back exactly.
 
-Where it applies (:attr:`RatioField.weight`): outside the face, ramping into the face's border (a
+Where it applies (:attr:`RatioField.weight`): outside the face and on the face model's pixels beyond the
+jaw line and the forehead (:func:`inner_face`: its ears, temples and the jaw's underside, where the model's
+geometry is least the photo's -- an ear of the face mesh drawn on hair), ramping into the inner face (a
 Gaussian of :data:`FIELD_FEATHER` eye distances) so the face's own relight meets it without a line, not on
 the damage the hybrid relight re-synthesizes. It is confined to the scope's support
 (:attr:`RatioField.support`: the person's matte, or the face's fading halo), so no background pixel
@@ -44,8 +46,8 @@ from ..lighting import LUMINANCE
 from ..sh import sh_basis
 from .shading_ratio import RATIO_MAX, ratio_tint
 
-__all__ = ["FIELD_FACE_PX", "FIELD_SMOOTHING", "FIELD_COLOR", "FIELD_FEATHER", "FIELD_CHANNELS", "RatioField",
-           "ratio_field", "field_change", "upsampled", "apply_field"]
+__all__ = ["FIELD_FACE_PX", "FIELD_SMOOTHING", "FIELD_COLOR", "FIELD_FEATHER", "FIELD_CHANNELS", "FOREHEAD_RAISE",
+           "RatioField", "inner_face", "ratio_field", "field_change", "upsampled", "apply_field"]
 
 #: The coefficients are computed and smoothed on a copy of the photo scaled so that the face is about
 #: this many pixels wide (never enlarged): the change is smooth at that scale by construction, and the
@@ -58,7 +60,9 @@ FIELD_SMOOTHING = 0.3
 #: about this contrast stop the smoothing.
 FIELD_COLOR = 5.0
 #: Sigma of the ramp of the edge-aware change into the face's border, in eye distances (outer corners).
-FIELD_FEATHER = 0.3
+FIELD_FEATHER = 0.1
+#: :func:`inner_face`: the forehead line is the brows raised by this many eye distances.
+FOREHEAD_RAISE = 0.6
 #: Coefficients per pixel: ``P_1 ... P_9`` and ``M`` (:func:`ratio_field`).
 FIELD_CHANNELS = 10
 #: The smoother's rounding depends on how many threads OpenCV splits it into (1e-6 apart: a batch on a
@@ -102,8 +106,36 @@ def _bbox(a: np.ndarray, margin: int):
             max(int(cols[0]) - margin, 0), min(int(cols[-1]) + margin + 1, W))
 
 
+def inner_face(landmarks, shape) -> np.ndarray:
+    """(H, W) bool: the face inside its jaw line and below a forehead line (the face's own relight keeps it).
+
+    The polygon of the jaw's landmarks 0-16 closed over the brows (17-26) raised by
+    :data:`FOREHEAD_RAISE` eye distances. The face model's region reaches beyond it -- its ears, temples and
+    the jaw's underside, often under hair or in the neck's shadow -- and there the photo decides, so the
+    edge-aware change of light takes those pixels whole (:func:`ratio_field`).
+
+    Parameters
+    ----------
+    landmarks : (68, 2) float
+        The face's landmarks, in pixels.
+    shape : tuple of int
+        ``(H, W)``.
+
+    Returns
+    -------
+    (H, W) bool
+    """
+    lm = np.asarray(landmarks, dtype=np.float64)
+    up = FOREHEAD_RAISE * float(np.linalg.norm(lm[36] - lm[45]))
+    brows = lm[26:16:-1] - np.array([0.0, up])
+    poly = np.round(np.concatenate([lm[0:17], brows]) * 4).astype(np.int32)      # 2 bits of subpixel
+    out = np.zeros(tuple(int(v) for v in shape[:2]), np.uint8)
+    cv2.fillPoly(out, [poly], 1, lineType=cv2.LINE_8, shift=2)
+    return out.astype(bool)
+
+
 def ratio_field(image, normals, mask, coverage, keep, *, source_lighting, eps, eye_distance: float,
-                face_width: float) -> RatioField | None:
+                face_width: float, inner=None) -> RatioField | None:
     """The edge-aware change of light of a decomposition's maps (see the module's docstring).
 
     Parameters
@@ -127,6 +159,10 @@ def ratio_field(image, normals, mask, coverage, keep, *, source_lighting, eps, e
         Outer-eye-corner distance in pixels (the feather into the face).
     face_width : float
         The face's width in pixels (the working scale, the smoother's reach).
+    inner : (H, W) bool, optional
+        The part of the face that keeps its own relight (:func:`inner_face`; default: all of
+        ``coverage``); the ramp runs into it from its border, and the rest of the face takes the edge-aware
+        change whole.
 
     Returns
     -------
@@ -135,6 +171,8 @@ def ratio_field(image, normals, mask, coverage, keep, *, source_lighting, eps, e
     """
     H, W = mask.shape
     cov = np.asarray(coverage, dtype=bool)
+    if inner is not None:
+        cov = cov & np.asarray(inner, dtype=bool)
     sigma = FIELD_FEATHER * float(eye_distance)
     m = np.asarray(mask, dtype=np.float32)
     outside = (m > 0) & ~cov

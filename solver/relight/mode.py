@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..lighting import shading_floor
-from .edge_aware import apply_field, ratio_field
+from .edge_aware import apply_field, inner_face, ratio_field
 from .maps import RenderMaps, derived, rgb, target_lighting
 from .shading_ratio import blend, mean_basis, normal_ratio_eps
 
@@ -266,8 +266,8 @@ def face_maps(d, mode: RelightMode) -> RenderMaps:
         keep = np.where(cov, 1.0 - weight, 0.0).astype(np.float32)
         field = derived(d, f"ratio_field/{mode.name}", lambda: ratio_field(
             rgb(d.image), normals, mask, cov, keep, source_lighting=src, eps=neps,
-            eye_distance=float(np.linalg.norm(d.landmarks[36] - d.landmarks[45])), face_width=fw or 0.0),
-            per_scope=True)
+            eye_distance=float(np.linalg.norm(d.landmarks[36] - d.landmarks[45])), face_width=fw or 0.0,
+            inner=inner_face(d.landmarks, (H, W))), per_scope=True)
     else:
         field = None
     return RenderMaps(image=rgb(d.image), albedo=rgb(d.reflectance), normals=normals,
