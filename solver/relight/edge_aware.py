@@ -55,7 +55,7 @@ __all__ = ["FIELD_FACE_PX", "FIELD_SMOOTHING", "FIELD_COLOR", "FIELD_FEATHER", "
 FIELD_FACE_PX = 160
 #: The smoother's reach: ``lambda = (FIELD_SMOOTHING * face width)^2`` at the working scale (the length
 #: over which a weighted-least-squares smoother spreads a value is about ``sqrt(lambda)`` pixels).
-FIELD_SMOOTHING = 0.3
+FIELD_SMOOTHING = 0.15
 #: The smoother's colour scale (``sigma_color``, 8-bit levels of the guide): photo edges of more than
 #: about this contrast stop the smoothing.
 FIELD_COLOR = 5.0
