@@ -157,22 +157,24 @@ def _font(size: int):
 
 def write_sheet(path: Path, rows: list[tuple[str, list[np.ndarray]]], method: str, titles=None) -> int:
     """The contact sheet: a title bar with the column names (``titles``; default: this benchmark's), each
-    row labelled with its photo; returns the bits per channel it was stored with."""
+    row labelled with its photo; the cells are square, all the size of the first (:data:`THUMB` for this
+    benchmark's own); returns the bits per channel it was stored with."""
     if titles is None:
         titles = ["photo", *(f"{p} ({method}{', ' + MODE if MODE else ''})" for p in PRESETS),
                   "reference (Hou et al. 2022)"]
     head, label = 28, 20
-    W = THUMB * len(titles)
-    canvas = Image.new("RGB", (W, head + len(rows) * (THUMB + label)), (255, 255, 255))
+    cell_px = rows[0][1][0].shape[0] if rows and rows[0][1] else THUMB      # square cells, all of one size
+    W = cell_px * len(titles)
+    canvas = Image.new("RGB", (W, head + len(rows) * (cell_px + label)), (255, 255, 255))
     draw = ImageDraw.Draw(canvas)
     font = _font(16)
     for j, t in enumerate(titles):
-        draw.text((j * THUMB + THUMB // 2, head // 2), t, fill=(0, 0, 0), font=font, anchor="mm")
+        draw.text((j * cell_px + cell_px // 2, head // 2), t, fill=(0, 0, 0), font=font, anchor="mm")
     for i, (name, cells) in enumerate(rows):
-        y = head + i * (THUMB + label)
+        y = head + i * (cell_px + label)
         draw.text((4, y + label // 2), name, fill=(0, 0, 0), font=_font(14), anchor="lm")
         for j, cell in enumerate(cells):
-            canvas.paste(Image.fromarray(cell), (j * THUMB, y + label))
+            canvas.paste(Image.fromarray(cell), (j * cell_px, y + label))
     # Size: the lossless 8-bit PNG of these 30 photos is ~1.7 MB; a 256-colour palette bands on smooth skin,
     # so instead the fewest low bits are dropped that keep the file under SHEET_MAX_BYTES (7 bits per
     # channel, +-1 gray level, on the v1 sheet), each value put at the middle of its step.

@@ -138,14 +138,7 @@ def main(argv=None) -> int:
                 cells.append(blank)
             rows.append((f"{name}: {CROPS[i]}", cells))
     titles = ["photo", "before", f"after ({LIGHT})", "reference (Hou et al.)"]
-    import benchmarks.portraits as P
-
-    keep = P.THUMB
-    P.THUMB = CELL
-    try:
-        write_sheet(Path(args.sheet), rows, "mrf", titles=titles)
-    finally:
-        P.THUMB = keep
+    write_sheet(Path(args.sheet), rows, "mrf", titles=titles)
     print(f"-> {args.sheet}")
     return 0
 
